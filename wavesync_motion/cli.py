@@ -1,0 +1,58 @@
+"""The ``wavesync`` command line: argument parsing only, each subcommand calls the API.
+
+Subcommands live in :mod:`wavesync_motion.commands`, one module each, exposing
+``register(subparsers)``; the module adds its parser and sets ``func`` to a callable
+``func(args) -> int`` (the exit code). User errors (:class:`WavesyncError`) become one
+line on stderr and exit code 2, never a traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from typing import Sequence
+
+from ._errors import WavesyncError
+
+#: Subcommand modules under ``wavesync_motion.commands``, in ``--help`` order.
+COMMANDS = ("say", "speak", "retarget", "schedule", "preview")
+
+EXIT_USER_ERROR = 2
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="wavesync", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMANDS:
+        try:
+            module = importlib.import_module(f"wavesync_motion.commands.{name}")
+        except ModuleNotFoundError as exc:
+            if exc.name != f"wavesync_motion.commands.{name}":
+                raise
+            continue  # not built yet
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return EXIT_USER_ERROR
+    try:
+        return int(args.func(args) or 0)
+    except WavesyncError as exc:
+        print(f"wavesync {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        print(f"wavesync {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

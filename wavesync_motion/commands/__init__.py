@@ -1,0 +1,1 @@
+"""One module per ``wavesync`` subcommand; see :mod:`wavesync_motion.cli`."""
