@@ -1,0 +1,639 @@
+"""Robots: a validated profile (`robots/<name>.toml`) plus its Pinocchio model.
+
+A :class:`Robot` knows its controlled joints (waist + arms), the neutral pose, the
+effective limits (URDF limits intersected with the profile's gesture-safe limits),
+the SMPL-to-robot keypoint mapping and the curated self-collision pairs. All joint
+arrays are in the order of :attr:`Robot.joint_names` and are read-only.
+
+Adding a robot needs no code: a URDF and a profile (see the README, "Adding a robot").
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import itertools
+import logging
+import os
+import sys
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from . import _paths
+from ._errors import ProfileError
+from .smpl import JOINT_INDEX as SMPL_JOINT_INDEX
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+logger = logging.getLogger(__name__)
+
+#: Built-in robot names (profiles shipped in ``robots/``).
+BUILTIN_ROBOTS = ("g1", "talos")
+DEFAULT_ROBOT = "g1"
+
+
+def _readonly(a: Any) -> np.ndarray:
+    arr = np.array(a, dtype=float)
+    arr.setflags(write=False)
+    return arr
+
+
+@dataclasses.dataclass(frozen=True)
+class Keypoint:
+    """One SMPL joint mapped to one robot frame.
+
+    Attributes:
+        human: SMPL joint name (e.g. ``"right_wrist"``).
+        robot: robot frame name (e.g. ``"right_rubber_hand"``).
+        anchor: the SMPL joint whose target this one hangs from (scaled segment), or
+            None for keypoints that ride on the torso (shoulders).
+        position_weight: soft position task weight [1/m]; 0 = no position task.
+        orientation_weight: soft orientation task weight [1/rad]; 0 = none.
+    """
+
+    human: str
+    robot: str
+    anchor: str | None = None
+    position_weight: float = 0.0
+    orientation_weight: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class TorsoMapping:
+    human: str
+    robot: str
+    orientation_weight: float
+
+
+@dataclasses.dataclass(frozen=True)
+class CollisionSettings:
+    """How self-collision pairs are curated (see the profile's ``[collisions]``).
+
+    Attributes:
+        adjacent_depth: links this many joints apart or fewer are never paired.
+        neutral_clearance_m: pairs closer than this at the neutral pose are dropped [m].
+        margin_m: distance the IK keeps between paired links [m].
+        exclude: extra link pairs to drop.
+        reach_samples: seeded random configurations used to find the pairs that can
+            come close at all; pairs never within ``reach_threshold_m`` [m] of each
+            other in any sample are dropped (e.g. a wrist and an ankle).
+        reach_seed: the seed of those samples (the curation is deterministic).
+    """
+
+    adjacent_depth: int = 2
+    neutral_clearance_m: float = 0.005
+    margin_m: float = 0.01
+    exclude: tuple[tuple[str, str], ...] = ()
+    reach_samples: int = 2000
+    reach_threshold_m: float = 0.03
+    reach_seed: int = 0
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotProfile:
+    """The parsed contents of a robot profile TOML (validated for types, not yet
+    against the URDF; :meth:`Robot.load` does that)."""
+
+    name: str
+    path: Path
+    urdf_path: Path
+    base_frame: str
+    forward: tuple[float, float, float]
+    up: tuple[float, float, float]
+    controlled: tuple[str, ...]
+    neutral: Mapping[str, float]
+    tpose: Mapping[str, float]
+    velocity_default: float
+    velocity_joint: Mapping[str, float]
+    acceleration_default: float
+    acceleration_joint: Mapping[str, float]
+    position_margin: float
+    keypoints: tuple[Keypoint, ...]
+    torso: TorsoMapping | None
+    posture_weight: float
+    regularization: float
+    collisions: CollisionSettings
+    posture_direction: Mapping[str, float]
+    description: str = ""
+
+    @classmethod
+    def from_file(cls, path: str | os.PathLike) -> RobotProfile:
+        path = Path(path)
+        try:
+            raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise ProfileError(path, "", "profile file not found") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise ProfileError(path, "", f"not valid TOML ({exc})") from None
+        return cls.from_dict(raw, path)
+
+    @classmethod
+    def from_dict(cls, raw: Mapping[str, Any], path: Path) -> RobotProfile:
+        r = _Reader(raw, path)
+        urdf = r.table("urdf")
+        package = r.get(urdf, "urdf.package", str, None)
+        rel = r.get(urdf, "urdf.path" if package else "urdf.file", str)
+        if package is None:
+            urdf_path = (path.parent / rel).resolve()
+        elif package == "example-robot-data":
+            urdf_path = _paths.cmeel_share() / "example-robot-data" / rel
+        else:
+            raise ProfileError(path, "urdf.package", f"unknown package {package!r} (only 'example-robot-data'; "
+                                                     "use urdf.file for a path)")
+        if not urdf_path.is_file():
+            raise ProfileError(path, "urdf", f"URDF not found: {urdf_path}")
+        base = r.table("base")
+        joints = r.table("joints")
+        controlled = tuple(r.get(joints, "joints.controlled", list))
+        if not controlled or not all(isinstance(j, str) for j in controlled):
+            raise ProfileError(path, "joints.controlled", "expected a non-empty list of joint names")
+        if len(set(controlled)) != len(controlled):
+            raise ProfileError(path, "joints.controlled", "duplicate joint names")
+        limits = r.table("limits")
+        vel = r.sub(limits, "limits.velocity")
+        acc = r.sub(limits, "limits.acceleration")
+        pos = r.sub(limits, "limits.position", required=False)
+        keypoints = []
+        for i, kp in enumerate(r.get(raw, "keypoints", list)):
+            if not isinstance(kp, dict):
+                raise ProfileError(path, f"keypoints[{i}]", "expected a table")
+            keypoints.append(Keypoint(
+                human=r.get(kp, f"keypoints[{i}].human", str),
+                robot=r.get(kp, f"keypoints[{i}].robot", str),
+                anchor=r.get(kp, f"keypoints[{i}].anchor", str, None),
+                position_weight=r.number(kp, f"keypoints[{i}].position_weight", 0.0, lo=0.0),
+                orientation_weight=r.number(kp, f"keypoints[{i}].orientation_weight", 0.0, lo=0.0),
+            ))
+        torso_raw = raw.get("torso")
+        torso = None
+        if torso_raw is not None:
+            torso = TorsoMapping(r.get(torso_raw, "torso.human", str), r.get(torso_raw, "torso.robot", str),
+                                 r.number(torso_raw, "torso.orientation_weight", 0.3, lo=0.0))
+        posture = r.sub(raw, "posture", required=False)
+        coll = r.sub(raw, "collisions", required=False)
+        exclude = []
+        for i, pair in enumerate(coll.get("exclude", [])):
+            if not (isinstance(pair, list) and len(pair) == 2 and all(isinstance(x, str) for x in pair)):
+                raise ProfileError(path, f"collisions.exclude[{i}]", f"expected [link, link], got {pair!r}")
+            exclude.append((pair[0], pair[1]))
+        style = r.sub(raw, "style", required=False)
+        return cls(
+            name=r.get(raw, "name", str),
+            description=r.get(raw, "description", str, ""),
+            path=path,
+            urdf_path=urdf_path,
+            base_frame=r.get(base, "base.frame", str),
+            forward=r.vec3(base, "base.forward", (1.0, 0.0, 0.0)),
+            up=r.vec3(base, "base.up", (0.0, 0.0, 1.0)),
+            controlled=controlled,
+            neutral=r.joint_map(raw, "neutral"),
+            tpose=r.joint_map(raw, "tpose"),
+            velocity_default=r.number(vel, "limits.velocity.default", lo=1e-6),
+            velocity_joint=r.joint_map(vel, "limits.velocity.joint", prefix="limits.velocity.joint", positive=True),
+            acceleration_default=r.number(acc, "limits.acceleration.default", lo=1e-6),
+            acceleration_joint=r.joint_map(acc, "limits.acceleration.joint", prefix="limits.acceleration.joint",
+                                           positive=True),
+            position_margin=r.number(pos, "limits.position.margin", 0.0, lo=0.0),
+            keypoints=tuple(keypoints),
+            torso=torso,
+            posture_weight=r.number(posture, "posture.weight", 0.002, lo=0.0),
+            regularization=r.number(posture, "posture.regularization", 1e-5, lo=0.0),
+            collisions=CollisionSettings(
+                adjacent_depth=int(r.number(coll, "collisions.adjacent_depth", 2, lo=0)),
+                neutral_clearance_m=r.number(coll, "collisions.neutral_clearance_m", 0.005, lo=0.0),
+                margin_m=r.number(coll, "collisions.margin_m", 0.01, lo=0.0),
+                exclude=tuple(exclude),
+                reach_samples=int(r.number(coll, "collisions.reach_samples", 2000, lo=0)),
+                reach_threshold_m=r.number(coll, "collisions.reach_threshold_m", 0.03, lo=0.0),
+            ),
+            posture_direction=r.joint_map(style, "posture_direction", prefix="style.posture_direction"),
+        )
+
+
+class _Reader:
+    """Typed access to a TOML table with errors naming the profile file and field."""
+
+    def __init__(self, raw: Mapping[str, Any], path: Path):
+        self.raw, self.path = raw, path
+
+    def table(self, key: str) -> Mapping[str, Any]:
+        return self.sub(self.raw, key)
+
+    def sub(self, parent: Mapping[str, Any], field: str, required: bool = True) -> Mapping[str, Any]:
+        key = field.rsplit(".", 1)[-1]
+        if key not in parent:
+            if required:
+                raise ProfileError(self.path, field, "missing table")
+            return {}
+        if not isinstance(parent[key], dict):
+            raise ProfileError(self.path, field, f"expected a table, got {type(parent[key]).__name__}")
+        return parent[key]
+
+    _MISSING = object()
+
+    def get(self, parent: Mapping[str, Any], field: str, kind: type, default: Any = _MISSING) -> Any:
+        key = field.rsplit(".", 1)[-1]
+        if key not in parent:
+            if default is self._MISSING:
+                raise ProfileError(self.path, field, "missing")
+            return default
+        value = parent[key]
+        if not isinstance(value, kind):
+            raise ProfileError(self.path, field, f"expected {kind.__name__}, got {type(value).__name__} {value!r}")
+        return value
+
+    def number(self, parent: Mapping[str, Any], field: str, default: Any = _MISSING, lo: float | None = None) -> float:
+        key = field.rsplit(".", 1)[-1]
+        if key not in parent and default is not self._MISSING:
+            return float(default)
+        value = self.get(parent, field, (int, float))
+        if isinstance(value, bool) or not np.isfinite(value) or (lo is not None and value < lo):
+            raise ProfileError(self.path, field, f"expected a finite number >= {lo}, got {value!r}")
+        return float(value)
+
+    def vec3(self, parent: Mapping[str, Any], field: str, default) -> tuple[float, float, float]:
+        key = field.rsplit(".", 1)[-1]
+        value = parent.get(key, list(default))
+        if not (isinstance(value, list) and len(value) == 3 and all(isinstance(v, (int, float)) for v in value)):
+            raise ProfileError(self.path, field, f"expected [x, y, z], got {value!r}")
+        v = np.asarray(value, dtype=float)
+        if np.linalg.norm(v) < 1e-9:
+            raise ProfileError(self.path, field, "zero vector")
+        v = v / np.linalg.norm(v)
+        return (float(v[0]), float(v[1]), float(v[2]))
+
+    def joint_map(self, parent: Mapping[str, Any], key: str, prefix: str | None = None,
+                  positive: bool = False) -> Mapping[str, float]:
+        prefix = prefix or key
+        table = parent.get(key.rsplit(".", 1)[-1], {})
+        if not isinstance(table, dict):
+            raise ProfileError(self.path, prefix, "expected a table of joint = value")
+        out = {}
+        for name, value in table.items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) \
+                    or (positive and value <= 0):
+                raise ProfileError(self.path, f"{prefix}.{name}",
+                                   f"expected a {'positive ' if positive else ''}finite number, got {value!r}")
+            out[name] = float(value)
+        return out
+
+
+def resolve_profile_path(name_or_path: str | os.PathLike) -> Path:
+    """A built-in robot name (``"g1"``) or a profile file path → the profile file."""
+    candidate = Path(name_or_path)
+    if candidate.suffix == ".toml" or candidate.is_file():
+        if not candidate.is_file():
+            raise ProfileError(candidate, "", "profile file not found")
+        return candidate
+    name = str(name_or_path)
+    folder = _paths.data_dir("robots")
+    path = folder / f"{name}.toml"
+    if not path.is_file():
+        known = sorted(p.stem for p in folder.glob("*.toml"))
+        raise ProfileError(name, "robot", f"unknown robot {name!r}; known robots: {', '.join(known)} "
+                                          "(or pass a profile .toml path)")
+    return path
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "wavesync-motion"
+
+
+def _package_dirs() -> list[str]:
+    return [str(_paths.cmeel_share())]
+
+
+class Robot:
+    """A humanoid for gestures: profile + Pinocchio model (kinematics only).
+
+    Attributes:
+        name: the profile's name.
+        profile: the parsed :class:`RobotProfile`.
+        model: the full Pinocchio model (fixed base).
+        joint_names: controlled joints, in order.
+        neutral: their neutral pose, shape (n,) [rad].
+        lower, upper: effective position limits (URDF minus the profile's margin),
+            shape (n,) [rad].
+        velocity_limit: effective velocity limits, shape (n,) [rad/s].
+        acceleration_limit: effective acceleration limits, shape (n,) [rad/s²].
+        urdf_velocity_limit: the URDF's own velocity limits, shape (n,) [rad/s].
+        posture_direction: unit joint-space direction of the style offset, shape (n,).
+        profile_hash: sha256 of the profile and URDF bytes (recorded in outputs).
+    """
+
+    def __init__(self, profile: RobotProfile):
+        import pinocchio as pin
+
+        self.profile = profile
+        self.name = profile.name
+        path = profile.path
+        try:
+            self.model = pin.buildModelFromUrdf(str(profile.urdf_path))
+        except (RuntimeError, ValueError) as exc:
+            raise ProfileError(path, "urdf", f"cannot parse {profile.urdf_path}: {exc}") from None
+        model = self.model
+        urdf_joints = [model.names[i] for i in range(1, model.njoints)]
+        for field, names in (("joints.controlled", profile.controlled), ("neutral", profile.neutral),
+                             ("tpose", profile.tpose), ("limits.velocity.joint", profile.velocity_joint),
+                             ("limits.acceleration.joint", profile.acceleration_joint),
+                             ("style.posture_direction", profile.posture_direction)):
+            for name in names:
+                if name not in urdf_joints:
+                    raise ProfileError(path, field, f"unknown joint {name!r}; valid joints: {', '.join(urdf_joints)}")
+                if model.joints[model.getJointId(name)].nq != 1:
+                    raise ProfileError(path, field, f"joint {name!r} is not a 1-DoF joint")
+        for name in itertools.chain(profile.velocity_joint, profile.acceleration_joint, profile.posture_direction):
+            if name not in profile.controlled:
+                raise ProfileError(path, "joints.controlled", f"{name!r} has settings but is not controlled")
+        frames = [model.frames[i].name for i in range(len(model.frames))]
+        frame_set = set(frames)
+        robot_frames = [("base.frame", profile.base_frame)]
+        robot_frames += [(f"keypoints[{i}].robot", kp.robot) for i, kp in enumerate(profile.keypoints)]
+        if profile.torso is not None:
+            robot_frames.append(("torso.robot", profile.torso.robot))
+        for field, frame in robot_frames:
+            if frame not in frame_set:
+                raise ProfileError(path, field, f"unknown frame {frame!r}; valid frames: {', '.join(frames)}")
+        humans = {kp.human for kp in profile.keypoints}
+        for i, kp in enumerate(profile.keypoints):
+            for field, joint in ((f"keypoints[{i}].human", kp.human), (f"keypoints[{i}].anchor", kp.anchor)):
+                if joint is not None and joint not in SMPL_JOINT_INDEX:
+                    raise ProfileError(path, field, f"unknown SMPL joint {joint!r}; valid: {', '.join(SMPL_JOINT_INDEX)}")
+            if kp.anchor is not None and kp.anchor not in humans:
+                raise ProfileError(path, f"keypoints[{i}].anchor", f"anchor {kp.anchor!r} is not itself a keypoint")
+        if profile.torso is not None and profile.torso.human not in SMPL_JOINT_INDEX:
+            raise ProfileError(path, "torso.human", f"unknown SMPL joint {profile.torso.human!r}")
+
+        self.joint_names: tuple[str, ...] = profile.controlled
+        self._joint_ids = [model.getJointId(n) for n in self.joint_names]
+        self.q_index = np.array([model.joints[j].idx_q for j in self._joint_ids])
+        self.v_index = np.array([model.joints[j].idx_v for j in self._joint_ids])
+        self.q_index.setflags(write=False)
+
+        lo = model.lowerPositionLimit[self.q_index]
+        hi = model.upperPositionLimit[self.q_index]
+        margin = profile.position_margin
+        self.urdf_lower, self.urdf_upper = _readonly(lo), _readonly(hi)
+        self.lower = _readonly(lo + margin)
+        self.upper = _readonly(hi - margin)
+        if np.any(self.lower >= self.upper):
+            bad = self.joint_names[int(np.argmax(self.lower >= self.upper))]
+            raise ProfileError(path, "limits.position.margin", f"margin {margin} leaves no range for {bad!r}")
+        self.urdf_velocity_limit = _readonly(model.velocityLimit[self.v_index])
+        prof_v = np.array([profile.velocity_joint.get(n, profile.velocity_default) for n in self.joint_names])
+        urdf_v = np.where(self.urdf_velocity_limit > 0, self.urdf_velocity_limit, np.inf)
+        self.velocity_limit = _readonly(np.minimum(prof_v, urdf_v))
+        self.acceleration_limit = _readonly(
+            [profile.acceleration_joint.get(n, profile.acceleration_default) for n in self.joint_names])
+
+        q_full = pin.neutral(model)
+        for name, value in profile.neutral.items():
+            q_full[model.joints[model.getJointId(name)].idx_q] = value
+        self.neutral_full = _readonly(q_full)
+        self.neutral = _readonly(q_full[self.q_index])
+        for field, pose in (("neutral", profile.neutral), ("tpose", profile.tpose)):
+            for name, value in pose.items():
+                j = model.getJointId(name)
+                i = model.joints[j].idx_q
+                if not model.lowerPositionLimit[i] <= value <= model.upperPositionLimit[i]:
+                    raise ProfileError(path, f"{field}.{name}",
+                                       f"{value} outside the URDF limits [{model.lowerPositionLimit[i]:.3f}, "
+                                       f"{model.upperPositionLimit[i]:.3f}]")
+        q_t = q_full.copy()
+        for name, value in profile.tpose.items():
+            q_t[model.joints[model.getJointId(name)].idx_q] = value
+        self.tpose_full = _readonly(q_t)
+        direction = np.array([profile.posture_direction.get(n, 0.0) for n in self.joint_names])
+        norm = np.linalg.norm(direction)
+        self.posture_direction = _readonly(direction / norm if norm > 0 else direction)
+        self.profile_hash = hashlib.sha256(profile.path.read_bytes() + profile.urdf_path.read_bytes()).hexdigest()
+        self._data = model.createData()
+
+    # ----------------------------------------------------------------- loading
+    @classmethod
+    def load(cls, name_or_path: str | os.PathLike = DEFAULT_ROBOT) -> Robot:
+        """Load a built-in robot (``"g1"``, ``"talos"``) or a profile ``.toml`` file.
+
+        Profiles are validated against the URDF: an unknown joint or frame is a
+        :class:`ProfileError` listing the valid names. Loaded robots are cached.
+        """
+        path = resolve_profile_path(name_or_path).resolve()
+        return _load_cached(str(path), path.stat().st_mtime_ns)
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.joint_names)
+
+    @property
+    def urdf_path(self) -> Path:
+        return self.profile.urdf_path
+
+    def full_configuration(self, q: np.ndarray) -> np.ndarray:
+        """Controlled joints (n,) → full Pinocchio configuration (model.nq,), others neutral."""
+        q_full = np.array(self.neutral_full)
+        q_full[self.q_index] = q
+        return q_full
+
+    def frame_placements(self, q: np.ndarray, frames: Sequence[str]) -> tuple[np.ndarray, np.ndarray]:
+        """Forward kinematics of named frames in the base frame.
+
+        Args:
+            q: controlled joint angles, shape (n,) or (n_frames, n) [rad].
+            frames: frame names.
+        Returns:
+            ``(positions, rotations)`` of shapes (n_frames, len(frames), 3) [m] and
+            (n_frames, len(frames), 3, 3); the leading axis is dropped for 1-D ``q``.
+        """
+        import pinocchio as pin
+
+        q = np.asarray(q, dtype=float)
+        single = q.ndim == 1
+        qs = np.atleast_2d(q)
+        if qs.shape[1] != self.n_joints:
+            raise ValueError(f"expected q of shape (..., {self.n_joints}), got {q.shape}")
+        ids = [self.frame_id(f) for f in frames]
+        base_id = self.frame_id(self.profile.base_frame)
+        pos = np.empty((len(qs), len(ids), 3))
+        rot = np.empty((len(qs), len(ids), 3, 3))
+        data = self._data
+        for t, qt in enumerate(qs):
+            pin.framesForwardKinematics(self.model, data, self.full_configuration(qt))
+            base_inv = data.oMf[base_id].inverse()
+            for k, fid in enumerate(ids):
+                m = base_inv * data.oMf[fid]
+                pos[t, k] = m.translation
+                rot[t, k] = m.rotation
+        return (pos[0], rot[0]) if single else (pos, rot)
+
+    def frame_id(self, frame: str) -> int:
+        if not self.model.existFrame(frame):
+            names = [self.model.frames[i].name for i in range(len(self.model.frames))]
+            raise ProfileError(self.profile.path, "frame", f"unknown frame {frame!r}; valid frames: {', '.join(names)}")
+        return self.model.getFrameId(frame)
+
+    def limit_report(self, q: np.ndarray) -> dict[str, Any]:
+        """Position-limit excursions of a trajectory (n_frames, n): never clamps."""
+        q = np.asarray(q, dtype=float)
+        below = q < self.lower
+        above = q > self.upper
+        bad = below | above
+        frames, joints = np.nonzero(bad)
+        return {
+            "violations": int(bad.sum()),
+            "frames": sorted(set(int(f) for f in frames)),
+            "joints": sorted(set(self.joint_names[j] for j in joints)),
+        }
+
+    # --------------------------------------------------------- collision model
+    @functools.cached_property
+    def collision_pairs(self) -> tuple[tuple[str, str], ...]:
+        """Curated self-collision link pairs (see the profile's ``[collisions]``).
+
+        Curation samples configurations (about 2 s), so the result is cached in
+        ``$XDG_CACHE_HOME/wavesync-motion/`` keyed by the profile and URDF hash.
+        """
+        import json
+
+        from ._io import write_json_atomic
+
+        settings = dataclasses.asdict(self.profile.collisions)
+        key = hashlib.sha256(json.dumps([self.profile_hash, settings], sort_keys=True).encode()).hexdigest()[:20]
+        cache = _cache_dir() / f"collision_pairs_{self.name}_{key}.json"
+        try:
+            return tuple(tuple(p) for p in json.loads(cache.read_text()))
+        except (OSError, ValueError):
+            pass
+        pairs = tuple(curate_collision_pairs(self))
+        try:
+            write_json_atomic(cache, [list(p) for p in pairs])
+        except OSError as exc:  # a read-only cache is not an error
+            logger.debug("cannot cache collision pairs: %s", exc)
+        return pairs
+
+    def __repr__(self) -> str:
+        return f"Robot({self.name!r}, {self.n_joints} controlled joints)"
+
+
+@functools.lru_cache(maxsize=8)
+def _load_cached(path: str, _mtime_ns: int) -> Robot:
+    return Robot(RobotProfile.from_file(path))
+
+
+def build_collision_model(robot: Robot):
+    """Pinocchio geometry model of the robot with convex-hull collision geometry.
+
+    Mesh collision geometry is replaced by its convex hull (coal's qhull), which
+    makes distance queries GJK-fast and is conservative (never smaller than the mesh).
+    """
+    import coal
+    import pinocchio as pin
+
+    geom = pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.COLLISION,
+                                package_dirs=_package_dirs())
+    for obj in geom.geometryObjects:
+        g = obj.geometry
+        if isinstance(g, coal.BVHModelBase):
+            g.buildConvexHull(True, "Qt")
+            obj.geometry = g.convex
+    return geom
+
+
+def _tf(placement):
+    import coal
+
+    return coal.Transform3s(placement.rotation, placement.translation)
+
+
+def _link_of(model, geom_obj) -> str:
+    return model.frames[geom_obj.parentFrame].name
+
+
+def curate_collision_pairs(robot: Robot) -> list[tuple[str, str]]:
+    """Link pairs worth checking for self-collision.
+
+    A pair is kept when the links can move relative to each other under the
+    controlled joints, are more than ``adjacent_depth`` joints apart, are not
+    excluded by the profile, and are at least ``neutral_clearance_m`` apart at the
+    neutral pose (closer ones touch by design, e.g. a shoulder bracket on the torso).
+    """
+    import coal
+    import pinocchio as pin
+
+    model = robot.model
+    settings = robot.profile.collisions
+    geom = build_collision_model(robot)
+    controlled = set(robot._joint_ids)
+
+    def chain(joint_id: int) -> list[int]:
+        out = []
+        while joint_id > 0:
+            out.append(joint_id)
+            joint_id = model.parents[joint_id]
+        return out
+
+    links: dict[str, list[int]] = {}
+    for gi, obj in enumerate(geom.geometryObjects):
+        links.setdefault(_link_of(model, obj), []).append(gi)
+    link_joint = {name: model.frames[geom.geometryObjects[g[0]].parentFrame].parentJoint for name, g in links.items()}
+    excluded = {frozenset(p) for p in settings.exclude}
+    for pair in excluded:
+        for link in pair:
+            if link not in links and not model.existFrame(link):
+                raise ProfileError(robot.profile.path, "collisions.exclude", f"unknown link {link!r}; links with "
+                                                                               f"collision geometry: {', '.join(links)}")
+    candidates = []
+    for a, b in itertools.combinations(sorted(links), 2):
+        if frozenset((a, b)) in excluded:
+            continue
+        ca, cb = chain(link_joint[a]), chain(link_joint[b])
+        common = set(ca) & set(cb)
+        path_a = [j for j in ca if j not in common]
+        path_b = [j for j in cb if j not in common]
+        if not (controlled & set(path_a + path_b)):
+            continue  # rigidly attached to each other while gesturing
+        if len(path_a) + len(path_b) <= settings.adjacent_depth:
+            continue
+        candidates.append((a, b))
+    # Geometry pairs of the candidates, evaluated in C++ by pin.computeDistances.
+    geom.removeAllCollisionPairs()
+    owners = []
+    for k, (a, b) in enumerate(candidates):
+        for i in links[a]:
+            for j in links[b]:
+                geom.addCollisionPair(pin.CollisionPair(i, j))
+                owners.append(k)
+    owners = np.array(owners)
+    data = model.createData()
+    gdata = pin.GeometryData(geom)
+
+    def pair_distances(q_full: np.ndarray) -> np.ndarray:
+        pin.computeDistances(model, data, geom, gdata, q_full)
+        d = np.array([r.min_distance for r in gdata.distanceResults])
+        out = np.full(len(candidates), np.inf)
+        np.minimum.at(out, owners, d)
+        return out
+
+    at_neutral = pair_distances(np.array(robot.neutral_full))
+    # Reachability: the closest each pair comes over seeded random configurations of
+    # the controlled joints within their limits.
+    rng = np.random.default_rng(settings.reach_seed)
+    closest = np.full(len(candidates), np.inf)
+    q_full = np.array(robot.neutral_full)
+    for _ in range(settings.reach_samples):
+        q_full[robot.q_index] = rng.uniform(robot.lower, robot.upper)
+        closest = np.minimum(closest, pair_distances(q_full))
+    kept = []
+    for k, pair in enumerate(candidates):
+        if at_neutral[k] < settings.neutral_clearance_m:
+            logger.debug("collision pair %s-%s dropped: %.4f m apart at neutral", *pair, at_neutral[k])
+        elif closest[k] > settings.reach_threshold_m:
+            logger.debug("collision pair %s-%s dropped: never closer than %.3f m", *pair, closest[k])
+        else:
+            kept.append(pair)
+    return kept
