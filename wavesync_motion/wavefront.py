@@ -1,0 +1,735 @@
+"""Wavefront scheduler (paper Eq. 4, 6-10): numbers in, plan out.
+
+The scheduler places one parabolic pulse per gesture on the speech timeline,
+aligns its stroke peak with the gesture's target, and resolves conflicts between
+consecutive gestures in time order: first by compressing the later gesture
+around its peak (never below its lower bound, Eq. 7), then by the minimal delay
+(Eq. 9) that is applied to that gesture, every later gesture and every later
+word (Eq. 10).  It knows nothing of files, robots, TTS or Meshcat.
+
+Entry point::
+
+    plan = schedule(words, gestures, SchedulerParams())
+
+with ``words`` a sequence of :class:`Word` (timings in the original, undelayed
+timeline, per-word importance and segment membership) and ``gestures`` a
+sequence of :class:`GestureRequest` (segment, nominal duration, stroke phase,
+TOPP-RA lower bound, target word span).  The closed forms and their derivations
+are in ``docs/scheduler.md``.
+
+Pulse convention (Eq. 4): every pulse has unit height; a gesture of duration
+``D`` and stroke phase ``phi`` rises over ``wL = phi*D`` seconds and falls over
+``wR = (1-phi)*D`` seconds, as two half-parabolas meeting at the peak.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any, Literal, NamedTuple, Sequence
+
+import numpy as np
+
+from ._errors import InputError
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "ALIGNMENTS",
+    "DEFAULT_RHO_C",
+    "DEFAULT_RHO_D",
+    "DEFAULT_SIGMA_S",
+    "MODES",
+    "GestureRequest",
+    "Pause",
+    "Plan",
+    "ScheduledGesture",
+    "ScheduledWord",
+    "SchedulerParams",
+    "Word",
+    "crossover_height",
+    "crossover_time",
+    "min_peak_gap",
+    "overlap_objective",
+    "plot_pulses",
+    "pulse",
+    "schedule",
+    "segment_siw",
+]
+
+DEFAULT_RHO_D = 2.0 / 3.0
+"""Maximum compression ratio rho_D of Eq. 7: D_j >= rho_D * D0_j (paper: 2/3)."""
+
+DEFAULT_RHO_C = 2.0 / 3.0
+"""Maximum crossover level rho_C of Eq. 8 (paper: 2/3)."""
+
+DEFAULT_SIGMA_S = 0.15
+"""SIW Gaussian width sigma of Eq. 3 in [s]; DESIGN.md: of the order of 0.1-0.2 s.
+
+Kept local until ``siw.py`` exports its own ``DEFAULT_SIGMA_S``.
+"""
+
+ALIGNMENTS = ("stroke", "overlap")
+"""Peak-alignment modes: ``stroke`` (default) and ``overlap`` (Eq. 6 literally)."""
+
+MODES = ("full", "no_siw", "no_dmp", "no_wavefront")
+"""``full`` WaveSync and the three ablations of the paper's Section 3.1."""
+
+SAFETY_MARGIN_S = 1e-9
+"""Added to every delay (and taken off every compression when it does not cross
+the lower bound) in [s], so that rounding never leaves a crossover a few ulps
+above rho_C.  Far below any control period; irrelevant to the 1 ms minimality."""
+
+OVERLAP_COARSE_STEP_S = 5e-3
+"""Grid step in [s] of the first pass of the Eq. 6 search (the objective is smooth
+on the scale of sigma, so a 5 ms grid brackets the global maximum)."""
+
+OVERLAP_FINE_STEP_S = 5e-5
+"""Grid step in [s] of the refinement pass around the best coarse point; a
+parabolic vertex on the three best fine points then gives well below 1 ms."""
+
+_ARGMAX_MAX_ITER = 100
+_ARGMAX_TOL_S = 1e-10
+
+
+# --------------------------------------------------------------------------- inputs
+
+@dataclass(frozen=True)
+class Word:
+    """One spoken word in the original (undelayed) timeline.
+
+    Args:
+        start_s: start time in [s].
+        end_s: end time in [s], ``>= start_s``.
+        alpha: semantic importance weight (Eq. 3), ``>= 0`` (the paper uses [0, 1]).
+        segment: index of the prosodic segment the word belongs to; words are
+            given in time order and their segments never decrease.
+        stress_s: time in [s] of the primary-stressed syllable, inside
+            ``[start_s, end_s]``; ``None`` means the word's centre (the paper's t_c).
+    """
+
+    start_s: float
+    end_s: float
+    alpha: float
+    segment: int
+    stress_s: float | None = None
+
+    @property
+    def centre_s(self) -> float:
+        """Temporal centre t_c of the word in [s] (where its SIW Gaussian sits)."""
+        return 0.5 * (self.start_s + self.end_s)
+
+
+@dataclass(frozen=True)
+class GestureRequest:
+    """One gesture to schedule; at most one per segment, in segment order.
+
+    Args:
+        segment: index of the segment the gesture accompanies.
+        nominal_duration_s: nominal duration D0 in [s] of the styled clip (> 0).
+        stroke_phase: phase phi in (0, 1) of the stroke peak within the clip;
+            0.5 is the paper's symmetric parabola.
+        topp_min_duration_s: D_TOPP in [s], the TOPP-RA minimum traversal time of
+            the styled clip under the robot's limits (0 if unknown).
+        target_words: inclusive global word indices ``(first, last)`` of the
+            emphasized word or phrase, inside the gesture's segment; ``None``
+            targets the maximum of the segment's own SIW contribution s_j.
+        label: the gesture's label (only carried through).
+    """
+
+    segment: int
+    nominal_duration_s: float
+    stroke_phase: float = 0.5
+    topp_min_duration_s: float = 0.0
+    target_words: tuple[int, int] | None = None
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class SchedulerParams:
+    """Scheduler parameters (validated on construction).
+
+    Args:
+        rho_D: maximum compression ratio in (0, 1] (Eq. 7).
+        rho_C: maximum crossover level in (0, 1] (Eq. 8); strictly increasing
+            peaks need rho_C < 1.
+        sigma_s: SIW Gaussian width sigma in [s] (Eq. 3), > 0.
+        alignment: ``"stroke"`` puts the stroke peak on the target;
+            ``"overlap"`` maximizes the integral of P_j * s_j (Eq. 6).
+        stroke_lead_s: in ``stroke`` alignment, how much earlier in [s] than the
+            target the stroke peak is placed (0 = on the target; negative lags).
+        mode: ``"full"``, or an ablation ``"no_siw"``, ``"no_dmp"``,
+            ``"no_wavefront"`` (see ``docs/scheduler.md``).
+    """
+
+    rho_D: float = DEFAULT_RHO_D
+    rho_C: float = DEFAULT_RHO_C
+    sigma_s: float = DEFAULT_SIGMA_S
+    alignment: Literal["stroke", "overlap"] = "stroke"
+    stroke_lead_s: float = 0.0
+    mode: Literal["full", "no_siw", "no_dmp", "no_wavefront"] = "full"
+
+    def __post_init__(self) -> None:
+        src = "scheduler parameters"
+        for name in ("rho_D", "rho_C"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0.0 < v <= 1.0):
+                raise InputError(src, name, f"expected a number in (0, 1], got {v!r}")
+        if not (isinstance(self.sigma_s, (int, float)) and math.isfinite(self.sigma_s) and self.sigma_s > 0):
+            raise InputError(src, "sigma_s", f"expected a positive number of seconds, got {self.sigma_s!r}")
+        if not (isinstance(self.stroke_lead_s, (int, float)) and math.isfinite(self.stroke_lead_s)):
+            raise InputError(src, "stroke_lead_s", f"expected a finite number of seconds, got {self.stroke_lead_s!r}")
+        if self.alignment not in ALIGNMENTS:
+            raise InputError(src, "alignment", f"expected one of {ALIGNMENTS}, got {self.alignment!r}")
+        if self.mode not in MODES:
+            raise InputError(src, "mode", f"expected one of {MODES}, got {self.mode!r}")
+
+
+# --------------------------------------------------------------------------- outputs
+
+@dataclass(frozen=True)
+class ScheduledGesture:
+    """One scheduled gesture; every time is in [s] in the final (delayed) timeline.
+
+    ``lower_bound_s`` is L_j = max(rho_D*D0_j, D_TOPP,j) (D0_j in ``no_dmp``);
+    ``tau = duration_s / nominal_duration_s``; ``delay_s`` is this gesture's own
+    delay Delta_j (the pause inserted before its segment), not the cumulative one.
+    The gesture plays from ``crossover_in_s`` to ``crossover_out_s``.
+    """
+
+    index: int
+    segment: int
+    label: str
+    target_s: float
+    peak_s: float
+    start_s: float
+    end_s: float
+    stroke_phase: float
+    nominal_duration_s: float
+    duration_s: float
+    lower_bound_s: float
+    topp_min_duration_s: float
+    tau: float
+    crossover_in_s: float
+    crossover_out_s: float
+    delay_s: float
+
+    @property
+    def rise_s(self) -> float:
+        """Half-width wL = phi * D in [s] of the ascending half-parabola."""
+        return self.stroke_phase * self.duration_s
+
+    @property
+    def fall_s(self) -> float:
+        """Half-width wR = (1 - phi) * D in [s] of the descending half-parabola."""
+        return (1.0 - self.stroke_phase) * self.duration_s
+
+
+@dataclass(frozen=True)
+class ScheduledWord:
+    """A word in the final timeline (shifted by every pause inserted before it)."""
+
+    index: int
+    segment: int
+    start_s: float
+    end_s: float
+    stress_s: float
+    alpha: float
+
+    @property
+    def centre_s(self) -> float:
+        """Temporal centre t_c in [s]."""
+        return 0.5 * (self.start_s + self.end_s)
+
+
+class Pause(NamedTuple):
+    """Insert ``delay_s`` seconds of silence before word ``word_index``."""
+
+    word_index: int
+    delay_s: float
+
+
+@dataclass(frozen=True)
+class Plan:
+    """The schedule: gestures and words in the final timeline, and the pauses."""
+
+    gestures: tuple[ScheduledGesture, ...]
+    words: tuple[ScheduledWord, ...]
+    pauses: tuple[Pause, ...]
+    total_delay_s: float
+    params: SchedulerParams = field(default_factory=SchedulerParams)
+
+    def peak_gaps_s(self) -> np.ndarray:
+        """p_{j+1} - p_j in [s], shape (n_gestures - 1,)."""
+        p = np.array([g.peak_s for g in self.gestures], dtype=float)
+        return np.diff(p)
+
+    def crossover_heights(self) -> np.ndarray:
+        """Height of P_{j+1} at its crossover with P_j, shape (n_gestures - 1,).
+
+        Non-overlapping pulses give a height <= 0; inverted peaks give ``inf``.
+        """
+        g = self.gestures
+        return np.array([crossover_height(a.peak_s, a.fall_s, b.peak_s, b.rise_s)
+                         for a, b in zip(g[:-1], g[1:])], dtype=float)
+
+    def siw(self, t_s: np.ndarray, normalize: bool = True) -> np.ndarray:
+        """Full SIW s(t) (Eq. 3) of the shifted words at times ``t_s`` (shape (T,)).
+
+        With ``normalize``, divided by its maximum over ``t_s`` and the word
+        centres (the paper's normalization to [0, 1]).
+        """
+        t_s = np.asarray(t_s, dtype=float)
+        c = np.array([w.centre_s for w in self.words], dtype=float)
+        a = np.array([w.alpha for w in self.words], dtype=float)
+        s = _gauss_sum(t_s, c, a, self.params.sigma_s)
+        if normalize and c.size:
+            top = max(float(s.max(initial=0.0)), float(_gauss_sum(c, c, a, self.params.sigma_s).max()))
+            if top > 0:
+                s = s / top
+        return s
+
+    def to_json(self, robot: str = "", emphasized_words: Sequence[str | None] | None = None) -> dict[str, Any]:
+        """The plan as a JSON-ready dict in the ``schedule.json`` schema.
+
+        Args:
+            robot: robot name to record.
+            emphasized_words: per gesture, the emphasized word or phrase (or None).
+        """
+        if emphasized_words is not None and len(emphasized_words) != len(self.gestures):
+            raise InputError("to_json", "emphasized_words",
+                             f"expected {len(self.gestures)} entries, got {len(emphasized_words)}")
+        p = self.params
+        out = []
+        for g in self.gestures:
+            out.append({
+                "index": g.index, "segment": g.segment, "label": g.label,
+                "emphasized_word": None if emphasized_words is None else emphasized_words[g.index],
+                "target_s": g.target_s, "peak_s": g.peak_s, "start_s": g.start_s, "end_s": g.end_s,
+                "stroke_phase": g.stroke_phase, "nominal_duration_s": g.nominal_duration_s,
+                "duration_s": g.duration_s, "lower_bound_s": g.lower_bound_s,
+                "topp_min_duration_s": g.topp_min_duration_s, "tau": g.tau,
+                "crossover_in_s": g.crossover_in_s, "crossover_out_s": g.crossover_out_s,
+                "delay_s": g.delay_s,
+            })
+        return {
+            "robot": robot, "mode": p.mode, "alignment": p.alignment,
+            "rho_D": p.rho_D, "rho_C": p.rho_C, "sigma_s": p.sigma_s,
+            "total_delay_s": self.total_delay_s, "gestures": out,
+        }
+
+
+# --------------------------------------------------------------------------- closed forms
+
+def min_peak_gap(fall_a_s: Any, rise_b_s: Any, rho_C: float) -> Any:
+    """Smallest p_b - p_a in [s] for a valid crossover (Eq. 8 in closed form).
+
+    ``sqrt(1 - rho_C) * (wR_a + wL_b)``; works on floats or arrays.
+    """
+    return math.sqrt(1.0 - rho_C) * (fall_a_s + rise_b_s)
+
+
+def crossover_time(peak_a_s: float, fall_a_s: float, peak_b_s: float, rise_b_s: float) -> float:
+    """Time in [s] where the falling half of pulse a meets the rising half of pulse b.
+
+    ``(p_a*wL_b + p_b*wR_a) / (wR_a + wL_b)``, a convex combination of the peaks.
+    """
+    return (peak_a_s * rise_b_s + peak_b_s * fall_a_s) / (fall_a_s + rise_b_s)
+
+
+def crossover_height(peak_a_s: float, fall_a_s: float, peak_b_s: float, rise_b_s: float) -> float:
+    """Height of both pulses at :func:`crossover_time` (unit-height pulses).
+
+    ``1 - ((p_b - p_a)/(wR_a + wL_b))**2``; ``<= 0`` when the pulses do not overlap
+    (the crossover is then trivially valid) and ``inf`` when ``p_b < p_a`` (no
+    crossover between the peaks exists: invalid for any rho_C).
+    """
+    gap = peak_b_s - peak_a_s
+    if gap < 0:
+        return math.inf
+    return 1.0 - (gap / (fall_a_s + rise_b_s)) ** 2
+
+
+def pulse(t_s: np.ndarray, peak_s: float, duration_s: float, stroke_phase: float = 0.5) -> np.ndarray:
+    """Unit-height asymmetric pulse P(t) (Eq. 4) at times ``t_s`` (any shape); 0 outside."""
+    t_s = np.asarray(t_s, dtype=float)
+    wl, wr = stroke_phase * duration_s, (1.0 - stroke_phase) * duration_s
+    u = t_s - peak_s
+    w = np.where(u < 0, wl, wr)
+    return np.clip(1.0 - (u / w) ** 2, 0.0, None)
+
+
+def _gauss_sum(t_s: np.ndarray, centres_s: np.ndarray, alphas: np.ndarray, sigma_s: float) -> np.ndarray:
+    """sum_k alpha_k exp(-(t - c_k)^2 / 2 sigma^2), shape of ``t_s``."""
+    t = np.asarray(t_s, dtype=float)
+    d = t.reshape(-1, 1) - np.asarray(centres_s, dtype=float).reshape(1, -1)
+    return (np.exp(-0.5 * (d / sigma_s) ** 2) @ np.asarray(alphas, dtype=float)).reshape(t.shape)
+
+
+def segment_siw(t_s: np.ndarray, words: Sequence[Word], segment: int, sigma_s: float = DEFAULT_SIGMA_S) -> np.ndarray:
+    """The segment's own (unnormalized) SIW contribution s_j(t) at ``t_s``."""
+    ws = [w for w in words if w.segment == segment]
+    return _gauss_sum(t_s, np.array([w.centre_s for w in ws]), np.array([w.alpha for w in ws]), sigma_s)
+
+
+def _half_parabola_gauss(a: np.ndarray, b: np.ndarray, d: np.ndarray, w: np.ndarray, sigma: float) -> np.ndarray:
+    """int_a^b (1 - (u - d)^2 / w^2) exp(-u^2 / 2 sigma^2) du, elementwise.
+
+    Uses the truncated Gaussian moments M0, M1, M2 (u measured from the word centre).
+    """
+    from scipy.special import erf
+
+    s2 = sigma * sigma
+    ea = np.exp(-0.5 * a * a / s2)
+    eb = np.exp(-0.5 * b * b / s2)
+    m0 = sigma * math.sqrt(math.pi / 2.0) * (erf(b / (sigma * math.sqrt(2.0))) - erf(a / (sigma * math.sqrt(2.0))))
+    m1 = s2 * (ea - eb)
+    m2 = s2 * m0 + s2 * (a * ea - b * eb)
+    iw2 = 1.0 / (w * w)
+    return (1.0 - d * d * iw2) * m0 + 2.0 * d * iw2 * m1 - iw2 * m2
+
+
+def overlap_objective(peak_s: np.ndarray, duration_s: float, stroke_phase: float,
+                      centres_s: np.ndarray, alphas: np.ndarray, sigma_s: float) -> np.ndarray:
+    """Eq. 6 objective int P(t) s_j(t) dt in closed form, for candidate peaks.
+
+    Args:
+        peak_s: candidate peak times in [s], shape (G,).
+        duration_s: pulse duration D in [s].
+        stroke_phase: phi in (0, 1).
+        centres_s: word centres t_c of the segment in [s], shape (m,).
+        alphas: their weights, shape (m,).
+        sigma_s: SIW sigma in [s].
+
+    Returns:
+        The objective, shape (G,).
+    """
+    p = np.asarray(peak_s, dtype=float).reshape(-1, 1)
+    c = np.asarray(centres_s, dtype=float).reshape(1, -1)
+    wl, wr = stroke_phase * duration_s, (1.0 - stroke_phase) * duration_s
+    d = p - c
+    left = _half_parabola_gauss(d - wl, d, d, np.full_like(d, wl), sigma_s)
+    right = _half_parabola_gauss(d, d + wr, d, np.full_like(d, wr), sigma_s)
+    return (left + right) @ np.asarray(alphas, dtype=float)
+
+
+def _overlap_peak(duration_s: float, stroke_phase: float, centres_s: np.ndarray, alphas: np.ndarray,
+                  sigma_s: float) -> float:
+    """argmax over the peak of :func:`overlap_objective` (Eq. 6), to well below 1 ms."""
+    lo = float(centres_s.min()) - duration_s
+    hi = float(centres_s.max()) + duration_s
+    grid = np.arange(lo, hi + OVERLAP_COARSE_STEP_S, OVERLAP_COARSE_STEP_S)
+    f = overlap_objective(grid, duration_s, stroke_phase, centres_s, alphas, sigma_s)
+    best = float(grid[int(np.argmax(f))])
+    fine = best + np.arange(-OVERLAP_COARSE_STEP_S, OVERLAP_COARSE_STEP_S + OVERLAP_FINE_STEP_S / 2,
+                            OVERLAP_FINE_STEP_S)
+    ff = overlap_objective(fine, duration_s, stroke_phase, centres_s, alphas, sigma_s)
+    i = int(np.argmax(ff))
+    if 0 < i < len(fine) - 1:
+        y0, y1, y2 = ff[i - 1], ff[i], ff[i + 1]
+        den = y0 - 2.0 * y1 + y2
+        if den < 0:
+            return float(fine[i] + 0.5 * OVERLAP_FINE_STEP_S * (y0 - y2) / den)
+    return float(fine[i])
+
+
+def _siw_argmax(centres: np.ndarray, alphas: np.ndarray, sigma: float) -> np.ndarray:
+    """Global maximizer of each row's Gaussian sum, vectorized over rows.
+
+    Args:
+        centres: word centres in [s], shape (n, m) (padding repeats a real centre).
+        alphas: weights, shape (n, m) (0 for padding).
+        sigma: Gaussian width in [s].
+
+    Returns:
+        shape (n,). Runs a safeguarded Newton / mean-shift ascent from every
+        centre at once (in 1-D an equal-width Gaussian mixture has at most m
+        modes and every mode is reached from some centre) and keeps the best.
+    """
+    x = centres.copy()                                  # (n, m) starting points
+    s2 = sigma * sigma
+    for _ in range(_ARGMAX_MAX_ITER):
+        dd = centres[:, None, :] - x[:, :, None]        # (n, m_start, m_word)
+        e = alphas[:, None, :] * np.exp(-0.5 * dd * dd / s2)
+        g0 = e.sum(-1)
+        g1 = (e * dd).sum(-1)
+        g2 = (e * (dd * dd - s2)).sum(-1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            shift = np.where(g0 > 0, g1 / g0, 0.0)
+            newton = np.where(g2 < 0, -s2 * g1 / g2, np.inf)
+        step = np.where(np.abs(newton) <= 0.5 * sigma, newton, shift)
+        x = x + step
+        if float(np.abs(step).max(initial=0.0)) < _ARGMAX_TOL_S:
+            break
+    dd = centres[:, None, :] - x[:, :, None]
+    val = (alphas[:, None, :] * np.exp(-0.5 * dd * dd / s2)).sum(-1)
+    return x[np.arange(x.shape[0]), np.argmax(val, axis=1)]
+
+
+# --------------------------------------------------------------------------- validation
+
+_SRC = "scheduler input"
+
+
+def _word_arrays(words: Sequence[Word]) -> tuple[np.ndarray, ...]:
+    n = len(words)
+    start = np.fromiter((w.start_s for w in words), float, n)
+    end = np.fromiter((w.end_s for w in words), float, n)
+    alpha = np.fromiter((w.alpha for w in words), float, n)
+    seg = np.fromiter((w.segment for w in words), np.int64, n)
+    stress = np.fromiter((np.nan if w.stress_s is None else w.stress_s for w in words), float, n)
+    stress = np.where(np.isnan(stress), 0.5 * (start + end), stress)
+
+    def bad(mask: np.ndarray, fld: str, what: str) -> None:
+        if mask.any():
+            i = int(np.argmax(mask))
+            raise InputError(_SRC, f"words[{i}].{fld}", what.format(w=words[i]))
+
+    bad(~(np.isfinite(start) & np.isfinite(end) & np.isfinite(stress) & np.isfinite(alpha)), "start_s",
+        "expected finite times and weight, got {w}")
+    bad(end < start, "end_s", "end before start: {w}")
+    bad((stress < start) | (stress > end), "stress_s", "stress time outside [start_s, end_s]: {w}")
+    bad(alpha < 0, "alpha", "expected a weight >= 0, got {w}")
+    bad(seg < 0, "segment", "expected a segment index >= 0, got {w}")
+    if n > 1:
+        bad(np.r_[False, np.diff(start) < 0], "start_s", "words must be in time order; got {w} after an earlier start")
+        bad(np.r_[False, np.diff(seg) < 0], "segment", "segment indices must not decrease along the words; got {w}")
+    return start, end, alpha, seg, stress
+
+
+# --------------------------------------------------------------------------- scheduler
+
+def schedule(words: Sequence[Word], gestures: Sequence[GestureRequest],
+             params: SchedulerParams | None = None) -> Plan:
+    """Schedule gestures against speech (WaveSync Eq. 4, 6-10).
+
+    Args:
+        words: the spoken words in time order, original timeline (see :class:`Word`).
+        gestures: at most one gesture per segment, in increasing segment order;
+            segments without a gesture carry speech only.
+        params: scheduler parameters; defaults to :class:`SchedulerParams()`.
+
+    Returns:
+        The :class:`Plan`, every time in the final (delayed) timeline.
+
+    Raises:
+        InputError: naming the offending word/gesture field.
+
+    Cost: O(n_words + n_gestures * m) numpy work (m = words of the largest
+    segment) and one O(n_gestures) pass of float arithmetic for the resolution.
+    """
+    p = SchedulerParams() if params is None else params
+    start, end, alpha, wseg, stress = _word_arrays(words)
+    centre = 0.5 * (start + end)
+    n_w, n_g = len(words), len(gestures)
+
+    gseg = np.fromiter((g.segment for g in gestures), np.int64, n_g)
+    d0 = np.fromiter((g.nominal_duration_s for g in gestures), float, n_g)
+    phi = np.fromiter((g.stroke_phase for g in gestures), float, n_g)
+    dtopp = np.fromiter((g.topp_min_duration_s for g in gestures), float, n_g)
+
+    def gbad(mask: np.ndarray, fld: str, what: str) -> None:
+        if mask.any():
+            i = int(np.argmax(mask))
+            raise InputError(_SRC, f"gestures[{i}].{fld}", what.format(g=gestures[i]))
+
+    gbad(~(np.isfinite(d0) & (d0 > 0)), "nominal_duration_s", "expected a positive duration, got {g}")
+    gbad(~((phi > 0) & (phi < 1)), "stroke_phase", "expected a phase in (0, 1), got {g}")
+    gbad(~(np.isfinite(dtopp) & (dtopp >= 0)), "topp_min_duration_s", "expected a duration >= 0, got {g}")
+    if n_g > 1:
+        gbad(np.r_[False, np.diff(gseg) <= 0], "segment",
+             "expected at most one gesture per segment, in increasing segment order; got {g}")
+    first = np.searchsorted(wseg, gseg, side="left")      # first word of each gesture's segment
+    count = np.searchsorted(wseg, gseg, side="right") - first
+    gbad(count == 0, "segment", "the gesture's segment has no words: {g}")
+
+    # ---- targets (original timeline)
+    target = np.empty(n_g)
+    need_max = []
+    for j, g in enumerate(gestures):
+        tw = g.target_words
+        if tw is None:
+            need_max.append(j)
+            continue
+        a, b = int(tw[0]), int(tw[1])
+        if not (first[j] <= a <= b < first[j] + count[j]):
+            raise InputError(_SRC, f"gestures[{j}].target_words",
+                             f"expected an ordered word span inside segment {g.segment} "
+                             f"(words {int(first[j])}..{int(first[j] + count[j] - 1)}), got {tw!r}")
+        target[j] = stress[a] if a == b else 0.5 * (start[a] + end[b])
+    if need_max:
+        idx = np.asarray(need_max)
+        m = int(count[idx].max())
+        cols = np.arange(m)
+        valid = cols[None, :] < count[idx, None]
+        wi = np.where(valid, first[idx, None] + cols[None, :], first[idx, None])
+        a_pad = np.where(valid, alpha[wi], 0.0)
+        tmax = _siw_argmax(centre[wi], a_pad, p.sigma_s)
+        flat = a_pad.sum(1) <= 0                          # all weights zero: no maximum exists
+        mid = 0.5 * (start[first[idx]] + end[first[idx] + count[idx] - 1])
+        target[idx] = np.where(flat, mid, tmax)
+
+    # ---- durations and bounds
+    if p.mode == "no_dmp":                                # raw keyframes: no time scaling at all
+        upper = d0.copy()
+        lower = d0.copy()
+    else:                                                 # a clip faster than TOPP-RA allows is slowed
+        upper = np.maximum(d0, dtopp)
+        lower = np.maximum(p.rho_D * d0, dtopp)
+
+    # ---- aligned peaks (original timeline)
+    if p.mode == "no_siw":
+        peak0 = start[first] + phi * upper
+    elif p.alignment == "stroke":
+        peak0 = target - p.stroke_lead_s
+    else:
+        peak0 = np.empty(n_g)
+        for j in range(n_g):
+            sl = slice(int(first[j]), int(first[j] + count[j]))
+            if alpha[sl].sum() <= 0:
+                peak0[j] = target[j]
+            else:
+                peak0[j] = _overlap_peak(float(upper[j]), float(phi[j]), centre[sl], alpha[sl], p.sigma_s)
+
+    # ---- resolution in time order (Eq. 7, 9, 10): sequential, O(n), plain floats
+    k = math.sqrt(1.0 - p.rho_C)
+    resolve = p.mode != "no_wavefront"
+    pk0, ph, up, lo = peak0.tolist(), phi.tolist(), upper.tolist(), lower.tolist()
+    dur = [0.0] * n_g
+    delay = [0.0] * n_g
+    peak = [0.0] * n_g
+    offset = 0.0
+    prev_peak = prev_fall = 0.0
+    for j in range(n_g):
+        pj = pk0[j] + offset
+        dj = up[j]
+        if resolve and j > 0:
+            gap = pj - prev_peak
+            if k > 0.0:
+                d_fit = (gap / k - prev_fall) / ph[j]     # largest D with k*(wR_prev + phi*D) <= gap
+            else:
+                d_fit = math.inf if gap >= 0.0 else -math.inf
+            if d_fit < dj:
+                if d_fit >= lo[j]:
+                    dj = max(lo[j], d_fit - SAFETY_MARGIN_S)
+                else:
+                    dj = lo[j]
+                    dl = prev_peak + k * (prev_fall + ph[j] * dj) - pj + SAFETY_MARGIN_S
+                    delay[j] = dl
+                    offset += dl
+                    pj += dl
+        dur[j] = dj
+        peak[j] = pj
+        prev_peak, prev_fall = pj, (1.0 - ph[j]) * dj
+
+    dur_a = np.asarray(dur)
+    peak_a = np.asarray(peak)
+    delay_a = np.asarray(delay)
+    rise = phi * dur_a
+    fall = dur_a - rise
+    g_start = peak_a - rise
+    g_end = peak_a + fall
+
+    # ---- word shifts: pause delay_j before the first word of gesture j's segment
+    pause_mask = delay_a > 0
+    shift = np.zeros(n_w)
+    np.add.at(shift, first[pause_mask], delay_a[pause_mask])
+    shift = np.cumsum(shift)
+    gshift = shift[first] if n_g else np.zeros(0)
+    target_f = target + gshift
+
+    # ---- crossover windows: raw = clamp to own support, then a running maximum
+    if n_g > 1:
+        x = (peak_a[:-1] * rise[1:] + peak_a[1:] * fall[:-1]) / (fall[:-1] + rise[1:])
+        raw_in = np.r_[g_start[0], np.maximum(g_start[1:], x)]
+        raw_out = np.r_[np.minimum(g_end[:-1], x), g_end[-1]]
+    else:
+        raw_in, raw_out = g_start.copy(), g_end.copy()
+    win = np.maximum.accumulate(np.column_stack([raw_in, raw_out]).ravel()) if n_g else np.zeros(0)
+    x_in, x_out = win[0::2], win[1::2]
+
+    sched = tuple(
+        ScheduledGesture(
+            index=j, segment=int(gseg[j]), label=gestures[j].label,
+            target_s=float(target_f[j]), peak_s=float(peak_a[j]),
+            start_s=float(g_start[j]), end_s=float(g_end[j]), stroke_phase=float(phi[j]),
+            nominal_duration_s=float(d0[j]), duration_s=float(dur_a[j]), lower_bound_s=float(lower[j]),
+            topp_min_duration_s=float(dtopp[j]), tau=float(dur_a[j] / d0[j]),
+            crossover_in_s=float(x_in[j]), crossover_out_s=float(x_out[j]), delay_s=float(delay_a[j]),
+        )
+        for j in range(n_g)
+    )
+    s_start, s_end, s_stress = (start + shift).tolist(), (end + shift).tolist(), (stress + shift).tolist()
+    al, sg = alpha.tolist(), wseg.tolist()
+    swords = tuple(ScheduledWord(i, sg[i], s_start[i], s_end[i], s_stress[i], al[i]) for i in range(n_w))
+    pauses = tuple(Pause(int(first[j]), float(delay_a[j])) for j in np.flatnonzero(pause_mask))
+    total = float(delay_a.sum())
+    if total > 0:
+        logger.debug("wavefront: %d pause(s), %.3f s in total", len(pauses), total)
+    return Plan(gestures=sched, words=swords, pauses=pauses, total_delay_s=total, params=p)
+
+
+# --------------------------------------------------------------------------- figure
+
+def plot_pulses(plan: Plan, path: Any, siw_t_s: np.ndarray | None = None, siw_s: np.ndarray | None = None,
+                dt_s: float = 0.005, title: str | None = None) -> None:
+    """Write ``pulses.png``: the SIW, the pulses, crossovers, compressions and delays.
+
+    Args:
+        plan: the schedule.
+        path: output image path (written atomically).
+        siw_t_s, siw_s: an SIW to draw, shape (T,) each; default: the plan's own
+            normalized s(t) on a ``dt_s`` grid.
+        dt_s: grid step in [s] of the drawn curves.
+        title: figure title.
+
+    Drawn: s(t) (grey), each scheduled pulse (solid), its nominal uncompressed
+    pulse around the same peak (dashed, only where compressed), targets (dotted
+    verticals), the playing windows crossover_in..crossover_out (thick bar at the
+    bottom), crossover points (dots) and inserted pauses (shaded).
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ._io import atomic_path
+
+    g = plan.gestures
+    t_lo = min([w.start_s for w in plan.words] + [x.start_s for x in g]) - 0.2
+    t_hi = max([w.end_s for w in plan.words] + [x.end_s for x in g]) + 0.2
+    t = np.arange(t_lo, t_hi, dt_s)
+    if siw_t_s is None or siw_s is None:
+        siw_t_s, siw_s = t, plan.siw(t)
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * (t_hi - t_lo)), 3.6))
+    ax.fill_between(siw_t_s, siw_s, color="0.85", label="SIW s(t)")
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for pz in plan.pauses:
+        w0 = plan.words[pz.word_index].start_s
+        ax.axvspan(w0 - pz.delay_s, w0, color="tab:red", alpha=0.12, lw=0)
+        ax.text(w0 - pz.delay_s / 2, 1.08, f"+{pz.delay_s * 1e3:.0f} ms", ha="center", fontsize=7, color="tab:red")
+    for x in g:
+        c = colors[x.index % len(colors)]
+        ax.plot(t, pulse(t, x.peak_s, x.duration_s, x.stroke_phase), color=c, lw=1.5,
+                label=f"{x.index}:{x.label} tau={x.tau:.2f}")
+        if x.duration_s < x.nominal_duration_s - 1e-6:
+            ax.plot(t, pulse(t, x.peak_s, x.nominal_duration_s, x.stroke_phase), color=c, lw=0.8, ls="--")
+        ax.axvline(x.target_s, color=c, lw=0.8, ls=":")
+        ax.plot([x.crossover_in_s, x.crossover_out_s], [-0.06, -0.06], color=c, lw=4, solid_capstyle="butt")
+    for a, b in zip(g[:-1], g[1:]):
+        if a.end_s > b.start_s:
+            tx = crossover_time(a.peak_s, a.fall_s, b.peak_s, b.rise_s)
+            ax.plot([tx], [float(pulse(np.array([tx]), b.peak_s, b.duration_s, b.stroke_phase)[0])], "k.", ms=5)
+    ax.axhline(plan.params.rho_C, color="0.4", lw=0.6, ls="-.")
+    for w in plan.words:
+        ax.axvline(w.start_s, color="0.7", lw=0.3)
+    ax.set_xlim(t_lo, t_hi)
+    ax.set_ylim(-0.12, 1.18)
+    ax.set_xlabel("time [s]")
+    ax.set_title(title or f"wavefront ({plan.params.mode}, {plan.params.alignment}), "
+                          f"total delay {plan.total_delay_s * 1e3:.0f} ms", fontsize=9)
+    ax.legend(fontsize=6, loc="upper right", ncol=2)
+    fig.tight_layout()
+    with atomic_path(path, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
