@@ -1,0 +1,303 @@
+"""Kinematic feasibility: TOPP-RA minimum durations and limit checks of sampled trajectories.
+
+* :func:`topp_min_duration` -- the shortest time in which a joint path can be
+  traversed under velocity and acceleration limits (TOPP-RA, time-optimal path
+  parametrization by reachability analysis).  This is D_TOPP of the scheduler's
+  lower bound L_j = max(rho_D * D0_j, D_TOPP,j).
+* :func:`uniform_scaling_min_duration` -- the shortest duration of the same clip
+  under *uniform* time scaling (what a DMP's tau does); always >= D_TOPP.
+* :func:`check_limits` -- position, velocity and acceleration ratios of a
+  trajectory as sampled at a control rate.
+
+TOPP-RA (``toppra``) is imported where used; its ``None`` results become a typed
+:class:`ToppraError` carrying the return code.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._errors import InfeasibleGesture, InputError
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "DEFAULT_LIMIT_MARGIN",
+    "JointWorst",
+    "LimitReport",
+    "ToppraError",
+    "check_limits",
+    "topp_min_duration",
+    "uniform_scaling_min_duration",
+]
+
+DEFAULT_LIMIT_MARGIN = 0.2
+"""Fraction of the velocity and acceleration limits withheld from TOPP-RA.
+
+TOPP-RA enforces the acceleration limit only at its grid points; between them
+the resampled trajectory overshoots by 4-17 % (measured on 7-joint gestures), so
+planning at 80 % of the limits keeps the result below 1.17 * 0.8 = 0.94 of them."""
+
+TOPP_GRIDPOINTS_MIN = 100
+"""Minimum number of TOPP-RA grid points (toppra's own default)."""
+
+TOPP_GRID_MAX_ERR = 1e-3
+"""toppra's interpolation-error threshold [rad] when it proposes grid points."""
+
+STATIC_PATH_TOL_RAD = 1e-3
+"""A path whose every joint stays within this [rad] of its start is near-static.
+
+TOPP-RA reports ``FailUncontrollable`` on such paths (probe: a 0.3 mrad bump on 7
+joints fails, a 1 mrad bump succeeds); they are answered without the solver by
+the analytic lower bound ``max_j max(e_j / v_j, sqrt(2 e_j / a_j))`` of the
+largest excursions e_j (reaching e_j from rest), which is below 0.05 s at 1 mrad
+under gesture-scale limits -- far below any rho_D * D0."""
+
+POSITION_TOL_RAD = 1e-9
+"""Slack [rad] before a position counts as outside its limits (rounding only)."""
+
+
+class ToppraError(InfeasibleGesture):
+    """TOPP-RA failed to parametrize a gesture's path.
+
+    Args:
+        label: the gesture's label.
+        return_code: the name of toppra's ``ParameterizationReturnCode``
+            (``"FailUncontrollable"``, ``"ErrForwardPassFail"``, ...).
+        detail: what was attempted.
+    """
+
+    def __init__(self, label: str, return_code: str, detail: str = ""):
+        self.return_code = return_code
+        super().__init__(label, f"TOPP-RA returned {return_code}" + (f" ({detail})" if detail else ""))
+
+
+def _limits(name: str, v, n: int, src: str) -> np.ndarray:
+    a = np.asarray(v, dtype=float)
+    if a.ndim == 0:
+        a = np.full(n, float(a))
+    if a.shape != (n,):
+        raise InputError(src, name, f"expected shape ({n},), got {a.shape}")
+    if not np.all(np.isfinite(a) & (a > 0)):
+        raise InputError(src, name, f"expected positive finite limits, got {a.tolist()}")
+    return a
+
+
+def topp_min_duration(q_path: np.ndarray, vel_limit: np.ndarray, acc_limit: np.ndarray,
+                      margin: float = DEFAULT_LIMIT_MARGIN, label: str = "gesture",
+                      gridpoints: int = TOPP_GRIDPOINTS_MIN) -> float:
+    """Minimum traversal time in [s] of a joint path, at rest at both ends.
+
+    Args:
+        q_path: waypoints of the path in [rad], shape (n_points, n_joints), in
+            path order (e.g. a clip's frames); parametrized uniformly in [0, 1]
+            and interpolated by a cubic spline.
+        vel_limit: effective joint velocity limits in [rad/s], shape (n_joints,)
+            (or a scalar for all joints).
+        acc_limit: effective joint acceleration limits in [rad/s^2], shape (n_joints,).
+        margin: fraction of both limits withheld, in [0, 1) (see
+            :data:`DEFAULT_LIMIT_MARGIN`).
+        label: the gesture's label, for errors.
+        gridpoints: minimum number of TOPP-RA grid points.
+
+    Returns:
+        The duration in [s]; for a near-static path (:data:`STATIC_PATH_TOL_RAD`)
+        the analytic lower bound described there (0.0 for a static one).
+
+    Raises:
+        InputError: malformed path or limits.
+        ToppraError: TOPP-RA could not parametrize the path (with its return code).
+    """
+    src = f"topp_min_duration({label})"
+    q = np.asarray(q_path, dtype=float)
+    if q.ndim != 2 or q.shape[0] < 2 or q.shape[1] < 1:
+        raise InputError(src, "q_path", f"expected shape (n_points >= 2, n_joints >= 1), got {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise InputError(src, "q_path", "contains non-finite values")
+    if not 0.0 <= margin < 1.0:
+        raise InputError(src, "margin", f"expected a fraction in [0, 1), got {margin!r}")
+    n = q.shape[1]
+    v = _limits("vel_limit", vel_limit, n, src) * (1.0 - margin)
+    a = _limits("acc_limit", acc_limit, n, src) * (1.0 - margin)
+    excursion = np.max(np.abs(q - q[0]), axis=0)                       # (n_joints,)
+    if float(excursion.max()) < STATIC_PATH_TOL_RAD:
+        return float(np.max(np.maximum(excursion / v, np.sqrt(2.0 * excursion / a))))
+
+    import toppra
+    import toppra.algorithm as algo
+    import toppra.constraint as constraint
+
+    t0 = time.perf_counter()
+    ss = np.linspace(0.0, 1.0, q.shape[0])
+    try:
+        path = toppra.SplineInterpolator(ss, q)
+        instance = algo.TOPPRA(
+            [constraint.JointVelocityConstraint(np.column_stack([-v, v])),
+             constraint.JointAccelerationConstraint(np.column_stack([-a, a]))],
+            path, parametrizer="ParametrizeConstAccel",
+            gridpt_max_err_threshold=TOPP_GRID_MAX_ERR, gridpt_min_nb_points=gridpoints)
+        traj = instance.compute_trajectory(0.0, 0.0)
+    except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:   # toppra's own failures
+        raise ToppraError(label, "ErrUnknown", f"{type(exc).__name__}: {exc}") from exc
+    if traj is None:
+        code = instance.problem_data.return_code
+        raise ToppraError(label, getattr(code, "name", str(code)), f"{n} joints, {q.shape[0]} waypoints")
+    duration = float(traj.duration)
+    if not np.isfinite(duration) or duration <= 0:
+        raise ToppraError(label, "ErrUnknown", f"non-positive duration {duration!r}")
+    logger.debug("TOPP-RA %s: %.3f s in %.1f ms", label, duration, 1e3 * (time.perf_counter() - t0))
+    return duration
+
+
+def _differences(t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Velocity per interval and acceleration per interior frame of a sampled trajectory.
+
+    ``v[i] = (q[i+1] - q[i]) / (t[i+1] - t[i])`` (shape (T-1, n)) is what a
+    position-controlled joint does between two set points;
+    ``acc[i-1] = (v[i] - v[i-1]) / ((t[i+1] - t[i-1]) / 2)`` (shape (T-2, n)) is
+    the second difference at interior frame i (exact for quadratics, any spacing).
+    """
+    dt = np.diff(t)
+    v = np.diff(q, axis=0) / dt[:, None]
+    acc = np.diff(v, axis=0) / (0.5 * (t[2:] - t[:-2]))[:, None] if len(t) > 2 else np.zeros((0, q.shape[1]))
+    return v, acc
+
+
+def uniform_scaling_min_duration(t: np.ndarray, q: np.ndarray, vel_limit: np.ndarray, acc_limit: np.ndarray,
+                                 margin: float = 0.0) -> float:
+    """Shortest duration in [s] of a sampled clip under uniform time scaling.
+
+    Scaling time by ``c`` scales velocities by ``1/c`` and accelerations by
+    ``1/c**2``, so the clip of duration ``D`` stays within the limits iff
+    ``D' >= D * max(max|v|/v_lim, sqrt(max|a|/a_lim))``.  Uses the finite
+    differences of :func:`check_limits`.
+
+    Args:
+        t: sample times in [s], shape (T,), strictly increasing.
+        q: joint positions in [rad], shape (T, n_joints).
+        vel_limit: [rad/s], shape (n_joints,).
+        acc_limit: [rad/s^2], shape (n_joints,).
+        margin: fraction of the limits withheld, in [0, 1).
+    """
+    t, q = _check_tq(t, q, "uniform_scaling_min_duration")
+    n = q.shape[1]
+    v_lim = _limits("vel_limit", vel_limit, n, "uniform_scaling_min_duration") * (1.0 - margin)
+    a_lim = _limits("acc_limit", acc_limit, n, "uniform_scaling_min_duration") * (1.0 - margin)
+    v, acc = _differences(t, q)
+    rv = float(np.max(np.abs(v) / v_lim, initial=0.0))
+    ra = float(np.max(np.abs(acc) / a_lim, initial=0.0))
+    return float((t[-1] - t[0]) * max(rv, np.sqrt(ra)))
+
+
+@dataclass(frozen=True)
+class JointWorst:
+    """Worst samples of one joint.
+
+    ``velocity_frame`` i refers to the interval [i, i+1]; ``acceleration_frame``
+    i to the second difference centred on frame i; ``position_frame`` to the
+    frame with the largest excursion beyond a limit (``position_excess_rad`` <= 0
+    when the joint never leaves its limits: then it is the smallest clearance).
+    """
+
+    joint: int
+    name: str
+    velocity_ratio: float
+    velocity_frame: int
+    acceleration_ratio: float
+    acceleration_frame: int
+    position_excess_rad: float
+    position_frame: int
+
+
+@dataclass(frozen=True)
+class LimitReport:
+    """Limit check of a sampled trajectory (see :func:`check_limits`)."""
+
+    max_velocity_ratio: float
+    max_acceleration_ratio: float
+    position_violations: int
+    joints: tuple[JointWorst, ...]
+
+    @property
+    def ok(self) -> bool:
+        """True when every ratio is <= 1 and no position leaves its limits."""
+        return self.max_velocity_ratio <= 1.0 and self.max_acceleration_ratio <= 1.0 \
+            and self.position_violations == 0
+
+    def worst_joint(self) -> JointWorst:
+        """The joint with the largest velocity or acceleration ratio."""
+        return max(self.joints, key=lambda j: max(j.velocity_ratio, j.acceleration_ratio))
+
+
+def _check_tq(t, q, src: str) -> tuple[np.ndarray, np.ndarray]:
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    if t.ndim != 1 or t.shape[0] < 2:
+        raise InputError(src, "t", f"expected shape (T >= 2,), got {t.shape}")
+    if q.ndim != 2 or q.shape[0] != t.shape[0]:
+        raise InputError(src, "q", f"expected shape ({t.shape[0]}, n_joints), got {q.shape}")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))):
+        raise InputError(src, "q", "contains non-finite values")
+    if np.any(np.diff(t) <= 0):
+        raise InputError(src, "t", "sample times must be strictly increasing")
+    return t, q
+
+
+def check_limits(t: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                 vel: np.ndarray, acc: np.ndarray, joint_names: tuple[str, ...] | None = None) -> LimitReport:
+    """Position, velocity and acceleration ratios of a sampled joint trajectory.
+
+    Args:
+        t: sample times in [s], shape (T,), strictly increasing (any spacing).
+        q: joint positions in [rad], shape (T, n_joints).
+        lower, upper: position limits in [rad], shape (n_joints,).
+        vel: velocity limits in [rad/s], shape (n_joints,).
+        acc: acceleration limits in [rad/s^2], shape (n_joints,).
+        joint_names: optional names, length n_joints.
+
+    Returns:
+        A :class:`LimitReport`: maximum |v|/v_lim and |a|/a_lim over all joints
+        and samples (finite differences, see ``_differences``), the number of
+        (frame, joint) samples outside [lower, upper], and per-joint worst values.
+    """
+    src = "check_limits"
+    t, q = _check_tq(t, q, src)
+    n = q.shape[1]
+    lo = np.asarray(lower, dtype=float)
+    hi = np.asarray(upper, dtype=float)
+    if lo.shape != (n,) or hi.shape != (n,):
+        raise InputError(src, "lower/upper", f"expected shape ({n},), got {lo.shape} and {hi.shape}")
+    if np.any(lo > hi):
+        raise InputError(src, "lower/upper", "a lower limit exceeds its upper limit")
+    v_lim = _limits("vel", vel, n, src)
+    a_lim = _limits("acc", acc, n, src)
+    names = tuple(joint_names) if joint_names is not None else tuple(f"joint{i}" for i in range(n))
+    if len(names) != n:
+        raise InputError(src, "joint_names", f"expected {n} names, got {len(names)}")
+
+    v, a = _differences(t, q)
+    rv = np.abs(v) / v_lim                                    # (T-1, n)
+    ra = np.abs(a) / a_lim if len(a) else np.zeros((1, n))    # (T-2, n)
+    excess = np.maximum(q - hi, lo - q)                       # > 0 outside the limits
+    viol = int(np.count_nonzero(excess > POSITION_TOL_RAD))
+
+    iv, ia, ip = rv.argmax(0), ra.argmax(0), excess.argmax(0)
+    cols = np.arange(n)
+    joints = tuple(
+        JointWorst(joint=i, name=names[i],
+                   velocity_ratio=float(rv[iv[i], i]), velocity_frame=int(iv[i]),
+                   acceleration_ratio=float(ra[ia[i], i]), acceleration_frame=int(ia[i]) + 1 if len(a) else 0,
+                   position_excess_rad=float(excess[ip[i], i]), position_frame=int(ip[i]))
+        for i in cols)
+    return LimitReport(max_velocity_ratio=float(rv.max()), max_acceleration_ratio=float(ra.max()),
+                       position_violations=viol, joints=joints)
+
+
+# --------------------------------------------------------------------------- self-collision
+# Self-collision distance checks (Pinocchio/hpp-fcl on the robot's collision
+# pairs) belong here and are added by the robot-model work: import ``pinocchio``
+# inside those functions, never at module top, so that the scheduler and the
+# limit checks stay importable without it.
