@@ -525,22 +525,54 @@ def _load_cached(path: str, _mtime_ns: int) -> Robot:
     return Robot(RobotProfile.from_file(path))
 
 
+#: Faces of the simplified convex hulls used for collision checks. A G1 link's
+#: exact hull has up to ~4,000 faces; 120 faces keep ~99% of its volume and make a
+#: GJK distance query several times faster.
+HULL_FACES = 120
+
+
+def convex_hull(geometry, max_faces: int = HULL_FACES):
+    """A coal ``Convex`` around a mesh geometry (other shapes are returned as is).
+
+    The hull (scipy's qhull) is decimated to about ``max_faces`` triangles with
+    ``fast-simplification`` and re-hulled, so it stays convex; the profile's
+    ``collisions.margin_m`` covers the small volume the decimation removes.
+    """
+    import coal
+    from scipy.spatial import ConvexHull
+
+    if not isinstance(geometry, coal.BVHModelBase):
+        return geometry
+    vertices = np.array(geometry.vertices(), dtype=float)
+    hull = ConvexHull(vertices)
+    points = vertices[hull.vertices]
+    if len(hull.simplices) > max_faces:
+        import fast_simplification
+
+        reduced, _ = fast_simplification.simplify(vertices, hull.simplices, target_count=max_faces)
+        points = reduced[ConvexHull(reduced).vertices]
+    std_points = coal.StdVec_Vec3s()
+    std_points.extend(points)
+    return coal.Convex.convexHull(std_points, False, "Qt")
+
+
+def use_convex_hulls(geom) -> None:
+    """Replace every mesh of a Pinocchio ``GeometryModel`` by :func:`convex_hull`, in place."""
+    for obj in geom.geometryObjects:
+        obj.geometry = convex_hull(obj.geometry)
+
+
 def build_collision_model(robot: Robot):
     """Pinocchio geometry model of the robot with convex-hull collision geometry.
 
-    Mesh collision geometry is replaced by its convex hull (coal's qhull), which
-    makes distance queries GJK-fast and is conservative (never smaller than the mesh).
+    Meshes are replaced by their (simplified) convex hulls, which makes distance
+    queries GJK-fast and is conservative up to the decimation.
     """
-    import coal
     import pinocchio as pin
 
     geom = pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.COLLISION,
-                                package_dirs=_package_dirs())
-    for obj in geom.geometryObjects:
-        g = obj.geometry
-        if isinstance(g, coal.BVHModelBase):
-            g.buildConvexHull(True, "Qt")
-            obj.geometry = g.convex
+                                 package_dirs=_package_dirs())
+    use_convex_hulls(geom)
     return geom
 
 
