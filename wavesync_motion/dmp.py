@@ -89,14 +89,17 @@ _SOURCE = "dmp"
 
 
 #: Quintic Hermite interpolation in the power basis of u in [0, 1]: row m holds the
-#: coefficient of u^m for the node data [p0, ds*v0, ds^2*a0, p1, ds*v1, ds^2*a1].
+#: coefficient of u^m for the node data [p0, ds*v0, ds^2*a0, p1 - p0, ds*v1, ds^2*a1].
+#: Using the difference p1 - p0 (not p1) keeps the large positions out of the
+#: higher coefficients, so the second derivative (divided by ds^2) does not lose
+#: digits to cancellation.
 _HERMITE5 = np.array([
     [1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     [0.0, 1.0, 0.0, 0.0, 0.0, 0.0],
     [0.0, 0.0, 0.5, 0.0, 0.0, 0.0],
-    [-10.0, -6.0, -1.5, 10.0, -4.0, 0.5],
-    [15.0, 8.0, 1.5, -15.0, 7.0, -1.0],
-    [-6.0, -3.0, -0.5, 6.0, -3.0, 0.5],
+    [0.0, -6.0, -1.5, 10.0, -4.0, 0.5],
+    [0.0, 8.0, 1.5, -15.0, 7.0, -1.0],
+    [0.0, -3.0, -0.5, 6.0, -3.0, 0.5],
 ])
 
 
@@ -205,7 +208,7 @@ def _basis(n_basis: int, alpha_y: float, alpha_z: float, overlap: float) -> _Bas
     Rd = (4.0 * Rd2[::2] - Rd1) / 3.0
     Rdd = basis.design(s) - alpha_y * Rd - (alpha_y / 2.0) ** 2 * R
     ds = s[1] - s[0]
-    nodes = np.stack([R[:-1], ds * Rd[:-1], ds * ds * Rdd[:-1], R[1:], ds * Rd[1:], ds * ds * Rdd[1:]],
+    nodes = np.stack([R[:-1], ds * Rd[:-1], ds * ds * Rdd[:-1], np.diff(R, axis=0), ds * Rd[1:], ds * ds * Rdd[1:]],
                      axis=1)  # (M-1, 6, N)
     coef = np.einsum("mj,kjn->kmn", _HERMITE5, nodes)
     return _Basis(_readonly(centers_z), _readonly(widths), _readonly(centers_s), alpha_z,
@@ -330,11 +333,11 @@ class Modulation:
             at rest: the excursion from rest). 1 = as demonstrated.
         anticipation: counter-movement size as a fraction (dimensionless, >= 0) of
             the displacement over the window leading into the stroke; applied as a
-            C2 bump on ``[phi - 2w, phi]`` (w = ``ANTICIPATION_HALF_WIDTH``), so the
+            C3 bump ``(1 - u^2)^4`` on ``[phi - 2w, phi]`` (w = ``ANTICIPATION_HALF_WIDTH``), so the
             pose and velocity at the stroke are unchanged.
         stroke_phase: stroke instant phi as a fraction of the duration, in (0, 1).
         offset: spatial offset along ``direction`` in [rad] (joint-space norm);
-            ramped in and out with quintic smoothsteps over ``OFFSET_RAMP_FRACTION``
+            ramped in and out with C3 (septic) smoothsteps over ``OFFSET_RAMP_FRACTION``
             of the duration, so start and end still meet the rest pose.
         direction: unit posture direction, shape (n_dims,) (normalized on the way
             in); required when ``offset != 0``.
@@ -373,14 +376,18 @@ class Modulation:
 
 
 def _smoothstep(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Quintic smoothstep on [0, 1] (clipped) and its derivatives d/du, d2/du2."""
+    """Septic smoothstep on [0, 1] (clipped; C3: zero vel, acc and jerk at both ends).
+
+    Returns S(u), dS/du, d2S/du2.
+    """
     u = np.clip(u, 0.0, 1.0)
-    return (u ** 3 * (10 - 15 * u + 6 * u * u), 30 * u * u * (1 - u) ** 2,
-            60 * u * (1 - u) * (1 - 2 * u))
+    v = 1.0 - u
+    return (u ** 4 * (35.0 - 84.0 * u + 70.0 * u * u - 20.0 * u ** 3), 140.0 * (u * v) ** 3,
+            420.0 * (u * v) ** 2 * (v - u))
 
 
 def _offset_ramp(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Offset profile r(s): 0 at both ends, 1 on [r, 1 - r]; C2. d/ds and d2/ds2."""
+    """Offset profile r(s): 0 at both ends, 1 on [r, 1 - r]; C3. d/ds and d2/ds2."""
     r = OFFSET_RAMP_FRACTION
     a, ad, add = _smoothstep(s / r)
     b, bd, bdd = _smoothstep((1.0 - s) / r)
@@ -388,14 +395,11 @@ def _offset_ramp(s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _bump(s: np.ndarray, center: float, half_width: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """C2 compact bump (1 - u^2)^3, u = (s - center)/half_width, and d/ds, d2/ds2."""
+    """C3 compact bump (1 - u^2)^4, u = (s - center)/half_width, and d/ds, d2/ds2."""
     u = (s - center) / half_width
-    inside = np.abs(u) < 1.0
-    w = np.where(inside, 1.0 - u * u, 0.0)
-    b = w ** 3
-    bd = np.where(inside, -6.0 * u * w * w, 0.0) / half_width
-    bdd = np.where(inside, -6.0 * w * w + 24.0 * u * u * w, 0.0) / half_width ** 2
-    return b, bd, bdd
+    w = np.where(np.abs(u) < 1.0, 1.0 - u * u, 0.0)
+    w2 = w * w
+    return w2 * w2, -8.0 * u * w2 * w / half_width, (-8.0 * w2 * w + 48.0 * u * u * w2) / half_width ** 2
 
 
 def _baseline(x0: np.ndarray, v0: np.ndarray, g: np.ndarray, alpha_y: float, s: np.ndarray,
