@@ -146,14 +146,13 @@ class Timings:
         return np.array([w.stress_s for w in self.words], dtype=float)
 
     def to_json(self) -> dict:
-        """``{"words": [{"word", "start", "end", "stress_s"}], "stress_source", "sample_rate", "duration_s"}``
+        """``{"words": [{"word", "start", "end", "stress_s"}], "stress_source", "sample_rate"}``
         (times rounded to 1 µs)."""
         return {
             "words": [{"word": w.word, "start": round(w.start, 6), "end": round(w.end, 6),
                        "stress_s": round(w.stress_s, 6)} for w in self.words],
             "stress_source": self.stress_source,
             "sample_rate": self.sample_rate,
-            "duration_s": round(self.words[-1].end, 6) if self.words else 0.0,
         }
 
     @classmethod

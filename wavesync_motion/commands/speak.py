@@ -1,0 +1,43 @@
+"""``wavesync speak TEXT | --script FILE --out DIR``: offline TTS with word timings.
+
+Writes ``DIR/speech.wav`` (16-bit mono) and ``DIR/timings.json``
+(``{"words": [{"word", "start", "end", "stress_s"}], "stress_source", "sample_rate", ...}``).
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from .._errors import InputError
+from .._io import write_json_atomic
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("speak", help="speak a text or script offline (eSpeak NG) and time every word",
+                              description=__doc__.splitlines()[0])
+    p.add_argument("text", nargs="?", help="the text to speak (or use --script)")
+    p.add_argument("--script", type=Path, help="a script JSON file (scene-file format)")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--voice", default="en", help="eSpeak NG voice (default: en)")
+    p.add_argument("--rate", type=int, default=None, help="speaking rate in words per minute (default: 175)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..script import Script
+    from ..speech import DEFAULT_RATE_WPM, synthesize, write_wav
+
+    if (args.text is None) == (args.script is None):
+        raise InputError("speak", "", "give either TEXT or --script FILE")
+    source = Script.from_json(args.script) if args.script is not None else args.text
+    rate = DEFAULT_RATE_WPM if args.rate is None else args.rate
+    speech = synthesize(source, voice=args.voice, rate_wpm=rate)
+    out: Path = args.out
+    write_wav(out / "speech.wav", speech.audio, speech.sample_rate)
+    doc = speech.timings.to_json()
+    doc.update({"audio_duration_s": round(speech.duration_s, 6), "voice": args.voice, "rate_wpm": rate,
+                "text": speech.text})
+    write_json_atomic(out / "timings.json", doc)
+    print(f"wrote {out / 'speech.wav'} ({speech.duration_s:.2f} s) and {out / 'timings.json'} "
+          f"({len(speech.timings.words)} words)")
+    return 0
