@@ -89,7 +89,7 @@ OVERLAP_FINE_STEP_S = 5e-5
 parabolic vertex on the three best fine points then gives well below 1 ms."""
 
 _ARGMAX_MAX_ITER = 100
-_ARGMAX_TOL_S = 1e-10
+_ARGMAX_TOL_S = 1e-8
 
 
 # --------------------------------------------------------------------------- inputs
@@ -448,19 +448,19 @@ def _siw_argmax(centres: np.ndarray, alphas: np.ndarray, sigma: float) -> np.nda
     """
     x = centres.copy()                                  # (n, m) starting points
     s2 = sigma * sigma
-    for _ in range(_ARGMAX_MAX_ITER):
-        dd = centres[:, None, :] - x[:, :, None]        # (n, m_start, m_word)
-        e = alphas[:, None, :] * np.exp(-0.5 * dd * dd / s2)
-        g0 = e.sum(-1)
-        g1 = (e * dd).sum(-1)
-        g2 = (e * (dd * dd - s2)).sum(-1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            shift = np.where(g0 > 0, g1 / g0, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for _ in range(_ARGMAX_MAX_ITER):
+            dd = centres[:, None, :] - x[:, :, None]    # (n, m_start, m_word)
+            e = alphas[:, None, :] * np.exp(-0.5 * dd * dd / s2)
+            g0 = e.sum(-1)
+            g1 = (e * dd).sum(-1)
+            g2 = (e * (dd * dd - s2)).sum(-1)
+            shift = np.where(g0 > 0, g1 / g0, 0.0)      # mean-shift: monotone ascent
             newton = np.where(g2 < 0, -s2 * g1 / g2, np.inf)
-        step = np.where(np.abs(newton) <= 0.5 * sigma, newton, shift)
-        x = x + step
-        if float(np.abs(step).max(initial=0.0)) < _ARGMAX_TOL_S:
-            break
+            step = np.where(np.abs(newton) <= 0.5 * sigma, newton, shift)
+            x = x + step
+            if float(np.abs(step).max(initial=0.0)) < _ARGMAX_TOL_S:
+                break
     dd = centres[:, None, :] - x[:, :, None]
     val = (alphas[:, None, :] * np.exp(-0.5 * dd * dd / s2)).sum(-1)
     return x[np.arange(x.shape[0]), np.argmax(val, axis=1)]
