@@ -33,7 +33,9 @@ def _load_tool():
 
 author = _load_tool()
 
-LABELS = sorted(p.stem for p in DEMOS_DIR.glob("*.npz"))
+#: Every demonstration (authored or captured) and the authored ones (with a source).
+ALL_LABELS = sorted(p.stem for p in DEMOS_DIR.glob("*.npz"))
+LABELS = sorted(p.stem for p in SOURCES_DIR.glob("*.toml") if not p.name.startswith("_"))
 
 #: Actions of the paper's scenarios (S1–S5) plus the issue's extra vocabulary.
 REQUIRED_LABELS = {
@@ -83,6 +85,20 @@ def _stroke_frame(sidecar: dict, motion) -> int:
 
 def test_the_demo_folder_is_not_empty():
     assert len(LABELS) >= 18, LABELS
+    assert set(LABELS) <= set(ALL_LABELS), "compile the sources: python tools/author_demos.py"
+
+
+@pytest.mark.parametrize("label", ALL_LABELS)
+def test_every_demo_loads_and_has_a_sidecar(label):
+    motion = load_amass(DEMOS_DIR / f"{label}.npz")
+    assert motion.n_frames >= 2
+    side = _sidecar(label)
+    assert SIDECAR_KEYS <= set(side)
+    assert side["label"] == label
+    assert side["type"] in ("beat", "deictic", "iconic", "metaphoric")
+    assert side["hands"] in ("left", "right", "both")
+    if "stroke_s" in side:
+        assert 0.0 < side["stroke_s"] < motion.duration_s
 
 
 @pytest.mark.parametrize("label", LABELS)
@@ -140,17 +156,16 @@ def test_sidecar_fields(label):
 
 def test_vocabulary_is_covered():
     assert REQUIRED_LABELS <= set(LABELS), REQUIRED_LABELS - set(LABELS)
-    words = set(LABELS)
-    for label in LABELS:
+    words = set(ALL_LABELS)
+    for label in ALL_LABELS:
         words.update(_sidecar(label)["synonyms"])
     assert SCENARIO_WORDS <= words, SCENARIO_WORDS - words
     assert {"huge", "enormous", "large", "significant"} <= set(_sidecar("big")["synonyms"])
 
 
-def test_labels_are_unique_and_every_demo_has_a_source():
-    labels = [_sidecar(label)["label"] for label in LABELS]
+def test_labels_are_unique():
+    labels = [_sidecar(label)["label"] for label in ALL_LABELS]
     assert len(labels) == len(set(labels))
-    assert set(LABELS) == {p.stem for p in SOURCES_DIR.glob("*.toml") if not p.name.startswith("_")}
 
 
 def test_recompilation_is_byte_identical():
