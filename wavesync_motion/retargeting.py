@@ -73,7 +73,7 @@ class RetargetOptions:
     """
 
     self_collision: bool = True
-    collision_weight: float = 100.0
+    collision_weight: float = 1000.0
     max_iterations: int = 3
     tolerance_rad: float = 1e-3
     first_frame_iterations: int = 100
@@ -369,9 +369,25 @@ class Retargeter:
 
     def retarget(self, motion: HumanMotion) -> tuple[RobotMotion, RetargetReport]:
         """Retarget one human motion; returns the joint trajectory and its report."""
-        robot, w, solver, opt = self.robot, self.wrapper, self.solver, self.options
         targets = self.targets(motion)
-        n = motion.n_frames
+        q, reached, target_world, elapsed = self.solve_targets(targets, motion.fps)
+        result = RobotMotion(self.robot.joint_names, q, motion.fps, source=motion.source,
+                             profile_hash=self.robot.profile_hash)
+        return result, self._report(result, target_world, reached, elapsed, motion.source)
+
+    def solve_targets(self, targets: Targets, fps: float):
+        """Track keypoint targets (robot base frame) frame by frame.
+
+        Args:
+            targets: per-frame keypoint targets (see :func:`compute_targets`).
+            fps: their frame rate [Hz] (sets the per-frame velocity budget).
+        Returns:
+            ``(q, reached, targets_world, seconds)``: joint angles (n_frames, n) [rad],
+            the reached position of each task frame (n_frames, 3) [m] and its target,
+            both in PlaCo's world frame, and the solve time [s].
+        """
+        robot, w, solver, opt = self.robot, self.wrapper, self.solver, self.options
+        n = len(next(iter(targets.positions.values())))
         R_wb, p_wb = self.T_world_base[:3, :3], self.T_world_base[:3, 3]
         pos_world = {k: v @ R_wb.T + p_wb for k, v in targets.positions.items()}
         rot_world = {k: np.einsum("ij,tjk->tik", R_wb, v) for k, v in targets.rotations.items()}
@@ -381,6 +397,7 @@ class Retargeter:
         reached = {k: np.empty((n, 3)) for k in self.tasks}
         idx = self._idx
         T = np.eye(4)
+        solver.dt = 1.0 / (fps * opt.max_iterations)
         t0 = time.perf_counter()
         for t in range(n):
             for name, task in self.tasks.items():
@@ -392,15 +409,10 @@ class Retargeter:
                     task.target_world = pos_world[name][t]
             if self.torso_task is not None:
                 self.torso_task.R_world_frame = torso_world[t]
-            if t == 0:
-                solver.enable_velocity_limits(False)
-                iterations = opt.first_frame_iterations
-            else:
-                solver.enable_velocity_limits(True)
-                iterations = opt.max_iterations
-            solver.dt = 1.0 / (motion.fps * opt.max_iterations)
+            first = t == 0
+            solver.enable_velocity_limits(not first)
             q_prev = w.state.q[idx].copy()
-            for _ in range(iterations):
+            for _ in range(opt.first_frame_iterations if first else opt.max_iterations):
                 solver.solve(True)
                 w.update_kinematics()
                 q_now = w.state.q[idx]
@@ -411,10 +423,7 @@ class Retargeter:
             for name in self.tasks:
                 reached[name][t] = w.get_T_world_frame(name)[:3, 3]
         elapsed = time.perf_counter() - t0
-        result = RobotMotion(robot.joint_names, q_out, motion.fps, source=motion.source,
-                             profile_hash=robot.profile_hash)
-        report = self._report(result, pos_world, reached, elapsed, motion.source)
-        return result, report
+        return q_out, reached, {k: pos_world[k] for k in self.tasks}, elapsed
 
     def _report(self, result: RobotMotion, pos_world, reached, elapsed: float, source: str) -> RetargetReport:
         robot = self.robot

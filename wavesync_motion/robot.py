@@ -477,11 +477,15 @@ class Robot:
             raise ProfileError(self.profile.path, "frame", f"unknown frame {frame!r}; valid frames: {', '.join(names)}")
         return self.model.getFrameId(frame)
 
-    def limit_report(self, q: np.ndarray) -> dict[str, Any]:
-        """Position-limit excursions of a trajectory (n_frames, n): never clamps."""
+    def limit_report(self, q: np.ndarray, tolerance: float = 1e-9) -> dict[str, Any]:
+        """Position-limit excursions of a trajectory (n_frames, n): never clamps.
+
+        Values within ``tolerance`` [rad] of a limit (floating-point noise of a
+        solver sitting on it) are not excursions.
+        """
         q = np.asarray(q, dtype=float)
-        below = q < self.lower
-        above = q > self.upper
+        below = q < self.lower - tolerance
+        above = q > self.upper + tolerance
         bad = below | above
         frames, joints = np.nonzero(bad)
         return {

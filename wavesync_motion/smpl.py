@@ -246,7 +246,7 @@ def matrix_to_axis_angle(rot: np.ndarray) -> np.ndarray:
     """Inverse of :func:`rotation_matrices` (via scipy), shape (..., 3, 3) → (..., 3)."""
     from scipy.spatial.transform import Rotation
 
-    rot = np.asarray(rot, dtype=float)
+    rot = np.array(rot, dtype=float)  # a writable copy: scipy rejects read-only buffers
     flat = Rotation.from_matrix(rot.reshape(-1, 3, 3)).as_rotvec()
     return flat.reshape(rot.shape[:-2] + (3,))
 

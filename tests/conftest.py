@@ -1,0 +1,25 @@
+"""Shared fixtures: robots and retargeters are slow to build, so build them once."""
+from __future__ import annotations
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def g1():
+    from wavesync_motion.robot import Robot
+
+    return Robot.load("g1")
+
+
+@pytest.fixture(scope="session")
+def talos():
+    from wavesync_motion.robot import Robot
+
+    return Robot.load("talos")
+
+
+@pytest.fixture(scope="session")
+def g1_retargeter(g1):
+    from wavesync_motion.retargeting import Retargeter, RetargetOptions
+
+    return Retargeter(g1, RetargetOptions(self_collision=True))
