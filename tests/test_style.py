@@ -138,3 +138,17 @@ def test_style_validates():
         Style("neutral", 1.0, 0.0, 0.0, 0.0, 0.0, 0)
     with pytest.raises(InputError, match="seed"):
         style_for_emotion("happy", seed=-1)
+
+
+@pytest.mark.parametrize("emotion", sorted(EMOTION_RANGES))
+def test_every_capped_style_stays_within_limits_at_any_tempo(emotion):
+    Y, dt = _clip()
+    dmp = DMP.fit(Y, dt)
+    lower, upper = Y.min(axis=0) - 0.05, Y.max(axis=0) + 0.05
+    direction = np.linspace(-1.0, 1.0, dmp.n_dims)
+    for seed in range(3):
+        style = cap_style_to_limits(style_for_emotion(emotion, seed), dmp, lower, upper,
+                                    direction=direction, stroke_phase=0.45)
+        mod = style.modulation(dmp, direction, 0.45)
+        for tau in (style.tau, style.tau * 2 / 3):
+            assert check_limits(dmp.rollout(rate_hz=100, tau=tau, modulation=mod).q, lower, upper).ok

@@ -103,6 +103,9 @@ _HERMITE5 = np.array([
 ])
 
 
+_POWERS = np.arange(6.0)
+
+
 @dataclass(frozen=True)
 class _Basis:
     """Basis functions and their cached responses on the phase grid (read-only).
@@ -144,16 +147,13 @@ class _Basis:
         x = s * (M - 1)
         k = np.clip(x.astype(np.intp), 0, M - 2)
         u = x - k
-        ones = np.ones_like(u)
-        zeros = np.zeros_like(u)
-        pw = [ones, u, u * u]
-        pw += [pw[2] * u, pw[2] * pw[2], pw[2] * pw[2] * u]
-        rows = [np.stack(pw, axis=1)]
+        pw = u[:, None] ** _POWERS  # (T, 6)
+        U = np.zeros((len(s), order + 1, 6))
+        U[:, 0] = pw
         if order >= 1:
-            rows.append(np.stack([zeros, ones, 2 * u, 3 * pw[2], 4 * pw[3], 5 * pw[4]], axis=1) / ds)
+            U[:, 1, 1:] = pw[:, :5] * (_POWERS[1:] / ds)
         if order >= 2:
-            rows.append(np.stack([zeros, zeros, 2 * ones, 6 * u, 12 * pw[2], 20 * pw[3]], axis=1) / (ds * ds))
-        U = np.stack(rows, axis=1)  # (T, order+1, 6)
+            U[:, 2, 2:] = pw[:, :4] * (_POWERS[2:] * _POWERS[1:5] / (ds * ds))
         return U @ self.coef[k]  # (T, order+1, n_basis)
 
 
@@ -170,16 +170,16 @@ def _responses(basis: _Basis, alpha_y: float, n_nodes: int) -> tuple[np.ndarray,
     has ``x(s) = int_0^s h(s - u) phi(u) du`` with ``h(u) = u exp(-alpha u / 2)``.
     Returns x and x' on ``n_nodes`` uniform nodes of [0, 1].
     """
-    from scipy.signal import fftconvolve
-
     s = np.linspace(0.0, 1.0, n_nodes)
     ds = s[1] - s[0]
     phi = basis.design(s)
     lam = alpha_y / 2.0
     h = s * np.exp(-lam * s)
     hd = (1.0 - lam * s) * np.exp(-lam * s)
-    kern = np.stack([h, hd], axis=1)[:, :, None]  # (M, 2, 1)
-    conv = fftconvolve(kern, phi[:, None, :], axes=0)[:n_nodes]  # (M, 2, N)
+    n_fft = 1 << int(2 * n_nodes - 1).bit_length()  # linear (not circular) convolution
+    Phi = np.fft.rfft(phi, n_fft, axis=0)  # (n_fft//2+1, N)
+    Hk = np.fft.rfft(np.stack([h, hd], axis=1), n_fft, axis=0)  # (n_fft//2+1, 2)
+    conv = np.fft.irfft(Hk[:, :, None] * Phi[:, None, :], n_fft, axis=0)[:n_nodes]  # (M, 2, N)
     R = ds * (conv[:, 0] - 0.5 * h[:, None] * phi[0])
     Rd = ds * (conv[:, 1] - 0.5 * hd[:, None] * phi[0] - 0.5 * phi)
     R[0] = 0.0
