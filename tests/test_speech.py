@@ -1,0 +1,250 @@
+"""Offline TTS timings, stress, imports, alignment, pause insertion, the speak command."""
+from __future__ import annotations
+
+import json
+import logging
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from wavesync_motion import InputError
+from wavesync_motion.cli import main
+from wavesync_motion.script import Script
+from wavesync_motion.scripter import script_from_text
+from wavesync_motion.speech import (Timings, WordTiming, align, energy_stress, insert_pauses, load_timings,
+                                    read_wav, synthesize, write_wav)
+
+SENTENCE = "It leaves significant consequences."
+
+
+@pytest.fixture(scope="module")
+def speech():
+    return synthesize(SENTENCE)
+
+
+def test_words_are_timed_in_order(speech):
+    tw = speech.timings.words
+    assert [w.word for w in tw] == ["It", "leaves", "significant", "consequences"]
+    assert speech.sample_rate == 22050 and speech.audio.dtype == np.int16 and speech.audio.ndim == 1
+    for a, b in zip(tw, tw[1:]):
+        assert a.start <= a.end <= b.start + 1e-9
+    assert tw[-1].end <= speech.duration_s
+    assert all(w.start <= w.stress_s <= w.end for w in tw)
+    assert speech.timings.stress_source == "espeak-phonemes"
+
+
+def test_word_ends_at_last_loud_sample(speech):
+    a = np.abs(speech.audio.astype(int))
+    sr = speech.sample_rate
+    last = speech.timings.words[-1]
+    tail = a[int(round(last.end * sr)) + 1:]
+    assert tail.size == 0 or tail.max() <= 0.01 * a.max() + 1  # silence after the last word
+    assert a[int(round(last.end * sr)) - 1] > 0.01 * a.max()
+
+
+def test_stress_is_on_the_accented_syllable(speech):
+    sig = speech.timings.words[2]  # sig-NI-fi-cant: stress in the first half, after the start
+    assert sig.start + 0.15 < sig.stress_s < sig.center
+
+
+def test_deterministic_within_2ms():
+    a, b = synthesize(SENTENCE).timings, synthesize(SENTENCE).timings
+    for x, y in zip(a.words, b.words):
+        assert abs(x.start - y.start) <= 0.002 and abs(x.end - y.end) <= 0.002
+
+
+def test_rate_and_voice():
+    slow = synthesize(SENTENCE, rate_wpm=120)
+    fast = synthesize(SENTENCE, rate_wpm=300)
+    assert fast.duration_s < 0.7 * slow.duration_s
+    assert len(synthesize(SENTENCE, voice="en-us").timings.words) == 4
+    with pytest.raises(InputError, match="voice"):
+        synthesize(SENTENCE, voice="klingon-xx")
+    with pytest.raises(InputError, match="rate"):
+        synthesize(SENTENCE, rate_wpm=5)
+
+
+def test_script_words_get_one_timing_each():
+    script = script_from_text("Hello everyone, welcome to our research space.")
+    sp = synthesize(script)
+    assert [w.word for w in sp.timings.words] == list(script.words)
+
+
+def test_chunked_long_text_keeps_every_word():
+    text = " ".join(f"Sentence number {i} is here." for i in range(40))
+    sp = synthesize(text, max_chunk_chars=120)
+    n_words = 5 * 40
+    assert len(sp.timings.words) == n_words
+    starts = sp.timings.starts
+    assert np.all(np.diff(starts) > 0)
+    assert sp.timings.words[-1].end <= sp.duration_s + 1e-9
+
+
+def test_emoji_dropped_with_warning_and_non_latin_spoken(caplog):
+    with caplog.at_level(logging.WARNING, logger="wavesync_motion.speech"):
+        sp = synthesize("Hello 😀 world. Привет мир, 東京!")
+    assert "unspeakable" in caplog.text
+    assert [w.word for w in sp.timings.words] == ["Hello", "world", "Привет", "мир", "東京"]
+    assert np.all(np.diff(sp.timings.starts) > 0)
+    for bad in ["", "😀 🎉", "...", 3]:
+        with pytest.raises(InputError):
+            synthesize(bad)
+
+
+# ---------------------------------------------------------------- imports
+def test_whisper_json_and_plain_formats(tmp_path):
+    whisper = {"text": " Hello everyone.", "segments": [
+        {"id": 0, "start": 0.0, "end": 1.2, "text": " Hello everyone.",
+         "words": [{"word": " Hello", "start": 0.1, "end": 0.5, "probability": 0.9},
+                   {"word": " everyone.", "start": 0.55, "end": 1.1, "probability": 0.8}]}]}
+    p = tmp_path / "w.json"
+    p.write_text(json.dumps(whisper))
+    t = load_timings(p)
+    assert [w.word for w in t.words] == ["Hello", "everyone"]
+    assert t.words[1].start == 0.55 and t.stress_source == "center" and t.words[0].stress_s == pytest.approx(0.3)
+    # whisper-timestamped uses "text"
+    wt = {"segments": [{"words": [{"text": "Hi", "start": 0.0, "end": 0.3, "confidence": 0.9}]}]}
+    p.write_text(json.dumps(wt))
+    assert load_timings(p).words[0].word == "Hi"
+    p.write_text(json.dumps([{"word": "a", "start": 0, "end": 0.2}, {"word": "b", "start": 0.2, "end": 0.4}]))
+    assert len(load_timings(p).words) == 2
+    c = tmp_path / "t.csv"
+    c.write_text("word,start,end\nhello,0.0,0.4\nthere,0.45,0.9\n")
+    assert load_timings(c).words[1] == WordTiming("there", 0.45, 0.9, 0.675)
+
+
+@pytest.mark.parametrize("content, field", [
+    ('{"segments": [{"words": [{"word": "a", "start": 0.5, "end": 0.2}]}]}', "segments[0].words[0].end"),
+    ('{"segments": [{"words": [{"word": "a", "start": "x", "end": 0.2}]}]}', "segments[0].words[0].start"),
+    ('{"segments": [{"text": "no words"}]}', "segments[0].words"),
+    ('[{"word": 3, "start": 0, "end": 1}]', "[0].word"),
+    ('{"segments": [{"words": [{"word": "a", "start": 0', ""),
+    ('[]', ""),
+])
+def test_bad_timing_files(tmp_path, content, field):
+    p = tmp_path / "bad.json"
+    p.write_text(content)
+    with pytest.raises(InputError) as err:
+        load_timings(p)
+    assert err.value.field == field
+
+
+def test_timings_json_round_trip(tmp_path, speech):
+    p = tmp_path / "timings.json"
+    p.write_text(json.dumps(speech.timings.to_json()))
+    back = load_timings(p)
+    assert back.stress_source == "espeak-phonemes" and back.sample_rate == 22050
+    for a, b in zip(back.words, speech.timings.words):
+        assert a.word == b.word and abs(a.start - b.start) < 1e-6 and abs(a.stress_s - b.stress_s) < 1e-6
+
+
+def test_energy_stress_finds_the_loud_part():
+    sr = 16000
+    audio = np.zeros(sr, dtype=np.int16)
+    audio[12000:12800] = (8000 * np.sin(np.arange(800) * 0.3)).astype(np.int16)
+    words = [WordTiming("x", 0.5, 0.95, 0.7)]
+    (w,) = energy_stress(words, audio, sr)
+    assert 0.75 <= w.stress_s <= 0.8
+
+
+def test_wav_round_trip(tmp_path, speech):
+    write_wav(tmp_path / "s.wav", speech.audio, speech.sample_rate)
+    audio, sr = read_wav(tmp_path / "s.wav")
+    assert sr == speech.sample_rate and np.array_equal(audio, speech.audio)
+
+
+# ---------------------------------------------------------------- alignment
+def _timed(words, dur=0.3, gap=0.05):
+    return Timings(tuple(WordTiming(w, i * (dur + gap), i * (dur + gap) + dur, i * (dur + gap) + dur / 2)
+                         for i, w in enumerate(words)))
+
+
+def test_align_normalizes_and_interpolates():
+    script = ["Hello", "everyone", "we", "don't", "have", "1,800", "CAFÉS", "today"]
+    timed = _timed(["hello", "Everyone,", "we", "do", "not", "have", "1800", "cafés", "today."])
+    out = align(script, timed)
+    assert [w.word for w in out.words] == script
+    d = out.words[3]  # don't <- "do" + "not"
+    assert d.start == pytest.approx(timed.words[3].start) and d.end == pytest.approx(timed.words[4].end)
+    # an unmatched word in the middle is interpolated between its neighbours
+    out = align(["one", "two", "zzz", "four", "five", "six"], _timed(["one", "two", "three", "four", "five", "six"]))
+    assert out.words[1].end <= out.words[2].start <= out.words[2].end <= out.words[3].start
+
+
+def test_align_refuses_below_80_percent():
+    with pytest.raises(InputError, match="unmatched: 'x', 'y'"):
+        align(["a", "b", "c", "x", "y"], _timed(["a", "b", "c", "d", "e"]))
+
+
+def test_align_tts_to_whisper_like_timings():
+    script = Script.from_json({"sequence": [{"text": "Hello everyone, welcome to our research space.",
+                                             "emphasized_word": None, "word_importance": {}}]})
+    tts = synthesize(script).timings
+    jittered = Timings(tuple(WordTiming(w.word.lower() + ",", w.start + 0.01, w.end + 0.01, w.center + 0.01)
+                             for w in tts.words))
+    out = align(script, jittered)
+    np.testing.assert_allclose(out.starts, tts.starts + 0.01, atol=1e-9)
+
+
+# ---------------------------------------------------------------- pauses
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 3), st.floats(0, 0.5)), max_size=4))
+def test_pause_insertion_round_trip(speech, delays):
+    t, audio, sr = speech.timings, speech.audio, speech.sample_rate
+    new_t, new_audio = insert_pauses(t, audio, sr, delays)
+    per_word_s = np.zeros(len(t.words))
+    for k, d in delays:
+        per_word_s[k] += d  # same index: delays add up, then round to samples
+    per_word = np.round(per_word_s * sr).astype(np.int64)
+    shift = np.cumsum(per_word)
+    assert len(new_audio) == len(audio) + per_word.sum()
+    # timings shift by whole samples, exactly
+    np.testing.assert_allclose(new_t.starts - t.starts, shift / sr, atol=1e-12)
+    np.testing.assert_allclose(new_t.stresses - t.stresses, shift / sr, atol=1e-12)
+    # removing the inserted zeros gives the original audio back, sample for sample
+    from wavesync_motion.speech import pause_positions
+
+    pos = pause_positions(t, len(audio), sr)
+    keep = np.ones(len(new_audio), dtype=bool)
+    offset = 0
+    for k in range(len(t.words)):
+        if per_word[k]:
+            p = pos[k] + offset
+            assert not new_audio[p:p + per_word[k]].any()
+            keep[p:p + per_word[k]] = False
+            offset += per_word[k]
+    assert np.array_equal(new_audio[keep], audio)
+    # every word's own samples moved with it
+    for w0, w1 in zip(t.words, new_t.words):
+        a0, a1 = round(w0.start * sr), round(w1.start * sr)
+        n = round((w0.end - w0.start) * sr)
+        assert np.array_equal(audio[a0:a0 + n], new_audio[a1:a1 + n])
+
+
+def test_pause_input_validation(speech):
+    t = speech.timings
+    for bad in [[(9, 0.1)], [(-1, 0.1)], [(1, -0.1)], [(1, float("nan"))], [(1,)], [("a", 0.1)]]:
+        with pytest.raises(InputError):
+            insert_pauses(t, speech.audio, speech.sample_rate, bad)
+    new_t, none = insert_pauses(t, None, None, {2: 0.25})
+    assert none is None and new_t.words[2].start == pytest.approx(t.words[2].start + 0.25)
+    assert new_t.words[1] == t.words[1]
+
+
+# ---------------------------------------------------------------- command
+def test_speak_command(tmp_path, capsys):
+    out = tmp_path / "out"
+    assert main(["speak", "Hello everyone, welcome.", "--out", str(out)]) == 0
+    doc = json.loads((out / "timings.json").read_text())
+    assert [w["word"] for w in doc["words"]] == ["Hello", "everyone", "welcome"]
+    assert doc["sample_rate"] == 22050 and doc["stress_source"] == "espeak-phonemes"
+    audio, sr = read_wav(out / "speech.wav")
+    assert len(audio) / sr == pytest.approx(doc["audio_duration_s"], abs=1e-4)
+    script = tmp_path / "s.json"
+    script.write_text(json.dumps(script_from_text("Attention! Do not step over this line.").to_json()))
+    assert main(["speak", "--script", str(script), "--out", str(out)]) == 0
+    script.write_text('{"sequence": [{"text": "oops", "word_importance": {"oops": 7}}]}')
+    assert main(["speak", "--script", str(script), "--out", str(out)]) == 2
+    assert 'word_importance["oops"]' in capsys.readouterr().err
+    assert main(["speak", "--out", str(out)]) == 2
