@@ -21,6 +21,9 @@ Conventions (see ``docs/dmp.md`` for the reasons):
   time to phase, so the rollout at ``tau`` *is* the nominal rollout at
   ``t / tau`` (to rounding), and velocities / accelerations scale by
   ``1 / tau`` and ``1 / tau^2``.
+* :meth:`DMP.fit` solves for the weights by ridge least squares of the rollout on
+  the demonstration (default), or by Ijspeert's locally weighted regression of the
+  forcing target (``method="lwr"``, which needs ~3x the bases for 1 % error).
 * The path is affine in the forcing weights, so style operations (amplitude,
   weight noise) are exact and the largest amplitude within position limits has a
   closed form (:func:`max_amplitude`).
@@ -79,6 +82,8 @@ LIMIT_MARGIN = 1e-6
 #: Tolerance of the phase range check: times up to this fraction of D past the end
 #: are clipped onto it (floating-point slack of ``np.arange``-style grids).
 PHASE_SLACK = 1e-9
+#: Default sample rate [Hz] of :meth:`DMP.rollout` (the composer's control rate).
+DEFAULT_RATE_HZ = 100.0
 #: Serialization format tag of :meth:`DMP.to_dict`.
 FORMAT = "wavesync-dmp/1"
 
@@ -601,14 +606,17 @@ class DMP:
         return float(tau) * self.duration_s
 
     def time_of_phase(self, phase: float | np.ndarray, tau: float = 1.0) -> float | np.ndarray:
-        """Time in [s] from the gesture start at normalized phase ``phase`` in [0, 1]."""
-        return np.asarray(phase, dtype=float) * self.rollout_duration(tau) if np.ndim(phase) \
-            else float(phase) * self.rollout_duration(tau)
+        """Time in [s] from the gesture start at normalized phase ``phase`` (s in [0, 1]).
+
+        Use it to find the stroke instant of a rollout: ``time_of_phase(phi, tau)``.
+        """
+        out = np.asarray(phase, dtype=float) * self.rollout_duration(tau)
+        return float(out) if out.ndim == 0 else out
 
     def phase_of_time(self, t_s: float | np.ndarray, tau: float = 1.0) -> float | np.ndarray:
         """Normalized phase s = t / D of time ``t_s`` [s] (not clipped)."""
-        return np.asarray(t_s, dtype=float) / self.rollout_duration(tau) if np.ndim(t_s) \
-            else float(t_s) / self.rollout_duration(tau)
+        out = np.asarray(t_s, dtype=float) / self.rollout_duration(tau)
+        return float(out) if out.ndim == 0 else out
 
     def canonical(self, phase: float | np.ndarray) -> float | np.ndarray:
         """Canonical variable z = exp(-alpha_z * phase)."""
@@ -695,8 +703,8 @@ class DMP:
                 ``[0, D]`` with ``D = tau * duration_s``. Default: ``k / rate_hz`` for
                 ``k = 0 .. floor(D * rate_hz)`` plus ``D`` itself if not on the grid.
             tau: time scale (dimensionless, > 0); changes only the time -> phase map.
-            rate_hz: sample rate in [Hz] when ``t_s`` is None (default: the
-                demonstration's nominal rate is unknown, so 100 Hz).
+            rate_hz: sample rate in [Hz] when ``t_s`` is None (default
+                ``DEFAULT_RATE_HZ``, the control rate).
             modulation: style operations; identity when None.
             derivatives: also return velocities [unit/s] and accelerations [unit/s^2].
         """
@@ -704,7 +712,7 @@ class DMP:
             raise InputError(_SOURCE, "tau", f"expected > 0, got {tau!r}")
         D = tau * self.duration_s
         if t_s is None:
-            rate = 100.0 if rate_hz is None else float(rate_hz)
+            rate = DEFAULT_RATE_HZ if rate_hz is None else float(rate_hz)
             if not (np.isfinite(rate) and rate > 0):
                 raise InputError(_SOURCE, "rate_hz", f"expected > 0, got {rate_hz!r}")
             n = int(math.floor(D * rate * (1 + PHASE_SLACK))) + 1
