@@ -156,6 +156,7 @@ def test_rate_grid_and_phase_mapping(clip):
     assert r.t_s[0] == 0.0 and r.t_s[-1] == pytest.approx(D)
     assert np.allclose(np.diff(r.t_s)[:-1], 0.01)
     assert dmp.time_of_phase(0.25, tau=0.7) == pytest.approx(0.25 * D)
+    assert dmp.tau_for_duration(D) == pytest.approx(0.7)
     assert dmp.phase_of_time(dmp.time_of_phase(0.6, 2.0), 2.0) == pytest.approx(0.6)
     assert np.allclose(dmp.time_of_phase(np.array([0.0, 1.0]), 2.0), [0.0, 2 * dmp.duration_s])
     with pytest.raises(InputError, match="t_s"):

@@ -223,7 +223,7 @@ def _basis(n_basis: int, alpha_y: float, alpha_z: float, overlap: float) -> _Bas
 # --------------------------------------------------------------------------- results
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Rollout:
     """A sampled DMP trajectory.
 
@@ -244,7 +244,7 @@ class Rollout:
     duration_s: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ReproductionReport:
     """How well a DMP reproduces its demonstration (RMS over frames, per joint).
 
@@ -262,7 +262,7 @@ class ReproductionReport:
     max_relative: float
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class LimitReport:
     """Position-limit excursions of a trajectory (reported, never clamped).
 
@@ -328,7 +328,7 @@ def _limits(lower: Any, upper: Any, n_dims: int) -> tuple[np.ndarray, np.ndarray
 # --------------------------------------------------------------------------- modulation
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Modulation:
     """Style operations applied to a DMP rollout (all optional, identity by default).
 
@@ -604,6 +604,12 @@ class DMP:
     def rollout_duration(self, tau: float = 1.0) -> float:
         """Duration D = tau * duration_s in [s]."""
         return float(tau) * self.duration_s
+
+    def tau_for_duration(self, duration_s: float) -> float:
+        """Time scale that makes the rollout last ``duration_s`` [s]: ``duration_s / T``."""
+        if not (np.isfinite(duration_s) and duration_s > 0):
+            raise InputError(_SOURCE, "duration_s", f"expected > 0, got {duration_s!r}")
+        return float(duration_s) / self.duration_s
 
     def time_of_phase(self, phase: float | np.ndarray, tau: float = 1.0) -> float | np.ndarray:
         """Time in [s] from the gesture start at normalized phase ``phase`` (s in [0, 1]).
