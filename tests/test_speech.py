@@ -248,3 +248,28 @@ def test_speak_command(tmp_path, capsys):
     assert main(["speak", "--script", str(script), "--out", str(out)]) == 2
     assert 'word_importance["oops"]' in capsys.readouterr().err
     assert main(["speak", "--out", str(out)]) == 2
+
+
+def test_1800_word_dialogue_end_to_end():
+    from wavesync_motion.siw import SIW
+
+    text = ("Our robot waves hello to everyone in the room and then it points at the very large screen. "
+            "Attention, do not touch the cables! ") * 75
+    script = script_from_text(text)
+    sp = synthesize(script)
+    assert len(sp.timings.words) == len(script.words) == 1800
+    assert np.all(np.diff(sp.timings.starts) >= 0)
+    wave = SIW.from_script(script, sp.timings)
+    assert wave.segment_peak(len(script.segments) - 1) is not None
+
+
+def test_transcribe_without_whisper_is_a_clear_error(tmp_path):
+    import importlib.util
+
+    from wavesync_motion import WavesyncError
+    from wavesync_motion.speech import transcribe
+
+    if importlib.util.find_spec("faster_whisper") or importlib.util.find_spec("whisper"):
+        pytest.skip("a Whisper package is installed")
+    with pytest.raises(WavesyncError, match="whisper"):
+        transcribe(tmp_path / "x.wav")

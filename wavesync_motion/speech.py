@@ -31,7 +31,7 @@ import unicodedata
 import wave
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
@@ -485,10 +485,6 @@ def energy_stress(words: Sequence[WordTiming], audio: np.ndarray, sample_rate: i
         stress = float(t[lo + int(np.argmax(rms[lo:hi]))]) if hi > lo else w.center
         out.append(WordTiming(w.word, w.start, w.end, min(max(stress, w.start), w.end)))
     return tuple(out)
-
-
-def _center_stress(words: Iterable[WordTiming]) -> tuple[WordTiming, ...]:
-    return tuple(WordTiming(w.word, w.start, w.end, w.center) for w in words)
 
 
 # -------------------------------------------------------------------------- imports
