@@ -14,7 +14,8 @@ from .._io import write_json_atomic
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("speak", help="speak a text or script offline (eSpeak NG) and time every word",
-                              description=__doc__.splitlines()[0])
+                              description="Speak a text or a script offline (eSpeak NG); write "
+                                          "DIR/speech.wav and DIR/timings.json.")
     p.add_argument("text", nargs="?", help="the text to speak (or use --script)")
     p.add_argument("--script", type=Path, help="a script JSON file (scene-file format)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
