@@ -24,7 +24,7 @@ INLINE_SCENES = {
  {"text": "Let's see what we can do.", "emphasized_word": null, "word_importance": {"let's": 0.3, "see": 0.5, "what": 0.3, "we": 0.2, "can": 0.2, "do": 0.4}, "body_language": {"action": null}, "emotion": "thinking"}
 ]}''',
 }
-SHARED = Path(os.environ.get("WAVESYNC_SCENARIOS", "/work/shared/scenarios"))
+SHARED = Path(os.environ.get("WAVESYNC_SCENARIOS", Path(__file__).resolve().parents[1] / "scenarios"))
 SCENARIOS = sorted(SHARED.glob("s*.json")) if SHARED.is_dir() else []
 
 

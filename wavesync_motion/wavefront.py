@@ -63,11 +63,9 @@ DEFAULT_RHO_D = 2.0 / 3.0
 DEFAULT_RHO_C = 2.0 / 3.0
 """Maximum crossover level rho_C of Eq. 8 (paper: 2/3)."""
 
-DEFAULT_SIGMA_S = 0.15
-"""SIW Gaussian width sigma of Eq. 3 in [s]; DESIGN.md: of the order of 0.1-0.2 s.
-
-Kept local until ``siw.py`` exports its own ``DEFAULT_SIGMA_S``.
-"""
+# The SIW Gaussian width sigma of Eq. 3 [s] is the SIW module's (see docs/speech.md
+# for why 0.1 s): the scheduler and the plotted wave must use one value.
+from .siw import DEFAULT_SIGMA_S  # noqa: E402
 
 ALIGNMENTS = ("stroke", "overlap")
 """Peak-alignment modes: ``stroke`` (default) and ``overlap`` (Eq. 6 literally)."""
