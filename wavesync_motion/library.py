@@ -1,0 +1,1202 @@
+"""The gesture library: retargeted demonstrations encoded as DMPs, with metadata.
+
+A library for one robot lives in ``library/<robot>/``: a ``manifest.json`` and one
+``<label>.json`` per clip (format in ``docs/library.md``). A :class:`Clip` holds the
+gesture's meaning (label, type, tags, synonyms, hands), its raw retargeted joint
+trajectory (:attr:`Clip.keyframes`), its DMP, the stroke phase φ, the nominal
+duration and the TOPP-RA minimum duration of its nominal path.
+
+Building a clip (:func:`build_clip`):
+
+1. the sidecar ``<demo>.toml`` is validated (:class:`Sidecar`);
+2. an SMPL demonstration is retargeted with PlaCo IK (a robot-space clip is loaded
+   as is); a hand error above :data:`UNREACHABLE_HAND_ERROR_FRACTION` of the arm
+   length, a joint-limit excursion or a self-collision rejects it;
+3. a DMP is fitted to the joint trajectory (:meth:`~.dmp.DMP.fit`);
+4. φ is detected as the frame of greatest hand excursion from the first (rest)
+   frame, unless the sidecar's ``stroke_s`` overrides it;
+5. the nominal duration is the demonstration's, stretched if needed so that the
+   nominal DMP rollout respects the velocity/acceleration limits
+   (:func:`nominal_duration`).
+
+:func:`build_library` builds a folder of demonstrations over a process pool;
+rejected demonstrations come back as :class:`Rejection` with a one-line reason.
+
+Retrieval (:meth:`GestureLibrary.find`): exact label, then synonym, then tag, then
+the default beat gesture (logged); words are normalized (case, punctuation, simple
+plural/-ing/-ed stemming) and multi-word phrases match labels with underscores.
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import hashlib
+import json
+import logging
+import math
+import multiprocessing
+import os
+import re
+import sys
+import time
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
+
+import numpy as np
+
+from . import _paths
+from ._errors import InfeasibleGesture, InputError, WavesyncError
+from ._io import write_text_atomic
+from .dmp import DEFAULT_N_BASIS, DMP, check_limits
+from .feasibility import DEFAULT_LIMIT_MARGIN, topp_min_duration
+from .style import Style, cap_style_to_limits, style_for_emotion
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = [
+    "CLIP_FORMAT",
+    "FORMAT",
+    "Clip",
+    "ClipRollout",
+    "DemoRejected",
+    "GestureLibrary",
+    "Rejection",
+    "Sidecar",
+    "UnknownGesture",
+    "build_clip",
+    "build_library",
+    "normalize_word",
+]
+
+logger = logging.getLogger(__name__)
+
+#: Format tag of ``manifest.json``; :meth:`GestureLibrary.load` refuses others.
+FORMAT = "wavesync-library/1"
+#: Format tag of a clip file.
+CLIP_FORMAT = "wavesync-clip/1"
+#: Name of the manifest inside a library folder.
+MANIFEST = "manifest.json"
+
+GESTURE_TYPES = ("beat", "deictic", "iconic", "metaphoric")
+HANDS = ("left", "right", "both")
+#: Label of the fallback gesture (else the first clip of type ``beat``, else the first label).
+DEFAULT_LABEL = "beat"
+
+SIGNIFICANT_DIGITS = 9
+"""Floats are rounded to this many significant digits before they are written, so
+BLAS/platform noise in the last bits does not change the files (float64 carries
+~16; 9 keep sub-nanoradian angles)."""
+
+UNREACHABLE_HAND_ERROR_FRACTION = 0.15
+"""A demonstration is unreachable when the 95th percentile of the IK hand position
+error exceeds this fraction of the robot's arm length (shoulder to hand at the
+T-pose): 61 mm on the G1 (0.41 m arm), 95 mm on Talos (0.63 m). Above it the hand
+misses the gesture's shape (e.g. ``think`` on Talos ends 16 cm from the chin)."""
+
+NOMINAL_DURATION_MARGIN = 0.05
+"""Relative margin on the feasibility bounds when a clip is too fast for the robot
+and its nominal duration is stretched (:func:`nominal_duration`)."""
+
+FEASIBILITY_RATE_HZ = 200.0
+"""Rate [Hz] at which the DMP's analytic velocities/accelerations are sampled for
+the uniform-scaling bound (twice the control rate)."""
+
+STROKE_PHASE_BOUNDS = (0.05, 0.95)
+"""A detected stroke phase is clipped into this range (a DMP's stroke must lie
+strictly inside the clip); a sidecar's ``stroke_s`` must lie strictly inside the clip."""
+
+_LABEL_RE = re.compile(r"^[a-z0-9][a-z0-9_]*$")
+_SIDECAR_FIELDS = ("label", "type", "hands", "stroke_s", "tags", "synonyms", "description")
+
+
+# --------------------------------------------------------------------------- errors
+
+
+class UnknownGesture(WavesyncError, KeyError):
+    """A label that is not in the library.
+
+    Args:
+        label: the label asked for.
+        labels: the library's labels.
+    """
+
+    def __init__(self, label: str, labels: Sequence[str]):
+        self.label = label
+        self.labels = tuple(labels)
+        super().__init__(f"unknown gesture {label!r}; known labels: {', '.join(self.labels) or '(none)'}")
+
+    def __str__(self) -> str:  # KeyError would repr() the message
+        return str(self.args[0])
+
+
+class DemoRejected(InputError):
+    """A demonstration cannot become a clip.
+
+    Args:
+        source: the demonstration (or sidecar) file.
+        field: the field at fault (``"label"``, ``"stroke_s"``, ``"motion"``, ...).
+        message: why.
+        kind: ``"sidecar"``, ``"duplicate"``, ``"load"``, ``"unreachable"``,
+            ``"limits"``, ``"collision"`` or ``"infeasible"``.
+    """
+
+    def __init__(self, source: str, field: str, message: str, kind: str):
+        self.kind = kind
+        super().__init__(source, field, message)
+
+
+@dataclasses.dataclass(frozen=True)
+class Rejection:
+    """A demonstration the build rejected: its file, the reason kind and the message."""
+
+    source: str
+    kind: str
+    message: str
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _round(obj: Any, digits: int = SIGNIFICANT_DIGITS) -> Any:
+    """``obj`` with every float rounded to ``digits`` significant digits (JSON-able)."""
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (float, np.floating)):
+        x = float(obj)
+        if not math.isfinite(x):
+            raise ValueError(f"non-finite value {x!r} cannot be written")
+        x = float(f"{x:.{digits}g}")
+        return 0.0 if x == 0 else x
+    if isinstance(obj, (int, np.integer)):
+        return int(obj)
+    if isinstance(obj, np.ndarray):
+        return _round(obj.tolist(), digits)
+    if isinstance(obj, Mapping):
+        return {str(k): _round(v, digits) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_round(v, digits) for v in obj]
+    return obj
+
+
+def _dumps(obj: Any, indent: int = 0) -> str:
+    """Deterministic JSON: sorted keys, one key per line, lists of numbers on one line.
+
+    (``json.dumps(indent=2)`` puts every number of a joint trajectory on its own line.)
+    """
+    pad = "  " * (indent + 1)
+    if isinstance(obj, Mapping):
+        if not obj:
+            return "{}"
+        items = [f"{pad}{json.dumps(k)}: {_dumps(obj[k], indent + 1)}" for k in sorted(obj)]
+        return "{\n" + ",\n".join(items) + "\n" + "  " * indent + "}"
+    if isinstance(obj, list):
+        if all(not isinstance(v, (Mapping, list)) for v in obj):
+            return json.dumps(obj, allow_nan=False)
+        return "[\n" + ",\n".join(pad + _dumps(v, indent + 1) for v in obj) + "\n" + "  " * indent + "]"
+    return json.dumps(obj, allow_nan=False)
+
+
+def dumps_json(obj: Any) -> str:
+    """The bytes a library file holds for ``obj``: rounded floats, sorted keys, newline at end."""
+    return _dumps(_round(obj)) + "\n"
+
+
+def _sha256_file(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _relative_source(path: Path) -> str:
+    """``path`` relative to the project checkout (POSIX), else its file name only."""
+    path = Path(path).resolve()
+    roots = [r for r in (_paths.project_root(),) if r is not None]
+    env = os.environ.get("WAVESYNC_DATA")
+    if env:
+        roots.insert(0, Path(env).resolve())
+    for root in roots:
+        try:
+            return path.relative_to(root.resolve()).as_posix()
+        except ValueError:
+            continue
+    return path.name
+
+
+_WORD_RE = re.compile(r"[a-z0-9]+")
+
+
+def _stem(token: str) -> str:
+    """Crude English stemming shared by the index and the queries (consistency over accuracy)."""
+    t = token
+    if len(t) > 4 and t.endswith("ies"):
+        return t[:-3] + "y"
+    if len(t) > 5 and t.endswith("ing"):
+        t = t[:-3]
+    elif len(t) > 4 and t.endswith("ed"):
+        t = t[:-2]
+    elif len(t) > 3 and re.search(r"(ss|sh|ch|x|z)es$", t):
+        return t[:-2]
+    elif len(t) > 3 and t.endswith("s") and not t.endswith(("ss", "us", "is")):
+        return t[:-1]
+    else:
+        return t
+    if len(t) > 2 and t[-1] == t[-2] and t[-1] not in "lsz":   # stopping -> stopp -> stop
+        t = t[:-1]
+    return t
+
+
+def normalize_word(text: str) -> str:
+    """Retrieval key of a word or phrase: lower case, punctuation and ``_`` as spaces,
+    each word stemmed (``"Safety-Lines!"`` and ``"safety_line"`` → ``"safety line"``)."""
+    return " ".join(_stem(t) for t in _WORD_RE.findall(str(text).lower().replace("_", " ")))
+
+
+# --------------------------------------------------------------------------- sidecar
+
+
+@dataclasses.dataclass(frozen=True)
+class Sidecar:
+    """What a demonstration means (its ``.toml`` sidecar, see retarget/demos/README.md).
+
+    Attributes:
+        label: unique clip label, ``[a-z0-9_]`` (what a script's action names).
+        type: ``beat``, ``deictic``, ``iconic`` or ``metaphoric``.
+        hands: ``left``, ``right`` or ``both``: the hand(s) that carry the gesture.
+        tags: semantic tags.
+        synonyms: words and phrases that retrieve the clip.
+        stroke_s: stroke instant [s] from the clip start, or None (detected).
+    """
+
+    label: str
+    type: str
+    hands: str
+    tags: tuple[str, ...] = ()
+    synonyms: tuple[str, ...] = ()
+    stroke_s: float | None = None
+
+    @classmethod
+    def from_file(cls, path: str | os.PathLike) -> Sidecar:
+        path = Path(path)
+        try:
+            raw = tomllib.loads(path.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise DemoRejected(str(path), "", "sidecar not found (every demonstration needs a .toml beside it)",
+                               "sidecar") from None
+        except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+            raise DemoRejected(str(path), "", f"not valid TOML ({exc})", "sidecar") from None
+        return cls.from_dict(raw, str(path))
+
+    @classmethod
+    def from_dict(cls, raw: Mapping[str, Any], source: str = "sidecar") -> Sidecar:
+        """Validate a sidecar mapping; errors are :class:`DemoRejected` (kind ``sidecar``)."""
+        def bad(field: str, msg: str) -> DemoRejected:
+            return DemoRejected(source, field, msg, "sidecar")
+
+        if not isinstance(raw, Mapping):
+            raise bad("", f"expected a table, got {type(raw).__name__}")
+        unknown = sorted(set(raw) - set(_SIDECAR_FIELDS))
+        if unknown:
+            raise bad(unknown[0], f"unknown field (known: {', '.join(_SIDECAR_FIELDS)})")
+        for field in ("label", "type", "hands"):
+            if field not in raw:
+                raise bad(field, "missing")
+            if not isinstance(raw[field], str):
+                raise bad(field, f"expected a string, got {type(raw[field]).__name__} {raw[field]!r}")
+        label = raw["label"]
+        if not _LABEL_RE.match(label):
+            raise bad("label", f"expected lower-case letters, digits and '_', got {label!r}")
+        if raw["type"] not in GESTURE_TYPES:
+            raise bad("type", f"unknown type {raw['type']!r}; expected one of {', '.join(GESTURE_TYPES)}")
+        if raw["hands"] not in HANDS:
+            raise bad("hands", f"unknown hands {raw['hands']!r}; expected one of {', '.join(HANDS)}")
+        words = {}
+        for field in ("tags", "synonyms"):
+            value = raw.get(field, [])
+            if not isinstance(value, list) or not all(isinstance(v, str) and v.strip() for v in value):
+                raise bad(field, f"expected a list of non-empty strings, got {value!r}")
+            words[field] = tuple(value)
+        stroke = raw.get("stroke_s")
+        if stroke is not None:
+            if isinstance(stroke, bool) or not isinstance(stroke, (int, float)) or not math.isfinite(stroke) \
+                    or stroke <= 0:
+                raise bad("stroke_s", f"expected a positive number of seconds, got {stroke!r}")
+            stroke = float(stroke)
+        return cls(label=label, type=raw["type"], hands=raw["hands"], tags=words["tags"],
+                   synonyms=words["synonyms"], stroke_s=stroke)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {"label": self.label, "type": self.type, "hands": self.hands, "tags": list(self.tags),
+             "synonyms": list(self.synonyms)}
+        if self.stroke_s is not None:
+            d["stroke_s"] = self.stroke_s
+        return d
+
+
+# --------------------------------------------------------------------------- clip
+
+
+@dataclasses.dataclass(frozen=True)
+class ClipRollout:
+    """A styled DMP rollout of a clip.
+
+    Attributes:
+        t_s: sample times [s] from the gesture start, shape (n_steps,).
+        q: positions [rad], shape (n_steps, n_joints).
+        qd: velocities [rad/s], shape (n_steps, n_joints).
+        qdd: accelerations [rad/s²], shape (n_steps, n_joints).
+        duration_s: rollout duration D [s].
+        tau: DMP time scale ``D / clip.nominal_duration_s``.
+        stroke_time_s: stroke instant φ·D [s] from the start.
+        style: the style applied (after :func:`~.style.cap_style_to_limits`).
+        velocity_ratio: max |qd| / velocity limit over joints and samples.
+        acceleration_ratio: max |qdd| / acceleration limit.
+    """
+
+    t_s: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    duration_s: float
+    tau: float
+    stroke_time_s: float
+    style: Style
+    velocity_ratio: float
+    acceleration_ratio: float
+
+    @property
+    def feasible(self) -> bool:
+        """Within the velocity and acceleration limits (positions always are)."""
+        return self.velocity_ratio <= 1.0 and self.acceleration_ratio <= 1.0
+
+
+#: The identity style: the clip as demonstrated (no modulation, no noise).
+IDENTITY_STYLE = Style(emotion="neutral", amplitude=1.0, tempo=1.0, anticipation=0.0, offset=0.0,
+                       perturbation=0.0, seed=0)
+
+
+class Clip:
+    """One gesture of a library (immutable; arrays read-only).
+
+    Attributes:
+        label, type, hands, tags, synonyms: the sidecar's meaning.
+        robot: the :class:`~.robot.Robot` whose limits its rollouts honour.
+        joint_names: joint order of every array, = ``robot.joint_names``.
+        fps: frame rate of :attr:`keyframes` [Hz].
+        keyframes: the raw retargeted trajectory, shape (n_frames, n_joints) [rad]
+            (for the ``no_dmp`` ablation and audits).
+        dmp: the DMP, with ``dmp.duration_s == nominal_duration_s``.
+        demo_duration_s: duration of the demonstration [s].
+        nominal_duration_s: nominal DMP duration [s] (see :func:`nominal_duration`).
+        stroke_phase: φ in (0, 1), the stroke instant as a fraction of the duration.
+        stroke_source: ``"sidecar"`` (``stroke_s``) or ``"detected"``.
+        topp_min_duration_s: TOPP-RA minimum duration [s] of the nominal path.
+        record: everything else the clip file holds (reports, source hash), as a mapping.
+    """
+
+    def __init__(self, data: Mapping[str, Any], robot, source: str = "clip"):
+        from .robot import Robot  # noqa: F401  (type only)
+
+        d = dict(data)
+        if d.get("format") != CLIP_FORMAT:
+            raise InputError(source, "format", f"expected {CLIP_FORMAT!r}, got {d.get('format')!r}")
+        try:
+            meaning = Sidecar.from_dict({k: d[k] for k in ("label", "type", "hands", "tags", "synonyms")}, source)
+            self.label, self.type, self.hands = meaning.label, meaning.type, meaning.hands
+            self.tags, self.synonyms = meaning.tags, meaning.synonyms
+            self.joint_names = tuple(d["joint_names"])
+            self.fps = float(d["fps"])
+            kf = np.array(d["keyframes"], dtype=float)
+            self.dmp = DMP.from_dict(d["dmp"], source=source)
+            self.demo_duration_s = float(d["demo_duration_s"])
+            self.nominal_duration_s = float(d["nominal_duration_s"])
+            self.topp_min_duration_s = float(d["topp_min_duration_s"])
+            self.stroke_phase = float(d["stroke"]["phase"])
+            self.stroke_source = str(d["stroke"]["source"])
+        except KeyError as exc:
+            raise InputError(source, str(exc.args[0]), "missing") from None
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, InputError):
+                raise
+            raise InputError(source, "", f"malformed clip ({exc})") from None
+        if self.joint_names != tuple(robot.joint_names):
+            raise InputError(source, "joint_names", f"clip joints {list(self.joint_names)} differ from "
+                                                    f"{robot.name}'s {list(robot.joint_names)}")
+        if kf.ndim != 2 or kf.shape[1] != len(self.joint_names) or kf.shape[0] < 4:
+            raise InputError(source, "keyframes", f"expected shape (n_frames >= 4, {len(self.joint_names)}), "
+                                                  f"got {kf.shape}")
+        if not 0.0 < self.stroke_phase < 1.0:
+            raise InputError(source, "stroke.phase", f"expected in (0, 1), got {self.stroke_phase}")
+        if abs(self.dmp.duration_s - self.nominal_duration_s) > 1e-6 * self.nominal_duration_s:
+            raise InputError(source, "dmp.duration_s", f"{self.dmp.duration_s} != nominal_duration_s "
+                                                       f"{self.nominal_duration_s}")
+        kf.setflags(write=False)
+        self.keyframes = kf
+        self.robot = robot
+        self.record: Mapping[str, Any] = d
+        self._cache: dict[tuple[str, Style], Any] = {}
+
+    # ----------------------------------------------------------------- basics
+    def to_dict(self) -> dict[str, Any]:
+        """The clip file's contents (JSON-able; rounded when written)."""
+        return dict(self.record)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Clip):
+            return NotImplemented
+        return _round(self.to_dict()) == _round(other.to_dict())
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return (f"Clip({self.label!r}, {self.type}, {self.hands} hand(s), nominal {self.nominal_duration_s:.2f} s, "
+                f"stroke phase {self.stroke_phase:.2f})")
+
+    @property
+    def keyframe_times_s(self) -> np.ndarray:
+        """Times [s] of :attr:`keyframes` at the demonstration's speed, shape (n_frames,)."""
+        return np.arange(self.keyframes.shape[0]) / self.fps
+
+    def stroke_time(self, duration_s: float | None = None) -> float:
+        """Stroke instant [s] from the start of a rollout of ``duration_s`` (default nominal)."""
+        return self.stroke_phase * (self.nominal_duration_s if duration_s is None else float(duration_s))
+
+    # ----------------------------------------------------------------- style
+    def _style(self, style: Style | str | None, seed: int) -> Style:
+        if style is None:
+            return IDENTITY_STYLE
+        if isinstance(style, str):
+            return style_for_emotion(style, seed)
+        if not isinstance(style, Style):
+            raise InputError(self.label, "style", f"expected a Style, an emotion name or None, got {style!r}")
+        return style
+
+    def capped_style(self, style: Style | str | None = None, seed: int = 0) -> Style:
+        """``style`` reduced to stay within the robot's position limits (cached)."""
+        s = self._style(style, seed)
+        key = ("cap", s)
+        if key not in self._cache:
+            r = self.robot
+            self._cache[key] = cap_style_to_limits(s, self.dmp, r.lower, r.upper, direction=r.posture_direction,
+                                                   stroke_phase=self.stroke_phase, label=self.label)
+        return self._cache[key]
+
+    def _modulation(self, style: Style):
+        key = ("mod", style)
+        if key not in self._cache:
+            self._cache[key] = style.modulation(self.dmp, self.robot.posture_direction, self.stroke_phase)
+        return self._cache[key]
+
+    def nominal_styled_duration(self, style: Style | str | None = None, seed: int = 0) -> float:
+        """Styled nominal duration [s]: ``nominal_duration_s / tempo``."""
+        return self.capped_style(style, seed).nominal_duration(self.dmp)
+
+    # ----------------------------------------------------------------- rollouts
+    def rollout(self, style: Style | str | None = None, rate_hz: float = 100.0, duration_s: float | None = None,
+                *, seed: int = 0, t_s: np.ndarray | None = None, strict: bool = False) -> ClipRollout:
+        """The styled DMP rollout, within the robot's position limits.
+
+        Args:
+            style: a :class:`~.style.Style`, an emotion name (drawn with ``seed``) or
+                None (the identity style). It is capped to the position limits first
+                (:func:`~.style.cap_style_to_limits`), which holds for every duration.
+            rate_hz: sample rate [Hz] when ``t_s`` is None.
+            duration_s: rollout duration D [s]; default the styled nominal duration.
+            seed: seed of the style draw when ``style`` is an emotion name.
+            t_s: explicit sample times [s] in [0, D], shape (n_steps,).
+            strict: raise :class:`~._errors.InfeasibleGesture` when the rollout
+                exceeds the velocity or acceleration limits (else a warning is logged;
+                see :meth:`min_duration` for the shortest feasible D).
+        """
+        s = self.capped_style(style, seed)
+        D = s.nominal_duration(self.dmp) if duration_s is None else float(duration_s)
+        if not (math.isfinite(D) and D > 0):
+            raise InputError(self.label, "duration_s", f"expected > 0, got {duration_s!r}")
+        tau = D / self.dmp.duration_s
+        r = self.dmp.rollout(t_s, tau=tau, rate_hz=rate_hz, modulation=self._modulation(s), derivatives=True)
+        vr = float(np.max(np.abs(r.qd) / self.robot.velocity_limit, initial=0.0))
+        ar = float(np.max(np.abs(r.qdd) / self.robot.acceleration_limit, initial=0.0))
+        out = ClipRollout(r.t_s, r.q, r.qd, r.qdd, D, tau, self.stroke_phase * D, s, vr, ar)
+        if not out.feasible:
+            msg = (f"rollout of {D:.3f} s exceeds the limits (velocity ratio {vr:.2f}, acceleration ratio "
+                   f"{ar:.2f}); shortest feasible duration {self.min_duration(s):.3f} s")
+            if strict:
+                raise InfeasibleGesture(self.label, msg)
+            logger.warning("%s: %s", self.label, msg)
+        return out
+
+    def _styled_path(self, style: Style, n_points: int) -> np.ndarray:
+        t = np.linspace(0.0, self.dmp.duration_s, n_points)
+        return self.dmp.rollout(t, modulation=self._modulation(style), derivatives=False).q
+
+    def topp_min_duration(self, style: Style | str | None = None, seed: int = 0) -> float:
+        """TOPP-RA minimum duration [s] of the styled (capped) path (cached per style).
+
+        The path is the styled rollout sampled at as many points as the clip has
+        keyframes; limits are the robot's with :data:`~.feasibility.DEFAULT_LIMIT_MARGIN`.
+        This is D_TOPP of the scheduler's lower bound. Raises
+        :class:`~.feasibility.ToppraError` when TOPP-RA fails.
+        """
+        s = self.capped_style(style, seed)
+        if s == IDENTITY_STYLE:
+            return self.topp_min_duration_s
+        key = ("topp", s)
+        if key not in self._cache:
+            self._cache[key] = topp_min_duration(self._styled_path(s, self.keyframes.shape[0]),
+                                                 self.robot.velocity_limit, self.robot.acceleration_limit,
+                                                 label=self.label)
+        return self._cache[key]
+
+    def min_duration(self, style: Style | str | None = None, seed: int = 0) -> float:
+        """Shortest duration [s] at which the styled DMP rollout (uniform time scaling,
+        what ``duration_s`` does) stays within the velocity and acceleration limits
+        (analytic derivatives at :data:`FEASIBILITY_RATE_HZ`; cached per style).
+        Always >= the TOPP-RA minimum of the same path at the same limits."""
+        s = self.capped_style(style, seed)
+        key = ("uniform", s)
+        if key not in self._cache:
+            self._cache[key] = _uniform_bound(self.dmp, self.robot, self._modulation(s))
+        return self._cache[key]
+
+
+def _uniform_bound(dmp: DMP, robot, modulation=None) -> float:
+    """Shortest duration [s] of a uniformly time-scaled DMP rollout within vel/acc limits."""
+    r = dmp.rollout(rate_hz=FEASIBILITY_RATE_HZ, modulation=modulation, derivatives=True)
+    rv = float(np.max(np.abs(r.qd) / robot.velocity_limit, initial=0.0))
+    ra = float(np.max(np.abs(r.qdd) / robot.acceleration_limit, initial=0.0))
+    return dmp.duration_s * max(rv, math.sqrt(ra))
+
+
+# --------------------------------------------------------------------------- building
+
+
+def nominal_duration(demo_duration_s: float, topp_min_s: float, uniform_min_s: float,
+                     margin: float = NOMINAL_DURATION_MARGIN) -> float:
+    """The nominal DMP duration [s]: the demonstration's, unless that is too fast.
+
+    ``max(demo, (1 + margin) * topp_min, (1 + margin) * uniform_min)`` where
+    ``topp_min`` is the TOPP-RA minimum of the nominal path (at 80 % of the limits)
+    and ``uniform_min`` the shortest duration at which the uniformly scaled DMP
+    rollout respects the velocity and acceleration limits, so the nominal rollout is
+    always feasible.
+    """
+    return float(max(demo_duration_s, (1.0 + margin) * topp_min_s, (1.0 + margin) * uniform_min_s))
+
+
+def hand_frames(robot, hands: str) -> list[str]:
+    """Robot frames of the sidecar's ``hands`` (the keypoints mapped from SMPL wrists)."""
+    sides = ("left", "right") if hands == "both" else (hands,)
+    by_human = {kp.human: kp.robot for kp in robot.profile.keypoints}
+    frames = [by_human[f"{side}_wrist"] for side in sides if f"{side}_wrist" in by_human]
+    if not frames:
+        raise InputError(robot.profile.path, "keypoints", f"no wrist keypoint for hands={hands!r}")
+    return frames
+
+
+def detect_stroke_phase(robot, q: np.ndarray, hands: str) -> float:
+    """φ of the frame of greatest hand excursion from the first (rest) frame.
+
+    The excursion of a frame is the sum over the gesture's hands of the distance [m]
+    of the hand frame (FK in the base frame) from its position at frame 0; φ is that
+    frame's index over ``n_frames - 1``, clipped into :data:`STROKE_PHASE_BOUNDS`.
+    """
+    pos, _ = robot.frame_placements(np.asarray(q), hand_frames(robot, hands))   # (T, h, 3)
+    excursion = np.linalg.norm(pos - pos[:1], axis=2).sum(axis=1)                 # (T,)
+    phase = int(np.argmax(excursion)) / (len(q) - 1)
+    return float(np.clip(phase, *STROKE_PHASE_BOUNDS))
+
+
+def _arm_length(robot) -> float:
+    """Shoulder-to-hand distance [m] at the T-pose, mean over the arms with keypoints."""
+    by_human = {kp.human: kp.robot for kp in robot.profile.keypoints}
+    q_t = np.asarray(robot.tpose_full)[robot.q_index]
+    lengths = []
+    for side in ("left", "right"):
+        if f"{side}_shoulder" in by_human and f"{side}_wrist" in by_human:
+            p, _ = robot.frame_placements(q_t, [by_human[f"{side}_shoulder"], by_human[f"{side}_wrist"]])
+            lengths.append(float(np.linalg.norm(p[1] - p[0])))
+    return float(np.mean(lengths)) if lengths else float("inf")
+
+
+def build_settings(robot, retarget_options=None) -> dict[str, Any]:
+    """The settings a build depends on (recorded in the manifest)."""
+    from .retargeting import RetargetOptions
+
+    opts = retarget_options or RetargetOptions()
+    arm = _arm_length(robot)
+    return {
+        "dmp_n_basis": DEFAULT_N_BASIS,
+        "nominal_duration_margin": NOMINAL_DURATION_MARGIN,
+        "topp_limit_margin": DEFAULT_LIMIT_MARGIN,
+        "unreachable_hand_error_fraction": UNREACHABLE_HAND_ERROR_FRACTION,
+        "unreachable_hand_error_p95_mm": UNREACHABLE_HAND_ERROR_FRACTION * arm * 1000.0,
+        "arm_length_m": arm,
+        "significant_digits": SIGNIFICANT_DIGITS,
+        "retarget_options": dataclasses.asdict(opts),
+    }
+
+
+def _motion_report(robot, q: np.ndarray, fps: float) -> dict[str, Any]:
+    from .retargeting import limit_ratios
+
+    ratios = limit_ratios(q, fps, robot)
+    return {"frames": int(q.shape[0]), "joint_limit_violations": robot.limit_report(q)["violations"],
+            "max_velocity_ratio": ratios["max_velocity_ratio"],
+            "max_acceleration_ratio": ratios["max_acceleration_ratio"]}
+
+
+def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sidecar: Sidecar | None = None,
+               motion=None) -> tuple[Clip, dict[str, float]]:
+    """Build one clip from a demonstration file (SMPL or robot space) or a robot motion.
+
+    Args:
+        demo: the ``.npz`` demonstration; its sidecar is ``demo`` with ``.toml``
+            unless ``sidecar`` is given. May be None when ``motion`` is given.
+        robot: the :class:`~.robot.Robot`.
+        retargeter: a :class:`~.retargeting.Retargeter` for ``robot`` (built if
+            needed; reuse one per process, it takes ~1.5 s).
+        sidecar: the clip's meaning (overrides the file).
+        motion: a :class:`~.retargeting.RobotMotion` to add directly (skips IK).
+
+    Returns:
+        ``(clip, timings)``; timings (``ik_frames_per_s``, ``build_s``) are for the
+        build table and log only, never written to the library.
+
+    Raises:
+        DemoRejected: with ``kind`` and a one-line reason naming the file and field.
+    """
+    from .retargeting import Retargeter, load_robot_motion
+    from .smpl import is_robot_motion_file, load_amass
+
+    t0 = time.perf_counter()
+    src = str(demo) if demo is not None else (getattr(motion, "source", "") or "<motion>")
+    if sidecar is None:
+        if demo is None:
+            raise DemoRejected(src, "sidecar", "a robot motion needs a sidecar", "sidecar")
+        sidecar = Sidecar.from_file(Path(demo).with_suffix(".toml"))
+    label = sidecar.label
+    timings: dict[str, float] = {}
+    source: dict[str, Any] = {}
+    if demo is not None:
+        demo = Path(demo)
+        source = {"path": _relative_source(demo), "sha256": _sha256_file(demo) if demo.is_file() else ""}
+    try:
+        if motion is None and demo is not None and not is_robot_motion_file(demo):
+            human = load_amass(demo)
+            retargeter = retargeter or Retargeter(robot)
+            result, report = retargeter.retarget(human)
+            q, fps = np.asarray(result.q), float(result.fps)
+            rep = report.to_json()
+            timings["ik_frames_per_s"] = float(rep.pop("solve_fps"))
+            rep.pop("source", None)
+            source["kind"] = "smpl"
+        else:
+            if motion is None:
+                motion, info = load_robot_motion(demo, robot)
+            else:
+                info = {"missing_joints": [n for n in robot.joint_names if n not in motion.joint_names]}
+                motion = _complete_motion(motion, robot, src)
+            q, fps = np.asarray(motion.q), float(motion.fps)
+            rep = {**_motion_report(robot, q, fps), "missing_joints": info["missing_joints"], "robot": robot.name}
+            source.setdefault("path", src if demo is None else source["path"])
+            source["kind"] = "robot"
+    except DemoRejected:
+        raise
+    except InputError as exc:
+        raise DemoRejected(exc.source if demo is None else src, exc.field or "file",
+                           exc.message, "load") from None
+    n = q.shape[0]
+    if n < 4:
+        raise DemoRejected(src, "frames", f"need at least 4 frames, got {n}", "load")
+    limits = robot.limit_report(q)
+    if limits["violations"]:
+        raise DemoRejected(src, "q", f"{limits['violations']} joint values outside {robot.name}'s position limits "
+                                     f"(frames {limits['frames'][:5]}..., joints {', '.join(limits['joints'])})",
+                           "limits")
+    hand = rep.get("hand_position_error_mm")
+    if hand is not None:
+        threshold = UNREACHABLE_HAND_ERROR_FRACTION * _arm_length(robot) * 1000.0
+        if hand["p95"] > threshold:
+            raise DemoRejected(src, "motion", f"unreachable on {robot.name}: hand error p95 {hand['p95']:.0f} mm > "
+                                              f"{threshold:.0f} mm ({UNREACHABLE_HAND_ERROR_FRACTION:.0%} of the arm)",
+                               "unreachable")
+    if rep.get("self_collision_frames"):
+        raise DemoRejected(src, "motion", f"{rep['self_collision_frames']} frames in self-collision on {robot.name} "
+                                          f"(min distance {rep['min_self_distance_m'] * 1000:.1f} mm)", "collision")
+    demo_duration = (n - 1) / fps
+    if sidecar.stroke_s is not None:
+        if not 0.0 < sidecar.stroke_s < demo_duration:
+            raise DemoRejected(src, "stroke_s", f"{sidecar.stroke_s} s is outside the clip (0, {demo_duration:.3f}) s",
+                               "sidecar")
+        phase, stroke_source = sidecar.stroke_s / demo_duration, "sidecar"
+    detected = detect_stroke_phase(robot, q, sidecar.hands)
+    if sidecar.stroke_s is None:
+        phase, stroke_source = detected, "detected"
+    dmp_demo = DMP.fit(q, 1.0 / fps, source=src)
+    fit = dmp_demo.reproduction_error(q, 1.0 / fps)
+    n_path = n
+    path = dmp_demo.rollout(np.linspace(0.0, demo_duration, n_path), derivatives=False).q
+    try:
+        topp = topp_min_duration(path, robot.velocity_limit, robot.acceleration_limit, label=label)
+    except InfeasibleGesture as exc:
+        raise DemoRejected(src, "motion", f"infeasible under {robot.name}'s limits: {exc.reason}",
+                           "infeasible") from None
+    uniform = _uniform_bound(dmp_demo, robot)
+    nominal = nominal_duration(demo_duration, topp, uniform)
+    dmp = DMP(dmp_demo.weights, dmp_demo.start, dmp_demo.goal, nominal,
+              dmp_demo.start_velocity * (demo_duration / nominal),
+              alpha_y=dmp_demo.alpha_y, alpha_z=dmp_demo.alpha_z, overlap=dmp_demo.overlap)
+    dmp_limits = check_limits(dmp.rollout(rate_hz=FEASIBILITY_RATE_HZ, derivatives=False).q,
+                              robot.lower, robot.upper, tol=1e-9)
+    record = {
+        "format": CLIP_FORMAT,
+        **sidecar.to_dict(),
+        "robot": robot.name,
+        "joint_names": list(robot.joint_names),
+        "fps": fps,
+        "keyframes": q,
+        "dmp": dmp.to_dict(),
+        "dmp_fit": {"rms_rad": fit.rms, "relative_rms": fit.relative, "max_relative_rms": fit.max_relative,
+                    "n_basis": dmp.n_basis, "position_limit_ok": bool(dmp_limits.ok),
+                    "position_limit_excess_rad": float(max(dmp_limits.above.max(), dmp_limits.below.max()))},
+        "demo_duration_s": demo_duration,
+        "nominal_duration_s": nominal,
+        "topp_min_duration_s": topp,
+        "uniform_min_duration_s": uniform,
+        "stretched": bool(nominal > demo_duration),
+        "stroke": {"phase": phase, "source": stroke_source, "detected_phase": detected,
+                   "time_s": phase * nominal, "demo_time_s": phase * demo_duration},
+        "retarget": rep,
+        "source": source,
+    }
+    clip = Clip(_round(record), robot, source=src)
+    timings["build_s"] = time.perf_counter() - t0
+    return clip, timings
+
+
+def _complete_motion(motion, robot, src: str):
+    """A RobotMotion in the robot's joint order (missing joints at neutral), validated."""
+    from .retargeting import RobotMotion
+
+    names = list(motion.joint_names)
+    unknown = [n for n in names if n not in robot.joint_names]
+    if unknown:
+        raise InputError(src, "joint_names", f"unknown joint(s) {', '.join(unknown)}; {robot.name} controls: "
+                                             f"{', '.join(robot.joint_names)}")
+    q = np.asarray(motion.q, dtype=float)
+    if q.ndim != 2 or q.shape[1] != len(names) or not np.all(np.isfinite(q)):
+        raise InputError(src, "q", f"expected finite values of shape (n_frames, {len(names)}), got {q.shape}")
+    if not (math.isfinite(motion.fps) and motion.fps > 0):
+        raise InputError(src, "fps", f"expected a positive frame rate, got {motion.fps}")
+    full = np.tile(np.asarray(robot.neutral), (q.shape[0], 1))
+    full[:, [robot.joint_names.index(n) for n in names]] = q
+    return RobotMotion(robot.joint_names, full, motion.fps, source=src, profile_hash=robot.profile_hash)
+
+
+# --------------------------------------------------------------------------- library
+
+
+class GestureLibrary:
+    """The clips of one robot, with retrieval by label, synonym and tag.
+
+    Build one with :meth:`load` (a ``library/<robot>/`` folder), :meth:`default`
+    (the shipped library) or :func:`build_library`.
+    """
+
+    def __init__(self, robot, clips: Iterable[Clip] = (), settings: Mapping[str, Any] | None = None):
+        self.robot = robot
+        self.settings: dict[str, Any] = dict(settings) if settings is not None else build_settings(robot)
+        self._clips: dict[str, Clip] = {}
+        self._index: dict[str, dict[str, str]] | None = None
+        for clip in clips:
+            self.add(clip)
+
+    # ----------------------------------------------------------------- contents
+    @property
+    def labels(self) -> tuple[str, ...]:
+        """Every clip label, sorted."""
+        return tuple(sorted(self._clips))
+
+    def __len__(self) -> int:
+        return len(self._clips)
+
+    def __iter__(self) -> Iterator[Clip]:
+        return (self._clips[k] for k in self.labels)
+
+    def __contains__(self, label: object) -> bool:
+        return label in self._clips
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, GestureLibrary):
+            return NotImplemented
+        return (self.robot.name == other.robot.name and self.labels == other.labels
+                and all(self._clips[k] == other._clips[k] for k in self.labels))
+
+    __hash__ = None  # type: ignore[assignment]
+
+    def __repr__(self) -> str:
+        return f"GestureLibrary({self.robot.name!r}, {len(self)} clips)"
+
+    def add(self, clip: Clip) -> Clip:
+        """Add a built clip; a label already present is :class:`DemoRejected` (``duplicate``)."""
+        if clip.label in self._clips:
+            other = self._clips[clip.label].record.get("source", {}).get("path", "?")
+            raise DemoRejected(clip.record.get("source", {}).get("path", clip.label), "label",
+                               f"duplicate label {clip.label!r} (already from {other})", "duplicate")
+        if clip.robot.name != self.robot.name:
+            raise InputError(clip.label, "robot", f"clip is for {clip.robot.name!r}, library for {self.robot.name!r}")
+        self._clips[clip.label] = clip
+        self._index = None
+        return clip
+
+    def add_demo(self, demo: str | os.PathLike, sidecar: Sidecar | Mapping[str, Any] | None = None,
+                 retargeter=None) -> Clip:
+        """Build and add a clip from a demonstration file (SMPL or robot space)."""
+        if sidecar is not None and not isinstance(sidecar, Sidecar):
+            sidecar = Sidecar.from_dict(sidecar, str(demo))
+        self._check_new(sidecar, str(demo))
+        clip, _ = build_clip(demo, self.robot, retargeter, sidecar=sidecar)
+        return self.add(clip)
+
+    def add_robot_clip(self, motion, sidecar: Sidecar | Mapping[str, Any] | str | os.PathLike) -> Clip:
+        """Add a robot-space clip directly (no IK).
+
+        Args:
+            motion: a ``.npz`` path (``joint_names``, ``q`` (T, n) [rad], ``fps``
+                [Hz]; validated with :func:`~.retargeting.load_robot_motion`) or a
+                :class:`~.retargeting.RobotMotion`.
+            sidecar: a :class:`Sidecar`, a sidecar mapping or a sidecar ``.toml`` path.
+
+        Raises:
+            DemoRejected: bad sidecar, duplicate label, unknown joints, frames outside
+                the position limits (``limits``), infeasible motion.
+        """
+        if isinstance(sidecar, (str, os.PathLike)):
+            sidecar = Sidecar.from_file(sidecar)
+        elif not isinstance(sidecar, Sidecar):
+            sidecar = Sidecar.from_dict(sidecar, "sidecar")
+        if isinstance(motion, (str, os.PathLike)):
+            self._check_new(sidecar, str(motion))
+            from .smpl import is_robot_motion_file
+
+            try:
+                robot_space = is_robot_motion_file(motion)
+            except InputError as exc:
+                raise DemoRejected(str(motion), exc.field or "file", exc.message, "load") from None
+            if not robot_space:
+                raise DemoRejected(str(motion), "q", "not a robot-space clip (needs joint_names, q, fps)", "load")
+            clip, _ = build_clip(motion, self.robot, sidecar=sidecar)
+        else:
+            self._check_new(sidecar, getattr(motion, "source", "") or "<motion>")
+            clip, _ = build_clip(None, self.robot, sidecar=sidecar, motion=motion)
+        return self.add(clip)
+
+    def _check_new(self, sidecar: Sidecar | None, src: str) -> None:
+        if sidecar is not None and sidecar.label in self._clips:
+            raise DemoRejected(src, "label", f"duplicate label {sidecar.label!r}", "duplicate")
+
+    # ----------------------------------------------------------------- retrieval
+    def get(self, label: str) -> Clip:
+        """The clip of exactly ``label``; :class:`UnknownGesture` (a KeyError) lists the labels."""
+        try:
+            return self._clips[label]
+        except (KeyError, TypeError):
+            raise UnknownGesture(label, self.labels) from None
+
+    def __getitem__(self, label: str) -> Clip:
+        return self.get(label)
+
+    def _build_index(self) -> dict[str, dict[str, str]]:
+        index: dict[str, dict[str, str]] = {"label": {}, "synonym": {}, "tag": {}}
+        for label in self.labels:          # sorted: the first label wins a shared word
+            clip = self._clips[label]
+            for how, words in (("label", [label]), ("synonym", clip.synonyms), ("tag", clip.tags)):
+                for word in words:
+                    key = normalize_word(word)
+                    if not key:
+                        continue
+                    if key in index[how] and index[how][key] != label:
+                        logger.debug("%s %r of %s also names %s; keeping %s", how, word, label,
+                                     index[how][key], index[how][key])
+                        continue
+                    index[how][key] = label
+        return index
+
+    @property
+    def default_label(self) -> str:
+        """The fallback gesture: ``beat``, else the first clip of type beat, else the first label."""
+        if not self._clips:
+            raise UnknownGesture(DEFAULT_LABEL, ())
+        if DEFAULT_LABEL in self._clips:
+            return DEFAULT_LABEL
+        beats = [c.label for c in self if c.type == "beat"]
+        return beats[0] if beats else self.labels[0]
+
+    def find(self, word: str | None) -> tuple[Clip, str]:
+        """Retrieve a clip for a script's action word or phrase; never raises for a word.
+
+        Order: exact label, synonym, tag, then the default beat gesture (logged).
+        The whole phrase is tried at each level before its single words, e.g.
+        ``"Safety lines"`` → ``safety_line`` (label), ``"point at them"`` → ``point``.
+
+        Returns:
+            ``(clip, how)`` with ``how`` in ``"label"``, ``"synonym"``, ``"tag"``,
+            ``"fallback"``.
+        """
+        if word is not None and not isinstance(word, str):
+            word = str(word)
+        if word is not None and word in self._clips:
+            return self._clips[word], "label"
+        if self._index is None:
+            self._index = self._build_index()
+        key = normalize_word(word or "")
+        tokens = key.split()
+        candidates = [key] + (tokens if len(tokens) > 1 else [])
+        for how in ("label", "synonym", "tag"):
+            table = self._index[how]
+            for cand in candidates:
+                if cand in table:
+                    return self._clips[table[cand]], how
+        fallback = self.default_label
+        logger.info("no gesture for %r; using the default %r", word, fallback)
+        return self._clips[fallback], "fallback"
+
+    def vocabulary(self) -> dict[str, list[str]]:
+        """``{label: synonyms + tags}`` (order kept, duplicates dropped) for the offline scripter."""
+        out = {}
+        for clip in self:
+            seen: dict[str, None] = {}
+            for w in (*clip.synonyms, *clip.tags):
+                seen.setdefault(w, None)
+            out[clip.label] = list(seen)
+        return out
+
+    # ----------------------------------------------------------------- files
+    def manifest(self) -> dict[str, Any]:
+        """The manifest contents (clip files' sha256 included)."""
+        clips = {}
+        for clip in self:
+            text = dumps_json(clip.to_dict())
+            clips[clip.label] = {"file": f"{clip.label}.json", "sha256": hashlib.sha256(text.encode()).hexdigest(),
+                                 "type": clip.type, "hands": clip.hands, "tags": list(clip.tags),
+                                 "synonyms": list(clip.synonyms), "nominal_duration_s": clip.nominal_duration_s,
+                                 "stroke_phase": clip.stroke_phase}
+        return {"format": FORMAT, "robot": self.robot.name, "profile_hash": self.robot.profile_hash,
+                "joint_names": list(self.robot.joint_names), "default_label": self.default_label if clips else None,
+                "settings": self.settings, "clips": clips}
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write ``path/manifest.json`` and one ``<label>.json`` per clip, each atomically.
+
+        Clip files go first and the manifest last, so a reader never sees a manifest
+        naming a missing clip. Clip files of labels no longer in the library are removed.
+        Same library → byte-identical files.
+        """
+        folder = Path(path)
+        folder.mkdir(parents=True, exist_ok=True)
+        for clip in self:
+            write_text_atomic(folder / f"{clip.label}.json", dumps_json(clip.to_dict()))
+        manifest = self.manifest()
+        old = folder / MANIFEST
+        stale: list[str] = []
+        if old.is_file():
+            try:
+                stale = [v["file"] for k, v in json.loads(old.read_text())["clips"].items() if k not in self._clips]
+            except (ValueError, KeyError, TypeError):
+                stale = []
+        write_text_atomic(old, dumps_json(manifest))
+        for name in stale:
+            target = folder / Path(name).name
+            if target.is_file():
+                target.unlink()
+        return folder
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, robot=None) -> GestureLibrary:
+        """Load a library folder (or its ``manifest.json``).
+
+        Validates the format version, the robot (name and joint names against
+        ``robot``, loaded from the manifest's name when None; a different profile
+        hash is a warning: the library may be stale) and each clip file's sha256.
+        """
+        from .robot import Robot
+
+        path = Path(path)
+        folder = path.parent if path.is_file() else path
+        mpath = folder / MANIFEST
+        try:
+            manifest = json.loads(mpath.read_text(encoding="utf-8"))
+        except FileNotFoundError:
+            raise InputError(str(mpath), "", "library manifest not found (build it with tools/build_library.py)") \
+                from None
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise InputError(str(mpath), "", f"not valid JSON ({exc})") from None
+        if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+            got = manifest.get("format") if isinstance(manifest, dict) else None
+            raise InputError(str(mpath), "format", f"expected {FORMAT!r}, got {got!r} (rebuild the library)")
+        for key in ("robot", "joint_names", "clips"):
+            if key not in manifest:
+                raise InputError(str(mpath), key, "missing")
+        if robot is None:
+            robot = Robot.load(manifest["robot"])
+        elif isinstance(robot, (str, os.PathLike)):
+            robot = Robot.load(robot)
+        if manifest["robot"] != robot.name:
+            raise InputError(str(mpath), "robot", f"library built for {manifest['robot']!r}, not {robot.name!r}")
+        if list(manifest["joint_names"]) != list(robot.joint_names):
+            raise InputError(str(mpath), "joint_names", f"library joints {manifest['joint_names']} differ from "
+                                                        f"{robot.name}'s {list(robot.joint_names)}")
+        if manifest.get("profile_hash") != robot.profile_hash:
+            logger.warning("%s: built for another version of the %s profile/URDF (hash %s..., now %s...); "
+                           "rebuild with tools/build_library.py", mpath, robot.name,
+                           str(manifest.get("profile_hash"))[:12], robot.profile_hash[:12])
+        clips = []
+        for label, entry in sorted(manifest["clips"].items()):
+            cpath = folder / Path(entry["file"]).name
+            try:
+                text = cpath.read_text(encoding="utf-8")
+            except FileNotFoundError:
+                raise InputError(str(cpath), "", f"clip file of {label!r} named by the manifest is missing") from None
+            if entry.get("sha256") and hashlib.sha256(text.encode()).hexdigest() != entry["sha256"]:
+                raise InputError(str(cpath), "sha256", "does not match the manifest (edited by hand? rebuild)")
+            try:
+                data = json.loads(text)
+            except ValueError as exc:
+                raise InputError(str(cpath), "", f"not valid JSON ({exc})") from None
+            clip = Clip(data, robot, source=str(cpath))
+            if clip.label != label:
+                raise InputError(str(cpath), "label", f"{clip.label!r} but the manifest says {label!r}")
+            clips.append(clip)
+        return cls(robot, clips, settings=manifest.get("settings"))
+
+    @classmethod
+    def default(cls, robot: str = "g1") -> GestureLibrary:
+        """The shipped library ``library/<robot>/``."""
+        return cls.load(_paths.data_dir("library") / str(robot))
+
+
+# --------------------------------------------------------------------------- parallel build
+
+_WORKER: dict[str, Any] = {}
+
+
+def _init_worker(robot_spec: str, options) -> None:
+    from .retargeting import Retargeter
+    from .robot import Robot
+
+    logging.getLogger("wavesync_motion").setLevel(logging.ERROR)
+    robot = Robot.load(robot_spec)
+    _WORKER["robot"] = robot
+    _WORKER["retargeter"] = Retargeter(robot, options)
+
+
+def _build_job(demo: str, sidecar: Sidecar) -> tuple[str, dict[str, Any] | None, Rejection | None, dict]:
+    try:
+        clip, timings = build_clip(demo, _WORKER["robot"], _WORKER["retargeter"], sidecar=sidecar)
+    except DemoRejected as exc:
+        return demo, None, Rejection(demo, exc.kind, str(exc)), {}
+    except WavesyncError as exc:
+        return demo, None, Rejection(demo, "load", f"{demo}: {exc}"), {}
+    return demo, clip.to_dict(), None, timings
+
+
+@dataclasses.dataclass
+class BuildResult:
+    """What :func:`build_library` produced.
+
+    Attributes:
+        library: the built clips.
+        rejections: rejected demonstrations, sorted by file.
+        timings: per label: ``ik_frames_per_s``, ``build_s`` (not written to the library).
+        elapsed_s: wall time of the build [s].
+    """
+
+    library: GestureLibrary
+    rejections: list[Rejection]
+    timings: dict[str, dict[str, float]]
+    elapsed_s: float
+
+
+def build_library(robot: str | os.PathLike, demos: str | os.PathLike | Sequence[str | os.PathLike] | None = None,
+                  *, jobs: int | None = None, options=None,
+                  progress: Callable[[str], None] | None = None) -> BuildResult:
+    """Build a library from demonstrations over a process pool.
+
+    Sidecars are validated and duplicate labels rejected (the first file in sorted
+    order keeps the label) before any IK; each worker builds its own Retargeter once;
+    clips are assembled in sorted label order, so the result does not depend on the
+    completion order or the number of jobs.
+
+    Args:
+        robot: robot name or profile path.
+        demos: a folder of ``*.npz`` + ``*.toml`` (default ``retarget/demos``), or files.
+        jobs: worker processes (default ``os.cpu_count()``; 1 builds in-process).
+        options: :class:`~.retargeting.RetargetOptions`.
+        progress: called with each finished demonstration's file name.
+    """
+    from .retargeting import Retargeter, RetargetOptions
+    from .robot import Robot
+
+    t0 = time.perf_counter()
+    options = options or RetargetOptions()
+    robot_obj = Robot.load(robot)
+    if demos is None:
+        demos = _paths.data_dir("retarget") / "demos"
+    if isinstance(demos, (str, os.PathLike)) and Path(demos).is_dir():
+        files = sorted(Path(demos).glob("*.npz"))
+    elif isinstance(demos, (str, os.PathLike)):
+        files = [Path(demos)]
+    else:
+        files = sorted(Path(p) for p in demos)
+    rejections: list[Rejection] = []
+    todo: list[tuple[str, Sidecar]] = []
+    owner: dict[str, str] = {}
+    for f in files:
+        try:
+            sc = Sidecar.from_file(f.with_suffix(".toml"))
+        except DemoRejected as exc:
+            rejections.append(Rejection(str(f), exc.kind, str(exc)))
+            if progress:
+                progress(f.name)
+            continue
+        if sc.label in owner:
+            rejections.append(Rejection(str(f), "duplicate", f"{f.with_suffix('.toml')}: label: duplicate label "
+                                                             f"{sc.label!r} (already used by {owner[sc.label]})"))
+            if progress:
+                progress(f.name)
+            continue
+        owner[sc.label] = f.name
+        todo.append((str(f), sc))
+    jobs = max(1, min(jobs or os.cpu_count() or 1, len(todo) or 1))
+    results: dict[str, tuple[dict | None, Rejection | None, dict]] = {}
+    if jobs == 1:
+        _WORKER.update(robot=robot_obj, retargeter=Retargeter(robot_obj, options))
+        for demo, sc in todo:
+            _, data, rej, tim = _build_job(demo, sc)
+            results[demo] = (data, rej, tim)
+            if progress:
+                progress(Path(demo).name)
+    else:
+        ctx = multiprocessing.get_context("fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn")
+        with concurrent.futures.ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker,
+                                                    initargs=(str(robot_obj.profile.path), options)) as pool:
+            futures = [pool.submit(_build_job, demo, sc) for demo, sc in todo]
+            for fut in concurrent.futures.as_completed(futures):
+                demo, data, rej, tim = fut.result()
+                results[demo] = (data, rej, tim)
+                if progress:
+                    progress(Path(demo).name)
+    library = GestureLibrary(robot_obj, settings=build_settings(robot_obj, options))
+    timings = {}
+    built = []
+    for demo in sorted(results):
+        data, rej, tim = results[demo]
+        if rej is not None:
+            rejections.append(rej)
+        else:
+            built.append((data["label"], data, tim, demo))
+    for label, data, tim, demo in sorted(built):
+        library.add(Clip(data, robot_obj, source=demo))
+        timings[label] = tim
+    rejections.sort(key=lambda r: r.source)
+    return BuildResult(library, rejections, timings, time.perf_counter() - t0)
