@@ -208,19 +208,29 @@ def _sha256_file(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def _relative_source(path: Path) -> str:
-    """``path`` relative to the project checkout (POSIX), else its file name only."""
-    path = Path(path).resolve()
-    roots = [r for r in (_paths.project_root(),) if r is not None]
-    env = os.environ.get("WAVESYNC_DATA")
-    if env:
-        roots.insert(0, Path(env).resolve())
+def _project_relative(path: str | os.PathLike) -> str | None:
+    """``path`` relative to ``$WAVESYNC_DATA`` or the project checkout (POSIX), or None."""
+    resolved = Path(path).resolve()
+    roots = [Path(os.environ["WAVESYNC_DATA"])] if os.environ.get("WAVESYNC_DATA") else []
+    if _paths.project_root() is not None:
+        roots.append(_paths.project_root())
     for root in roots:
         try:
-            return path.relative_to(root.resolve()).as_posix()
+            return resolved.relative_to(root.resolve()).as_posix()
         except ValueError:
             continue
-    return path.name
+    return None
+
+
+def _relative_source(path: str | os.PathLike) -> str:
+    """What a clip file records as its source: project-relative, else the file name only
+    (never an absolute path: the files must not depend on the machine)."""
+    return _project_relative(path) or Path(path).name
+
+
+def _display_path(path: str | os.PathLike) -> str:
+    """``path`` for messages: project-relative when inside the project, else as given."""
+    return _project_relative(path) or str(path)
 
 
 _WORD_RE = re.compile(r"[a-z0-9]+")
@@ -281,11 +291,11 @@ class Sidecar:
         try:
             raw = tomllib.loads(path.read_text(encoding="utf-8"))
         except FileNotFoundError:
-            raise DemoRejected(str(path), "", "sidecar not found (every demonstration needs a .toml beside it)",
-                               "sidecar") from None
+            raise DemoRejected(_display_path(path), "", "sidecar not found (every demonstration needs a .toml "
+                                                        "beside it)", "sidecar") from None
         except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-            raise DemoRejected(str(path), "", f"not valid TOML ({exc})", "sidecar") from None
-        return cls.from_dict(raw, str(path))
+            raise DemoRejected(_display_path(path), "", f"not valid TOML ({exc})", "sidecar") from None
+        return cls.from_dict(raw, _display_path(path))
 
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any], source: str = "sidecar") -> Sidecar:
@@ -395,8 +405,6 @@ class Clip:
     """
 
     def __init__(self, data: Mapping[str, Any], robot, source: str = "clip"):
-        from .robot import Robot  # noqa: F401  (type only)
-
         d = dict(data)
         if d.get("format") != CLIP_FORMAT:
             raise InputError(source, "format", f"expected {CLIP_FORMAT!r}, got {d.get('format')!r}")
@@ -669,7 +677,7 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
     from .smpl import is_robot_motion_file, load_amass
 
     t0 = time.perf_counter()
-    src = str(demo) if demo is not None else (getattr(motion, "source", "") or "<motion>")
+    src = _display_path(demo) if demo is not None else (getattr(motion, "source", "") or "<motion>")
     if sidecar is None:
         if demo is None:
             raise DemoRejected(src, "sidecar", "a robot motion needs a sidecar", "sidecar")
@@ -1094,9 +1102,9 @@ def _build_job(demo: str, sidecar: Sidecar) -> tuple[str, dict[str, Any] | None,
     try:
         clip, timings = build_clip(demo, _WORKER["robot"], _WORKER["retargeter"], sidecar=sidecar)
     except DemoRejected as exc:
-        return demo, None, Rejection(demo, exc.kind, str(exc)), {}
+        return demo, None, Rejection(_display_path(demo), exc.kind, str(exc)), {}
     except WavesyncError as exc:
-        return demo, None, Rejection(demo, "load", f"{demo}: {exc}"), {}
+        return demo, None, Rejection(_display_path(demo), "load", f"{_display_path(demo)}: {exc}"), {}
     return demo, clip.to_dict(), None, timings
 
 
@@ -1155,12 +1163,13 @@ def build_library(robot: str | os.PathLike, demos: str | os.PathLike | Sequence[
         try:
             sc = Sidecar.from_file(f.with_suffix(".toml"))
         except DemoRejected as exc:
-            rejections.append(Rejection(str(f), exc.kind, str(exc)))
+            rejections.append(Rejection(_display_path(f), exc.kind, str(exc)))
             if progress:
                 progress(f.name)
             continue
         if sc.label in owner:
-            rejections.append(Rejection(str(f), "duplicate", f"{f.with_suffix('.toml')}: label: duplicate label "
+            rejections.append(Rejection(_display_path(f), "duplicate", f"{_display_path(f.with_suffix('.toml'))}: "
+                                                                      f"label: duplicate label "
                                                              f"{sc.label!r} (already used by {owner[sc.label]})"))
             if progress:
                 progress(f.name)

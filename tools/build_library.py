@@ -1,0 +1,102 @@
+"""Build a robot's gesture library from the demonstrations.
+
+    python tools/build_library.py --robot g1 [--demos retarget/demos] [--out library/g1]
+                                  [--jobs N] [--allow-rejects] [--log PATH]
+
+Each demonstration (``*.npz`` + ``*.toml`` sidecar) is retargeted (PlaCo IK), checked
+against the robot's limits, fitted with a DMP and written to ``OUT/<label>.json``
+with ``OUT/manifest.json`` (format: docs/library.md). Clips build in parallel over a
+process pool; the output is deterministic (same inputs → byte-identical files).
+
+Prints one table row per clip: frames, IK frames/s, hand error p95, DMP RMS %
+(worst joint, of its range), nominal duration, TOPP-RA minimum of the nominal path,
+stroke phase φ, limit violations (IK frames / DMP). Rejected demonstrations are listed
+with a one-line reason; the exit code is 1 when any was rejected, unless
+``--allow-rejects``. Timings go to the table and to the build log (default
+``OUT/build.log``, git-ignored), never into the library files.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+from pathlib import Path
+
+from wavesync_motion import _paths
+from wavesync_motion._errors import WavesyncError
+from wavesync_motion.library import BuildResult, build_library
+
+
+def table(result: BuildResult) -> list[str]:
+    """The per-clip table rows (with header) of a build."""
+    head = (f"{'label':<12} {'frames':>6} {'IK f/s':>7} {'hand p95':>8} {'DMP RMS':>7} {'demo':>5} {'nominal':>7} "
+            f"{'TOPP-RA':>7} {'phi':>5} {'src':>4} {'viol IK/DMP':>11}")
+    rows = [head, "-" * len(head)]
+    for clip in result.library:
+        rec = clip.record
+        rep = rec["retarget"]
+        hand = rep.get("hand_position_error_mm")
+        fps = result.timings.get(clip.label, {}).get("ik_frames_per_s")
+        hand_s = f"{hand['p95']:.1f}mm" if hand else "-"
+        fps_s = f"{fps:.0f}" if fps else "-"
+        dmp_viol = "ok" if rec["dmp_fit"]["position_limit_ok"] else f"{rec['dmp_fit']['position_limit_excess_rad']:.3f}"
+        rows.append(
+            f"{clip.label:<12} {rep['frames']:>6} {fps_s:>7} {hand_s:>8} "
+            f"{100 * rec['dmp_fit']['max_relative_rms']:>6.2f}% "
+            f"{clip.demo_duration_s:>5.2f} {clip.nominal_duration_s:>6.2f}s {clip.topp_min_duration_s:>6.2f}s "
+            f"{clip.stroke_phase:>5.2f} {'sc' if clip.stroke_source == 'sidecar' else 'det':>4} "
+            f"{rep['joint_limit_violations']:>5}/{dmp_viol:<5}")
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--robot", default="g1", help="robot name (g1, talos) or profile .toml (default: g1)")
+    p.add_argument("--demos", help="folder of demonstrations (default: retarget/demos)")
+    p.add_argument("--out", help="output folder (default: library/<robot>)")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: os.cpu_count())")
+    p.add_argument("--allow-rejects", action="store_true", help="exit 0 even if demonstrations were rejected")
+    p.add_argument("--log", help="build log with timings (default: OUT/build.log)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+
+    try:
+        demos = Path(args.demos) if args.demos else _paths.data_dir("retarget") / "demos"
+        n_demos = len(list(demos.glob("*.npz"))) if demos.is_dir() else 1
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_demos, desc=f"building {args.robot}", unit="clip", file=sys.stderr,
+                   disable=args.no_progress)
+
+        def progress(name: str) -> None:
+            bar.set_postfix_str(name, refresh=False)
+            bar.update(1)
+
+        try:
+            result = build_library(args.robot, demos, jobs=args.jobs, progress=progress)
+        finally:
+            bar.close()
+        robot = result.library.robot
+        out = Path(args.out) if args.out else _paths.data_dir("library") / robot.name
+        result.library.save(out)
+    except WavesyncError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    rows = table(result)
+    lines = [f"{robot.name}: {len(result.library)} clips built, {len(result.rejections)} rejected, "
+             f"{result.elapsed_s:.1f} s with {args.jobs or os.cpu_count()} jobs -> {out}", *rows]
+    for r in result.rejections:
+        lines.append(f"REJECTED [{r.kind}] {r.message}")
+    print("\n".join(lines))
+    log = Path(args.log) if args.log else out / "build.log"
+    log.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    if result.rejections and not args.allow_rejects:
+        print(f"{len(result.rejections)} demonstration(s) rejected (use --allow-rejects to accept)", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
