@@ -1,0 +1,836 @@
+"""Preview a joint trajectory in Meshcat: a self-contained HTML page or a live viewer.
+
+:func:`export_html` writes one HTML file that plays the animation in a browser with
+no network: Meshcat's viewer script is inlined, the scene (light preview meshes,
+per-link keyframes) is embedded as base64 msgpack commands, and ``speech.wav`` may be
+embedded as an ``<audio>`` element that restarts with the animation. :func:`serve`
+starts Meshcat's local server and plays the trajectory in real time.
+
+Preview meshes come from the URDF's visual geometry as Pinocchio resolves it
+(``pin.buildGeomFromUrdf``), decimated with ``fast_simplification`` to at most
+:data:`DEFAULT_MAX_FACES` triangles each and cached under
+``$XDG_CACHE_HOME/wavesync-motion/preview/`` (meshes keyed by the mesh file's sha256,
+its scale and the decimation settings; the list of visuals keyed by the URDF's
+sha256). A warm export therefore never parses a full-resolution mesh.
+
+Conventions: transforms are 4×4 homogeneous matrices ``T_world_geom`` in the world
+frame of the fixed-base Pinocchio model; quaternions sent to three.js are ``xyzw``.
+"""
+from __future__ import annotations
+
+import base64
+import contextlib
+import dataclasses
+import hashlib
+import io
+import json
+import logging
+import math
+import os
+import signal
+import threading
+import time
+import uuid
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from ._errors import InputError
+from ._io import write_bytes_atomic, write_npz_atomic, write_text_atomic
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .robot import Robot
+
+logger = logging.getLogger(__name__)
+
+#: Keyframe rate of the exported animation [Hz]; the trajectory (100 Hz) is
+#: subsampled to it (three.js interpolates between keys) to keep the page small.
+DEFAULT_FPS = 30.0
+#: Triangle budget of one preview mesh. 2,000 keeps the G1 (35 visuals, 290k
+#: triangles at full resolution) at ~65k triangles, ~1.6 MB of base64 in the page.
+DEFAULT_MAX_FACES = 2000
+#: How many times the HTML animation repeats after loading (then it holds the last pose).
+DEFAULT_REPETITIONS = 1000
+#: Camera: azimuth from the robot's forward axis toward its left [deg], elevation [deg],
+#: and the margin around the upper body's bounding box (1 = tight).
+CAMERA_AZIMUTH_DEG = 20.0
+CAMERA_ELEVATION_DEG = 12.0
+CAMERA_MARGIN = 1.05
+#: Meshcat's default perspective camera: vertical field of view [deg].
+MESHCAT_FOV_DEG = 75.0
+#: Page background (top and bottom of Meshcat's gradient), RGB in [0, 1].
+BACKGROUND_RGB = (1.0, 1.0, 1.0)
+
+#: Bump when the cache layout or the decimation algorithm changes.
+_CACHE_VERSION = 1
+_MESH_NODE = "/meshcat/wavesync"
+_STATIC_EPS = 1e-9  # a visual whose transform changes less than this over the clip is static
+
+
+# --------------------------------------------------------------------------- trajectories
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Trajectory:
+    """A joint trajectory to preview.
+
+    Attributes:
+        t: sample times, shape (n_frames,) [s], strictly increasing.
+        q: joint angles, shape (n_frames, n_joints) [rad].
+        joint_names: the joints of ``q``'s columns, shape (n_joints,).
+        rate: nominal sample rate [Hz].
+        source: where it came from (a file path or ``"<arrays>"``), for error messages.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    joint_names: tuple[str, ...]
+    rate: float
+    source: str = "<arrays>"
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+
+def load_trajectory(source: str | os.PathLike | Mapping[str, Any] | Trajectory) -> Trajectory:
+    """Read and validate a trajectory.
+
+    Args:
+        source: a ``trajectory.npz`` path, an output folder holding one, a mapping
+            with ``t`` (T,) [s], ``q`` (T, n) [rad], ``joint_names`` (n,) and optionally
+            ``rate`` [Hz], or a :class:`Trajectory` (returned as is).
+    Raises:
+        InputError: naming the file and the field that is missing or malformed.
+    """
+    if isinstance(source, Trajectory):
+        return source
+    if isinstance(source, Mapping):
+        return _validate_trajectory(source, "<arrays>")
+    path = Path(source)
+    if path.is_dir():
+        path = path / "trajectory.npz"
+    if not path.is_file():
+        raise InputError(str(path), "", "trajectory file not found (expected an output folder holding "
+                                        "trajectory.npz, or the .npz itself)")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {k: npz[k] for k in npz.files}
+    except (OSError, ValueError, EOFError) as exc:
+        raise InputError(str(path), "", f"not a readable .npz ({exc})") from None
+    return _validate_trajectory(arrays, str(path))
+
+
+def _validate_trajectory(raw: Mapping[str, Any], source: str) -> Trajectory:
+    for key in ("t", "q", "joint_names"):
+        if key not in raw:
+            raise InputError(source, key, f"missing (has: {', '.join(sorted(raw)) or 'nothing'})")
+    try:
+        t = np.array(raw["t"], dtype=float)
+        q = np.array(raw["q"], dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InputError(source, "t/q", f"not numeric ({exc})") from None
+    names = np.asarray(raw["joint_names"])
+    if t.ndim != 1 or len(t) < 1:
+        raise InputError(source, "t", f"expected shape (n_frames,) with n_frames >= 1, got {t.shape}")
+    if q.ndim != 2 or q.shape[0] != len(t):
+        raise InputError(source, "q", f"expected shape ({len(t)}, n_joints), got {q.shape}")
+    if names.ndim != 1 or names.shape[0] != q.shape[1] or names.dtype.kind not in "UO":
+        raise InputError(source, "joint_names", f"expected {q.shape[1]} names (one per column of q), "
+                                                f"got {names.dtype} array of shape {names.shape}")
+    joint_names = tuple(str(n) for n in names)
+    if len(set(joint_names)) != len(joint_names):
+        raise InputError(source, "joint_names", "duplicate joint names")
+    if not np.all(np.isfinite(t)):
+        raise InputError(source, "t", "non-finite values")
+    if not np.all(np.isfinite(q)):
+        frame = int(np.argwhere(~np.isfinite(q))[0, 0])
+        raise InputError(source, "q", f"non-finite values (first at frame {frame})")
+    if len(t) > 1 and np.any(np.diff(t) <= 0):
+        raise InputError(source, "t", "not strictly increasing")
+    if "rate" in raw:
+        rate = np.asarray(raw["rate"])
+        if rate.shape != () or rate.dtype.kind not in "iuf" or not np.isfinite(rate) or float(rate) <= 0:
+            raise InputError(source, "rate", f"expected a positive number [Hz], got {raw['rate']!r}")
+        rate = float(rate)
+    else:
+        rate = float(1.0 / np.median(np.diff(t))) if len(t) > 1 else DEFAULT_FPS
+    t.setflags(write=False)
+    q.setflags(write=False)
+    return Trajectory(t=t, q=q, joint_names=joint_names, rate=rate, source=source)
+
+
+def _columns(traj: Trajectory, robot: Robot) -> np.ndarray:
+    """Index of each trajectory column in ``robot.joint_names``; errors name the file."""
+    index = {n: i for i, n in enumerate(robot.joint_names)}
+    unknown = [n for n in traj.joint_names if n not in index]
+    if unknown:
+        raise InputError(traj.source, "joint_names",
+                         f"{len(unknown)} joint(s) not controlled by robot {robot.name!r}: {', '.join(unknown[:5])}"
+                         f"{' ...' if len(unknown) > 5 else ''} (its joints: {', '.join(robot.joint_names)})")
+    return np.array([index[n] for n in traj.joint_names], dtype=int)
+
+
+def _resample(traj: Trajectory, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Keyframe times (k,) [s] from 0 and joint angles (k, n) at ``fps`` (never above the data's rate)."""
+    if len(traj.t) == 1 or fps >= traj.rate:
+        return traj.t - traj.t[0], np.array(traj.q)
+    n = max(2, int(math.floor(traj.duration_s * fps + 1e-9)) + 1)
+    times = np.linspace(0.0, traj.duration_s, n) if traj.duration_s > 0 else np.zeros(1)
+    abs_t = traj.t[0] + times
+    q = np.stack([np.interp(abs_t, traj.t, traj.q[:, j]) for j in range(traj.q.shape[1])], axis=1)
+    return times, q
+
+
+# --------------------------------------------------------------------------- preview geometry
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Visual:
+    """One visual element of the robot, ready for Meshcat.
+
+    Attributes:
+        name: Pinocchio's geometry name (unique), e.g. ``"pelvis_0"``.
+        joint: the parent joint's name (``"universe"`` for the fixed base).
+        T_joint_geom: placement in the parent joint's frame, shape (4, 4).
+        rgba: colour, shape (4,) in [0, 1].
+        kind: ``"mesh"``, ``"box"``, ``"sphere"`` or ``"cylinder"``.
+        size: box lengths (3,) [m], sphere (radius,), cylinder (radius, length) [m];
+            empty for meshes.
+        vertices: mesh vertices (V, 3) [m], scale applied (float32); None otherwise.
+        faces: mesh triangles (F, 3) (uint32); None otherwise.
+    """
+
+    name: str
+    joint: str
+    T_joint_geom: np.ndarray
+    rgba: np.ndarray
+    kind: str
+    size: tuple[float, ...] = ()
+    vertices: np.ndarray | None = None
+    faces: np.ndarray | None = None
+
+    @property
+    def n_faces(self) -> int:
+        return 0 if self.faces is None else len(self.faces)
+
+    def local_corners(self) -> np.ndarray:
+        """Corners of the geometry's bounding box in its own frame, shape (8, 3) [m]."""
+        if self.kind == "mesh":
+            lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
+        elif self.kind == "box":
+            hi = np.asarray(self.size) / 2
+            lo = -hi
+        elif self.kind == "sphere":
+            hi = np.full(3, self.size[0])
+            lo = -hi
+        else:  # cylinder along z (URDF)
+            hi = np.array([self.size[0], self.size[0], self.size[1] / 2])
+            lo = -hi
+        return np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+
+
+def _cache_root() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "wavesync-motion" / "preview"
+
+
+def preview_visuals(robot: Robot, max_faces: int = DEFAULT_MAX_FACES,
+                    cache_dir: str | os.PathLike | None = None) -> tuple[Visual, ...]:
+    """The robot's visual geometry with meshes decimated to ``max_faces`` triangles each.
+
+    Cached (see the module docstring); ``cache_dir`` overrides
+    ``$XDG_CACHE_HOME/wavesync-motion/preview``.
+    """
+    if max_faces < 4:
+        raise InputError("max_faces", "", f"expected at least 4 triangles per mesh, got {max_faces}")
+    from .robot import _package_dirs
+
+    root = Path(cache_dir) if cache_dir is not None else _cache_root()
+    urdf = Path(robot.urdf_path)
+    package_dirs = _package_dirs()
+    key = hashlib.sha256(json.dumps([_CACHE_VERSION, package_dirs]).encode() + urdf.read_bytes()).hexdigest()[:32]
+    index_path = root / "visuals" / f"{key}.json"
+    entries = None
+    if index_path.is_file():
+        try:
+            entries = json.loads(index_path.read_text(encoding="utf-8"))["visuals"]
+        except (OSError, ValueError, KeyError):
+            logger.warning("ignoring unreadable preview cache %s", index_path)
+    geom_model = None
+    if entries is None:
+        geom_model = _build_geometry(robot, package_dirs)
+        entries = _visual_entries(robot, geom_model)
+        with contextlib.suppress(OSError):
+            write_text_atomic(index_path, json.dumps({"urdf": str(urdf), "visuals": entries}, indent=1))
+    out = []
+    for e in entries:
+        vertices = faces = None
+        if e["kind"] == "mesh":
+            vertices, faces = _preview_mesh(e, max_faces, root / "meshes", robot, package_dirs)
+        out.append(Visual(name=e["name"], joint=e["joint"], T_joint_geom=np.array(e["T_joint_geom"], dtype=float),
+                          rgba=np.array(e["rgba"], dtype=float), kind=e["kind"], size=tuple(e["size"]),
+                          vertices=vertices, faces=faces))
+    return tuple(out)
+
+
+def _build_geometry(robot: Robot, package_dirs: list[str]):
+    import pinocchio as pin
+
+    try:
+        return pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.VISUAL,
+                                     package_dirs=package_dirs)
+    except (RuntimeError, ValueError) as exc:
+        raise InputError(str(robot.urdf_path), "visual", f"cannot load the visual geometry ({exc})") from None
+
+
+def _visual_entries(robot: Robot, geom_model) -> list[dict[str, Any]]:
+    """Pinocchio's visual GeometryObjects → JSON-able descriptions (no mesh data)."""
+    import coal
+
+    entries = []
+    for obj in geom_model.geometryObjects:
+        g = obj.geometry
+        entry: dict[str, Any] = {
+            "name": obj.name, "joint": robot.model.names[obj.parentJoint],
+            "T_joint_geom": np.asarray(obj.placement.homogeneous).tolist(),
+            "rgba": [float(c) for c in obj.meshColor], "size": [],
+        }
+        if isinstance(g, coal.BVHModelBase):
+            entry.update(kind="mesh", mesh_path=str(obj.meshPath), scale=[float(s) for s in obj.meshScale])
+        elif isinstance(g, coal.Box):
+            entry.update(kind="box", size=[float(2 * h) for h in g.halfSide])
+        elif isinstance(g, coal.Sphere):
+            entry.update(kind="sphere", size=[float(g.radius)])
+        elif isinstance(g, coal.Cylinder):
+            entry.update(kind="cylinder", size=[float(g.radius), float(2 * g.halfLength)])
+        else:
+            logger.warning("preview: skipping visual %s of unsupported type %s", obj.name, type(g).__name__)
+            continue
+        entries.append(entry)
+    return entries
+
+
+def _preview_mesh(entry: Mapping[str, Any], max_faces: int, mesh_cache: Path, robot: Robot,
+                  package_dirs: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    path = Path(entry["mesh_path"])
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(str(path), "", f"cannot read the mesh of visual {entry['name']!r} ({exc})") from None
+    scale = np.asarray(entry["scale"], dtype=float)
+    settings = json.dumps([_CACHE_VERSION, max_faces, scale.round(9).tolist()]).encode()
+    key = hashlib.sha256(data + settings).hexdigest()[:32]
+    cached = mesh_cache / f"{key}.npz"
+    if cached.is_file():
+        try:
+            with np.load(cached, allow_pickle=False) as npz:
+                return npz["vertices"], npz["faces"]
+        except (OSError, ValueError, KeyError):
+            logger.warning("ignoring unreadable preview mesh cache %s", cached)
+    if path.suffix.lower() == ".stl":
+        vertices, faces = _read_stl(data, path)
+        vertices = vertices * scale
+    else:  # OBJ, DAE, ...: let coal (assimp) read it, with the scale applied
+        vertices, faces = _read_with_coal(path, scale)
+    vertices, faces = _decimate(vertices, faces, max_faces)
+    with contextlib.suppress(OSError):
+        write_npz_atomic(cached, vertices=vertices, faces=faces)
+    return vertices, faces
+
+
+def _read_stl(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Binary or ASCII STL → merged vertices (V, 3) float32 and triangles (F, 3) uint32."""
+    n = int.from_bytes(data[80:84], "little") if len(data) >= 84 else -1
+    if n >= 0 and len(data) == 84 + 50 * n:
+        rec = np.frombuffer(data, dtype=np.dtype([("normal", "<f4", 3), ("v", "<f4", (3, 3)), ("attr", "<u2")]),
+                            count=n, offset=84)
+        corners = rec["v"].reshape(-1, 3)
+    elif data.lstrip()[:5].lower() == b"solid":
+        text = data.decode("ascii", errors="replace").split()
+        vals = [text[i + 1:i + 4] for i, tok in enumerate(text) if tok == "vertex"]
+        try:
+            corners = np.array(vals, dtype=np.float32).reshape(-1, 3)
+        except ValueError as exc:
+            raise InputError(str(path), "vertex", f"malformed ASCII STL ({exc})") from None
+        if len(corners) % 3:
+            raise InputError(str(path), "facet", "ASCII STL vertex count is not a multiple of 3")
+    else:
+        raise InputError(str(path), "", "not a valid STL file (neither binary nor ASCII)")
+    return _merge(corners.astype(np.float32))
+
+
+def _merge(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Triangle soup (3F, 3) → shared vertices and non-degenerate triangles."""
+    rows = np.ascontiguousarray(corners).view(np.dtype((np.void, 12))).ravel()
+    _, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
+    vertices = corners[first]
+    faces = inverse.reshape(-1, 3).astype(np.uint32)
+    ok = (faces[:, 0] != faces[:, 1]) & (faces[:, 1] != faces[:, 2]) & (faces[:, 0] != faces[:, 2])
+    return vertices, faces[ok]
+
+
+def _read_with_coal(path: Path, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    import coal
+
+    try:
+        bvh = coal.MeshLoader().load(str(path), scale)
+    except (RuntimeError, ValueError) as exc:
+        raise InputError(str(path), "", f"cannot read the mesh ({exc})") from None
+    vertices = np.asarray(bvh.vertices(), dtype=np.float32)
+    faces = np.array([[t[0], t[1], t[2]] for t in (bvh.tri_indices(i) for i in range(bvh.num_tris))],
+                     dtype=np.uint32).reshape(-1, 3)
+    return vertices, faces
+
+
+def _decimate(vertices: np.ndarray, faces: np.ndarray, max_faces: int) -> tuple[np.ndarray, np.ndarray]:
+    """Quadric decimation (fast_simplification) to at most ~``max_faces`` triangles."""
+    vertices = np.ascontiguousarray(vertices, dtype=np.float32)
+    faces = np.ascontiguousarray(faces, dtype=np.uint32)
+    if len(faces) > max_faces:
+        import fast_simplification
+
+        v, f = fast_simplification.simplify(vertices, faces.astype(np.int32),
+                                            target_reduction=1.0 - max_faces / len(faces))
+        if len(f) > 0:
+            vertices, faces = np.ascontiguousarray(v, dtype=np.float32), np.ascontiguousarray(f, dtype=np.uint32)
+    return vertices, faces
+
+
+# --------------------------------------------------------------------------- scene
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Scene:
+    """Everything Meshcat needs: setup commands and per-node keyframes."""
+
+    setup: list[dict[str, Any]]          # lowered Meshcat commands (objects, static transforms, camera)
+    times: np.ndarray                    # keyframe times (k,) [s], from 0
+    moving: list[str]                    # Meshcat paths of the animated nodes
+    T_moving: np.ndarray                 # their transforms (k, len(moving), 4, 4), root shift applied
+    t0_s: float                          # the trajectory's first time stamp [s] (audio offset)
+
+
+def _node(visual: Visual) -> str:
+    return f"{_MESH_NODE}/{visual.name}"
+
+
+def _build_scene(traj: Trajectory, robot: Robot, fps: float, max_faces: int,
+                 cache_dir: str | os.PathLike | None) -> _Scene:
+    import pinocchio as pin
+
+    cols = _columns(traj, robot)
+    times, q = _resample(traj, fps)
+    visuals = preview_visuals(robot, max_faces=max_faces, cache_dir=cache_dir)
+    model = robot.model
+    data = model.createData()
+    joint_ids = sorted({model.getJointId(v.joint) if v.joint != "universe" else 0 for v in visuals})
+    slot = {j: k for k, j in enumerate(joint_ids)}
+    T_world_joint = np.empty((len(times), len(joint_ids), 4, 4))
+    q_ctrl = np.array(robot.neutral)
+    base_id = model.getFrameId(robot.profile.base_frame)
+    T_world_base = None
+    for k, qk in enumerate(q):
+        q_ctrl[cols] = qk
+        pin.forwardKinematics(model, data, robot.full_configuration(q_ctrl))
+        for j in joint_ids:
+            T_world_joint[k, slot[j]] = data.oMi[j].homogeneous
+        if k == 0:
+            pin.updateFramePlacements(model, data)
+            T_world_base = data.oMf[base_id].homogeneous.copy()
+    T_local = np.stack([_meshcat_local(v) for v in visuals])
+    ids = np.array([slot[model.getJointId(v.joint) if v.joint != "universe" else 0] for v in visuals])
+    T_world_geom = T_world_joint[:, ids] @ T_local[None]            # (k, n_visuals, 4, 4)
+
+    look_at, cam_world = _camera(visuals, robot, T_world_geom, T_world_base)
+    shift = np.eye(4)
+    shift[:3, 3] = -look_at
+    T_world_geom = shift[None, None] @ T_world_geom
+
+    setup = [
+        _set_property("/Background", "top_color", list(BACKGROUND_RGB)),
+        _set_property("/Background", "bottom_color", list(BACKGROUND_RGB)),
+        _set_property("/Grid", "visible", False),
+        _set_property("/Axes", "visible", False),
+        # Meshcat's camera sits in /Cameras/default/rotated (x, y, z)_rotated = (x, z, -y)_world
+        # and orbits the world origin, where the root shift puts the upper body's centre.
+        _set_property("/Cameras/default/rotated/<object>", "position",
+                      [float(cam_world[0]), float(cam_world[2]), float(-cam_world[1])]),
+    ]
+    moving, moving_idx = [], []
+    for i, v in enumerate(visuals):
+        setup.append(_set_object(_node(v), v))
+        setup.append(_set_transform(_node(v), T_world_geom[0, i]))
+        if np.max(np.abs(T_world_geom[:, i] - T_world_geom[0, i])) > _STATIC_EPS:
+            moving.append(_node(v))
+            moving_idx.append(i)
+    return _Scene(setup=setup, times=times, moving=moving, T_moving=T_world_geom[:, moving_idx],
+                  t0_s=float(traj.t[0]))
+
+
+def _meshcat_local(v: Visual) -> np.ndarray:
+    """Placement of the Meshcat object in the joint frame (Meshcat cylinders run along y, URDF's along z)."""
+    if v.kind != "cylinder":
+        return v.T_joint_geom
+    R_x = np.eye(4)
+    R_x[1:3, 1:3] = [[0.0, -1.0], [1.0, 0.0]]
+    return v.T_joint_geom @ R_x
+
+
+def _camera(visuals: Sequence[Visual], robot: Robot, T_world_geom: np.ndarray,
+            T_world_base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Look-at point (3,) [m] (world) and camera position (3,) [m] relative to it.
+
+    Frames the "upper body": the base and every link a controlled joint moves, over the
+    whole clip; the camera looks from the robot's front, a little to its left and above.
+    """
+    model = robot.model
+    moved = set()
+    for name in robot.joint_names:
+        moved.add(model.getJointId(name))
+    for j in range(1, model.njoints):  # joints are numbered parents first
+        if model.parents[j] in moved:
+            moved.add(j)
+    base_joint = model.frames[model.getFrameId(robot.profile.base_frame)].parentJoint
+    keep = [i for i, v in enumerate(visuals)
+            if (model.getJointId(v.joint) if v.joint != "universe" else 0) in moved | {base_joint}]
+    if not keep:
+        keep = list(range(len(visuals)))
+    corners = np.stack([visuals[i].local_corners() for i in keep])                 # (m, 8, 3)
+    T = T_world_geom[:, keep]                                                      # (k, m, 4, 4)
+    pts = np.einsum("kmab,mcb->kmca", T[..., :3, :3], corners) + T[:, :, None, :3, 3]
+    pts = pts.reshape(-1, 3)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    look_at = (lo + hi) / 2
+    R = T_world_base[:3, :3]
+    forward = R @ np.asarray(robot.profile.forward)
+    up = R @ np.asarray(robot.profile.up)
+    left = np.cross(up, forward)
+    az, el = math.radians(CAMERA_AZIMUTH_DEG), math.radians(CAMERA_ELEVATION_DEG)
+    direction = math.cos(el) * (math.cos(az) * forward + math.sin(az) * left) + math.sin(el) * up
+    # Fit the box's extent across the view (conservatively, for a square window), at
+    # a plane halfway between its centre and its nearest face.
+    rel = pts - look_at
+    half_height = np.max(np.abs(rel @ up))
+    half_width = np.max(np.abs(rel @ np.cross(direction, up) / np.linalg.norm(np.cross(direction, up))))
+    depth = np.max(rel @ direction)
+    distance = CAMERA_MARGIN * max(half_height, half_width) / math.tan(math.radians(MESHCAT_FOV_DEG) / 2) + depth / 2
+    return look_at, distance * direction
+
+
+# --------------------------------------------------------------------------- Meshcat commands
+
+def _uuid(*parts: str) -> str:
+    """Deterministic UUIDs so the same inputs give the same page."""
+    return str(uuid.uuid5(uuid.NAMESPACE_URL, "wavesync-motion/" + "/".join(parts)))
+
+
+def _set_property(path: str, key: str, value: Any) -> dict[str, Any]:
+    return {"type": "set_property", "path": path, "property": key, "value": value}
+
+
+def _set_transform(path: str, T: np.ndarray) -> dict[str, Any]:
+    return {"type": "set_transform", "path": path, "matrix": _f32(np.asarray(T).T.ravel())}
+
+
+def _f32(a: np.ndarray):
+    """A float32 typed array as Meshcat's msgpack extension (0x17 → Float32Array)."""
+    import umsgpack
+
+    return umsgpack.Ext(0x17, np.ascontiguousarray(a, dtype="<f4").tobytes())
+
+
+def _u32(a: np.ndarray):
+    import umsgpack
+
+    return umsgpack.Ext(0x16, np.ascontiguousarray(a, dtype="<u4").tobytes())
+
+
+def _set_object(path: str, v: Visual) -> dict[str, Any]:
+    geom_uuid, mat_uuid, obj_uuid = (_uuid(v.name, part) for part in ("geometry", "material", "object"))
+    if v.kind == "mesh":
+        geometry = {"uuid": geom_uuid, "type": "BufferGeometry",
+                    "data": {"attributes": {"position": {"itemSize": 3, "type": "Float32Array",
+                                                         "array": _f32(v.vertices.ravel()), "normalized": False}},
+                             "index": {"itemSize": 1, "type": "Uint32Array", "array": _u32(v.faces.ravel()),
+                                       "normalized": False}}}
+    elif v.kind == "box":
+        geometry = {"uuid": geom_uuid, "type": "BoxGeometry",
+                    "width": v.size[0], "height": v.size[1], "depth": v.size[2]}
+    elif v.kind == "sphere":
+        geometry = {"uuid": geom_uuid, "type": "SphereGeometry", "radius": v.size[0],
+                    "widthSegments": 20, "heightSegments": 20}
+    else:
+        geometry = {"uuid": geom_uuid, "type": "CylinderGeometry", "radiusTop": v.size[0],
+                    "radiusBottom": v.size[0], "height": v.size[1], "radialSegments": 32}
+    r, g, b, a = (float(c) for c in v.rgba)
+    color = (int(round(255 * r)) << 16) | (int(round(255 * g)) << 8) | int(round(255 * b))
+    material = {"uuid": mat_uuid, "type": "MeshPhongMaterial", "color": color, "reflectivity": 0.5,
+                "side": 2, "transparent": a < 1.0, "opacity": a}
+    return {"type": "set_object", "path": path,
+            "object": {"metadata": {"version": 4.5, "type": "Object"},
+                       "geometries": [geometry], "materials": [material],
+                       "object": {"uuid": obj_uuid, "type": "Mesh", "geometry": geom_uuid, "material": mat_uuid,
+                                  "matrix": [1.0, 0, 0, 0, 0, 1.0, 0, 0, 0, 0, 1.0, 0, 0, 0, 0, 1.0]}}}
+
+
+def _set_animation(scene: _Scene, repetitions: int, play: bool = True) -> dict[str, Any]:
+    times = _f32(scene.times)
+    quats = _quat_xyzw(scene.T_moving[..., :3, :3])               # (k, m, 4)
+    quats = _continuous(quats)
+    clips = []
+    for i, path in enumerate(scene.moving):
+        tracks = [
+            {"name": ".position", "type": "vector3", "times": times, "values": _f32(scene.T_moving[:, i, :3, 3])},
+            {"name": ".quaternion", "type": "quaternion", "times": times, "values": _f32(quats[:, i])},
+        ]
+        # fps 1: key times are in seconds (three.js scales them by 1/fps).
+        clips.append({"path": path, "clip": {"fps": 1, "name": "default", "tracks": tracks}})
+    return {"type": "set_animation", "path": "", "animations": clips,
+            "options": {"play": play, "repetitions": repetitions}}
+
+
+def _quat_xyzw(R: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) → unit quaternions (..., 4) in three.js order x, y, z, w.
+
+    Shepperd's method: take the square root of the largest of 4w², 4x², 4y², 4z² and
+    recover the other components from the off-diagonal sums/differences.
+    """
+    m = R.reshape(-1, 3, 3)
+    tr = np.trace(m, axis1=1, axis2=2)
+    four_sq = np.stack([1 + tr, 1 + 2 * m[:, 0, 0] - tr, 1 + 2 * m[:, 1, 1] - tr, 1 + 2 * m[:, 2, 2] - tr], axis=1)
+    best = np.argmax(four_sq, axis=1)
+    d21, d02, d10 = m[:, 2, 1] - m[:, 1, 2], m[:, 0, 2] - m[:, 2, 0], m[:, 1, 0] - m[:, 0, 1]
+    s01, s02, s12 = m[:, 0, 1] + m[:, 1, 0], m[:, 0, 2] + m[:, 2, 0], m[:, 1, 2] + m[:, 2, 1]
+    #            w    x    y    z    (times 4·q_best)
+    table = {0: (None, d21, d02, d10), 1: (d21, None, s01, s02), 2: (d02, s01, None, s12), 3: (d10, s02, s12, None)}
+    wxyz = np.empty((len(m), 4))
+    for c, parts in table.items():
+        sel = best == c
+        qc = np.sqrt(np.maximum(four_sq[sel, c], 1e-300)) / 2
+        for axis, part in enumerate(parts):
+            wxyz[sel, axis] = qc if part is None else part[sel] / (4 * qc)
+    wxyz /= np.linalg.norm(wxyz, axis=1, keepdims=True)
+    return wxyz[:, [1, 2, 3, 0]].reshape(R.shape[:-2] + (4,))
+
+
+def _continuous(quats: np.ndarray) -> np.ndarray:
+    """Flip signs along axis 0 so consecutive quaternions (k, m, 4) are in the same hemisphere."""
+    out = np.array(quats)
+    for k in range(1, len(out)):
+        flip = np.sum(out[k] * out[k - 1], axis=-1) < 0
+        out[k, flip] *= -1
+    return out
+
+
+def _pack(cmd: Mapping[str, Any]) -> bytes:
+    import umsgpack
+
+    return umsgpack.packb(cmd, force_float_precision="single")
+
+
+# --------------------------------------------------------------------------- HTML export
+
+_PAGE = """<!DOCTYPE html>
+<html>
+<head>
+<meta charset="utf-8">
+<title>{title}</title>
+<style>
+body {{ margin: 0; background: #ffffff; }}
+#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+#wavesync-sound {{ position: fixed; left: 12px; top: 12px; z-index: 10; font: 14px sans-serif;
+  padding: 6px 10px; border: 1px solid #999; border-radius: 4px; background: #f4f4f4; cursor: pointer; }}
+</style>
+</head>
+<body>
+<div id="meshcat-pane"></div>
+<script>
+{meshcat_js}
+</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+(function () {{
+  var commands = [{commands}];
+  for (var i = 0; i < commands.length; i++) {{
+    var raw = atob(commands[i]);
+    var bytes = new Uint8Array(raw.length);
+    for (var j = 0; j < raw.length; j++) bytes[j] = raw.charCodeAt(j);
+    viewer.handle_command_bytearray(bytes);
+  }}
+}})();
+</script>
+{audio}
+<script>
+// preview.html#t=1.5 shows the pose at 1.5 s, paused (for stills and tests).
+(function () {{
+  var m = /[#&]t=([0-9.]+)/.exec(location.hash);
+  if (!m) return;
+  var audio = document.getElementById("wavesync-audio");
+  if (audio) audio.pause();
+  viewer.animator.pause();
+  viewer.animator.seek(parseFloat(m[1]));
+}})();
+</script>
+</body>
+</html>
+"""
+
+_AUDIO = """<audio id="wavesync-audio" preload="auto" src="data:audio/wav;base64,{wav}"></audio>
+<button id="wavesync-sound" type="button">&#9654; play with sound</button>
+<script>
+(function () {{
+  var audio = document.getElementById("wavesync-audio");
+  function restart() {{
+    viewer.animator.reset();
+    viewer.animator.play();
+    audio.currentTime = {t0};
+    return audio.play();
+  }}
+  document.getElementById("wavesync-sound").onclick = function () {{ restart(); }};
+  // Browsers block sound before a user gesture; try once, keep the button either way.
+  if (!/[#&]t=/.test(location.hash)) restart().catch(function () {{ viewer.animator.play(); }});
+}})();
+</script>"""
+
+
+def _meshcat_js() -> str:
+    import meshcat
+
+    path = Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js"
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as exc:  # pragma: no cover - part of the meshcat wheel
+        raise InputError(str(path), "", f"Meshcat's viewer script is missing ({exc})") from None
+
+
+def _wav_bytes(audio: str | os.PathLike | bytes) -> bytes:
+    if isinstance(audio, (bytes, bytearray)):
+        data, source = bytes(audio), "<audio bytes>"
+    else:
+        source = str(audio)
+        try:
+            data = Path(audio).read_bytes()
+        except OSError as exc:
+            raise InputError(source, "", f"cannot read the audio ({exc})") from None
+    if len(data) < 12 or data[:4] != b"RIFF" or data[8:12] != b"WAVE":
+        raise InputError(source, "", "not a RIFF/WAVE file")
+    return data
+
+
+def export_html(trajectory: str | os.PathLike | Mapping[str, Any] | Trajectory, robot: Robot,
+                path: str | os.PathLike, audio: str | os.PathLike | bytes | None = None, *,
+                fps: float = DEFAULT_FPS, max_faces: int = DEFAULT_MAX_FACES,
+                repetitions: int = DEFAULT_REPETITIONS, cache_dir: str | os.PathLike | None = None) -> Path:
+    """Write a self-contained HTML page that plays ``trajectory`` on ``robot``.
+
+    The page needs no network: Meshcat's viewer script, the preview meshes, the
+    keyframes and the audio are all inlined. It starts playing on load (muted unless
+    the browser allows autoplay with sound; a button restarts it with sound).
+
+    Args:
+        trajectory: a ``trajectory.npz`` path, an output folder, arrays
+            (``t`` (T,) [s], ``q`` (T, n) [rad], ``joint_names`` (n,)) or a
+            :class:`Trajectory`; its joints must be controlled joints of ``robot``
+            (the others stay at the neutral pose).
+        robot: the robot to draw.
+        path: the HTML file to write (atomically).
+        audio: a WAV file (or its bytes) to embed, e.g. the output folder's
+            ``speech.wav``; its time 0 is the trajectory's ``t = 0``.
+        fps: keyframe rate [Hz] (subsampled from the trajectory; never upsampled).
+        max_faces: triangle budget of each preview mesh.
+        repetitions: how many times the animation loops.
+        cache_dir: the preview mesh cache (default ``$XDG_CACHE_HOME/wavesync-motion/preview``).
+    Returns:
+        ``path`` as a :class:`Path`.
+    Raises:
+        InputError: a missing or malformed trajectory or audio, or joint names the
+            robot does not control (naming the file and the field).
+    """
+    if not fps > 0:
+        raise InputError("fps", "", f"expected a positive keyframe rate [Hz], got {fps!r}")
+    traj = load_trajectory(trajectory)
+    wav = _wav_bytes(audio) if audio is not None else None
+    scene = _build_scene(traj, robot, fps, max_faces, cache_dir)
+    commands = [*scene.setup, _set_animation(scene, repetitions=repetitions, play=True)]
+    encoded = ",\n".join(f'"{base64.b64encode(_pack(c)).decode("ascii")}"' for c in commands)
+    audio_html = "" if wav is None else _AUDIO.format(wav=base64.b64encode(wav).decode("ascii"),
+                                                      t0=f"{max(0.0, scene.t0_s):.6f}")
+    page = _PAGE.format(title=f"wavesync preview: {robot.name}", meshcat_js=_meshcat_js(), commands=encoded,
+                        audio=audio_html)
+    out = Path(path)
+    write_text_atomic(out, page)
+    logger.info("wrote %s (%.1f MB, %d keyframes, %d moving links)", out, len(page) / 1e6, len(scene.times),
+                len(scene.moving))
+    return out
+
+
+# --------------------------------------------------------------------------- live viewer
+
+class _Lowered:
+    """Adapter: Meshcat's ViewerWindow.send wants an object with ``lower()``."""
+
+    __slots__ = ("cmd",)
+
+    def __init__(self, cmd: dict[str, Any]):
+        self.cmd = cmd
+
+    def lower(self) -> dict[str, Any]:
+        return self.cmd
+
+
+def serve(trajectory: str | os.PathLike | Mapping[str, Any] | Trajectory, robot: Robot, *,
+          loop: bool = True, fps: float = DEFAULT_FPS, max_faces: int = DEFAULT_MAX_FACES,
+          zmq_url: str | None = None, on_url: Callable[[str], None] | None = None,
+          cache_dir: str | os.PathLike | None = None, stop: threading.Event | None = None) -> str:
+    """Play ``trajectory`` on ``robot`` in a live Meshcat viewer, in real time.
+
+    Starts Meshcat's local server (or connects to ``zmq_url``), reports the viewer's
+    URL through ``on_url`` (default: print it), then plays the clip at wall-clock
+    speed, in a loop until interrupted (Ctrl-C, SIGTERM, or ``stop`` set) unless
+    ``loop`` is False. The server stops with the process.
+
+    Args:
+        trajectory, robot, fps, max_faces, cache_dir: as for :func:`export_html`
+            (``fps`` is the rate of transform updates [Hz]).
+        loop: replay until interrupted; False plays once.
+        zmq_url: an already running Meshcat server (``tcp://127.0.0.1:6000``).
+        on_url: called with the viewer's URL once the scene is loaded.
+        stop: an event that ends playback when set.
+    Returns:
+        The viewer's URL.
+    """
+    import meshcat
+
+    if not fps > 0:
+        raise InputError("fps", "", f"expected a positive update rate [Hz], got {fps!r}")
+    traj = load_trajectory(trajectory)
+    scene = _build_scene(traj, robot, fps, max_faces, cache_dir)
+    with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints its own banner
+        vis = meshcat.Visualizer(zmq_url=zmq_url)
+    window = vis.window
+    for cmd in scene.setup:
+        window.send(_Lowered(cmd))
+    url = vis.url()
+    (on_url or (lambda u: print(u, flush=True)))(url)
+    stop = stop or threading.Event()
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        def _terminate(signum, frame):  # SIGTERM → the same clean exit as Ctrl-C
+            raise KeyboardInterrupt
+        previous = signal.signal(signal.SIGTERM, _terminate)
+    try:
+        while not stop.is_set():
+            start = time.monotonic()
+            for k, t in enumerate(scene.times):
+                delay = start + t - time.monotonic()
+                if delay > 0 and stop.wait(delay):
+                    break
+                for i, path in enumerate(scene.moving):
+                    window.send(_Lowered(_set_transform(path, scene.T_moving[k, i])))
+            if not loop:
+                break
+            if scene.times[-1] == 0 and stop.wait(1.0 / fps):
+                break
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+    return url
