@@ -8,6 +8,8 @@
   under *uniform* time scaling (what a DMP's tau does); always >= D_TOPP.
 * :func:`check_limits` -- position, velocity and acceleration ratios of a
   trajectory as sampled at a control rate.
+* :func:`self_collision_distances` -- minimum self-collision distance per frame
+  (convex hulls, coal through Pinocchio's geometry model).
 
 TOPP-RA (``toppra``) is imported where used; its ``None`` results become a typed
 :class:`ToppraError` carrying the return code.
@@ -30,6 +32,7 @@ __all__ = [
     "LimitReport",
     "ToppraError",
     "check_limits",
+    "self_collision_distances",
     "topp_min_duration",
     "uniform_scaling_min_duration",
 ]
@@ -301,3 +304,76 @@ def check_limits(t: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndar
 # pairs) belong here and are added by the robot-model work: import ``pinocchio``
 # inside those functions, never at module top, so that the scheduler and the
 # limit checks stay importable without it.
+
+# Added with the composer (issue 5): distances of composed trajectories.
+
+_COLLISION_CACHE: dict[tuple, tuple] = {}
+
+
+def _collision_setup(robot, pairs):
+    """(geometry model with the pairs' geometry pairs, geometry data, model data), cached
+    per (profile hash, pairs): building the convex hulls takes ~1 s, adding the pairs
+    ~1 ms, and neither depends on the configuration."""
+    import pinocchio as pin
+
+    from .robot import build_collision_model
+
+    key = (robot.profile_hash, tuple(tuple(p) for p in pairs))
+    hit = _COLLISION_CACHE.get(key)
+    if hit is not None:
+        return hit
+    geom = build_collision_model(robot)
+    geom.removeAllCollisionPairs()
+    by_link: dict[str, list[int]] = {}
+    for gi, obj in enumerate(geom.geometryObjects):
+        by_link.setdefault(robot.model.frames[obj.parentFrame].name, []).append(gi)
+    for a, b in pairs:
+        for i in by_link.get(a, []):
+            for j in by_link.get(b, []):
+                geom.addCollisionPair(pin.CollisionPair(i, j))
+    hit = (geom, pin.GeometryData(geom), robot.model.createData())
+    _COLLISION_CACHE[key] = hit
+    return hit
+
+
+def self_collision_distances(robot, q: np.ndarray, pairs=None, stride: int = 1) -> np.ndarray:
+    """Minimum self-collision distance per frame of a joint trajectory.
+
+    Distances between the convex hulls of the robot's collision geometry (coal,
+    through Pinocchio's ``GeometryModel``) over the curated link pairs; same values
+    as :func:`~.retargeting.self_distances`, with the geometry model and its pairs
+    built once per robot and pair set instead of per call.
+
+    Args:
+        robot: a :class:`~.robot.Robot`.
+        q: controlled joint angles in [rad], shape (n_frames, n_joints) (or (n_joints,)).
+        pairs: link-name pairs (default: ``robot.collision_pairs``).
+        stride: evaluate every ``stride``-th frame only (the first and the last
+            always); >= 1.
+
+    Returns:
+        shape (n_evaluated,) [m]: ``q[::stride]`` plus the last frame when it is not
+        on the stride; negative values are penetrations; ``inf`` without pairs.
+    """
+    import pinocchio as pin
+
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    if q.ndim != 2 or q.shape[1] != robot.n_joints:
+        raise InputError("self_collision_distances", "q", f"expected shape (n_frames, {robot.n_joints}), got {q.shape}")
+    if int(stride) != stride or stride < 1:
+        raise InputError("self_collision_distances", "stride", f"expected an integer >= 1, got {stride!r}")
+    idx = np.arange(0, q.shape[0], int(stride))
+    if idx.size and idx[-1] != q.shape[0] - 1:
+        idx = np.append(idx, q.shape[0] - 1)
+    pairs = robot.collision_pairs if pairs is None else pairs
+    geom, gdata, data = _collision_setup(robot, pairs)
+    if not geom.collisionPairs:
+        return np.full(idx.size, np.inf)
+    out = np.empty(idx.size)
+    q_full = np.array(robot.neutral_full)
+    qi = robot.q_index
+    for k, f in enumerate(idx):
+        q_full[qi] = q[f]
+        i_min = pin.computeDistances(robot.model, data, geom, gdata, q_full)  # index of the closest pair
+        out[k] = gdata.distanceResults[i_min].min_distance
+    return out

@@ -1,0 +1,532 @@
+"""The whole job in one call: script + timings (+ audio) + robot + library -> outputs.
+
+::
+
+    result = plan_dialogue(script, timings, robot, library, mode="full", seed=0)
+    result.plan, result.trajectory, result.timings, result.audio, result.audit
+    result.write("out/")      # schedule.json, trajectory.npz/.csv, timings.json,
+                              # speech.wav (with audio), audit.json, pulses.png
+
+Steps (``docs/composition.md``):
+
+1. align the timings to the script's words (:func:`~.speech.align`);
+2. per segment with a gesture: retrieve the clip (``library.find(label)``), draw
+   its emotion's style from the seed (:func:`~.style.style_for_emotion`, one
+   independent seed per segment), cap it to the position limits, and compute its
+   lower bound (cached per clip and style);
+3. schedule (:func:`~.wavefront.schedule`);
+4. compose (:func:`~.compose.compose`), which may add pauses of its own;
+5. insert every pause into the timings and the audio (:func:`~.speech.insert_pauses`);
+6. audit: limits, self-collision distances, crossover and compression rules.
+
+**Lower bound.** The bound given to the scheduler as ``topp_min_duration_s`` is
+``max(D_TOPP, D_uniform)`` of the styled clip (the scheduler takes the max with
+rho_D * D0): D_TOPP is TOPP-RA's optimal *non-uniform* retiming, but a DMP's tau
+scales time *uniformly*, for which :func:`~.feasibility.uniform_scaling_min_duration`
+is the exact bound, and it is never below D_TOPP.  ``schedule.json`` reports both
+(``topp_min_duration_s`` is TOPP-RA's own value, ``uniform_min_duration_s`` the
+uniform one, ``lower_bound_s`` the scheduler's L_j).
+
+The library is anything with ``find(label) -> (clip, how)``; a clip provides
+``label``, ``dmp`` (:class:`~.dmp.DMP`), ``stroke_phase`` and, for ``no_dmp``,
+raw keyframes ``q`` (n_frames, n_joints) at ``fps`` (see :class:`ClipLike`).
+"""
+from __future__ import annotations
+
+import logging
+import math
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol, Sequence
+
+import numpy as np
+
+from ._errors import InputError
+from .compose import (
+    DEFAULT_RATE_HZ,
+    ComposeParams,
+    Composition,
+    DMPMotion,
+    GestureMotion,
+    JointLimits,
+    KeyframeMotion,
+    Trajectory,
+    compose,
+)
+from .dmp import DMP
+from .wavefront import MODES, GestureRequest, Plan, SchedulerParams, Word, crossover_height, schedule
+
+logger = logging.getLogger(__name__)
+
+__all__ = [
+    "MIN_SELF_DISTANCE_M",
+    "Audit",
+    "ClipLike",
+    "DialogueResult",
+    "PreparedGesture",
+    "audit_composition",
+    "load_library",
+    "plan_dialogue",
+    "prepare_gesture",
+]
+
+MIN_SELF_DISTANCE_M = 0.0
+"""An audit is ``ok`` only if the convex hulls of the collision pairs never
+interpenetrate (distance >= 0 m); the hulls already enclose the meshes."""
+
+COLLISION_STRIDE = 1
+"""Self-distances are computed on every ``COLLISION_STRIDE``-th sample (1 = all:
+~0.06 ms per sample on the G1's 122 pairs, ~35 ms for scene S2 at 100 Hz)."""
+
+UNIFORM_BOUND_RATE_HZ = 1000.0
+"""Rate [Hz] of the styled rollout on which the uniform-scaling bound is measured."""
+
+UNIFORM_BOUND_MARGIN = 0.02
+"""Fraction of the velocity/acceleration limits withheld from the uniform-scaling
+bound: the bound is measured on a 1 kHz sample of the rollout, the composed
+trajectory is checked on 100 Hz finite differences (always below the true peak)."""
+
+TOPP_PATH_POINTS = 100
+"""Waypoints of the styled path handed to TOPP-RA."""
+
+CROSSOVER_TOL = 1e-6
+"""Slack on rho_C when counting crossover violations (the scheduler's own margin is 1 ns)."""
+
+COMPRESSION_TOL_S = 1e-9
+"""Slack [s] on the lower bound when counting compression violations."""
+
+_SEED_STREAM = 7
+"""SeedSequence key of the per-segment style seeds (independent of other streams)."""
+
+
+# --------------------------------------------------------------------------- library protocol
+
+class ClipLike(Protocol):
+    """What the pipeline needs from a library clip."""
+
+    label: str
+    dmp: DMP
+    stroke_phase: float
+    q: np.ndarray      # raw keyframes [rad], shape (n_frames, n_joints) (``no_dmp``)
+    fps: float         # keyframe rate [Hz]
+
+
+def load_library(robot, path: str | os.PathLike | None = None):
+    """The gesture library of ``robot`` (``library/<robot>/``) or at ``path``.
+
+    Raises:
+        InputError: no library module or no library there.
+    """
+    try:
+        from .library import GestureLibrary  # type: ignore[attr-defined]
+    except ImportError as exc:
+        raise InputError("library", "", f"the gesture library module is not available: {exc}") from None
+    target = path if path is not None else robot.name
+    return GestureLibrary.load(target)
+
+
+def _clip_keyframes(clip) -> tuple[np.ndarray, float]:
+    for qn, fn in (("q", "fps"), ("keyframes", "fps"), ("raw_q", "raw_fps")):
+        q, fps = getattr(clip, qn, None), getattr(clip, fn, None)
+        if q is not None and fps is not None:
+            return np.asarray(q, dtype=float), float(fps)
+    raise InputError(f"clip {getattr(clip, 'label', '?')}", "q", "no raw keyframes for the no_dmp ablation")
+
+
+# --------------------------------------------------------------------------- gestures
+
+@dataclass(frozen=True, eq=False)
+class PreparedGesture:
+    """One segment's gesture, styled and bounded, ready to schedule.
+
+    Attributes:
+        segment: segment index.
+        label: the clip's label.
+        requested: the script's action (may differ from ``label`` after retrieval).
+        how: how the library found it (``library.find``'s second value).
+        emotion: the segment's emotion (resolved), or None in ``no_dmp``.
+        seed: the style seed of this segment.
+        motion: what the composer plays.
+        nominal_duration_s: D0 [s] (styled: clip duration / tempo).
+        stroke_phase: phi in (0, 1).
+        topp_min_duration_s: TOPP-RA minimum time of the styled clip [s].
+        uniform_min_duration_s: uniform time-scaling minimum [s] (the exact bound for tau).
+    """
+
+    segment: int
+    label: str
+    requested: str
+    how: str
+    emotion: str | None
+    seed: int
+    motion: GestureMotion
+    nominal_duration_s: float
+    stroke_phase: float
+    topp_min_duration_s: float
+    uniform_min_duration_s: float
+
+    @property
+    def lower_bound_s(self) -> float:
+        """max(D_TOPP, D_uniform) [s], passed to the scheduler."""
+        return max(self.topp_min_duration_s, self.uniform_min_duration_s)
+
+
+_PREP_CACHE: dict[tuple, tuple] = {}
+_PREP_CACHE_MAX = 512
+
+
+def prepare_gesture(clip, robot_limits: JointLimits, posture_direction: np.ndarray | None, *,
+                    emotion: str | None, seed: int, mode: str = "full", segment: int = 0,
+                    requested: str | None = None, how: str = "") -> PreparedGesture:
+    """Style a clip, build its motion and its lower bounds (cached per clip and style).
+
+    Args:
+        clip: a library clip (:class:`ClipLike`).
+        robot_limits: the robot's limits (:meth:`JointLimits.from_robot`).
+        posture_direction: unit joint-space direction of the style offset, shape (n_joints,).
+        emotion: the segment's emotion (ignored in ``no_dmp``).
+        seed: style seed (non-negative int).
+        mode: scheduler mode; ``no_dmp`` plays raw keyframes without style.
+        segment, requested, how: carried through.
+
+    Raises:
+        InfeasibleGesture: the style cannot be capped to the limits, or TOPP-RA fails.
+    """
+    from .feasibility import topp_min_duration, uniform_scaling_min_duration
+    from .style import cap_style_to_limits, style_for_emotion
+
+    lim = robot_limits
+    label = str(getattr(clip, "label", requested or "gesture"))
+    phi = float(clip.stroke_phase)
+    if mode == "no_dmp":
+        key = ("raw", id(clip), lim.velocity.tobytes(), lim.acceleration.tobytes())
+        hit = _PREP_CACHE.get(key)
+        if hit is None:
+            q, fps = _clip_keyframes(clip)
+            motion = KeyframeMotion(q, fps, phi, label)
+            d0 = motion.nominal_duration_s
+            tt = np.linspace(0.0, d0, max(2, int(math.ceil(d0 * UNIFORM_BOUND_RATE_HZ)) + 1))
+            qq = motion.sample(tt, d0)[0]
+            d_uni = uniform_scaling_min_duration(tt, qq, lim.velocity, lim.acceleration, margin=UNIFORM_BOUND_MARGIN)
+            d_topp = topp_min_duration(q, lim.velocity, lim.acceleration, label=label)
+            hit = (clip, motion, d0, d_topp, d_uni)
+            _cache_put(key, hit)
+        _, motion, d0, d_topp, d_uni = hit
+        return PreparedGesture(segment, label, requested or label, how, None, seed, motion, d0, phi, d_topp, d_uni)
+
+    dmp: DMP = clip.dmp
+    style = style_for_emotion(emotion, seed)
+    key = ("dmp", id(clip), style, lim.lower.tobytes(), lim.upper.tobytes(), lim.velocity.tobytes(),
+           lim.acceleration.tobytes(), None if posture_direction is None else np.asarray(posture_direction).tobytes())
+    hit = _PREP_CACHE.get(key)
+    if hit is None:
+        capped = cap_style_to_limits(style, dmp, lim.lower, lim.upper, direction=posture_direction,
+                                     stroke_phase=phi, label=label)
+        mod = capped.modulation(dmp, posture_direction, phi)
+        d0 = capped.nominal_duration(dmp)
+        motion = DMPMotion(dmp, mod, d0, phi, label)
+        tt = np.linspace(0.0, d0, max(2, int(math.ceil(d0 * UNIFORM_BOUND_RATE_HZ)) + 1))
+        qq = motion.sample(tt, d0)[0]
+        d_uni = uniform_scaling_min_duration(tt, qq, lim.velocity, lim.acceleration, margin=UNIFORM_BOUND_MARGIN)
+        path = qq[np.linspace(0, len(qq) - 1, TOPP_PATH_POINTS).round().astype(int)]
+        d_topp = topp_min_duration(path, lim.velocity, lim.acceleration, label=label)
+        hit = (clip, motion, d0, d_topp, d_uni, capped.emotion)
+        _cache_put(key, hit)
+    _, motion, d0, d_topp, d_uni, emo = hit
+    return PreparedGesture(segment, label, requested or label, how, emo, seed, motion, d0, phi, d_topp, d_uni)
+
+
+def _cache_put(key, value) -> None:
+    if len(_PREP_CACHE) >= _PREP_CACHE_MAX:
+        _PREP_CACHE.pop(next(iter(_PREP_CACHE)))
+    _PREP_CACHE[key] = value      # the value holds the clip, so id(clip) is not reused while cached
+
+
+def _segment_seed(seed: int, segment: int) -> int:
+    return int(np.random.SeedSequence([int(seed), _SEED_STREAM, int(segment)]).generate_state(1)[0])
+
+
+# --------------------------------------------------------------------------- audit
+
+@dataclass(frozen=True)
+class Audit:
+    """Feasibility and scheduling audit of a composed dialogue (``audit.json``).
+
+    Attributes:
+        max_velocity_ratio: max |v| / v_lim over joints and samples (finite differences).
+        max_acceleration_ratio: max |a| / a_lim (second differences).
+        position_limit_violations: (sample, joint) pairs outside the position limits.
+        min_self_distance_m: smallest self-collision distance [m] (convex hulls).
+        crossover_violations: consecutive played gestures whose crossover height
+            exceeds rho_C (Eq. 8).
+        compression_violations: gestures shorter than their lower bound L_j (Eq. 7).
+        self_distance_stride: every how many samples the distance was evaluated.
+        ok: all limits respected, no penetration, no crossover or compression violation.
+    """
+
+    max_velocity_ratio: float
+    max_acceleration_ratio: float
+    position_limit_violations: int
+    min_self_distance_m: float
+    crossover_violations: int
+    compression_violations: int
+    self_distance_stride: int = 1
+
+    @property
+    def limits_ok(self) -> bool:
+        """Velocity, acceleration and position limits respected."""
+        return self.max_velocity_ratio <= 1.0 and self.max_acceleration_ratio <= 1.0 \
+            and self.position_limit_violations == 0
+
+    @property
+    def ok(self) -> bool:
+        """See the class docstring."""
+        return self.limits_ok and self.min_self_distance_m >= MIN_SELF_DISTANCE_M \
+            and self.crossover_violations == 0 and self.compression_violations == 0
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``audit.json`` object."""
+        d = self.min_self_distance_m
+        return {
+            "max_velocity_ratio": self.max_velocity_ratio,
+            "max_acceleration_ratio": self.max_acceleration_ratio,
+            "position_limit_violations": self.position_limit_violations,
+            "min_self_distance_m": d if math.isfinite(d) else None,
+            "crossover_violations": self.crossover_violations,
+            "compression_violations": self.compression_violations,
+            "self_distance_stride": self.self_distance_stride,
+            "ok": self.ok,
+        }
+
+
+def audit_composition(comp: Composition, robot=None, *, stride: int = COLLISION_STRIDE) -> Audit:
+    """Audit a composition: its limit report, self-distances (with ``robot``) and
+    the plan's crossover (Eq. 8) and compression (Eq. 7) rules over played gestures."""
+    rep = comp.report
+    if robot is not None:
+        from .feasibility import self_collision_distances
+
+        dmin = float(np.min(self_collision_distances(robot, comp.trajectory.q, stride=stride)))
+    else:
+        dmin = math.inf
+    plan = comp.plan
+    played = [g for g, w in zip(plan.gestures, comp.windows) if w is not None]
+    rho_c = plan.params.rho_C
+    xv = sum(1 for a, b in zip(played[:-1], played[1:])
+             if crossover_height(a.peak_s, a.fall_s, b.peak_s, b.rise_s) > rho_c + CROSSOVER_TOL)
+    cv = sum(1 for g in plan.gestures if g.duration_s < g.lower_bound_s - COMPRESSION_TOL_S)
+    return Audit(rep.max_velocity_ratio, rep.max_acceleration_ratio, rep.position_violations, dmin, xv, cv,
+                 int(stride))
+
+
+# --------------------------------------------------------------------------- result
+
+@dataclass(frozen=True, eq=False)
+class DialogueResult:
+    """Everything :func:`plan_dialogue` produced.
+
+    Attributes:
+        robot_name: the robot's name.
+        plan: the final plan (scheduler + composer delays), final timeline.
+        composition: the composer's result (blends, windows, lead-in).
+        trajectory: the sampled trajectory (t from 0, same clock as the audio).
+        timings: word timings with every pause inserted.
+        audio: the audio with the pauses (int16, (n_samples,)), or None.
+        sample_rate: of ``audio`` [Hz], or None.
+        audit: the audit.
+        gestures: the prepared gestures, one per plan gesture.
+        emphasized_words: per plan gesture, the emphasized word or phrase (or None).
+        seed: the seed used.
+    """
+
+    robot_name: str
+    plan: Plan
+    composition: Composition
+    trajectory: Trajectory
+    timings: Any
+    audio: np.ndarray | None
+    sample_rate: int | None
+    audit: Audit
+    gestures: tuple[PreparedGesture, ...]
+    emphasized_words: tuple[str | None, ...]
+    seed: int
+    _siw: Any = field(default=None, repr=False)
+
+    def schedule_json(self) -> dict[str, Any]:
+        """The ``schedule.json`` object (:meth:`Plan.to_json` plus the pipeline's fields)."""
+        doc = self.plan.to_json(robot=self.robot_name, emphasized_words=list(self.emphasized_words))
+        doc.update({"seed": self.seed, "rate_hz": self.trajectory.rate_hz,
+                    "lead_in_s": self.composition.lead_in_s})
+        for g, pg, w in zip(doc["gestures"], self.gestures, self.composition.windows):
+            g["topp_min_duration_s"] = pg.topp_min_duration_s
+            g["uniform_min_duration_s"] = pg.uniform_min_duration_s
+            g["emotion"] = pg.emotion
+            g["requested_action"] = pg.requested
+            g["played_s"] = None if w is None else [w[0], w[1]]
+        doc["blends"] = [{"kind": b.kind, "before": b.before, "after": b.after, "t0_s": b.t0_s,
+                          "duration_s": b.duration_s, "delay_s": b.delay_s} for b in self.composition.blends]
+        return doc
+
+    def timings_json(self) -> dict[str, Any]:
+        """The ``timings.json`` object: the shifted words and the pauses."""
+        doc = self.timings.to_json()
+        doc["pauses"] = [{"word_index": int(p.word_index), "delay_s": float(p.delay_s)} for p in self.plan.pauses]
+        doc["total_delay_s"] = self.plan.total_delay_s
+        if self.audio is not None and self.sample_rate:
+            doc["audio_duration_s"] = round(len(self.audio) / self.sample_rate, 6)
+        return doc
+
+    def write(self, out_dir: str | os.PathLike, *, plot: bool = True) -> list[Path]:
+        """Write every output file into ``out_dir``; returns their paths.
+
+        Files are first written into a temporary folder inside ``out_dir`` and
+        renamed into place only when all of them succeeded: a failure leaves no
+        new file (earlier outputs of the same names stay as they were).
+        """
+        from ._io import write_json_atomic, write_npz_atomic, write_text_atomic
+        from .speech import write_wav
+        from .wavefront import plot_pulses
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=".wavesync-", dir=out))
+        try:
+            tr = self.trajectory
+            write_json_atomic(tmp / "schedule.json", self.schedule_json())
+            write_npz_atomic(tmp / "trajectory.npz", t=np.asarray(tr.t), q=np.asarray(tr.q),
+                             joint_names=np.array(tr.joint_names), rate=np.float64(tr.rate_hz))
+            write_text_atomic(tmp / "trajectory.csv", trajectory_csv(tr))
+            write_json_atomic(tmp / "timings.json", self.timings_json())
+            if self.audio is not None and self.sample_rate:
+                write_wav(tmp / "speech.wav", self.audio, self.sample_rate)
+            write_json_atomic(tmp / "audit.json", self.audit.to_json())
+            if plot:
+                plot_pulses(self.plan, tmp / "pulses.png",
+                            title=f"{self.robot_name}: {self.plan.params.mode}, {self.plan.params.alignment}; "
+                                  f"total delay {1e3 * self.plan.total_delay_s:.0f} ms, "
+                                  f"audit {'ok' if self.audit.ok else 'NOT ok'}")
+            written = []
+            for f in sorted(tmp.iterdir()):
+                os.replace(f, out / f.name)
+                written.append(out / f.name)
+            return written
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+
+
+def trajectory_csv(tr: Trajectory) -> str:
+    """CSV text: header ``t,<joint names>``, one row per sample, 9 significant digits."""
+    import io
+
+    buf = io.StringIO()
+    buf.write(",".join(("t",) + tuple(tr.joint_names)) + "\n")
+    np.savetxt(buf, np.column_stack([tr.t, tr.q]), delimiter=",", fmt="%.9g")
+    return buf.getvalue()
+
+
+# --------------------------------------------------------------------------- the pipeline
+
+def plan_dialogue(script, timings, robot, library, *, mode: str = "full", alignment: str = "stroke",
+                  seed: int = 0, rate_hz: float = DEFAULT_RATE_HZ, audio: np.ndarray | None = None,
+                  sample_rate: int | None = None, scheduler: SchedulerParams | None = None,
+                  compose_params: ComposeParams | None = None,
+                  collision_stride: int = COLLISION_STRIDE) -> DialogueResult:
+    """Schedule, compose and audit a dialogue.
+
+    Args:
+        script: a :class:`~.script.Script` or a path to a script JSON file.
+        timings: :class:`~.speech.Timings` (any word list; aligned to the script
+            here) or a path readable by :func:`~.speech.load_timings`.
+        robot: a :class:`~.robot.Robot` or a robot name / profile path.
+        library: anything with ``find(label) -> (clip, how)`` (see the module doc),
+            or None for :func:`load_library` of the robot.
+        mode: ``full``, ``no_siw``, ``no_dmp`` or ``no_wavefront``.
+        alignment: ``stroke`` or ``overlap``.
+        seed: non-negative integer; the same inputs and seed give the same outputs.
+        rate_hz: control rate of the trajectory [Hz].
+        audio: the speech, int16 (n_samples,), or None.
+        sample_rate: of ``audio`` [Hz].
+        scheduler: scheduler parameters (rho_D, rho_C, sigma, ...); ``mode`` and
+            ``alignment`` override its own.
+        compose_params: composer parameters; ``rate_hz`` and the audio rate override.
+        collision_stride: self-distance evaluation stride (1 = every sample).
+
+    Raises:
+        InputError: bad inputs (unknown mode, unalignable timings, missing clip, ...).
+        InfeasibleGesture: a gesture or blend cannot respect the robot's limits
+            (subclasses: ``ToppraError``, ``InfeasibleBlend``).
+        InfeasibleTrajectory: the composed trajectory fails its limit check; nothing
+            is returned (or written).
+
+    ``no_wavefront``: the scheduler does not resolve conflicts, so a later gesture
+    cuts in at the (clamped) crossover; the composer still bridges every cut with a
+    C2 blend within the limits (lengthened, with a pause, if needed), because the
+    robot's limits are not part of the ablation.  The audit then reports the
+    crossover violations and ``ok`` is False.
+    """
+    from dataclasses import replace
+
+    from .robot import Robot
+    from .script import Script
+    from .speech import Timings, align, insert_pauses, load_timings
+
+    if mode not in MODES:
+        raise InputError("plan_dialogue", "mode", f"expected one of {MODES}, got {mode!r}")
+    if int(seed) != seed or seed < 0:
+        raise InputError("plan_dialogue", "seed", f"expected a non-negative integer, got {seed!r}")
+    if not isinstance(script, Script):
+        script = Script.from_json(script)
+    if not isinstance(robot, Robot):
+        robot = Robot.load(robot)
+    if not isinstance(timings, Timings):
+        timings = load_timings(timings, audio, sample_rate)
+    if library is None:
+        library = load_library(robot)
+    timings = align(script, timings)
+    limits = JointLimits.from_robot(robot)
+    direction = robot.posture_direction if np.any(robot.posture_direction) else None
+
+    # ---- gestures
+    prepared: list[PreparedGesture] = []
+    requests: list[GestureRequest] = []
+    emphasized: list[str | None] = []
+    spans = script.emphasis_spans
+    for j, seg in enumerate(script.segments):
+        if seg.action is None:
+            continue
+        found = library.find(seg.action)
+        clip, how = found if isinstance(found, tuple) else (found, "label")
+        if clip is None:
+            raise InputError("library", seg.action, f"no clip for the action of segment {j}")
+        pg = prepare_gesture(clip, limits, direction, emotion=seg.emotion, seed=_segment_seed(seed, j), mode=mode,
+                             segment=j, requested=seg.action, how=str(how))
+        prepared.append(pg)
+        emphasized.append(seg.emphasized_word)
+        requests.append(GestureRequest(segment=j, nominal_duration_s=pg.nominal_duration_s,
+                                       stroke_phase=pg.stroke_phase, topp_min_duration_s=pg.lower_bound_s,
+                                       target_words=spans[j], label=pg.label))
+
+    # ---- words and schedule
+    seg_of = script.segment_of_word
+    words = [Word(w.start, w.end, a, s, w.stress_s) for w, a, s in zip(timings.words, script.weights, seg_of)]
+    params = replace(scheduler or SchedulerParams(), mode=mode, alignment=alignment)
+    plan = schedule(words, requests, params)
+
+    # ---- compose
+    cp = compose_params or ComposeParams()
+    cp = replace(cp, rate_hz=float(rate_hz), audio_rate_hz=int(sample_rate) if audio is not None and sample_rate
+                 else cp.audio_rate_hz)
+    comp = compose(plan, [pg.motion for pg in prepared], limits, cp)
+
+    # ---- speech with the pauses (the scheduler's, the composer's and the lead-in)
+    new_timings, new_audio = insert_pauses(timings, audio, sample_rate if audio is not None else None,
+                                           [(p.word_index, p.delay_s) for p in comp.plan.pauses])
+    audit = audit_composition(comp, robot, stride=collision_stride)
+    if not audit.ok:
+        logger.warning("audit not ok: %s", audit.to_json())
+    return DialogueResult(robot.name, comp.plan, comp, comp.trajectory, new_timings, new_audio,
+                          int(sample_rate) if audio is not None and sample_rate else None, audit,
+                          tuple(prepared), tuple(emphasized), int(seed))
