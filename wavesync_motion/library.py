@@ -237,29 +237,36 @@ _WORD_RE = re.compile(r"[a-z0-9]+")
 
 
 def _stem(token: str) -> str:
-    """Crude English stemming shared by the index and the queries (consistency over accuracy)."""
+    """Crude English stemming shared by the index and the queries (consistency over accuracy).
+
+    Strips one of ``-ies`` (→ y), ``-ing``, ``-ed``, ``-es`` (after s/sh/ch/x/z), ``-s``;
+    undoubles a final consonant (``stopping`` → ``stop``); drops a final silent ``e``
+    (``wave``, ``waves``, ``waving``, ``waved`` → ``wav``).
+    """
     t = token
     if len(t) > 4 and t.endswith("ies"):
         return t[:-3] + "y"
     if len(t) > 5 and t.endswith("ing"):
         t = t[:-3]
-    elif len(t) > 4 and t.endswith("ed"):
+    elif len(t) > 4 and t.endswith("ed") and not t.endswith("eed"):
         t = t[:-2]
-    elif len(t) > 3 and re.search(r"(ss|sh|ch|x|z)es$", t):
-        return t[:-2]
+    elif len(t) > 4 and re.search(r"(ss|sh|ch|x|z)es$", t):
+        t = t[:-2]
     elif len(t) > 3 and t.endswith("s") and not t.endswith(("ss", "us", "is")):
-        return t[:-1]
-    else:
-        return t
-    if len(t) > 2 and t[-1] == t[-2] and t[-1] not in "lsz":   # stopping -> stopp -> stop
+        t = t[:-1]
+    if len(t) > 3 and t[-1] == t[-2] and t[-1] not in "aeiouls":   # stopp -> stop
+        t = t[:-1]
+    if len(t) > 3 and t.endswith("e") and not t.endswith("ee"):
         t = t[:-1]
     return t
 
 
-def normalize_word(text: str) -> str:
+def normalize_word(text: str, stem: bool = True) -> str:
     """Retrieval key of a word or phrase: lower case, punctuation and ``_`` as spaces,
-    each word stemmed (``"Safety-Lines!"`` and ``"safety_line"`` → ``"safety line"``)."""
-    return " ".join(_stem(t) for t in _WORD_RE.findall(str(text).lower().replace("_", " ")))
+    each word stemmed unless ``stem`` is False (``"Safety-Lines!"`` and ``"safety_line"``
+    → ``"safety lin"``)."""
+    words = _WORD_RE.findall(str(text).lower().replace("_", " "))
+    return " ".join(_stem(t) for t in words) if stem else " ".join(words)
 
 
 # --------------------------------------------------------------------------- sidecar
@@ -815,7 +822,7 @@ class GestureLibrary:
         self.robot = robot
         self.settings: dict[str, Any] = dict(settings) if settings is not None else build_settings(robot)
         self._clips: dict[str, Clip] = {}
-        self._index: dict[str, dict[str, str]] | None = None
+        self._index: dict[tuple[str, bool], dict[str, str]] | None = None
         for clip in clips:
             self.add(clip)
 
@@ -914,20 +921,21 @@ class GestureLibrary:
     def __getitem__(self, label: str) -> Clip:
         return self.get(label)
 
-    def _build_index(self) -> dict[str, dict[str, str]]:
-        index: dict[str, dict[str, str]] = {"label": {}, "synonym": {}, "tag": {}}
-        for label in self.labels:          # sorted: the first label wins a shared word
+    _LEVELS = ("label", "synonym", "tag")
+
+    def _build_index(self) -> dict[tuple[str, bool], dict[str, str]]:
+        """Per (level, stemmed): normalized word -> label. Sorted labels: the first wins a shared word."""
+        index: dict[tuple[str, bool], dict[str, str]] = {(h, st): {} for h in self._LEVELS for st in (False, True)}
+        for label in self.labels:
             clip = self._clips[label]
             for how, words in (("label", [label]), ("synonym", clip.synonyms), ("tag", clip.tags)):
                 for word in words:
-                    key = normalize_word(word)
-                    if not key:
-                        continue
-                    if key in index[how] and index[how][key] != label:
-                        logger.debug("%s %r of %s also names %s; keeping %s", how, word, label,
-                                     index[how][key], index[how][key])
-                        continue
-                    index[how][key] = label
+                    for stem in (False, True):
+                        key = normalize_word(word, stem)
+                        table = index[(how, stem)]
+                        if key and table.setdefault(key, label) != label:
+                            logger.debug("%s %r of %s also names %s; keeping %s", how, word, label, table[key],
+                                         table[key])
         return index
 
     @property
@@ -944,7 +952,8 @@ class GestureLibrary:
         """Retrieve a clip for a script's action word or phrase; never raises for a word.
 
         Order: exact label, synonym, tag, then the default beat gesture (logged).
-        The whole phrase is tried at each level before its single words, e.g.
+        At each level the unstemmed spelling is tried before the stemmed one, and the
+        whole phrase before its single words, e.g.
         ``"Safety lines"`` → ``safety_line`` (label), ``"point at them"`` → ``point``.
 
         Returns:
@@ -957,14 +966,14 @@ class GestureLibrary:
             return self._clips[word], "label"
         if self._index is None:
             self._index = self._build_index()
-        key = normalize_word(word or "")
-        tokens = key.split()
-        candidates = [key] + (tokens if len(tokens) > 1 else [])
-        for how in ("label", "synonym", "tag"):
-            table = self._index[how]
-            for cand in candidates:
-                if cand in table:
-                    return self._clips[table[cand]], how
+        for how in self._LEVELS:
+            for stem in (False, True):     # an exact spelling beats a stem match ("not" vs "note")
+                key = normalize_word(word or "", stem)
+                tokens = key.split()
+                table = self._index[(how, stem)]
+                for cand in [key] + (tokens if len(tokens) > 1 else []):
+                    if cand in table:
+                        return self._clips[table[cand]], how
         fallback = self.default_label
         logger.info("no gesture for %r; using the default %r", word, fallback)
         return self._clips[fallback], "fallback"
