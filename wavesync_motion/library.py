@@ -104,6 +104,12 @@ FEASIBILITY_RATE_HZ = 200.0
 """Rate [Hz] at which the DMP's analytic velocities/accelerations are sampled for
 the uniform-scaling bound (twice the control rate)."""
 
+ROLLOUT_LIMIT_MARGIN_RAD = 1e-4
+"""Styles are capped to the position limits shrunk by this [rad]: the closed-form
+amplitude cap (:func:`~.dmp.max_amplitude`) holds on the DMP's phase grid, and
+between grid points a rollout was measured to overshoot by up to 1e-5 rad
+(all clips x emotions at their range corners, sampled at 2 kHz)."""
+
 STROKE_PHASE_BOUNDS = (0.05, 0.95)
 """A detected stroke phase is clipped into this range (a DMP's stroke must lie
 strictly inside the clip); a sidecar's ``stroke_s`` must lie strictly inside the clip."""
@@ -492,8 +498,10 @@ class Clip:
         key = ("cap", s)
         if key not in self._cache:
             r = self.robot
-            self._cache[key] = cap_style_to_limits(s, self.dmp, r.lower, r.upper, direction=r.posture_direction,
-                                                   stroke_phase=self.stroke_phase, label=self.label)
+            m = ROLLOUT_LIMIT_MARGIN_RAD
+            self._cache[key] = cap_style_to_limits(s, self.dmp, np.asarray(r.lower) + m, np.asarray(r.upper) - m,
+                                                   direction=r.posture_direction, stroke_phase=self.stroke_phase,
+                                                   label=self.label)
         return self._cache[key]
 
     def _modulation(self, style: Style):
