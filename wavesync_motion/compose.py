@@ -32,7 +32,7 @@ import numpy as np
 
 from ._errors import InfeasibleGesture, InputError, WavesyncError
 from .dmp import DMP, Modulation
-from .feasibility import LimitReport, check_limits
+from .feasibility import POSITION_TOL_RAD, LimitReport, check_limits
 from .wavefront import Pause, Plan, ScheduledGesture, ScheduledWord
 
 logger = logging.getLogger(__name__)
@@ -96,6 +96,10 @@ MIN_WINDOW_S = 1e-6
 """A playing window shorter than this [s] (possible only in ``no_wavefront``,
 where a later gesture may cut in before an earlier one's crossover) is not
 played: the neighbours are blended directly."""
+
+GESTURE_CHECK_RATE_HZ = 200.0
+"""Rate [Hz] at which each scheduled gesture window is checked before composing
+(analytic derivatives; the composed trajectory is checked again at the control rate)."""
 
 _TIME_TOL_S = 1e-9
 
@@ -304,8 +308,10 @@ class Blend:
         duration_s: length T in [s] (> 0).
         coeffs: coefficients of x(u) = sum_k c_k u^k in the blend phase
             u = (t - t0)/T, shape (6, n_joints).
-        kind: ``"start"`` (rest -> gesture), ``"handover"`` (gesture -> gesture),
-            ``"end"`` (gesture -> rest).
+        kind: ``"start"`` (rest -> gesture), ``"handover"`` (gesture -> gesture at
+            their crossover windows), ``"sequential"`` (gesture -> gesture when no
+            hand-over blend respects the limits: the first plays to its end, the
+            second from its start), ``"end"`` (gesture -> rest).
         before, after: gesture indices on either side (None for rest).
         delay_s: time in [s] this blend added to the timeline (a pause).
     """
@@ -357,26 +363,6 @@ def _quintic_eval(c: np.ndarray, u: np.ndarray, T: float) -> tuple[np.ndarray, n
     return q, dq / T, ddq / (T * T)
 
 
-_GRID_CACHE: dict[int, np.ndarray] = {}
-
-
-def _blend_violation(c: np.ndarray, T: float, lim: JointLimits, frac: float) -> str | None:
-    """None when the blend respects the limits on the check grid, else what fails."""
-    u = _GRID_CACHE.get(BLEND_GRID_POINTS)
-    if u is None:
-        u = _GRID_CACHE.setdefault(BLEND_GRID_POINTS, np.linspace(0.0, 1.0, BLEND_GRID_POINTS))
-    q, qd, qdd = _quintic_eval(c, u, T)
-    rv = float(np.max(np.abs(qd) / lim.velocity))
-    ra = float(np.max(np.abs(qdd) / lim.acceleration))
-    if rv > frac:
-        return f"velocity ratio {rv:.3f} > {frac:.3f}"
-    if ra > frac:
-        return f"acceleration ratio {ra:.3f} > {frac:.3f}"
-    if np.any(q < lim.lower) or np.any(q > lim.upper):
-        return "position limit"
-    return None
-
-
 def _rest_to_rest_time(h: np.ndarray, lim: JointLimits, frac: float) -> float:
     """Shortest minimum-jerk rest-to-rest time for the displacement ``h`` [s]:
     max |v| = 1.875 |h| / T and max |a| = 5.7735 |h| / T^2 (a first guess)."""
@@ -385,44 +371,81 @@ def _rest_to_rest_time(h: np.ndarray, lim: JointLimits, frac: float) -> float:
                      np.sqrt(np.max(5.7735 * ah / (frac * lim.acceleration)))))
 
 
-def _feasible_length(state_a, state_b, length0: float, lim: JointLimits, p: ComposeParams,
-                     label: str) -> tuple[float, np.ndarray]:
-    """Smallest blend length >= length0 (growth then bisection) that passes the check."""
+def _coeffs_many(state_a, state_b, Ts: np.ndarray) -> np.ndarray:
+    """Quintic coefficients for several durations at once, shape (K, 6, n)."""
     qa, va, aa = state_a
     qb, vb, ab = state_b
+    T = Ts[:, None]
+    h = (qb - qa)[None, :]
+    V0, V1 = va[None, :] * T, vb[None, :] * T
+    A0, A1 = aa[None, :] * T * T, ab[None, :] * T * T
+    q0 = np.broadcast_to(qa, V0.shape)
+    return np.stack([q0, V0, 0.5 * A0,
+                     10.0 * h - 6.0 * V0 - 4.0 * V1 - 1.5 * A0 + 0.5 * A1,
+                     -15.0 * h + 8.0 * V0 + 7.0 * V1 + 1.5 * A0 - A1,
+                     6.0 * h - 3.0 * V0 - 3.0 * V1 - 0.5 * A0 + 0.5 * A1], axis=1)
 
-    def coeffs(T: float) -> np.ndarray:
-        return quintic_blend(qa, va, aa, qb, vb, ab, T)
 
-    T = max(length0, _TIME_TOL_S)
-    c = coeffs(T)
-    bad = _blend_violation(c, T, lim, p.limit_fraction)
-    if bad is None:
-        return T, c
-    lo = T
-    T = max(T * BLEND_GROWTH, _rest_to_rest_time(qb - qa, lim, p.limit_fraction))
-    while True:
-        if T > p.max_blend_s:
-            T = p.max_blend_s
-            c = coeffs(T)
-            bad = _blend_violation(c, T, lim, p.limit_fraction)
-            if bad is not None:
-                raise InfeasibleBlend(label, bad, T)
-            break
-        c = coeffs(T)
-        bad = _blend_violation(c, T, lim, p.limit_fraction)
-        if bad is None:
-            break
-        lo, T = T, T * BLEND_GROWTH
-    hi, c_hi = T, c
+def _feasible_mask(c: np.ndarray, Ts: np.ndarray, lim: JointLimits, frac: float) -> np.ndarray:
+    """Which of the K quintics (c: (K, 6, n)) pass the grid check, shape (K,)."""
+    u = np.linspace(0.0, 1.0, BLEND_GRID_POINTS)
+    P = u[None, :] ** np.arange(6)[:, None]                     # (6, G)
+    D1 = np.zeros_like(P)
+    D1[1:] = np.arange(1, 6)[:, None] * P[:-1]
+    D2 = np.zeros_like(P)
+    D2[2:] = (np.arange(2, 6) * np.arange(1, 5))[:, None] * P[:-2]
+    q = np.einsum("kcn,cg->kgn", c, P)
+    qd = np.einsum("kcn,cg->kgn", c, D1) / Ts[:, None, None]
+    qdd = np.einsum("kcn,cg->kgn", c, D2) / (Ts * Ts)[:, None, None]
+    ok = (np.abs(qd) <= frac * lim.velocity).all(axis=(1, 2))
+    ok &= (np.abs(qdd) <= frac * lim.acceleration).all(axis=(1, 2))
+    # between grid points a position can exceed its grid maximum by at most
+    # h^2/8 * max|qdd| (h = grid step in [s]); keep that much from the limits
+    slack = ((Ts / (BLEND_GRID_POINTS - 1)) ** 2 / 8.0)[:, None, None] * lim.acceleration
+    ok &= ((q >= lim.lower + slack) & (q <= lim.upper - slack)).all(axis=(1, 2))
+    return ok
+
+
+def _shortest_quintic(state_a, state_b, length0: float, lim: JointLimits, p: ComposeParams,
+                      t_max: float) -> tuple[float, np.ndarray] | None:
+    """Shortest single quintic of length >= length0 (<= t_max) passing the check, or None.
+
+    Feasibility is not monotone in the length (long blends let the boundary
+    accelerations build up velocity: their terms scale with a*T), so the lengths
+    are scanned on a geometric grid, then bisected below the first feasible one."""
+    T0 = max(length0, _TIME_TOL_S)
+    c0 = _coeffs_many(state_a, state_b, np.array([T0]))
+    if _feasible_mask(c0, np.array([T0]), lim, p.limit_fraction)[0]:
+        return T0, c0[0]
+    start = max(T0, p.min_blend_s)
+    k = max(1, int(math.ceil(math.log(max(t_max, start * BLEND_GROWTH) / start) / math.log(BLEND_GROWTH))))
+    Ts = start * BLEND_GROWTH ** np.arange(0, k + 1)
+    Ts = Ts[(Ts > T0) & (Ts <= t_max * (1 + 1e-12))]
+    if Ts.size == 0:
+        return None
+    ok = _feasible_mask(_coeffs_many(state_a, state_b, Ts), Ts, lim, p.limit_fraction)
+    if not ok.any():
+        return None
+    i = int(np.argmax(ok))
+    lo, hi = (Ts[i - 1] if i > 0 else T0), Ts[i]
     for _ in range(BLEND_BISECTION_STEPS):
         mid = 0.5 * (lo + hi)
-        cm = coeffs(mid)
-        if _blend_violation(cm, mid, lim, p.limit_fraction) is None:
-            hi, c_hi = mid, cm
+        if _feasible_mask(_coeffs_many(state_a, state_b, np.array([mid])), np.array([mid]), lim,
+                          p.limit_fraction)[0]:
+            hi = mid
         else:
             lo = mid
-    return hi, c_hi
+    return hi, _coeffs_many(state_a, state_b, np.array([hi]))[0]
+
+
+def _bridge(state_a, state_b, length0: float, lim: JointLimits, p: ComposeParams,
+            label: str) -> tuple[float, np.ndarray]:
+    """The shortest quintic of length >= length0 from A to B within the limits, or
+    :class:`InfeasibleBlend` when none up to ``max_blend_s`` exists."""
+    one = _shortest_quintic(state_a, state_b, length0, lim, p, p.max_blend_s)
+    if one is None:
+        raise InfeasibleBlend(label, "no quintic respects the limits", p.max_blend_s)
+    return one
 
 
 # --------------------------------------------------------------------------- results
@@ -548,6 +571,19 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
         w1[a] -= ta
         w0[b] += tb
 
+    # ---- every played window must itself be within the limits at its scheduled duration
+    for j in played:
+        g = gs[j]
+        k = max(2, int(math.ceil((w1[j] - w0[j]) * GESTURE_CHECK_RATE_HZ)) + 1)
+        q, qd, qdd = motions[j].sample(np.linspace(w0[j], w1[j], k) - g.start_s, g.duration_s)
+        rv = float(np.max(np.abs(qd) / limits.velocity))
+        ra = float(np.max(np.abs(qdd) / limits.acceleration))
+        outside = bool(np.any(q < limits.lower - POSITION_TOL_RAD) or np.any(q > limits.upper + POSITION_TOL_RAD))
+        if rv > 1.0 or ra > 1.0 or outside:
+            raise InfeasibleGesture(g.label, f"scheduled at {g.duration_s:.3f} s (tau {g.tau:.3f}): velocity ratio "
+                                             f"{rv:.3f}, acceleration ratio {ra:.3f}"
+                                             + (", outside the position limits" if outside else ""))
+
     def state(j: int, t_abs: float, shift: float):
         g = gs[j]
         t_loc = np.array([t_abs - (g.start_s + shift)])
@@ -559,21 +595,35 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
     own_delay = [0.0] * len(gs)
     blends: list[Blend] = []
     acc = 0.0
+
     if played:
         j0 = played[0]
         sb = state(j0, w0[j0], 0.0)
-        T, c = _feasible_length(rest, sb, max(p.min_blend_s, _rest_to_rest_time(sb[0] - rest[0], limits,
-                                                                                 p.limit_fraction)),
-                                limits, p, f"rest -> {gs[j0].label}")
+        T, c = _bridge(rest, sb, max(p.min_blend_s, _rest_to_rest_time(sb[0] - rest[0], limits, p.limit_fraction)),
+                       limits, p, f"rest -> {gs[j0].label}")
         blends.append(Blend(w0[j0] - T, T, c, "start", None, j0))
         for a, b in zip(played[:-1], played[1:]):
             for j in range(a + 1, b + 1):
                 shift[j] = acc
-            ta = w1[a] + shift[a]
-            tb = w0[b] + acc
+            label = f"{gs[a].label} -> {gs[b].label}"
+            kind = "handover"
+            ta, tb = w1[a] + shift[a], w0[b] + acc
             sa, sb = state(a, ta, shift[a]), state(b, tb, acc)
             length0 = tb - ta
-            T, c = _feasible_length(sa, sb, length0, limits, p, f"{gs[a].label} -> {gs[b].label}")
+            found = _shortest_quintic(sa, sb, length0, limits, p, p.max_blend_s)
+            if found is None:
+                # Sequential fallback: a plays to its own end (back at rest), b from its
+                # own start; the rest-to-rest quintic between two poses inside the limits
+                # stays inside them (monotone profile) and is feasible once long enough.
+                kind = "sequential"
+                w1[a], w0[b] = gs[a].end_s, gs[b].start_s
+                ta, tb = w1[a] + shift[a], w0[b] + acc
+                sa, sb = state(a, ta, shift[a]), state(b, tb, acc)
+                length0 = tb - ta
+                need = max(length0, p.min_blend_s, _rest_to_rest_time(sb[0] - sa[0], limits, p.limit_fraction))
+                found = _bridge(sa, sb, need, limits, p, label)
+                logger.info("blend %s: no hand-over within the limits; played sequentially", label)
+            T, c = found
             extra = _round_up(T - length0, p.audio_rate_hz) if T > length0 + _TIME_TOL_S else 0.0
             if extra > 0:
                 T = length0 + extra
@@ -582,19 +632,15 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
                 own_delay[b] += extra
                 for j in range(b, len(gs)):
                     shift[j] = acc
-                logger.debug("blend %s -> %s lengthened by %.1f ms", gs[a].label, gs[b].label, 1e3 * extra)
-            blends.append(Blend(ta, T, c, "handover", a, b, extra))
+                logger.debug("blend %s lengthened by %.1f ms", label, 1e3 * extra)
+            blends.append(Blend(ta, T, c, kind, a, b, extra))
         for j in range(played[-1] + 1, len(gs)):
             shift[j] = acc
         jl = played[-1]
         sa = state(jl, w1[jl] + shift[jl], shift[jl])
-        T, c = _feasible_length(sa, rest, max(p.min_blend_s, _rest_to_rest_time(sa[0] - rest[0], limits,
-                                                                                 p.limit_fraction)),
-                                limits, p, f"{gs[jl].label} -> rest")
+        T, c = _bridge(sa, rest, max(p.min_blend_s, _rest_to_rest_time(sa[0] - rest[0], limits, p.limit_fraction)),
+                       limits, p, f"{gs[jl].label} -> rest")
         blends.append(Blend(w1[jl] + shift[jl], T, c, "end", jl, None))
-    else:
-        for j in range(len(gs)):
-            shift[j] = 0.0
 
     # ---- lead-in: the motion starts at t >= 0 together with the audio
     t_first = blends[0].t0_s if blends else 0.0
@@ -609,7 +655,7 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
 
     # ---- pieces and sampling
     pieces: list[tuple[float, float, object]] = []
-    for k, bl in enumerate(blends):
+    for bl in blends:
         pieces.append((bl.t0_s, bl.t1_s, bl))
         if bl.after is not None:
             j = bl.after

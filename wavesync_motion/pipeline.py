@@ -92,6 +92,11 @@ trajectory is checked on 100 Hz finite differences (always below the true peak).
 TOPP_PATH_POINTS = 100
 """Waypoints of the styled path handed to TOPP-RA."""
 
+STYLE_POSITION_MARGIN_RAD = 1e-4
+"""Styles are capped to the position limits shrunk by this much [rad]: the DMP's own
+``LIMIT_MARGIN`` (1e-6 rad) was measured to leave rollouts up to ~5e-7 rad outside
+the limits at the largest amplitude (between its phase-grid nodes)."""
+
 CROSSOVER_TOL = 1e-6
 """Slack on rho_C when counting crossover violations (the scheduler's own margin is 1 ns)."""
 
@@ -223,7 +228,8 @@ def prepare_gesture(clip, robot_limits: JointLimits, posture_direction: np.ndarr
            lim.acceleration.tobytes(), None if posture_direction is None else np.asarray(posture_direction).tobytes())
     hit = _PREP_CACHE.get(key)
     if hit is None:
-        capped = cap_style_to_limits(style, dmp, lim.lower, lim.upper, direction=posture_direction,
+        capped = cap_style_to_limits(style, dmp, lim.lower + STYLE_POSITION_MARGIN_RAD,
+                                     lim.upper - STYLE_POSITION_MARGIN_RAD, direction=posture_direction,
                                      stroke_phase=phi, label=label)
         mod = capped.modulation(dmp, posture_direction, phi)
         d0 = capped.nominal_duration(dmp)

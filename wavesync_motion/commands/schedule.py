@@ -1,0 +1,57 @@
+"""``wavesync schedule SCRIPT.json --timings WORDS.json --out DIR``: schedule, compose, audit.
+
+Writes ``DIR/schedule.json``, ``trajectory.npz``, ``trajectory.csv``, ``timings.json``
+(with the inserted pauses), ``speech.wav`` (with ``--audio``), ``audit.json`` and
+``pulses.png``; a thin wrapper over :func:`wavesync_motion.pipeline.plan_dialogue`.
+Exit code 0 when the audit is ok, 1 when the files were written but the audit is
+not ok (e.g. the ``no_wavefront`` ablation breaks the crossover rule), 2 on a user
+error (nothing is written).
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+EXIT_AUDIT_FAILED = 1
+
+
+def register(subparsers) -> None:
+    from ..compose import DEFAULT_RATE_HZ
+    from ..wavefront import ALIGNMENTS, MODES
+
+    p = subparsers.add_parser("schedule", help="schedule gestures against timed speech and compose the trajectory",
+                              description=__doc__.splitlines()[0])
+    p.add_argument("script", type=Path, help="script JSON file (scene-file format)")
+    p.add_argument("--timings", type=Path, required=True,
+                   help="word timings: Whisper JSON, [{word,start,end}] JSON, timings.json or CSV")
+    p.add_argument("--audio", type=Path, default=None, help="16-bit PCM WAV of the speech (pauses are inserted)")
+    p.add_argument("--robot", default="g1", help="robot name or profile .toml (default: g1)")
+    p.add_argument("--library", type=Path, default=None, help="gesture library folder (default: the robot's)")
+    p.add_argument("--mode", choices=MODES, default="full", help="WaveSync or an ablation (default: full)")
+    p.add_argument("--alignment", choices=ALIGNMENTS, default="stroke", help="peak alignment (default: stroke)")
+    p.add_argument("--seed", type=int, default=0, help="style seed (default: 0)")
+    p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, help="control rate in Hz (default: 100)")
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..pipeline import load_library, plan_dialogue
+    from ..robot import Robot
+    from ..speech import load_timings, read_wav
+
+    robot = Robot.load(args.robot)
+    audio = sr = None
+    if args.audio is not None:
+        audio, sr = read_wav(args.audio)
+    timings = load_timings(args.timings, audio, sr)
+    library = load_library(robot, args.library)
+    result = plan_dialogue(args.script, timings, robot, library, mode=args.mode, alignment=args.alignment,
+                           seed=args.seed, rate_hz=args.rate, audio=audio, sample_rate=sr)
+    result.write(args.out)
+    a = result.audit
+    print(f"wrote {args.out}: {len(result.plan.gestures)} gesture(s), {result.trajectory.duration_s:.2f} s at "
+          f"{result.trajectory.rate_hz:g} Hz, total delay {1e3 * result.plan.total_delay_s:.0f} ms; audit "
+          f"{'ok' if a.ok else 'NOT ok'} (velocity {a.max_velocity_ratio:.2f}, acceleration "
+          f"{a.max_acceleration_ratio:.2f}, crossover violations {a.crossover_violations})")
+    return 0 if a.ok else EXIT_AUDIT_FAILED
