@@ -6,12 +6,12 @@ per-link keyframes) is embedded as base64 msgpack commands, and ``speech.wav`` m
 embedded as an ``<audio>`` element that restarts with the animation. :func:`serve`
 starts Meshcat's local server and plays the trajectory in real time.
 
-Preview meshes come from the URDF's visual geometry as Pinocchio resolves it
-(``pin.buildGeomFromUrdf``), decimated with ``fast_simplification`` to at most
-:data:`DEFAULT_MAX_FACES` triangles each and cached under
-``$XDG_CACHE_HOME/wavesync-motion/preview/`` (meshes keyed by the mesh file's sha256,
-its scale and the decimation settings; the list of visuals keyed by the URDF's
-sha256). A warm export therefore never parses a full-resolution mesh.
+Preview meshes are the URDF's ``<visual>`` geometry, placed on the Pinocchio model's
+joints as ``pin.buildGeomFromUrdf(..., VISUAL)`` places them, decimated with
+``fast_simplification`` to about :data:`DEFAULT_MAX_FACES` triangles each and cached
+under ``$XDG_CACHE_HOME/wavesync-motion/preview/meshes/`` (keyed by the sha256 of the
+mesh file, its scale and the decimation settings). A warm export therefore never
+parses or decimates a full-resolution mesh.
 
 Conventions: transforms are 4×4 homogeneous matrices ``T_world_geom`` in the world
 frame of the fixed-base Pinocchio model; quaternions sent to three.js are ``xyzw``.
@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
 import numpy as np
 
 from ._errors import InputError
-from ._io import write_bytes_atomic, write_npz_atomic, write_text_atomic
+from ._io import write_npz_atomic, write_text_atomic
 
 if TYPE_CHECKING:  # pragma: no cover
     from .robot import Robot
@@ -63,7 +63,7 @@ MESHCAT_FOV_DEG = 75.0
 BACKGROUND_RGB = (1.0, 1.0, 1.0)
 
 #: Bump when the cache layout or the decimation algorithm changes.
-_CACHE_VERSION = 1
+_CACHE_VERSION = 2
 _MESH_NODE = "/meshcat/wavesync"
 _STATIC_EPS = 1e-9  # a visual whose transform changes less than this over the clip is static
 
@@ -238,86 +238,125 @@ def preview_visuals(robot: Robot, max_faces: int = DEFAULT_MAX_FACES,
                     cache_dir: str | os.PathLike | None = None) -> tuple[Visual, ...]:
     """The robot's visual geometry with meshes decimated to ``max_faces`` triangles each.
 
-    Cached (see the module docstring); ``cache_dir`` overrides
-    ``$XDG_CACHE_HOME/wavesync-motion/preview``.
+    The URDF's ``<visual>`` elements are placed on the Pinocchio model's joints
+    exactly as ``pin.buildGeomFromUrdf(..., VISUAL)`` places them (a test checks it);
+    reading them directly skips the full-resolution mesh loading that Pinocchio does
+    (1 s for the G1). Decimated meshes are cached (see the module docstring);
+    ``cache_dir`` overrides ``$XDG_CACHE_HOME/wavesync-motion/preview``.
+
+    Raises:
+        InputError: a URDF visual that cannot be read (naming the URDF and the link).
     """
     if max_faces < 4:
         raise InputError("max_faces", "", f"expected at least 4 triangles per mesh, got {max_faces}")
+    import xml.etree.ElementTree as ET
+
+    import pinocchio as pin
+
     from .robot import _package_dirs
 
     root = Path(cache_dir) if cache_dir is not None else _cache_root()
     urdf = Path(robot.urdf_path)
-    package_dirs = _package_dirs()
-    key = hashlib.sha256(json.dumps([_CACHE_VERSION, package_dirs]).encode() + urdf.read_bytes()).hexdigest()[:32]
-    index_path = root / "visuals" / f"{key}.json"
-    entries = None
-    if index_path.is_file():
-        try:
-            entries = json.loads(index_path.read_text(encoding="utf-8"))["visuals"]
-        except (OSError, ValueError, KeyError):
-            logger.warning("ignoring unreadable preview cache %s", index_path)
-    geom_model = None
-    if entries is None:
-        geom_model = _build_geometry(robot, package_dirs)
-        entries = _visual_entries(robot, geom_model)
-        with contextlib.suppress(OSError):
-            write_text_atomic(index_path, json.dumps({"urdf": str(urdf), "visuals": entries}, indent=1))
+    try:
+        tree = ET.parse(urdf).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise InputError(str(urdf), "", f"cannot parse the URDF ({exc})") from None
+    colors = {m.get("name"): _rgba(m, urdf) for m in tree.findall("material") if m.find("color") is not None}
+    model = robot.model
     out = []
-    for e in entries:
-        vertices = faces = None
-        if e["kind"] == "mesh":
-            vertices, faces = _preview_mesh(e, max_faces, root / "meshes", robot, package_dirs)
-        out.append(Visual(name=e["name"], joint=e["joint"], T_joint_geom=np.array(e["T_joint_geom"], dtype=float),
-                          rgba=np.array(e["rgba"], dtype=float), kind=e["kind"], size=tuple(e["size"]),
-                          vertices=vertices, faces=faces))
+    for link in tree.findall("link"):
+        name = link.get("name", "")
+        visuals = link.findall("visual")
+        if not visuals:
+            continue
+        if not model.existFrame(name, pin.FrameType.BODY):
+            raise InputError(str(urdf), f"link {name}", "no body of that name in the Pinocchio model")
+        frame = model.frames[model.getFrameId(name, pin.FrameType.BODY)]
+        joint = model.names[frame.parentJoint]
+        for k, visual in enumerate(visuals):
+            where = f"link {name}: visual[{k}]"
+            T_joint_geom = np.asarray(frame.placement.homogeneous) @ _origin(visual.find("origin"), urdf, where)
+            material = visual.find("material")
+            rgba = _DEFAULT_RGBA
+            if material is not None:
+                rgba = _rgba(material, urdf) if material.find("color") is not None \
+                    else colors.get(material.get("name"), _DEFAULT_RGBA)
+            geometry = visual.find("geometry")
+            shape = geometry[0] if geometry is not None and len(geometry) else None
+            common = dict(name=f"{name}_{k}", joint=joint, T_joint_geom=T_joint_geom, rgba=np.asarray(rgba))
+            if shape is None:
+                raise InputError(str(urdf), where, "no <geometry>")
+            if shape.tag == "mesh":
+                mesh_path = _resolve_uri(shape.get("filename", ""), urdf, _package_dirs(), where)
+                scale = _floats(shape.get("scale", "1 1 1"), 3, urdf, f"{where}: mesh scale")
+                vertices, faces = _preview_mesh(mesh_path, scale, max_faces, root / "meshes", where)
+                out.append(Visual(kind="mesh", vertices=vertices, faces=faces, **common))
+            elif shape.tag == "box":
+                out.append(Visual(kind="box", size=_floats(shape.get("size"), 3, urdf, f"{where}: box size"),
+                                  **common))
+            elif shape.tag == "sphere":
+                out.append(Visual(kind="sphere", size=_floats(shape.get("radius"), 1, urdf, f"{where}: radius"),
+                                  **common))
+            elif shape.tag == "cylinder":
+                radius = _floats(shape.get("radius"), 1, urdf, f"{where}: radius")
+                length = _floats(shape.get("length"), 1, urdf, f"{where}: length")
+                out.append(Visual(kind="cylinder", size=radius + length, **common))
+            else:
+                logger.warning("preview: %s: %s has an unsupported geometry <%s>; skipped", urdf, where, shape.tag)
     return tuple(out)
 
 
-def _build_geometry(robot: Robot, package_dirs: list[str]):
+#: Colour of a visual without a material (Pinocchio's default meshColor).
+_DEFAULT_RGBA = (0.9, 0.9, 0.9, 1.0)
+
+
+def _floats(text: str | None, n: int, urdf: Path, field: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(x) for x in (text or "").split())
+    except ValueError:
+        values = ()
+    if len(values) != n or not all(math.isfinite(v) for v in values):
+        raise InputError(str(urdf), field, f"expected {n} numbers, got {text!r}")
+    return values
+
+
+def _rgba(element, urdf: Path) -> tuple[float, ...]:
+    return _floats(element.find("color").get("rgba"), 4, urdf, f"material {element.get('name', '')}: rgba")
+
+
+def _origin(element, urdf: Path, where: str) -> np.ndarray:
     import pinocchio as pin
 
-    try:
-        return pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.VISUAL,
-                                     package_dirs=package_dirs)
-    except (RuntimeError, ValueError) as exc:
-        raise InputError(str(robot.urdf_path), "visual", f"cannot load the visual geometry ({exc})") from None
+    T = np.eye(4)
+    if element is not None:
+        T[:3, 3] = _floats(element.get("xyz", "0 0 0"), 3, urdf, f"{where}: origin xyz")
+        T[:3, :3] = pin.rpy.rpyToMatrix(*_floats(element.get("rpy", "0 0 0"), 3, urdf, f"{where}: origin rpy"))
+    return T
 
 
-def _visual_entries(robot: Robot, geom_model) -> list[dict[str, Any]]:
-    """Pinocchio's visual GeometryObjects → JSON-able descriptions (no mesh data)."""
-    import coal
-
-    entries = []
-    for obj in geom_model.geometryObjects:
-        g = obj.geometry
-        entry: dict[str, Any] = {
-            "name": obj.name, "joint": robot.model.names[obj.parentJoint],
-            "T_joint_geom": np.asarray(obj.placement.homogeneous).tolist(),
-            "rgba": [float(c) for c in obj.meshColor], "size": [],
-        }
-        if isinstance(g, coal.BVHModelBase):
-            entry.update(kind="mesh", mesh_path=str(obj.meshPath), scale=[float(s) for s in obj.meshScale])
-        elif isinstance(g, coal.Box):
-            entry.update(kind="box", size=[float(2 * h) for h in g.halfSide])
-        elif isinstance(g, coal.Sphere):
-            entry.update(kind="sphere", size=[float(g.radius)])
-        elif isinstance(g, coal.Cylinder):
-            entry.update(kind="cylinder", size=[float(g.radius), float(2 * g.halfLength)])
-        else:
-            logger.warning("preview: skipping visual %s of unsupported type %s", obj.name, type(g).__name__)
-            continue
-        entries.append(entry)
-    return entries
+def _resolve_uri(uri: str, urdf: Path, package_dirs: Sequence[str], where: str) -> Path:
+    """``package://pkg/path`` (searched in ``package_dirs``), ``file://`` or a path relative to the URDF."""
+    if uri.startswith("package://"):
+        rel = uri[len("package://"):]
+        for base in package_dirs:
+            if (Path(base) / rel).is_file():
+                return Path(base) / rel
+        raise InputError(str(urdf), f"{where}: mesh", f"{uri} not found in {', '.join(package_dirs)}")
+    path = Path(uri[len("file://"):] if uri.startswith("file://") else uri)
+    path = path if path.is_absolute() else urdf.parent / path
+    if not path.is_file():
+        raise InputError(str(urdf), f"{where}: mesh", f"{uri} not found ({path})")
+    return path
 
 
-def _preview_mesh(entry: Mapping[str, Any], max_faces: int, mesh_cache: Path, robot: Robot,
-                  package_dirs: list[str]) -> tuple[np.ndarray, np.ndarray]:
-    path = Path(entry["mesh_path"])
+def _preview_mesh(path: Path, scale: Sequence[float], max_faces: int, mesh_cache: Path,
+                  where: str) -> tuple[np.ndarray, np.ndarray]:
+    """A decimated mesh, vertices (V, 3) [m] with ``scale`` applied and faces (F, 3), from the cache if there."""
     try:
         data = path.read_bytes()
     except OSError as exc:
-        raise InputError(str(path), "", f"cannot read the mesh of visual {entry['name']!r} ({exc})") from None
-    scale = np.asarray(entry["scale"], dtype=float)
+        raise InputError(str(path), "", f"cannot read the mesh of {where} ({exc})") from None
+    scale = np.asarray(scale, dtype=float)
     settings = json.dumps([_CACHE_VERSION, max_faces, scale.round(9).tolist()]).encode()
     key = hashlib.sha256(data + settings).hexdigest()[:32]
     cached = mesh_cache / f"{key}.npz"
@@ -329,8 +368,8 @@ def _preview_mesh(entry: Mapping[str, Any], max_faces: int, mesh_cache: Path, ro
             logger.warning("ignoring unreadable preview mesh cache %s", cached)
     if path.suffix.lower() == ".stl":
         vertices, faces = _read_stl(data, path)
-        vertices = vertices * scale
-    else:  # OBJ, DAE, ...: let coal (assimp) read it, with the scale applied
+        vertices = (vertices * scale).astype(np.float32)
+    else:  # OBJ, DAE, ...: let coal (assimp, as Pinocchio does) read it, with the scale applied
         vertices, faces = _read_with_coal(path, scale)
     vertices, faces = _decimate(vertices, faces, max_faces)
     with contextlib.suppress(OSError):
@@ -383,7 +422,11 @@ def _read_with_coal(path: Path, scale: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def _decimate(vertices: np.ndarray, faces: np.ndarray, max_faces: int) -> tuple[np.ndarray, np.ndarray]:
-    """Quadric decimation (fast_simplification) to at most ~``max_faces`` triangles."""
+    """Quadric decimation (fast_simplification) to about ``max_faces`` triangles.
+
+    The quadric collapse refuses to go on for a few meshes (the G1's pelvis contour stops
+    at 8.9k of 19k triangles); those are then clustered on a coarsening vertex grid.
+    """
     vertices = np.ascontiguousarray(vertices, dtype=np.float32)
     faces = np.ascontiguousarray(faces, dtype=np.uint32)
     if len(faces) > max_faces:
@@ -393,7 +436,34 @@ def _decimate(vertices: np.ndarray, faces: np.ndarray, max_faces: int) -> tuple[
                                             target_reduction=1.0 - max_faces / len(faces))
         if len(f) > 0:
             vertices, faces = np.ascontiguousarray(v, dtype=np.float32), np.ascontiguousarray(f, dtype=np.uint32)
+    if len(faces) > _CLUSTER_SLACK * max_faces:
+        vertices, faces = _cluster(vertices, faces, max_faces)
     return vertices, faces
+
+
+#: Decimation results above this multiple of the budget fall back to vertex clustering.
+_CLUSTER_SLACK = 1.5
+
+
+def _cluster(vertices: np.ndarray, faces: np.ndarray, max_faces: int) -> tuple[np.ndarray, np.ndarray]:
+    """Vertex clustering: merge the vertices of each grid cell (coarser until within budget)."""
+    diag = float(np.linalg.norm(np.ptp(vertices, axis=0))) or 1.0
+    cells = 4.0 * math.sqrt(max_faces)  # a surface of n×n cells has ~2n² triangles; start finer
+    while True:
+        cell = diag / cells
+        ijk = np.floor((vertices - vertices.min(axis=0)) / cell).astype(np.int64)
+        keys = (ijk[:, 0] * (1 << 21) + ijk[:, 1]) * (1 << 21) + ijk[:, 2]
+        _, inverse = np.unique(keys, return_inverse=True)
+        counts = np.bincount(inverse).astype(np.float32)
+        merged = np.stack([np.bincount(inverse, vertices[:, k]) for k in range(3)], axis=1) / counts[:, None]
+        f = inverse[faces]
+        f = f[(f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])]
+        fs = np.sort(f, axis=1).astype(np.int64)
+        _, first = np.unique((fs[:, 0] * (1 << 21) + fs[:, 1]) * (1 << 21) + fs[:, 2], return_index=True)
+        f = f[np.sort(first)]
+        if len(f) <= max_faces or cells <= 8:
+            return merged.astype(np.float32), f.astype(np.uint32)
+        cells /= 1.25
 
 
 # --------------------------------------------------------------------------- scene
@@ -506,13 +576,15 @@ def _camera(visuals: Sequence[Visual], robot: Robot, T_world_geom: np.ndarray,
     left = np.cross(up, forward)
     az, el = math.radians(CAMERA_AZIMUTH_DEG), math.radians(CAMERA_ELEVATION_DEG)
     direction = math.cos(el) * (math.cos(az) * forward + math.sin(az) * left) + math.sin(el) * up
-    # Fit the box's extent across the view (conservatively, for a square window), at
-    # a plane halfway between its centre and its nearest face.
+    # The nearest distance at which every point is inside the view cone (for a square
+    # window, the conservative case): a point at depth p·d along the view axis and
+    # offset |p·u| across it needs distance >= p·d + margin·|p·u| / tan(fov/2).
+    right = np.cross(direction, up)
+    right /= np.linalg.norm(right)
+    view_up = np.cross(right, direction)
     rel = pts - look_at
-    half_height = np.max(np.abs(rel @ up))
-    half_width = np.max(np.abs(rel @ np.cross(direction, up) / np.linalg.norm(np.cross(direction, up))))
-    depth = np.max(rel @ direction)
-    distance = CAMERA_MARGIN * max(half_height, half_width) / math.tan(math.radians(MESHCAT_FOV_DEG) / 2) + depth / 2
+    across = np.maximum(np.abs(rel @ view_up), np.abs(rel @ right))
+    distance = float(np.max(rel @ direction + CAMERA_MARGIN * across / math.tan(math.radians(MESHCAT_FOV_DEG) / 2)))
     return look_at, distance * direction
 
 
@@ -693,13 +765,17 @@ _AUDIO = """<audio id="wavesync-audio" preload="auto" src="data:audio/wav;base64
 
 
 def _meshcat_js() -> str:
-    import meshcat
+    """Meshcat's viewer bundle, found without importing ``meshcat`` (which loads zmq and tornado)."""
+    import importlib.util
 
-    path = Path(meshcat.__file__).parent / "viewer" / "dist" / "main.min.js"
-    try:
-        return path.read_text(encoding="utf-8")
-    except OSError as exc:  # pragma: no cover - part of the meshcat wheel
-        raise InputError(str(path), "", f"Meshcat's viewer script is missing ({exc})") from None
+    spec = importlib.util.find_spec("meshcat")
+    folders = list(spec.submodule_search_locations or []) if spec is not None else []
+    for folder in folders:
+        path = Path(folder) / "viewer" / "dist" / "main.min.js"
+        if path.is_file():
+            return path.read_text(encoding="utf-8")
+    raise InputError("meshcat", "viewer/dist/main.min.js", "Meshcat's viewer script is missing "
+                                                           "(pip install meshcat)")
 
 
 def _wav_bytes(audio: str | os.PathLike | bytes) -> bytes:
