@@ -1,7 +1,9 @@
 """Gesture library: retrieval, round trips, rejections, the committed libraries, limits."""
 from __future__ import annotations
 
+import hashlib
 import importlib.util
+import json
 import logging
 import shutil
 from pathlib import Path
@@ -139,8 +141,6 @@ def test_files_are_deterministic_and_machine_independent():
         for f in (LIBRARY / robot).glob("*.json"):
             text = f.read_text()
             assert "/work" not in text and "solve_fps" not in text and "ik_frames_per_s" not in text, f
-            import json
-
             assert dumps_json(json.loads(text)) == text, f   # already rounded, sorted, canonical
 
 
@@ -156,7 +156,7 @@ def test_clip_contents(g1_library):
         assert clip.nominal_duration_s >= 1.05 * clip.topp_min_duration_s - 1e-9
         assert 0.0 < clip.stroke_phase < 1.0 and clip.stroke_source == "sidecar"   # all demos give stroke_s
         assert rec["source"]["path"] == f"retarget/demos/{clip.label}.npz"
-        sha = __import__("hashlib").sha256((DEMOS / f"{clip.label}.npz").read_bytes()).hexdigest()
+        sha = hashlib.sha256((DEMOS / f"{clip.label}.npz").read_bytes()).hexdigest()
         assert rec["source"]["sha256"] == sha
         assert rec["dmp_fit"]["max_relative_rms"] < 0.06
 
