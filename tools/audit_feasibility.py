@@ -78,7 +78,7 @@ class Finding:
         subject: clip label, ``"trajectory"``, ``"schedule"`` or a file name.
         case: style case (``"identity"``, ``"happy:high"``, ...), gesture or ``""``.
         check: ``position_margin_rad``, ``velocity_ratio``, ``acceleration_ratio``,
-            ``topp_vs_rho_D``, ``uniform_min_vs_L``, ``topp_stored``,
+            ``topp_vs_rho_D_s``, ``lower_bound_s``, ``topp_stored_s``,
             ``self_distance_m``, ``crossover``, ``compression``, ``window``, ...
         value: the measured value (unit in the check's name; ratios dimensionless).
         limit: what it is compared with.
@@ -161,6 +161,42 @@ def style_cases(clip) -> list[tuple[str, Any]]:
     return cases
 
 
+def audit_keyframes(clip) -> list[Finding]:
+    """The raw keyframes as the ``no_dmp`` ablation plays them.
+
+    Positions of the frames themselves; velocities and accelerations of the
+    clamped cubic spline through them (:class:`~wavesync_motion.compose.KeyframeMotion`)
+    sampled at the control rate at D = max(D0, D_TOPP, D_uniform), the duration the
+    pipeline's scheduler gives it (D0 = the frames at their own rate). The frames'
+    own finite-difference ratios (retargeting output at the demo rate) are reported
+    as ``binding`` when above 1: the spline and the slow-down are what is played.
+    """
+    from wavesync_motion.compose import KeyframeMotion
+    from wavesync_motion.feasibility import uniform_scaling_min_duration
+
+    robot, label = clip.robot, clip.label
+    q = np.asarray(clip.keyframes)
+    raw = _limit_findings(robot, clip.keyframe_times_s, q, label, "keyframes")
+    out = [raw[0]] + [dataclasses.replace(f, status=BINDING, where=f.where + " (raw frames)") if f.violated else f
+                      for f in raw[1:]]
+    motion = KeyframeMotion(q, clip.fps, clip.stroke_phase, label)
+    d0 = motion.nominal_duration_s
+    tt = np.linspace(0.0, d0, int(math.ceil(d0 * 1000.0)) + 1)
+    d_uni = uniform_scaling_min_duration(tt, motion.sample(tt, d0)[0], robot.velocity_limit,
+                                         robot.acceleration_limit)
+    try:
+        d_topp = topp_min_duration(q, robot.velocity_limit, robot.acceleration_limit, label=label)
+    except InfeasibleGesture as exc:      # the pipeline's no_dmp preparation raises the same
+        out.append(Finding(label, "keyframes", "topp_feasible", math.nan, math.nan, VIOLATION, str(exc)))
+        d_topp = 0.0
+    d = max(d0, d_topp, d_uni)
+    t = np.arange(0.0, d + 1e-12, 1.0 / CONTROL_RATE_HZ)
+    out.append(Finding(label, "keyframes", "lower_bound_s", d, d0, OK if d == d0 else BINDING,
+                       f"no_dmp duration (D_TOPP {d_topp:.3f}, D_uniform {d_uni:.3f}, D0 {d0:.3f})"))
+    out += _limit_findings(robot, t, motion.sample(t, d)[0], label, "keyframes", suffix="@L")[1:]
+    return out
+
+
 def audit_clip(clip, rho_D: float = DEFAULT_RHO_D, emotions: bool = True,
                collisions: bool = True) -> tuple[list[Finding], dict[str, Any]]:
     """Every check of one library clip (see the module docstring).
@@ -176,25 +212,24 @@ def audit_clip(clip, rho_D: float = DEFAULT_RHO_D, emotions: bool = True,
                               robot.velocity_limit, robot.acceleration_limit, label=label)
     out.append(_f(label, "identity", "topp_stored_s", clip.topp_min_duration_s, fresh,
                   clip.topp_min_duration_s >= fresh * (1 - TOPP_STALE_REL_TOL), "stored vs recomputed"))
-    # raw keyframes (the no_dmp ablation plays them at their own rate)
-    t_kf = clip.keyframe_times_s
-    out += _limit_findings(robot, t_kf, clip.keyframes, label, "keyframes")
+    out += audit_keyframes(clip)
     cases = style_cases(clip) if emotions else style_cases(clip)[:2]
     for name, style in cases:
         try:
             capped = clip.capped_style(style)
+            d0 = capped.nominal_duration(clip.dmp)
+            d_topp = clip.topp_min_duration(capped)
+            d_uniform = clip.min_duration(capped)
         except InfeasibleGesture as exc:
             out.append(Finding(label, name, "style_feasible", math.nan, math.nan, VIOLATION, str(exc)))
             continue
-        d0 = capped.nominal_duration(clip.dmp)
-        d_topp = clip.topp_min_duration(capped)
-        lower = max(rho_D * d0, d_topp)
-        d_uniform = clip.min_duration(capped)
-        where = "amplitude capped" if capped.amplitude < style.amplitude else ""
+        lower = max(rho_D * d0, d_topp, d_uniform)
+        capped_note = "amplitude capped; " if capped.amplitude < style.amplitude else ""
         out.append(Finding(label, name, "topp_vs_rho_D_s", d_topp, rho_D * d0,
-                           OK if d_topp <= rho_D * d0 else BINDING, where))
-        out.append(_f(label, name, "uniform_min_vs_L_s", d_uniform, lower, d_uniform <= lower * (1 + 1e-6),
-                      f"L = max(rho_D*D0 = {rho_D * d0:.3f}, D_TOPP = {d_topp:.3f})"))
+                           OK if d_topp <= rho_D * d0 else BINDING, capped_note + "D_TOPP vs rho_D*D0"))
+        setter = ("rho_D" if lower == rho_D * d0 else "TOPP-RA" if lower == d_topp else "uniform scaling")
+        out.append(Finding(label, name, "lower_bound_s", lower, rho_D * d0, OK if setter == "rho_D" else BINDING,
+                           f"L set by {setter} (D_TOPP {d_topp:.3f}, D_uniform {d_uniform:.3f}, D0 {d0:.3f})"))
         ro = clip.rollout(capped, rate_hz=CONTROL_RATE_HZ, duration_s=lower)
         found = _limit_findings(robot, ro.t_s, ro.q, label, name, suffix="@L")
         out += found
@@ -202,7 +237,12 @@ def audit_clip(clip, rho_D: float = DEFAULT_RHO_D, emotions: bool = True,
         if score > worst["score"]:
             worst = {"score": score, "t": ro.t_s, "q": ro.q, "case": f"{name} at L = {lower:.3f} s"}
         nominal = clip.rollout(capped, rate_hz=CONTROL_RATE_HZ)
-        out += _limit_findings(robot, nominal.t_s, nominal.q, label, name, suffix="@D0")[1:]
+        # at D0: a violation for the clip as built (the library promises a feasible
+        # nominal rollout); for a styled clip the scheduler slows it to L (tau > 1)
+        soft = None if name == "identity" else BINDING
+        for f in _limit_findings(robot, nominal.t_s, nominal.q, label, name, suffix="@D0")[1:]:
+            out.append(dataclasses.replace(f, status=soft, where=f.where + " (slowed to L)")
+                       if f.violated and soft else f)
         if collisions:
             out.append(_collision_finding(robot, nominal.q, label, name))
     return out, worst
@@ -235,13 +275,16 @@ def audit_schedule_json(sched: dict[str, Any], subject: str = "schedule") -> lis
         name = f"#{g['index']} {g['label']}"
         d, d0, lb = float(g["duration_s"]), float(g["nominal_duration_s"]), float(g["lower_bound_s"])
         topp = float(g["topp_min_duration_s"])
-        floor = d0 if mode == "no_dmp" else max(rho_D * d0, topp)
-        ceil = max(d0, topp)
+        # the pipeline bounds uniform DMP time scaling too (schedule.json: uniform_min_duration_s)
+        bound = max(topp, float(g.get("uniform_min_duration_s") or 0.0))
+        floor = d0 if mode == "no_dmp" else max(rho_D * d0, bound)
+        ceil = max(d0, bound)
         compressed += d < d0 - TIME_TOL_S
         out.append(_f(subject, name, "compression_ratio", d / d0, floor / d0,
                       floor - TIME_TOL_S <= d <= ceil + TIME_TOL_S and lb >= floor - TIME_TOL_S
                       and d >= lb - TIME_TOL_S, f"D = {d:.3f} s, L = {lb:.3f} s, D0 = {d0:.3f} s"))
-        out.append(_f(subject, name, "topp_min_vs_duration_s", topp, d, topp <= d + TIME_TOL_S))
+        out.append(_f(subject, name, "topp_min_vs_duration_s", bound, d, bound <= d + TIME_TOL_S,
+                      f"D_TOPP {topp:.3f} s" + (f", D_uniform {bound:.3f} s" if bound > topp else "")))
         out.append(_f(subject, name, "tau_consistency", float(g["tau"]), d / d0,
                       abs(float(g["tau"]) - d / d0) <= 1e-6 * max(1.0, d / d0)))
         w_in, w_out, p = float(g["crossover_in_s"]), float(g["crossover_out_s"]), float(g["peak_s"])
