@@ -129,8 +129,9 @@ def load_library(robot, path: str | os.PathLike | None = None):
         from .library import GestureLibrary  # type: ignore[attr-defined]
     except ImportError as exc:
         raise InputError("library", "", f"the gesture library module is not available: {exc}") from None
-    target = path if path is not None else robot.name
-    return GestureLibrary.load(target)
+    if path is None:
+        return GestureLibrary.default(robot.name)
+    return GestureLibrary.load(path, robot)
 
 
 def _clip_keyframes(clip) -> tuple[np.ndarray, float]:
@@ -185,7 +186,7 @@ _PREP_CACHE_MAX = 512
 
 def prepare_gesture(clip, robot_limits: JointLimits, posture_direction: np.ndarray | None, *,
                     emotion: str | None, seed: int, mode: str = "full", segment: int = 0,
-                    requested: str | None = None, how: str = "") -> PreparedGesture:
+                    requested: str | None = None, how: str = "", robot=None) -> PreparedGesture:
     """Style a clip, build its motion and its lower bounds (cached per clip and style).
 
     Args:
@@ -196,11 +197,13 @@ def prepare_gesture(clip, robot_limits: JointLimits, posture_direction: np.ndarr
         seed: style seed (non-negative int).
         mode: scheduler mode; ``no_dmp`` plays raw keyframes without style.
         segment, requested, how: carried through.
+        robot: when given, the style is also reduced (towards the clip's own motion)
+            until the styled path keeps its self-collision distance >= 0.
 
     Raises:
         InfeasibleGesture: the style cannot be capped to the limits, or TOPP-RA fails.
     """
-    from .feasibility import topp_min_duration, uniform_scaling_min_duration
+    from .feasibility import ToppraError, topp_min_duration, uniform_scaling_min_duration
     from .style import cap_style_to_limits, style_for_emotion
 
     lim = robot_limits
@@ -212,11 +215,20 @@ def prepare_gesture(clip, robot_limits: JointLimits, posture_direction: np.ndarr
         if hit is None:
             q, fps = _clip_keyframes(clip)
             motion = KeyframeMotion(q, fps, phi, label)
-            d0 = motion.nominal_duration_s
-            tt = np.linspace(0.0, d0, max(2, int(math.ceil(d0 * UNIFORM_BOUND_RATE_HZ)) + 1))
-            qq = motion.sample(tt, d0)[0]
+            d_raw = motion.nominal_duration_s
+            tt = np.linspace(0.0, d_raw, max(2, int(math.ceil(d_raw * UNIFORM_BOUND_RATE_HZ)) + 1))
+            qq = motion.sample(tt, d_raw)[0]
             d_uni = uniform_scaling_min_duration(tt, qq, lim.velocity, lim.acceleration, margin=UNIFORM_BOUND_MARGIN)
-            d_topp = topp_min_duration(q, lim.velocity, lim.acceleration, label=label)
+            # raw keyframes at their own speed, slowed uniformly only when that breaks the limits
+            d0 = max(d_raw, d_uni)
+            if d0 > d_raw:
+                logger.info("%s: raw keyframes slowed from %.2f s to %.2f s to respect the limits", label, d_raw, d0)
+            try:
+                d_topp = topp_min_duration(q, lim.velocity, lim.acceleration, label=label)
+            except ToppraError as exc:      # raw keyframes can be too rough for TOPP-RA's spline
+                d_topp = float(getattr(clip, "topp_min_duration_s", 0.0))
+                logger.debug("%s: TOPP-RA on the raw keyframes failed (%s); using the clip's %.3f s",
+                             label, exc.return_code, d_topp)
             hit = (clip, motion, d0, d_topp, d_uni)
             _cache_put(key, hit)
         _, motion, d0, d_topp, d_uni = hit
@@ -224,13 +236,15 @@ def prepare_gesture(clip, robot_limits: JointLimits, posture_direction: np.ndarr
 
     dmp: DMP = clip.dmp
     style = style_for_emotion(emotion, seed)
-    key = ("dmp", id(clip), style, lim.lower.tobytes(), lim.upper.tobytes(), lim.velocity.tobytes(),
+    key = ("dmp", id(clip), style, robot is not None, lim.lower.tobytes(), lim.upper.tobytes(), lim.velocity.tobytes(),
            lim.acceleration.tobytes(), None if posture_direction is None else np.asarray(posture_direction).tobytes())
     hit = _PREP_CACHE.get(key)
     if hit is None:
         capped = cap_style_to_limits(style, dmp, lim.lower + STYLE_POSITION_MARGIN_RAD,
                                      lim.upper - STYLE_POSITION_MARGIN_RAD, direction=posture_direction,
                                      stroke_phase=phi, label=label)
+        if robot is not None:
+            capped = _cap_style_to_collisions(capped, dmp, robot, posture_direction, phi, label)
         mod = capped.modulation(dmp, posture_direction, phi)
         d0 = capped.nominal_duration(dmp)
         motion = DMPMotion(dmp, mod, d0, phi, label)
@@ -243,6 +257,57 @@ def prepare_gesture(clip, robot_limits: JointLimits, posture_direction: np.ndarr
         _cache_put(key, hit)
     _, motion, d0, d_topp, d_uni, emo = hit
     return PreparedGesture(segment, label, requested or label, how, emo, seed, motion, d0, phi, d_topp, d_uni)
+
+
+STYLE_COLLISION_STEPS = 8
+"""Bisection steps of the collision-aware style reduction (resolution 2^-8)."""
+
+STYLE_CLEARANCE_M = 0.002
+"""Self-distance [m] a styled path must keep: 2 mm above :data:`MIN_SELF_DISTANCE_M`
+covers the path being checked at :data:`STYLE_COLLISION_RATE_HZ` only."""
+
+STYLE_COLLISION_RATE_HZ = 50.0
+"""Rate [Hz] (at the styled nominal duration) of the path checked for self-collision;
+positions do not depend on tau, so this holds at every scheduled duration."""
+
+
+def _cap_style_to_collisions(style, dmp: DMP, robot, direction, phi: float, label: str):
+    """Shrink ``style`` towards the identity (amplitude 1, no offset, anticipation or
+    noise; tempo kept) until its path stays clear of self-collision (>= 0 m).
+
+    Styles are capped to position limits by :func:`~.style.cap_style_to_limits`; this
+    adds the collision side (:data:`STYLE_CLEARANCE_M`), which the clip itself
+    satisfies (the library rejects colliding demonstrations). Bisection on the blend
+    factor, logged when it acts."""
+    from dataclasses import replace as _replace
+
+    from .feasibility import self_collision_distances
+
+    n = max(8, int(math.ceil(style.nominal_duration(dmp) * STYLE_COLLISION_RATE_HZ)) + 1)
+    s = np.linspace(0.0, dmp.duration_s, n)
+
+    def at(lam: float):
+        return _replace(style, amplitude=1.0 + lam * (style.amplitude - 1.0), offset=lam * style.offset,
+                        anticipation=lam * style.anticipation, perturbation=lam * style.perturbation)
+
+    def clear(st) -> bool:
+        q = dmp.rollout(s, modulation=st.modulation(dmp, direction, phi), derivatives=False).q
+        return float(np.min(self_collision_distances(robot, q))) >= STYLE_CLEARANCE_M
+
+    if clear(style):
+        return style
+    lo, hi = 0.0, 1.0
+    if not clear(at(0.0)):
+        logger.warning("%s: the clip itself comes into self-collision; style left as is", label)
+        return style
+    for _ in range(STYLE_COLLISION_STEPS):
+        mid = 0.5 * (lo + hi)
+        if clear(at(mid)):
+            lo = mid
+        else:
+            hi = mid
+    logger.info("%s: %s style reduced to %.0f %% to avoid self-collision", label, style.emotion, 100 * lo)
+    return at(lo)
 
 
 def _cache_put(key, value) -> None:
@@ -508,7 +573,7 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "full", alignm
         if clip is None:
             raise InputError("library", seg.action, f"no clip for the action of segment {j}")
         pg = prepare_gesture(clip, limits, direction, emotion=seg.emotion, seed=_segment_seed(seed, j), mode=mode,
-                             segment=j, requested=seg.action, how=str(how))
+                             segment=j, requested=seg.action, how=str(how), robot=robot)
         prepared.append(pg)
         emphasized.append(seg.emphasized_word)
         requests.append(GestureRequest(segment=j, nominal_duration_s=pg.nominal_duration_s,
