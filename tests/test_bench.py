@@ -1,0 +1,50 @@
+"""tools/bench.py in its smoke mode: every section runs, targets sit beside the figures."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+TOOLS = Path(__file__).resolve().parents[1] / "tools"
+sys.path.insert(0, str(TOOLS))
+
+import bench  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    rc = bench.main(["--quick", "--json", str(out / "bench.json"), "--markdown", str(out / "bench.md")])
+    return rc, out
+
+
+def test_quick_bench_writes_json_and_markdown(quick):
+    rc, out = quick
+    assert rc == 0
+    res = json.loads((out / "bench.json").read_text())
+    errors = {k: v["error"] for k, v in res.items() if isinstance(v, dict) and "error" in v}
+    assert not errors
+    m = res["machine"]
+    assert m["cores"] >= 1 and m["python"] and m["numpy"]
+    md = (out / "bench.md").read_text()
+    assert "| target | goal | measured | met |" in md and m["cpu"] in md
+
+
+def test_quick_bench_measures_every_figure(quick):
+    _, out = quick
+    res = json.loads((out / "bench.json").read_text())
+    assert res["retarget"]["self_collision_on"]["frames_per_s"] > 0
+    assert res["dmp"]["speed_ratio"] > 0
+    assert res["scheduler"]["scheduler"]["sizes"] == [3, 14, 100, 1000, 10000]
+    assert "growth_exponent" in res["scheduler"]["scheduler"]
+    assert res["scheduler"]["topp"]["17_joints"]["median_s"] > 0
+    assert res["pipeline"]["s2_plan_ms"] > 0
+    assert {"tts_s", "schedule_compose_audit_s", "write_outputs_s"} <= set(res["pipeline"]["say_stages"])
+    assert "skipped" in res["library"]                               # --quick never builds the library
+    assert "cold_s" in res["say"] or "skipped" in res["say"]
+    names = [t["target"] for t in res["targets"]]
+    assert len(names) == len(bench.TARGETS) + 1
+    for t in res["targets"]:
+        assert t["met"] in (True, False) or t["note"]                  # measured, or why not

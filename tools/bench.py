@@ -1,0 +1,404 @@
+"""All benchmarks in one command: JSON plus a readable table, targets beside the figures.
+
+    python tools/bench.py [--quick] [--json FILE] [--markdown FILE] [--skip SECTION,...]
+
+Sections (each a median of repeated runs; the machine is recorded):
+
+* ``retarget``  -- PlaCo retargeting frames/s with self-collision on and off
+  (``tools/bench_retarget.py``);
+* ``dmp``       -- DMP fit + rollout against ``movement_primitives`` on the same clip
+  in the same run: speed ratio and both reproduction errors (``tools/bench_dmp.py``);
+* ``scheduler`` -- ``schedule()`` latency for n = 3, 14, 100, 1 000, 10 000 gestures
+  with the fitted growth exponent, and TOPP-RA time per gesture
+  (``tools/bench_scheduler.py``);
+* ``speech``    -- scripting + TTS + SIW of a 20-word sentence (``tools/bench_speech.py``);
+* ``library``   -- a full library build (``tools/bench_library.py``; skipped by ``--quick``);
+* ``pipeline``  -- ``tools/bench_pipeline.py`` when present, and in any case the
+  S2 scene's schedule + compose + audit (warm) and the warm API text -> trajectory
+  of a 10-word sentence, with the stage breakdown of what ``wavesync say`` does;
+* ``say``       -- a cold ``wavesync say`` of 10 words as a subprocess (when the
+  ``say`` command exists; skipped with a note otherwise).
+
+``--markdown FILE`` writes the table as Markdown (the body of ``docs/benchmarks.md``).
+Exit code 0 (targets missed are reported, not failed).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import os
+import platform
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+TOOLS = Path(__file__).resolve().parent
+if str(TOOLS) not in sys.path:
+    sys.path.insert(0, str(TOOLS))
+
+SECTIONS = ("retarget", "dmp", "scheduler", "speech", "library", "pipeline", "say")
+
+SENTENCE_10 = "Hello everyone, welcome to our research space and the big screen."
+"""The 10-word sentence of the ``wavesync say`` / warm API targets."""
+
+#: Targets of the issues: (section, description, path into the results, comparison, value).
+TARGETS: tuple[tuple[str, str, tuple, str, float], ...] = (
+    ("retarget", "retargeting with self-collision [frames/s]", ("retarget", "self_collision_on", "frames_per_s"),
+     ">=", 1000.0),
+    ("retarget", "retargeting without self-collision [frames/s]", ("retarget", "self_collision_off", "frames_per_s"),
+     ">=", 5000.0),
+    ("dmp", "DMP fit+rollout speed vs movement_primitives [x]", ("dmp", "speed_ratio"), ">=", 10.0),
+    ("scheduler", "schedule 14 gestures [ms]", ("scheduler", "scheduler", "median_ms_14"), "<", 1.0),
+    ("scheduler", "schedule 10 000 gestures [s]", ("scheduler", "scheduler", "median_s_10000"), "<", 1.0),
+    ("scheduler", "scheduler growth exponent (linear)", ("scheduler", "scheduler", "growth_exponent"), "<=", 1.15),
+    ("pipeline", "S2 schedule+compose+audit, warm [ms]", ("pipeline", "s2_plan_ms"), "<", 200.0),
+    ("speech", "script+TTS+SIW of 20 words, warm [ms]", ("speech", "sentence_20_words", "total_ms"), "<", 300.0),
+    ("say", "wavesync say, 10 words, cold [s]", ("say", "cold_s"), "<", 5.0),
+    ("pipeline", "API text -> trajectory, 10 words, warm [s]", ("pipeline", "text_to_trajectory_s"), "<", 1.0),
+    ("library", "library build [s]", ("library", "build_s"), "<", 60.0),
+)
+
+
+def machine() -> dict[str, Any]:
+    """CPU model, cores, Python and library versions."""
+    cpu = platform.processor() or ""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    versions = {}
+    for mod in ("numpy", "scipy", "toppra", "pinocchio", "placo", "movement_primitives"):
+        try:
+            versions[mod] = getattr(importlib.import_module(mod), "__version__", "?")
+        except Exception:       # an optional package missing is a fact, not an error
+            versions[mod] = None
+    try:
+        affinity = len(os.sched_getaffinity(0))
+    except AttributeError:
+        affinity = os.cpu_count()
+    return {"cpu": cpu, "cores": os.cpu_count(), "usable_cores": affinity, "python": platform.python_version(),
+            "platform": platform.platform(), **versions}
+
+
+def _median_time(fn: Callable[[], Any], repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def _module(name: str):
+    try:
+        return importlib.import_module(name)
+    except ModuleNotFoundError as exc:
+        if exc.name == name:
+            return None
+        raise
+
+
+# --------------------------------------------------------------------------- sections
+
+def bench_scheduler_section(quick: bool) -> dict[str, Any]:
+    res = importlib.import_module("bench_scheduler").run(quick)
+    s = res["scheduler"]
+    by_n = dict(zip(s["sizes"], s["median_s"]))
+    s["median_ms_14"] = 1e3 * by_n.get(14, float("nan"))
+    s["median_s_10000"] = by_n.get(10000, float("nan"))
+    return res
+
+
+def bench_speech_section(quick: bool) -> dict[str, Any]:
+    res = importlib.import_module("bench_speech").run(quick)
+    res["sentence_20_words"]["total_ms"] = 1e3 * res["sentence_20_words"]["total_s"]
+    return res
+
+
+def bench_pipeline_section(quick: bool) -> dict[str, Any]:
+    """S2 plan (schedule + compose + audit) warm, text -> trajectory warm, stage breakdown."""
+    from wavesync_motion._paths import project_root
+    from wavesync_motion.library import GestureLibrary
+    from wavesync_motion.pipeline import plan_dialogue
+    from wavesync_motion.robot import Robot
+    from wavesync_motion.script import Script
+    from wavesync_motion.scripter import script_from_text
+    from wavesync_motion.speech import synthesize
+
+    repeats = 3 if quick else 15
+    out: dict[str, Any] = {"repeats": repeats}
+    extra = _module("bench_pipeline")
+    if extra is not None and hasattr(extra, "run"):
+        out["bench_pipeline"] = extra.run(quick)
+
+    stages: dict[str, float] = {}
+    t0 = time.perf_counter()
+    robot = Robot.load("g1")
+    stages["robot_load_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    library = GestureLibrary.default("g1")
+    stages["library_load_s"] = time.perf_counter() - t0
+
+    root = project_root() or Path.cwd()
+    s2 = Script.from_json(root / "scenarios" / "s2_casual.json")
+    sp2 = synthesize(s2)
+    plan_dialogue(s2, sp2.timings, robot, library, audio=sp2.audio, sample_rate=sp2.sample_rate)   # warm caches
+    out["s2_plan_ms"] = 1e3 * _median_time(
+        lambda: plan_dialogue(s2, sp2.timings, robot, library, audio=sp2.audio, sample_rate=sp2.sample_rate),
+        repeats)
+
+    def text_to_trajectory():
+        script = script_from_text(SENTENCE_10)
+        speech = synthesize(script)
+        return plan_dialogue(script, speech.timings, robot, library, audio=speech.audio,
+                             sample_rate=speech.sample_rate)
+
+    text_to_trajectory()
+    out["text_to_trajectory_s"] = _median_time(text_to_trajectory, repeats)
+
+    # the stages of `wavesync say` (warm, in process), each a median
+    holder: dict[str, Any] = {}
+
+    def st_script():
+        holder["script"] = script_from_text(SENTENCE_10)
+
+    def st_tts():
+        holder["speech"] = synthesize(holder["script"])
+
+    def st_plan():
+        sp = holder["speech"]
+        holder["res"] = plan_dialogue(holder["script"], sp.timings, robot, library, audio=sp.audio,
+                                      sample_rate=sp.sample_rate)
+
+    tmp = Path(tempfile.mkdtemp(prefix="wavesync-bench-"))
+    try:
+        def st_write():
+            holder["res"].write(tmp / "out")
+
+        for name, fn in (("script_s", st_script), ("tts_s", st_tts), ("schedule_compose_audit_s", st_plan),
+                         ("write_outputs_s", st_write)):
+            stages[name] = _median_time(fn, repeats)
+        preview = _module("wavesync_motion.preview")
+        export = getattr(preview, "export_html", None) if preview is not None else None
+        if export is not None:
+            wav = tmp / "out" / "speech.wav"
+            export(tmp / "out", robot, tmp / "preview.html", audio=wav if wav.is_file() else None)  # mesh cache
+            stages["preview_html_s"] = _median_time(
+                lambda: export(tmp / "out", robot, tmp / "preview.html", audio=wav if wav.is_file() else None),
+                max(1, repeats // 3))
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    out["say_stages"] = stages
+    out["sentence"] = SENTENCE_10
+    return out
+
+
+def bench_say_section(quick: bool) -> dict[str, Any]:
+    """Cold ``wavesync say`` (a fresh interpreter: imports, robot, library, everything)."""
+    import wavesync_motion.commands as commands
+
+    if not (Path(commands.__file__).parent / "say.py").is_file():
+        return {"skipped": "the `say` command does not exist yet (wavesync_motion/commands/say.py)"}
+    exe = shutil.which("wavesync", path=str(Path(sys.executable).parent)) or shutil.which("wavesync")
+    cmd = [exe] if exe else [sys.executable, "-m", "wavesync_motion.cli"]
+    times, rc, err = [], 0, ""
+    for _ in range(1 if quick else 3):
+        tmp = Path(tempfile.mkdtemp(prefix="wavesync-say-"))
+        try:
+            t0 = time.perf_counter()
+            p = subprocess.run(cmd + ["say", SENTENCE_10, "--out", str(tmp / "out")], capture_output=True,
+                               text=True, timeout=300)
+            times.append(time.perf_counter() - t0)
+            rc, err = p.returncode, p.stderr[-500:]
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+        if rc != 0:
+            break
+    out = {"cold_s": statistics.median(times), "runs": len(times), "returncode": rc,
+           "command": " ".join(Path(cmd[0]).name if i == 0 else c for i, c in enumerate(cmd)) +
+           f' say "{SENTENCE_10}" --out TMP'}
+    if rc != 0:
+        out["stderr"] = err
+        out["cold_s"] = None
+    return out
+
+
+def run(quick: bool = False, skip: Sequence[str] = ()) -> dict[str, Any]:
+    """Every section not in ``skip``; a failing section records its error."""
+    runners: dict[str, Callable[[], dict[str, Any]]] = {
+        "retarget": lambda: importlib.import_module("bench_retarget").run(quick),
+        "dmp": lambda: importlib.import_module("bench_dmp").run(quick),
+        "scheduler": lambda: bench_scheduler_section(quick),
+        "speech": lambda: bench_speech_section(quick),
+        "library": lambda: ({"skipped": "--quick (a full build takes tens of seconds)"} if quick else
+                            (_module("bench_library").run(False) if _module("bench_library") else
+                             {"skipped": "tools/bench_library.py not present"})),
+        "pipeline": lambda: bench_pipeline_section(quick),
+        "say": lambda: bench_say_section(quick),
+    }
+    res: dict[str, Any] = {"quick": quick, "machine": machine(), "command": "python tools/bench.py"
+                           + (" --quick" if quick else ""), "sections_s": {}}
+    for name in SECTIONS:
+        if name in skip:
+            res[name] = {"skipped": "--skip"}
+            continue
+        t0 = time.perf_counter()
+        try:
+            res[name] = runners[name]()
+        except Exception as exc:    # one broken section must not hide the others
+            res[name] = {"error": f"{type(exc).__name__}: {exc}"}
+        res["sections_s"][name] = time.perf_counter() - t0
+    res["targets"] = targets(res)
+    return res
+
+
+def _get(res: dict[str, Any], path: tuple) -> Any:
+    cur: Any = res
+    for k in path:
+        if not isinstance(cur, dict) or k not in cur:
+            return None
+        cur = cur[k]
+    return cur
+
+
+def targets(res: dict[str, Any]) -> list[dict[str, Any]]:
+    """Each target with the measured value and whether it is met (None: not measured)."""
+    ops = {">=": lambda a, b: a >= b, "<": lambda a, b: a < b, "<=": lambda a, b: a <= b}
+    out = []
+    for section, desc, path, op, value in TARGETS:
+        v = _get(res, path)
+        ok = None if not isinstance(v, (int, float)) or v != v else bool(ops[op](v, value))
+        note = ""
+        if v is None:
+            sec = res.get(section, {})
+            note = sec.get("skipped") or sec.get("error") or "not measured"
+        out.append({"target": desc, "measured": v, "goal": f"{op} {value:g}", "met": ok, "note": note})
+    dmp = res.get("dmp", {})
+    if "ours" in dmp:
+        ours, theirs = dmp["ours"]["max_rel_rms"], dmp["movement_primitives"]["max_rel_rms"]
+        out.append({"target": "DMP reproduction error <= movement_primitives (max rel. RMS)",
+                    "measured": ours, "goal": f"<= {theirs:.3g}", "met": ours <= theirs, "note": ""})
+    return out
+
+
+# --------------------------------------------------------------------------- tables
+
+def _fmt(v: Any, digits: int = 4) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        return f"{v:.{digits}g}"
+    return str(v)
+
+
+def rows(res: dict[str, Any]) -> list[tuple[str, str]]:
+    """(figure, value) pairs of the detailed table."""
+    r: list[tuple[str, str]] = []
+    rt = res.get("retarget", {})
+    for k in ("self_collision_on", "self_collision_off"):
+        if k in rt:
+            x = rt[k]
+            r.append((f"retarget {k.replace('_', ' ')}: frames/s (median of {x['repeats']}, {x['clips']} clips, "
+                      f"{x['frames']} frames)", _fmt(x["frames_per_s"])))
+            r.append((f"retarget {k.replace('_', ' ')}: median hand error [mm]", _fmt(x["median_hand_error_mm"])))
+    d = res.get("dmp", {})
+    if "ours" in d:
+        r.append((f"DMP fit+rollout, ours [ms] ({d['clip']['n_joints']} joints, {d['clip']['n_frames']} frames, "
+                  f"{d['n_basis']} bases)", _fmt(d["ours"]["median_ms"])))
+        r.append(("DMP fit+rollout, movement_primitives [ms]", _fmt(d["movement_primitives"]["median_ms"])))
+        r.append(("DMP speed ratio [x]", _fmt(d["speed_ratio"])))
+        r.append(("DMP max rel. RMS error, ours / movement_primitives",
+                  f"{_fmt(d['ours']['max_rel_rms'])} / {_fmt(d['movement_primitives']['max_rel_rms'])}"))
+    s = res.get("scheduler", {})
+    if "scheduler" in s:
+        for n, t in zip(s["scheduler"]["sizes"], s["scheduler"]["median_s"]):
+            r.append((f"schedule n = {n} [ms]", _fmt(1e3 * t)))
+        r.append(("scheduler growth exponent (n >= 100)", _fmt(s["scheduler"]["growth_exponent"], 3)))
+        for k, v in s.get("topp", {}).items():
+            r.append((f"TOPP-RA per gesture, {k.replace('_', ' ')} [ms]", _fmt(1e3 * v["median_s"])))
+    sp = res.get("speech", {})
+    if "sentence_20_words" in sp:
+        x = sp["sentence_20_words"]
+        r.append(("speech 20 words: script + TTS + SIW [ms]",
+                  f"{_fmt(1e3 * x['script_s'])} + {_fmt(1e3 * x['tts_s'])} + {_fmt(1e3 * x['siw_s'])} "
+                  f"= {_fmt(x['total_ms'])}"))
+    lb = res.get("library", {})
+    if "build_s" in lb:
+        r.append((f"library build, {lb.get('robot')} ({lb.get('jobs')} jobs) [s]", _fmt(lb["build_s"])))
+    p = res.get("pipeline", {})
+    if "s2_plan_ms" in p:
+        r.append(("S2 schedule + compose + audit, warm [ms]", _fmt(p["s2_plan_ms"])))
+        r.append(("API text -> trajectory, 10 words, warm [ms]", _fmt(1e3 * p["text_to_trajectory_s"])))
+        for k, v in p["say_stages"].items():
+            r.append((f"say stage {k[:-2].replace('_', ' ')} [ms]", _fmt(None if v is None else 1e3 * v)))
+    say = res.get("say", {})
+    if "cold_s" in say:
+        r.append(("wavesync say, 10 words, cold [s]", _fmt(say["cold_s"])))
+    return r
+
+
+def text_table(res: dict[str, Any]) -> str:
+    m = res["machine"]
+    lines = [f"machine: {m['cpu']}, {m['cores']} cores ({m['usable_cores']} usable), Python {m['python']}, "
+             f"numpy {m['numpy']}", ""]
+    w = max(len(k) for k, _ in rows(res)) if rows(res) else 10
+    lines += [f"{k:<{w}}  {v}" for k, v in rows(res)]
+    lines += ["", f"{'target':<58} {'goal':>10} {'measured':>12}  met"]
+    for t in res["targets"]:
+        lines.append(f"{t['target']:<58} {t['goal']:>10} {_fmt(t['measured']):>12}  "
+                     f"{_fmt(t['met']) if t['met'] is not None else '- ' + t['note'][:60]}")
+    return "\n".join(lines)
+
+
+def markdown(res: dict[str, Any]) -> str:
+    m = res["machine"]
+    out = [f"Machine: {m['cpu']}, {m['cores']} cores ({m['usable_cores']} usable), {m['platform']}; "
+           f"Python {m['python']}, numpy {m['numpy']}, scipy {m['scipy']}, toppra {m['toppra']}, "
+           f"pinocchio {m['pinocchio']}, placo {m['placo']}, movement_primitives {m['movement_primitives']}.",
+           "", "| target | goal | measured | met |", "| --- | --- | --- | --- |"]
+    for t in res["targets"]:
+        met = _fmt(t["met"]) if t["met"] is not None else f"— ({t['note']})"
+        out.append(f"| {t['target']} | {t['goal']} | {_fmt(t['measured'])} | {met} |")
+    out += ["", "| figure | value |", "| --- | --- |"]
+    out += [f"| {k} | {v} |" for k, v in rows(res)]
+    return "\n".join(out) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="few repeats, no library build (smoke test)")
+    ap.add_argument("--json", dest="json_path", default=None, help="write the JSON here (default: stdout)")
+    ap.add_argument("--markdown", default=None, help="write the Markdown tables here")
+    ap.add_argument("--skip", default="", help=f"comma-separated sections to skip ({', '.join(SECTIONS)})")
+    a = ap.parse_args(argv)
+    skip = [s for s in a.skip.split(",") if s]
+    unknown = sorted(set(skip) - set(SECTIONS))
+    if unknown:
+        ap.error(f"unknown section(s) {unknown}; known: {', '.join(SECTIONS)}")
+    res = run(a.quick, skip)
+    doc = json.dumps(res, indent=1, default=lambda x: x.tolist() if isinstance(x, np.ndarray) else str(x))
+    if a.json_path:
+        Path(a.json_path).write_text(doc + "\n", encoding="utf-8")
+    else:
+        print(doc)
+    print(text_table(res), file=sys.stderr if not a.json_path else sys.stdout)
+    if a.markdown:
+        Path(a.markdown).write_text(markdown(res), encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
