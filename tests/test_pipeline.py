@@ -1,0 +1,179 @@
+"""The whole pipeline on the paper's scenes S1-S5 (shipped G1 library, offline TTS), its files and CLI."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wavesync_motion.feasibility import check_limits, self_collision_distances
+from wavesync_motion.pipeline import load_library, plan_dialogue
+from wavesync_motion.script import Script
+from wavesync_motion.speech import read_wav, synthesize
+
+SCENES = ("s1_greeting", "s2_casual", "s3_descriptive", "s4_warning", "s5_thinking")
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+
+
+@pytest.fixture(scope="module")
+def g1_library(g1):
+    return load_library(g1)
+
+
+@pytest.fixture(scope="module")
+def speeches():
+    out = {}
+    for name in SCENES:
+        script = Script.from_json(SCENARIOS / f"{name}.json")
+        out[name] = (script, synthesize(script))
+    return out
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_paper_scenes_schedule_with_an_ok_audit(name, g1, g1_library, speeches):
+    script, sp = speeches[name]
+    res = plan_dialogue(script, sp.timings, g1, g1_library, audio=sp.audio, sample_rate=sp.sample_rate, seed=0)
+    a = res.audit
+    assert a.crossover_violations == 0 and a.compression_violations == 0
+    assert a.ok, a
+    tr = res.trajectory
+    rep = check_limits(tr.t, tr.q, g1.lower, g1.upper, g1.velocity_limit, g1.acceleration_limit)
+    assert rep.ok
+    assert np.min(self_collision_distances(g1, tr.q)) >= 0.0
+    # one clock: trajectory and audio start together at 0; the motion covers the speech
+    assert tr.t[0] == 0.0 and tr.t[-1] >= res.timings.words[-1].end - 1e-9
+    # the new timings carry every pause; the audio grew by exactly their samples
+    added = len(res.audio) - len(sp.audio)
+    assert added == sum(round(p.delay_s * sp.sample_rate) for p in res.plan.pauses)
+    # (the audio shifts by whole samples: at most half a sample per pause of drift)
+    for w_plan, w_t in zip(res.plan.words, res.timings.words):
+        assert w_t.start == pytest.approx(w_plan.start_s, abs=0.5 * len(res.plan.pauses) / sp.sample_rate + 1e-9)
+    # strokes on their (shifted) targets, gestures in segment order
+    for g in res.plan.gestures:
+        assert g.peak_s == pytest.approx(g.target_s, abs=1e-9)
+        assert g.crossover_in_s <= g.peak_s <= g.crossover_out_s
+
+
+def test_files_are_complete_and_consistent(tmp_path, g1, g1_library, speeches):
+    script, sp = speeches["s2_casual"]
+    res = plan_dialogue(script, sp.timings, g1, g1_library, audio=sp.audio, sample_rate=sp.sample_rate)
+    res.write(tmp_path)
+    names = sorted(p.name for p in tmp_path.iterdir())
+    assert names == ["audit.json", "pulses.png", "schedule.json", "speech.wav", "timings.json", "trajectory.csv",
+                     "trajectory.npz"]
+    sched = json.loads((tmp_path / "schedule.json").read_text())
+    for key in ("robot", "mode", "alignment", "rho_D", "rho_C", "sigma_s", "total_delay_s", "gestures"):
+        assert key in sched
+    g0 = sched["gestures"][0]
+    for key in ("index", "segment", "label", "emphasized_word", "target_s", "peak_s", "start_s", "end_s",
+                "stroke_phase", "nominal_duration_s", "duration_s", "lower_bound_s", "topp_min_duration_s", "tau",
+                "crossover_in_s", "crossover_out_s", "delay_s"):
+        assert key in g0
+    assert g0["emphasized_word"] == "issue" and sched["robot"] == "g1"
+    for g in sched["gestures"]:
+        assert g["lower_bound_s"] >= max(g["topp_min_duration_s"], g["uniform_min_duration_s"]) - 1e-12
+    npz = np.load(tmp_path / "trajectory.npz")
+    assert set(npz.files) == {"t", "q", "joint_names", "rate"}
+    assert tuple(npz["joint_names"]) == g1.joint_names and float(npz["rate"]) == 100.0
+    np.testing.assert_array_equal(npz["q"], res.trajectory.q)
+    csv = (tmp_path / "trajectory.csv").read_text().splitlines()
+    assert csv[0].split(",") == ["t", *g1.joint_names] and len(csv) == len(res.trajectory.t) + 1
+    timings = json.loads((tmp_path / "timings.json").read_text())
+    assert [(p["word_index"], p["delay_s"]) for p in timings["pauses"]] == [tuple(p) for p in res.plan.pauses]
+    audio, sr = read_wav(tmp_path / "speech.wav")
+    assert sr == sp.sample_rate and np.array_equal(audio, res.audio)
+    audit = json.loads((tmp_path / "audit.json").read_text())
+    assert audit["ok"] is True
+    for key in ("max_velocity_ratio", "max_acceleration_ratio", "position_limit_violations", "min_self_distance_m",
+                "crossover_violations", "compression_violations"):
+        assert key in audit
+
+
+def test_seeded_determinism(tmp_path, g1, g1_library, speeches):
+    script, sp = speeches["s3_descriptive"]
+    a = plan_dialogue(script, sp.timings, g1, g1_library, seed=3)
+    b = plan_dialogue(script, sp.timings, g1, g1_library, seed=3)
+    c = plan_dialogue(script, sp.timings, g1, g1_library, seed=4)
+    assert np.array_equal(a.trajectory.q, b.trajectory.q) and a.plan == b.plan
+    assert not np.array_equal(a.trajectory.q, c.trajectory.q)
+    a.write(tmp_path / "a", plot=False)
+    b.write(tmp_path / "b", plot=False)
+    for f in ("schedule.json", "trajectory.npz", "trajectory.csv", "timings.json", "audit.json"):
+        assert (tmp_path / "a" / f).read_bytes() == (tmp_path / "b" / f).read_bytes(), f
+
+
+@pytest.mark.parametrize("mode", ["no_siw", "no_dmp", "no_wavefront"])
+def test_ablations_write_feasible_trajectories(mode, g1, g1_library, speeches):
+    script, sp = speeches["s2_casual"]
+    res = plan_dialogue(script, sp.timings, g1, g1_library, mode=mode)
+    assert res.audit.limits_ok                       # the robot's limits are never ablated
+    if mode == "no_wavefront":
+        assert res.audit.crossover_violations > 0 and not res.audit.ok
+    else:
+        assert res.audit.ok
+
+
+def test_failed_write_leaves_nothing(tmp_path, monkeypatch, g1, g1_library, speeches):
+    import wavesync_motion.wavefront as wf
+
+    script, sp = speeches["s5_thinking"]
+    res = plan_dialogue(script, sp.timings, g1, g1_library)
+
+    def boom(*a, **k):
+        raise RuntimeError("disk full")
+
+    monkeypatch.setattr(wf, "plot_pulses", boom)
+    with pytest.raises(RuntimeError):
+        res.write(tmp_path / "out")
+    assert list((tmp_path / "out").iterdir()) == []
+
+
+def test_self_collision_distances_match_retargeting(g1):
+    from wavesync_motion.retargeting import self_distances
+
+    rng = np.random.default_rng(0)
+    q = g1.neutral + 0.1 * rng.standard_normal((25, g1.n_joints))
+    d = self_collision_distances(g1, q)
+    np.testing.assert_allclose(d, self_distances(g1, q), atol=1e-12)
+    d3 = self_collision_distances(g1, q, stride=3)
+    np.testing.assert_allclose(d3, d[[0, 3, 6, 9, 12, 15, 18, 21, 24]], atol=1e-12)
+    assert len(self_collision_distances(g1, q[:5], stride=3)) == 3      # 0, 3 and the last frame
+
+
+# --------------------------------------------------------------------------- CLI
+
+def _timings_file(path: Path, sp) -> Path:
+    doc = sp.timings.to_json()
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def test_cli_schedule_writes_everything(tmp_path, speeches):
+    from wavesync_motion.cli import main
+    from wavesync_motion.speech import write_wav
+
+    script, sp = speeches["s1_greeting"]
+    tfile = _timings_file(tmp_path / "words.json", sp)
+    write_wav(tmp_path / "speech_in.wav", sp.audio, sp.sample_rate)
+    out = tmp_path / "out"
+    rc = main(["schedule", str(SCENARIOS / "s1_greeting.json"), "--timings", str(tfile), "--audio",
+               str(tmp_path / "speech_in.wav"), "--seed", "1", "--out", str(out)])
+    assert rc == 0
+    assert {"schedule.json", "trajectory.npz", "trajectory.csv", "timings.json", "speech.wav", "audit.json",
+            "pulses.png"} <= {p.name for p in out.iterdir()}
+    assert json.loads((out / "audit.json").read_text())["ok"] is True
+
+
+def test_cli_no_wavefront_exits_1_and_user_errors_exit_2(tmp_path, speeches, capsys):
+    from wavesync_motion.cli import main
+
+    script, sp = speeches["s2_casual"]
+    tfile = _timings_file(tmp_path / "words.json", sp)
+    rc = main(["schedule", str(SCENARIOS / "s2_casual.json"), "--timings", str(tfile), "--mode", "no_wavefront",
+               "--out", str(tmp_path / "ab")])
+    assert rc == 1 and (tmp_path / "ab" / "trajectory.npz").exists()
+    rc = main(["schedule", str(SCENARIOS / "s2_casual.json"), "--timings", str(tmp_path / "missing.json"),
+               "--out", str(tmp_path / "bad")])
+    assert rc == 2 and not (tmp_path / "bad").exists()
+    assert "error" in capsys.readouterr().err
