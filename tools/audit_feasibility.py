@@ -9,7 +9,8 @@ profile's position margin, profile velocity/acceleration limits):
 * **library** (a folder with ``manifest.json``, or one ``<label>.json`` clip file):
   every clip at the identity style, at the largest amplitude of the emotion table,
   and at the low and high corners of every emotion's ranges (``style.EMOTION_RANGES``;
-  styles capped to the position limits as the pipeline does). Per case: position
+  styles reduced exactly as the pipeline reduces them: position limits with its
+  margin, then its self-collision reduction). Per case: position
   margin, velocity and acceleration ratios of the rollout at the *shortest duration
   the scheduler may give it*, L = max(rho_D * D0, D_TOPP) (Eq. 7), and at D0; the
   TOPP-RA minimum D_TOPP against rho_D * D0 (``binding`` when TOPP-RA, not rho_D,
@@ -161,6 +162,28 @@ def style_cases(clip) -> list[tuple[str, Any]]:
     return cases
 
 
+def pipeline_style(clip, style, collisions: bool = True):
+    """``style`` reduced as the pipeline reduces it before playing the clip.
+
+    :func:`~wavesync_motion.style.cap_style_to_limits` inside the position limits
+    narrowed by the pipeline's ``STYLE_POSITION_MARGIN_RAD``, then (with
+    ``collisions``) the pipeline's collision-aware reduction, so the audit checks
+    what is executed. Raises :class:`InfeasibleGesture` when no style fits.
+    """
+    from wavesync_motion import pipeline
+    from wavesync_motion.style import cap_style_to_limits
+
+    robot = clip.robot
+    margin = float(getattr(pipeline, "STYLE_POSITION_MARGIN_RAD", 0.0))
+    direction = robot.posture_direction if np.any(robot.posture_direction) else None
+    capped = cap_style_to_limits(style, clip.dmp, robot.lower + margin, robot.upper - margin, direction=direction,
+                                 stroke_phase=clip.stroke_phase, label=clip.label)
+    reduce = getattr(pipeline, "_cap_style_to_collisions", None)
+    if collisions and reduce is not None:
+        capped = reduce(capped, clip.dmp, robot, direction, clip.stroke_phase, clip.label)
+    return capped
+
+
 def audit_keyframes(clip) -> list[Finding]:
     """The raw keyframes as the ``no_dmp`` ablation plays them.
 
@@ -186,9 +209,12 @@ def audit_keyframes(clip) -> list[Finding]:
                                          robot.acceleration_limit)
     try:
         d_topp = topp_min_duration(q, robot.velocity_limit, robot.acceleration_limit, label=label)
-    except InfeasibleGesture as exc:      # the pipeline's no_dmp preparation raises the same
-        out.append(Finding(label, "keyframes", "topp_feasible", math.nan, math.nan, VIOLATION, str(exc)))
-        d_topp = 0.0
+    except InfeasibleGesture as exc:
+        # as the pipeline does: fall back to the clip's D_TOPP (of its DMP path); TOPP-RA's
+        # spline fails on raw frames that repeat (a hold), which is worth knowing
+        d_topp = float(clip.topp_min_duration_s)
+        out.append(Finding(label, "keyframes", "topp_on_raw_frames", math.nan, d_topp, BINDING,
+                           f"{exc}; using the clip's D_TOPP"))
     d = max(d0, d_topp, d_uni)
     t = np.arange(0.0, d + 1e-12, 1.0 / CONTROL_RATE_HZ)
     out.append(Finding(label, "keyframes", "lower_bound_s", d, d0, OK if d == d0 else BINDING,
@@ -216,7 +242,7 @@ def audit_clip(clip, rho_D: float = DEFAULT_RHO_D, emotions: bool = True,
     cases = style_cases(clip) if emotions else style_cases(clip)[:2]
     for name, style in cases:
         try:
-            capped = clip.capped_style(style)
+            capped = pipeline_style(clip, style, collisions)
             d0 = capped.nominal_duration(clip.dmp)
             d_topp = clip.topp_min_duration(capped)
             d_uniform = clip.min_duration(capped)
