@@ -77,11 +77,14 @@ def machine() -> dict[str, Any]:
                 break
     except OSError:
         pass
+    from importlib import metadata
+
     versions = {}
-    for mod in ("numpy", "scipy", "toppra", "pinocchio", "placo", "movement_primitives"):
+    for mod, dist in (("numpy", "numpy"), ("scipy", "scipy"), ("toppra", "toppra"), ("pinocchio", "pin"),
+                      ("placo", "placo"), ("movement_primitives", "movement-primitives")):
         try:
-            versions[mod] = getattr(importlib.import_module(mod), "__version__", "?")
-        except Exception:       # an optional package missing is a fact, not an error
+            versions[mod] = metadata.version(dist)
+        except metadata.PackageNotFoundError:   # an optional package missing is a fact, not an error
             versions[mod] = None
     try:
         affinity = len(os.sched_getaffinity(0))
