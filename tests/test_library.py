@@ -174,7 +174,7 @@ def test_nominal_rollout_is_feasible_and_stroke_is_at_phi(g1_library, talos_libr
 def test_rollout_duration_style_and_caches(g1_library):
     clip = g1_library.get("hello")
     r = clip.rollout("happy", rate_hz=100.0, duration_s=6.0, seed=3)
-    assert r.t_s[-1] == pytest.approx(6.0) and r.q.shape == (601, 17) and r.tau == pytest.approx(6.0 / 4.06, 1e-2)
+    assert r.t_s[-1] == pytest.approx(6.0) and r.q.shape == (601, 17) and r.tau == pytest.approx(6.0 / clip.nominal_duration_s, 1e-2)
     assert r.style.emotion == "happy" and r.stroke_time_s == pytest.approx(6.0 * clip.stroke_phase)
     assert np.allclose(r.q[0], clip.dmp.start, atol=1e-6)
     d1 = clip.topp_min_duration("happy", seed=3)

@@ -89,6 +89,40 @@ def _limits(name: str, v, n: int, src: str) -> np.ndarray:
     return a
 
 
+#: A waypoint that moves less than this fraction of the path's largest step from the
+#: last kept waypoint belongs to a hold and is dropped (see :func:`hold_free_parameter`).
+HOLD_STEP_FRACTION = 1e-2
+
+
+def hold_free_parameter(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Waypoints and path parameter for TOPP-RA, with the holds of a gesture removed.
+
+    A gesture often pauses (a hold at the stroke): there, with a time-uniform
+    parameter, dq/ds and d²q/ds² vanish together and TOPP-RA reports
+    ``FailUncontrollable``. A minimum-time parametrization never holds, so the
+    geometric path without the hold has the same minimum time. Waypoints closer than
+    :data:`HOLD_STEP_FRACTION` of the largest step to the last kept one are dropped;
+    the parameter stays proportional to the original index (time), normalized to
+    [0, 1], so a reversal (a beat's turnaround) is kept as it is.
+
+    Args:
+        q: waypoints, shape (n_points, n_joints) [rad], uniformly spaced in time.
+    Returns:
+        ``(q_kept, s)``: shapes (k, n_joints) and (k,), k >= 3.
+    """
+    step = np.linalg.norm(np.diff(q, axis=0), axis=1)
+    tol = HOLD_STEP_FRACTION * float(step.max(initial=0.0))
+    kept = [0]
+    for i in range(1, q.shape[0] - 1):
+        if np.linalg.norm(q[i] - q[kept[-1]]) > tol:
+            kept.append(i)
+    kept.append(q.shape[0] - 1)
+    idx = np.array(kept)
+    if idx.size < 3:  # a straight segment: a midpoint for the spline
+        return np.vstack([q[0], 0.5 * (q[0] + q[-1]), q[-1]]), np.array([0.0, 0.5, 1.0])
+    return q[idx], idx / idx[-1]
+
+
 def topp_min_duration(q_path: np.ndarray, vel_limit: np.ndarray, acc_limit: np.ndarray,
                       margin: float = DEFAULT_LIMIT_MARGIN, label: str = "gesture",
                       gridpoints: int = TOPP_GRIDPOINTS_MIN) -> float:
@@ -134,7 +168,7 @@ def topp_min_duration(q_path: np.ndarray, vel_limit: np.ndarray, acc_limit: np.n
     import toppra.constraint as constraint
 
     t0 = time.perf_counter()
-    ss = np.linspace(0.0, 1.0, q.shape[0])
+    q, ss = hold_free_parameter(q)
     try:
         path = toppra.SplineInterpolator(ss, q)
         instance = algo.TOPPRA(

@@ -47,7 +47,7 @@ import numpy as np
 from . import _paths
 from ._errors import InfeasibleGesture, InputError, WavesyncError
 from ._io import write_text_atomic
-from .dmp import DEFAULT_N_BASIS, DMP, check_limits
+from .dmp import DMP, check_limits
 from .feasibility import DEFAULT_LIMIT_MARGIN, topp_min_duration
 from .style import Style, cap_style_to_limits, style_for_emotion
 
@@ -641,6 +641,36 @@ def _arm_length(robot) -> float:
     return float(np.mean(lengths)) if lengths else float("inf")
 
 
+#: Basis functions per joint tried for a library clip's DMP, fewest first: the
+#: first count whose worst joint RMS error is within :data:`REPRODUCTION_TOLERANCE`
+#: of that joint's range of motion is kept (fewer bases give a smoother rollout,
+#: hence a shorter feasible duration). Brisk retargeted strokes need more: with 40
+#: bases the worst G1 clip reaches 4%, with 80 every G1 clip is below 0.6%.
+DMP_BASIS_LADDER = (40, 60, 80, 100, 120)
+#: Required reproduction: RMS error / range of motion, per joint (the issue: 1%).
+REPRODUCTION_TOLERANCE = 0.01
+
+
+def fit_clip_dmp(q: np.ndarray, fps: float, source: str) -> tuple[DMP, Any]:
+    """The DMP of a clip with the fewest bases of :data:`DMP_BASIS_LADDER` that
+    reproduces it within :data:`REPRODUCTION_TOLERANCE`, or the most accurate one
+    (its error is recorded and reported as ``reproduction_ok: false``).
+
+    Args:
+        q: the joint trajectory, shape (n_frames, n_joints) [rad].
+        fps: its frame rate [Hz].
+    """
+    best = None
+    for n_basis in DMP_BASIS_LADDER:
+        dmp = DMP.fit(q, 1.0 / fps, n_basis=n_basis, source=source)
+        fit = dmp.reproduction_error(q, 1.0 / fps)
+        if best is None or fit.max_relative < best[1].max_relative:
+            best = (dmp, fit)
+        if fit.max_relative <= REPRODUCTION_TOLERANCE:
+            return dmp, fit
+    return best
+
+
 def build_settings(robot, retarget_options=None) -> dict[str, Any]:
     """The settings a build depends on (recorded in the manifest)."""
     from .retargeting import RetargetOptions
@@ -648,7 +678,8 @@ def build_settings(robot, retarget_options=None) -> dict[str, Any]:
     opts = retarget_options or RetargetOptions()
     arm = _arm_length(robot)
     return {
-        "dmp_n_basis": DEFAULT_N_BASIS,
+        "dmp_basis_ladder": list(DMP_BASIS_LADDER),
+        "reproduction_tolerance": REPRODUCTION_TOLERANCE,
         "nominal_duration_margin": NOMINAL_DURATION_MARGIN,
         "topp_limit_margin": DEFAULT_LIMIT_MARGIN,
         "unreachable_hand_error_fraction": UNREACHABLE_HAND_ERROR_FRACTION,
@@ -755,8 +786,7 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
     detected = detect_stroke_phase(robot, q, sidecar.hands)
     if sidecar.stroke_s is None:
         phase, stroke_source = detected, "detected"
-    dmp_demo = DMP.fit(q, 1.0 / fps, source=src)
-    fit = dmp_demo.reproduction_error(q, 1.0 / fps)
+    dmp_demo, fit = fit_clip_dmp(q, fps, src)
     n_path = n
     path = dmp_demo.rollout(np.linspace(0.0, demo_duration, n_path), derivatives=False).q
     try:
@@ -780,6 +810,7 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
         "keyframes": q,
         "dmp": dmp.to_dict(),
         "dmp_fit": {"rms_rad": fit.rms, "relative_rms": fit.relative, "max_relative_rms": fit.max_relative,
+                    "reproduction_ok": bool(fit.max_relative <= REPRODUCTION_TOLERANCE),
                     "n_basis": dmp.n_basis, "position_limit_ok": bool(dmp_limits.ok),
                     "position_limit_excess_rad": float(max(dmp_limits.above.max(), dmp_limits.below.max()))},
         "demo_duration_s": demo_duration,
