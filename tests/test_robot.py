@@ -35,7 +35,7 @@ def test_neutral_is_not_urdf_zero_and_arms_hang(g1):
 def test_effective_limits_intersect_urdf(g1, talos):
     # G1: the URDF's 20-37 rad/s are motor limits; the profile's gesture limits win.
     assert np.all(g1.urdf_velocity_limit >= 20.0)
-    assert np.all(g1.velocity_limit <= 9.0)
+    assert np.all(g1.velocity_limit <= 12.0)
     # TALOS: its URDF is lower than the profile default (3 rad/s) on the wrists.
     i = talos.joint_names.index("arm_left_7_joint")
     assert talos.urdf_velocity_limit[i] == pytest.approx(1.76)
@@ -73,7 +73,7 @@ def test_unknown_frame_lists_valid_names(tmp_path):
 
 
 @pytest.mark.parametrize("edit, field", [
-    (lambda t: t.replace("default = 6.0", "default = -1.0"), "limits.velocity.default"),
+    (lambda t: t.replace("default = 8.0", "default = -1.0"), "limits.velocity.default"),
     (lambda t: t.replace('[urdf]', '[urdf_]'), "urdf"),
     (lambda t: t + "\n[[[broken", ""),
     (lambda t: t.replace("left_elbow_joint = 1.20", "left_elbow_joint = 9.0"), "neutral.left_elbow_joint"),

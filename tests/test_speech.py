@@ -273,3 +273,16 @@ def test_transcribe_without_whisper_is_a_clear_error(tmp_path):
         pytest.skip("a Whisper package is installed")
     with pytest.raises(WavesyncError, match="whisper"):
         transcribe(tmp_path / "x.wav")
+
+
+def test_synthesis_is_a_pure_function_of_its_inputs():
+    """eSpeak NG's pitch flutter state runs on across calls; without it the same text
+    gives the same samples every time in one process, whatever was spoken before."""
+    from wavesync_motion.speech import synthesize
+
+    text = "Hello everyone, welcome to our research space."
+    first = synthesize(text)
+    synthesize("Something else entirely, to move any state along.")
+    again = synthesize(text)
+    assert np.array_equal(first.audio, again.audio)
+    assert first.timings == again.timings

@@ -58,6 +58,10 @@ DEFAULT_VOCABULARY: Mapping[str, tuple[str, ...]] = {
 MAX_SEGMENT_WORDS = 12
 #: A conjunction opens a new segment only if both sides keep this many words.
 MIN_CONJUNCTION_SIDE_WORDS = 2
+#: A cut before a second gesture word leaves at least this many words on each side
+#: (so "Hello everyone," stays one segment with one gesture: a gesture of 1.5-3 s
+#: per single word would only buy pauses).
+MIN_GESTURE_SPLIT_WORDS = 2
 
 # ---- importance parameters (a score is later scaled so a segment's best word is 1) ----
 #: Zipf frequencies (log10 per billion words) mapped to rarity 0 and 1: "the" is 7.7,
@@ -259,7 +263,8 @@ def _split_by_gestures(piece: list[int], keys: list[str], vocab: _Vocabulary) ->
             lo = cuts[-1] if cuts else piece[0]
             left = keys[lo:c]
             right = keys[c:piece[-1] + 1]
-            if c > lo and any(not _is_function(k) for k in left) and any(not _is_function(k) for k in right):
+            if c > lo and min(len(left), len(right)) >= MIN_GESTURE_SPLIT_WORDS \
+                    and any(not _is_function(k) for k in left) and any(not _is_function(k) for k in right):
                 cuts.append(c)
         prev_label = label
         p += n

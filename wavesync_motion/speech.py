@@ -26,6 +26,7 @@ import logging
 import math
 import os
 import re
+import tempfile
 import threading
 import unicodedata
 import wave
@@ -235,6 +236,9 @@ class _Espeak:
         lib.espeak_Synchronize.restype = ctypes.c_int
         lib.espeak_ListVoices.argtypes = [ctypes.c_void_p]
         lib.espeak_ListVoices.restype = ctypes.POINTER(ctypes.POINTER(_EspeakVoice))
+        lib.espeak_GetCurrentVoice.restype = ctypes.POINTER(_EspeakVoice)
+        lib.espeak_SetVoiceByFile.argtypes = [ctypes.c_char_p]
+        lib.espeak_SetVoiceByFile.restype = ctypes.c_int
         sr = lib.espeak_Initialize(_AUDIO_OUTPUT_SYNCHRONOUS, 0, espeakng_loader.get_data_path().encode(),
                                    _INIT_PHONEME_EVENTS_DONT_EXIT)
         if sr <= 0:
@@ -242,6 +246,8 @@ class _Espeak:
         self.lib = lib
         self.sample_rate = int(sr)
         self.lock = threading.Lock()
+        self._flutterless: dict[str, Path | None] = {}
+        self._voice_dir: tempfile.TemporaryDirectory | None = None
         self._chunks: list[np.ndarray] = []
         self._events: list[tuple[int, int, int, bytes]] = []
         self._callback = _CALLBACK(self._on_synth)  # keep a reference: C holds the pointer
@@ -271,10 +277,41 @@ class _Espeak:
         return sorted(set(out))
 
     def set_voice(self, voice: str, rate_wpm: int) -> None:
+        """Select ``voice`` without pitch flutter, and the speaking rate.
+
+        eSpeak NG's wavegen adds "flutter" (a pitch wobble) from a table whose index
+        is a function-static that keeps running across utterances and is never
+        reset, so the same text gives a few samples more or less on each call in a
+        process. Loading the voice's own file plus ``flutter 0`` (a copy in a
+        temporary folder) makes synthesis a pure function of text, voice and rate.
+        """
         if self.lib.espeak_SetVoiceByName(voice.encode("utf-8")) != 0:
             some = ", ".join(v for v in self.voices() if v.startswith("en"))
             raise InputError("voice", "", f"unknown eSpeak NG voice {voice!r} (English ones: {some})")
+        path = self._flutterless.get(voice)
+        if path is None:
+            path = self._write_flutterless(voice)
+            self._flutterless[voice] = path
+        if path is not None and self.lib.espeak_SetVoiceByFile(str(path).encode()) != 0:
+            log.debug("eSpeak NG could not load %s; keeping the voice with flutter", path)
         self.lib.espeak_SetParameter(_PARAM_RATE, int(rate_wpm), 0)
+
+    def _write_flutterless(self, voice: str) -> Path | None:
+        import espeakng_loader
+
+        current = self.lib.espeak_GetCurrentVoice()
+        ident = current.contents.identifier if current else None
+        data = Path(espeakng_loader.get_data_path())
+        source = next((d / ident.decode() for d in (data / "lang", data / "voices") if ident
+                       and (d / ident.decode()).is_file()), None)
+        if source is None:
+            log.debug("no voice file for %r; keeping the voice with flutter", voice)
+            return None
+        if self._voice_dir is None:
+            self._voice_dir = tempfile.TemporaryDirectory(prefix="wavesync-voices-")
+        target = Path(self._voice_dir.name) / re.sub(r"[^A-Za-z0-9_.-]", "_", voice)
+        target.write_text(source.read_text(encoding="utf-8") + "\nflutter 0\n", encoding="utf-8")
+        return target
 
     def synth(self, text: str) -> tuple[np.ndarray, list[tuple[int, int, int, bytes]]]:
         """Speak one chunk. Returns (audio int16 (n,), events ``(type, text_position 1-based, sample, phoneme)``)."""

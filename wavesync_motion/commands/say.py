@@ -1,0 +1,90 @@
+"""``wavesync say "TEXT" | --script FILE``: the whole pipeline, on embedded defaults.
+
+Offline scripter (or an LLM with ``--llm``), eSpeak NG speech, SIW, Wavefront
+schedule, composition, audit and preview, written to ``--out`` (default
+``out/<slug>``). Exit code 0 when the audit is ok, 1 when it is not (the files are
+written), 2 on bad input (nothing is written).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+EXIT_AUDIT_FAILED = 1
+
+_STAGE_TEXT = {
+    "load": "loading the robot and its gesture library",
+    "script": "scripting (importance, emphasis, gestures, emotion)",
+    "speech": "speaking with eSpeak NG (word and stress timings)",
+    "schedule": "scheduling, composing and auditing",
+    "siw": "plotting the Semantic Importance Wave",
+    "write": "writing the outputs",
+    "preview": "exporting the HTML preview",
+}
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from ..wavefront import ALIGNMENTS, MODES
+
+    p = sub.add_parser("say", help="speak a text with synchronized gestures (the main job)",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("text", nargs="?", help="what the robot says")
+    p.add_argument("--script", type=Path, help="a script JSON file instead of a text (scene-file format)")
+    p.add_argument("--robot", default="g1", help="robot name or profile .toml (default: g1)")
+    p.add_argument("--library", type=Path, default=None, help="gesture library folder (default: the robot's)")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: out/<slug of the text>)")
+    p.add_argument("--mode", choices=MODES, default="full", help="WaveSync or an ablation (default: full)")
+    p.add_argument("--alignment", choices=ALIGNMENTS, default="stroke", help="peak alignment (default: stroke)")
+    p.add_argument("--seed", type=int, default=0, help="style seed (default: 0)")
+    p.add_argument("--voice", default="en", help="eSpeak NG voice (default: en)")
+    p.add_argument("--rate-wpm", type=int, default=None, help="speaking rate in words per minute")
+    p.add_argument("--llm", action="store_true", help="script the text with an OpenAI-compatible LLM server")
+    p.add_argument("--llm-url", help="LLM server URL (or WAVESYNC_LLM_URL)")
+    p.add_argument("--llm-model", help="LLM model name (or WAVESYNC_LLM_MODEL)")
+    p.add_argument("--llm-fallback", action="store_true", help="use the offline scripter if the LLM fails")
+    p.add_argument("--no-preview", action="store_true", help="skip preview.html")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from .._errors import InputError
+    from ..say import slug, say
+
+    if (args.text is None) == (args.script is None):
+        raise InputError("say", "text", "give a TEXT or --script FILE (exactly one)")
+    if args.text is not None and not args.text.strip():
+        raise InputError("text", "", "nothing to say: the text is empty")
+    out = args.out
+    if out is None:
+        out = Path("out") / slug(args.text if args.text is not None else args.script.stem)
+    llm = None
+    if args.llm:
+        from ..llm import LLMConfig
+
+        llm = LLMConfig.from_env(args.llm_url, args.llm_model)
+    started = time.perf_counter()
+
+    def progress(stage: str) -> None:
+        if not args.quiet:
+            print(f"  [{time.perf_counter() - started:5.2f} s] {_STAGE_TEXT.get(stage, stage)}", file=sys.stderr)
+
+    result = say(args.text, script=args.script, robot=args.robot, library=args.library, out_dir=out,
+                 mode=args.mode, alignment=args.alignment, seed=args.seed, voice=args.voice,
+                 rate_wpm=args.rate_wpm, llm=llm, llm_fallback=args.llm_fallback, preview=not args.no_preview,
+                 progress=progress)
+    d = result.dialogue
+    audit = d.audit
+    print(f"{d.robot_name}: {len(d.plan.gestures)} gesture(s) in {d.trajectory.duration_s:.2f} s of motion "
+          f"({args.mode}, {args.alignment} alignment, seed {args.seed})")
+    for g, word in zip(d.plan.gestures, d.emphasized_words):
+        on = f"on {word!r}" if word else "on the segment's peak"
+        print(f"  {g.label:12s} {on:28s} stroke {g.peak_s:6.2f} s (target {g.target_s:6.2f} s), "
+              f"duration {g.duration_s:.2f} s (nominal {g.nominal_duration_s:.2f} s)")
+    print(f"  inserted pause {d.plan.total_delay_s * 1000:.0f} ms; audit {'ok' if audit.ok else 'NOT ok'}: "
+          f"velocity ratio {audit.max_velocity_ratio:.2f}, acceleration ratio {audit.max_acceleration_ratio:.2f}, "
+          f"min self-distance {audit.min_self_distance_m * 1000:.0f} mm")
+    print(f"  wrote {len(result.files)} files to {out}/: {', '.join(f.name for f in result.files)}")
+    return 0 if audit.ok else EXIT_AUDIT_FAILED
