@@ -36,7 +36,18 @@ _LAZY = {
     "GestureRequest": "wavefront", "Plan": "wavefront", "ScheduledGesture": "wavefront",
     "SchedulerParams": "wavefront", "Word": "wavefront", "schedule": "wavefront",
     "LimitReport": "feasibility", "ToppraError": "feasibility", "check_limits": "feasibility",
-    "topp_min_duration": "feasibility",
+    "self_collision_distances": "feasibility", "topp_min_duration": "feasibility",
+    # gesture library
+    "Clip": "library", "DemoRejected": "library", "GestureLibrary": "library", "UnknownGesture": "library",
+    # composition and the whole pipeline
+    "Composition": "compose", "InfeasibleBlend": "compose", "InfeasibleTrajectory": "compose",
+    "JointLimits": "compose", "Trajectory": "compose",
+    "Audit": "pipeline", "DialogueResult": "pipeline", "plan_dialogue": "pipeline",
+    "SayResult": "dialogue", "say": "dialogue",
+    # evaluation and preview
+    "consensus": "metrics", "event_weighted": "metrics", "hbs": "metrics", "jerk": "metrics", "pam": "metrics",
+    "scenario_average": "metrics", "scenario_scores": "metrics",
+    "export_html": "preview", "serve": "preview",
 }
 
 __all__ = sorted([

@@ -51,7 +51,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from .._errors import InputError
-    from ..say import slug, say
+    from ..dialogue import say, slug
 
     if (args.text is None) == (args.script is None):
         raise InputError("say", "text", "give a TEXT or --script FILE (exactly one)")
