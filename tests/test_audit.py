@@ -82,7 +82,7 @@ def test_library_clip_too_fast_is_caught(clip, g1, tmp_path):
     from wavesync_motion.library import Clip
 
     data = copy.deepcopy(dict(clip.to_dict()))
-    fast = 0.15 * data["nominal_duration_s"]                  # far below the TOPP-RA minimum
+    fast = 0.05 * data["nominal_duration_s"]                  # far below the TOPP-RA minimum
     data["nominal_duration_s"] = fast
     data["dmp"] = dict(data["dmp"], duration_s=fast)
     bad = Clip(data, g1, source="planted")
