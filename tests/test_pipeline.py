@@ -129,13 +129,36 @@ def test_failed_write_leaves_nothing(tmp_path, monkeypatch, g1, g1_library, spee
     assert list((tmp_path / "out").iterdir()) == []
 
 
-def test_self_collision_distances_match_retargeting(g1):
-    from wavesync_motion.retargeting import self_distances
+def _brute_force_min_distance(robot, q: np.ndarray) -> float:
+    """coal.distance over every geometry pair of every curated link pair, one by one."""
+    import coal
+    import pinocchio as pin
 
+    from wavesync_motion.robot import build_collision_model
+
+    geom = build_collision_model(robot)
+    data, gdata = robot.model.createData(), pin.GeometryData(geom)
+    pin.updateGeometryPlacements(robot.model, data, geom, gdata, robot.full_configuration(q))
+    links = {}
+    for gi, obj in enumerate(geom.geometryObjects):
+        links.setdefault(robot.model.frames[obj.parentFrame].name, []).append(gi)
+    best = np.inf
+    for a, b in robot.collision_pairs:
+        for i in links[a]:
+            for j in links[b]:
+                ti = coal.Transform3s(gdata.oMg[i].rotation, gdata.oMg[i].translation)
+                tj = coal.Transform3s(gdata.oMg[j].rotation, gdata.oMg[j].translation)
+                best = min(best, coal.distance(geom.geometryObjects[i].geometry, ti, geom.geometryObjects[j].geometry,
+                                               tj, coal.DistanceRequest(), coal.DistanceResult()))
+    return best
+
+
+def test_self_collision_distances_match_a_brute_force(g1):
     rng = np.random.default_rng(0)
     q = g1.neutral + 0.1 * rng.standard_normal((25, g1.n_joints))
     d = self_collision_distances(g1, q)
-    np.testing.assert_allclose(d, self_distances(g1, q), atol=1e-12)
+    for f in (0, 7, 24):
+        assert d[f] == pytest.approx(_brute_force_min_distance(g1, q[f]), abs=1e-9)
     d3 = self_collision_distances(g1, q, stride=3)
     np.testing.assert_allclose(d3, d[[0, 3, 6, 9, 12, 15, 18, 21, 24]], atol=1e-12)
     assert len(self_collision_distances(g1, q[:5], stride=3)) == 3      # 0, 3 and the last frame

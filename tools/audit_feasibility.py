@@ -125,17 +125,12 @@ def _limit_findings(robot, t: np.ndarray, q: np.ndarray, subject: str, case: str
 
 def _self_distances(robot, q: np.ndarray, stride: int = COLLISION_STRIDE) -> tuple[np.ndarray, np.ndarray]:
     """(frame indices, minimum self-collision distance [m] at them)."""
-    from wavesync_motion import feasibility
+    from wavesync_motion.feasibility import self_collision_distances
 
-    fn = getattr(feasibility, "self_collision_distances", None)
     idx = np.arange(0, q.shape[0], stride)
     if idx[-1] != q.shape[0] - 1:
         idx = np.append(idx, q.shape[0] - 1)
-    if fn is not None:
-        return idx, fn(robot, q, stride=stride)
-    from wavesync_motion.retargeting import self_distances
-
-    return idx, self_distances(robot, q[idx])
+    return idx, self_collision_distances(robot, q, stride=stride)
 
 
 def _collision_finding(robot, q: np.ndarray, subject: str, case: str) -> Finding:

@@ -334,12 +334,8 @@ def check_limits(t: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndar
 
 
 # --------------------------------------------------------------------------- self-collision
-# Self-collision distance checks (Pinocchio/hpp-fcl on the robot's collision
-# pairs) belong here and are added by the robot-model work: import ``pinocchio``
-# inside those functions, never at module top, so that the scheduler and the
-# limit checks stay importable without it.
-
-# Added with the composer (issue 5): distances of composed trajectories.
+# Pinocchio is imported inside these functions, never at module top, so that the
+# scheduler and the limit checks stay importable without it.
 
 _COLLISION_CACHE: dict[tuple, tuple] = {}
 
@@ -374,9 +370,9 @@ def self_collision_distances(robot, q: np.ndarray, pairs=None, stride: int = 1) 
     """Minimum self-collision distance per frame of a joint trajectory.
 
     Distances between the convex hulls of the robot's collision geometry (coal,
-    through Pinocchio's ``GeometryModel``) over the curated link pairs; same values
-    as :func:`~.retargeting.self_distances`, with the geometry model and its pairs
-    built once per robot and pair set instead of per call.
+    through Pinocchio's ``GeometryModel``) over the curated link pairs, the geometry
+    model and its pairs built once per robot and pair set (the retargeting report
+    and the audits call this one function).
 
     Args:
         robot: a :class:`~.robot.Robot`.

@@ -37,7 +37,7 @@ import numpy as np
 from . import _paths
 from ._errors import InputError
 from ._io import write_json_atomic, write_npz_atomic
-from .robot import Robot, build_collision_model, use_convex_hulls
+from .robot import Robot, use_convex_hulls
 from .smpl import (
     JOINT_INDEX,
     HumanMotion,
@@ -480,39 +480,11 @@ def self_distances(robot: Robot, q: np.ndarray, pairs=None) -> np.ndarray:
         pairs: link pairs (default: ``robot.collision_pairs``).
     Returns:
         shape (n_frames,) [m]; negative values are penetrations (convex hulls).
+        See :func:`~.feasibility.self_collision_distances`, which this calls.
     """
-    import pinocchio as pin
+    from .feasibility import self_collision_distances
 
-    pairs = robot.collision_pairs if pairs is None else pairs
-    geom = _collision_geometry(robot)
-    geom.removeAllCollisionPairs()
-    by_link: dict[str, list[int]] = {}
-    for gi, obj in enumerate(geom.geometryObjects):
-        by_link.setdefault(robot.model.frames[obj.parentFrame].name, []).append(gi)
-    for a, b in pairs:
-        for i in by_link.get(a, []):
-            for j in by_link.get(b, []):
-                geom.addCollisionPair(pin.CollisionPair(i, j))
-    q = np.atleast_2d(np.asarray(q, dtype=float))
-    if not geom.collisionPairs:
-        return np.full(q.shape[0], np.inf)
-    data = robot.model.createData()
-    gdata = pin.GeometryData(geom)
-    out = np.empty(q.shape[0])
-    for t, qt in enumerate(q):
-        pin.computeDistances(robot.model, data, geom, gdata, robot.full_configuration(qt))
-        out[t] = min(r.min_distance for r in gdata.distanceResults)
-    return out
-
-
-_GEOMETRY_CACHE: dict[str, Any] = {}
-
-
-def _collision_geometry(robot: Robot):
-    key = robot.profile_hash
-    if key not in _GEOMETRY_CACHE:
-        _GEOMETRY_CACHE[key] = build_collision_model(robot)
-    return _GEOMETRY_CACHE[key]
+    return self_collision_distances(robot, q, pairs)
 
 
 # ---------------------------------------------------------------- robot-space
