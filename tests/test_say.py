@@ -108,3 +108,16 @@ def test_say_output_path_is_a_file(tmp_path, capsys):
     assert main(["say", TEXT, "--out", str(target)]) == 2
     assert "cannot write the output folder" in capsys.readouterr().err
     assert target.read_text() == "x"
+
+
+def test_say_exits_1_when_the_audit_fails(tmp_path, capsys):
+    """The no_wavefront ablation leaves crossovers unresolved: files written, audit not ok."""
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parents[1] / "scenarios" / "s2_casual.json"
+    out = tmp_path / "s2"
+    assert main(["say", "--script", str(script), "--mode", "no_wavefront", "--out", str(out), "-q",
+                 "--no-preview"]) == 1
+    audit = json.loads((out / "audit.json").read_text())
+    assert audit["ok"] is False and audit["crossover_violations"] > 0
+    assert "audit NOT ok" in capsys.readouterr().out
