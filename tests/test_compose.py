@@ -240,7 +240,12 @@ def test_motion_starts_at_zero_with_a_lead_in():
     assert plan.gestures[0].crossover_in_s < 0           # prepares before speech starts
     comp = compose(plan, motions, lim)
     assert comp.blends[0].t0_s == pytest.approx(0.0, abs=1e-12)
-    assert comp.lead_in_s == pytest.approx(-(plan.gestures[0].crossover_in_s - comp.blends[0].duration_s))
+    assert comp.windows[0][0] == pytest.approx(comp.blends[0].duration_s)    # rest -> window start, from t = 0
+    assert comp.lead_in_s > 0
+    assert comp.plan.gestures[0].peak_s == pytest.approx(plan.gestures[0].peak_s + comp.lead_in_s)
+    # the lead-in is shortened by starting later in the preparation, never earlier than planned
+    assert comp.windows[0][0] - comp.lead_in_s >= plan.gestures[0].crossover_in_s - 1e-12
+    assert comp.lead_in_s < -(plan.gestures[0].crossover_in_s - comp.blends[0].duration_s)
     assert comp.plan.pauses[0].word_index == 0
     np.testing.assert_allclose(comp.trajectory.q[0], lim.rest)
     np.testing.assert_allclose(comp.trajectory.q[-1], lim.rest, atol=1e-12)
@@ -287,3 +292,20 @@ def test_compose_is_deterministic():
     a, b = compose(plan, motions, lim), compose(plan, motions, lim)
     assert np.array_equal(a.trajectory.q, b.trajectory.q)
     assert a.plan == b.plan
+
+
+def test_handover_time_comes_from_the_windows_before_any_delay():
+    """A hand-over that needs more time than the gap is first taken from the
+    retraction of one gesture and the preparation of the next (never past a stroke);
+    only what the windows cannot give becomes a delay."""
+    rng = np.random.default_rng(11)
+    lim = _limits()
+    motions = _motions(4, 4, rng)
+    plan = _plan(motions, lim)
+    comp = compose(plan, motions, lim)
+    strict = compose(plan, motions, lim, ComposeParams(max_trim_fraction=0.0))
+    assert all(b.delay_s > 0 for b in strict.blends if b.kind == "handover")   # every hand-over needs time
+    assert comp.plan.total_delay_s < 0.6 * strict.plan.total_delay_s          # mostly found in the windows
+    for g, w in zip(comp.plan.gestures, comp.windows):
+        assert w[0] <= g.peak_s <= w[1]                                       # the stroke is always played
+    assert comp.report.ok

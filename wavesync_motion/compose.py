@@ -74,6 +74,11 @@ MAX_TRIM_FRACTION = 0.5
 """A blend may take at most this fraction of the time between a window's edge
 and the gesture's stroke peak, so every stroke is played as scheduled."""
 
+TRIM_STEPS = (0.25, 0.5, 0.75, 1.0)
+"""Fractions of a window's trimmable edge tried, in order, when a hand-over blend
+needs more time than the gap between the windows: the first that needs no delay
+wins, else the one that needs the least (the rest becomes a delay)."""
+
 BLEND_LIMIT_FRACTION = 0.97
 """Blends are planned to this fraction of the velocity and acceleration limits:
 the check runs on :data:`BLEND_GRID_POINTS` points, and 3 % covers what a sample
@@ -557,14 +562,19 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
     w0 = {j: gs[j].crossover_in_s for j in played}
     w1 = {j: gs[j].crossover_out_s for j in played}
 
+    # ---- how far each window may be trimmed: its edges may move towards the stroke
+    # by at most max_trim_fraction of the edge -> stroke time (the stroke is never cut)
+    w1_floor = {j: w1[j] - p.max_trim_fraction * max(0.0, w1[j] - max(gs[j].peak_s, w0[j])) for j in played}
+    w0_ceil = {j: w0[j] + p.max_trim_fraction * max(0.0, min(gs[j].peak_s, w1[j]) - w0[j]) for j in played}
+
     # ---- trims at hand-overs (shorter gaps than min_blend_s), before any delay
     for a, b in zip(played[:-1], played[1:]):
         gap = w0[b] - w1[a]
         need = p.min_blend_s - gap
         if need <= 0:
             continue
-        room_a = p.max_trim_fraction * max(0.0, w1[a] - max(gs[a].peak_s, w0[a]))
-        room_b = p.max_trim_fraction * max(0.0, min(gs[b].peak_s, w1[b]) - w0[b])
+        room_a = w1[a] - w1_floor[a]
+        room_b = w0_ceil[b] - w0[b]
         ta = min(room_a, 0.5 * need)
         tb = min(room_b, need - ta)
         ta = min(room_a, need - tb)
@@ -598,9 +608,28 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
 
     if played:
         j0 = played[0]
-        sb = state(j0, w0[j0], 0.0)
-        T, c = _bridge(rest, sb, max(p.min_blend_s, _rest_to_rest_time(sb[0] - rest[0], limits, p.limit_fraction)),
-                       limits, p, f"rest -> {gs[j0].label}")
+        t_speech = min((w.start_s for w in plan.words), default=0.0)
+
+        def start_blend(e0: float):
+            sb = state(j0, e0, 0.0)
+            return _bridge(rest, sb, max(p.min_blend_s, _rest_to_rest_time(sb[0] - rest[0], limits,
+                                                                            p.limit_fraction)),
+                           limits, p, f"rest -> {gs[j0].label}")
+
+        T, c = start_blend(w0[j0])
+        if w0[j0] - T < min(0.0, t_speech):
+            # The motion would start before the speech and need a silent lead-in: take
+            # that time from the first gesture's preparation where the limits allow.
+            for lam in TRIM_STEPS:
+                e0 = w0[j0] + lam * (w0_ceil[j0] - w0[j0])
+                try:
+                    T2, c2 = start_blend(e0)
+                except InfeasibleBlend:     # too fast a state to reach from rest: trim less
+                    continue
+                if e0 - T2 > w0[j0] - T:
+                    w0[j0], T, c = e0, T2, c2
+                    if w0[j0] - T >= min(0.0, t_speech):
+                        break
         blends.append(Blend(w0[j0] - T, T, c, "start", None, j0))
         for a, b in zip(played[:-1], played[1:]):
             for j in range(a + 1, b + 1):
@@ -611,6 +640,20 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
             sa, sb = state(a, ta, shift[a]), state(b, tb, acc)
             length0 = tb - ta
             found = _shortest_quintic(sa, sb, length0, limits, p, p.max_blend_s)
+            if found is not None and found[0] > length0 + _TIME_TOL_S:
+                # A longer blend than the gap: take it from the windows (a's retraction,
+                # b's preparation) before delaying b and everything after it.
+                for lam in TRIM_STEPS:
+                    e1 = w1[a] - lam * (w1[a] - w1_floor[a])
+                    e0 = w0[b] + lam * (w0_ceil[b] - w0[b])
+                    ta2, tb2 = e1 + shift[a], e0 + acc
+                    sa2, sb2 = state(a, ta2, shift[a]), state(b, tb2, acc)
+                    alt = _shortest_quintic(sa2, sb2, tb2 - ta2, limits, p, p.max_blend_s)
+                    if alt is not None and alt[0] - (tb2 - ta2) < found[0] - length0 - _TIME_TOL_S:
+                        w1[a], w0[b] = e1, e0
+                        ta, tb, sa, sb, length0, found = ta2, tb2, sa2, sb2, tb2 - ta2, alt
+                        if found[0] <= length0 + _TIME_TOL_S:
+                            break
             if found is None:
                 # Sequential fallback: a plays to its own end (back at rest), b from its
                 # own start; the rest-to-rest quintic between two poses inside the limits
