@@ -45,6 +45,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from wavesync_motion._io import atomic_path, write_text_atomic
 from wavesync_motion.metrics import (DEFAULT_TRIM, HBS_TOLERANCE_S, consensus, energy_prominence,
                                      event_weighted, jerk, jerk_summary, scenario_average, scenario_scores,
                                      to_final_timeline)
@@ -218,10 +219,36 @@ def plot_jerk(runs_full: dict[str, Any] | None, runs_nodmp: dict[str, Any] | Non
     ax.set_title(f"Joint jerk magnitude, scenario {scenario}")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)
     return path
+
+
+def clip_jerk(library, rate_hz: float = 100.0) -> dict[str, Any]:
+    """Jerk (Eq. 14) of every clip at equal timing: its DMP rollout against its raw
+    keyframes played the way ``no_dmp`` plays them (``KeyframeMotion``: a clamped C2
+    spline), both over the clip's nominal duration, unstyled, at ``rate_hz``.
+
+    The scenario runs compare modes whose gestures last differently (``full``
+    compresses, ``no_dmp`` never does: jerk scales with 1/tau^3); this isolates what
+    the DMP encoding itself does to smoothness.
+    """
+    from wavesync_motion.compose import KeyframeMotion
+    from wavesync_motion.metrics import jerk
+
+    rows = {}
+    for clip in library:
+        d = float(clip.nominal_duration_s)
+        t = np.linspace(0.0, d, int(round(d * rate_hz)) + 1)
+        j_dmp = jerk(t, clip.dmp.rollout(t, derivatives=False).q)
+        raw = KeyframeMotion(np.asarray(clip.keyframes), float(clip.fps), float(clip.stroke_phase), clip.label)
+        j_raw = jerk(t, raw.sample(t, d)[0])
+        rows[clip.label] = {"dmp_rms": float(np.sqrt(np.mean(j_dmp ** 2))), "dmp_peak": float(j_dmp.max()),
+                            "keyframes_rms": float(np.sqrt(np.mean(j_raw ** 2))), "keyframes_peak": float(j_raw.max())}
+    ratios = [r["dmp_rms"] / r["keyframes_rms"] for r in rows.values() if r["keyframes_rms"] > 0]
+    return {"clips": rows, "dmp_smoother": int(sum(x < 1.0 for x in ratios)), "n": len(ratios),
+            "median_rms_ratio": float(np.median(ratios)) if ratios else None}
 
 
 def evaluate(out_dir: Path, annotations: Path | None = None, *, robot_name: str = "g1", seed: int = 0,
@@ -278,11 +305,15 @@ def evaluate(out_dir: Path, annotations: Path | None = None, *, robot_name: str 
     out_dir.mkdir(parents=True, exist_ok=True)
     jerk_png = plot_jerk(all_runs.get(f"full/{alignments[0]}"), all_runs.get(f"no_dmp/{alignments[0]}"),
                          out_dir / "jerk.png", scen[0][0] if quick else "S1")
+    cj = clip_jerk(library)
+    results["clip_jerk"] = cj
+    text.append(f"== jerk of the clips at equal timing (nominal duration, unstyled, 100 Hz) ==\n"
+                f"DMP smoother than its raw keyframes (RMS jerk) on {cj['dmp_smoother']} of {cj['n']} clips; "
+                f"median RMS ratio DMP / keyframes {cj['median_rms_ratio']:.3f}")
     results["machine"] = {"python": platform.python_version(), "numpy": np.__version__,
                           "platform": platform.platform()}
     results["text"] = "\n\n".join(text)
-    (out_dir / "results.json").write_text(json.dumps(results, indent=1, default=_json_default) + "\n",
-                                          encoding="utf-8")
+    write_text_atomic(out_dir / "results.json", json.dumps(results, indent=1, default=_json_default) + "\n")
     results["files"] = [str(out_dir / "results.json"), str(jerk_png)]
     return results
 
