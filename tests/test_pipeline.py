@@ -200,3 +200,32 @@ def test_cli_no_wavefront_exits_1_and_user_errors_exit_2(tmp_path, speeches, cap
                "--out", str(tmp_path / "bad")])
     assert rc == 2 and not (tmp_path / "bad").exists()
     assert "error" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("mode, alignment", [("no_siw", "stroke"), ("full", "overlap")])
+def test_blends_keep_clear_of_the_body(mode, alignment, g1, g1_library, speeches):
+    """S3: a hand-over from a trimmed window once swept a hand through the torso
+    (-16 mm in no_siw); the composer now refuses blends without clearance."""
+    script, sp = speeches["s3_descriptive"]
+    res = plan_dialogue(script, sp.timings, g1, g1_library, audio=sp.audio, sample_rate=sp.sample_rate,
+                        mode=mode, alignment=alignment, seed=0)
+    assert res.audit.min_self_distance_m >= 0.0 and res.audit.ok
+
+
+def test_compose_checks_blends_with_the_clearance_function(g1, g1_library, speeches, monkeypatch):
+    import wavesync_motion.pipeline as pipeline
+    from wavesync_motion import compose as compose_mod
+
+    script, sp = speeches["s2_casual"]
+    seen = []
+    original = compose_mod.compose
+
+    def spy(plan, motions, limits, params=None, clearance=None):
+        def wrapped(q):
+            seen.append(q.shape)
+            return clearance(q)
+        return original(plan, motions, limits, params, clearance=wrapped)
+
+    monkeypatch.setattr(pipeline, "compose", spy)
+    plan_dialogue(script, sp.timings, g1, g1_library, audio=sp.audio, sample_rate=sp.sample_rate, seed=0)
+    assert seen and all(len(s) == 2 and s[1] == g1.n_joints and s[0] >= 3 for s in seen)

@@ -26,7 +26,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, replace
-from typing import Protocol, Sequence, runtime_checkable
+from typing import Callable, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
@@ -78,6 +78,9 @@ TRIM_STEPS = (0.25, 0.5, 0.75, 1.0)
 """Fractions of a window's trimmable edge tried, in order, when a hand-over blend
 needs more time than the gap between the windows: the first that needs no delay
 wins, else the one that needs the least (the rest becomes a delay)."""
+
+BLEND_COLLISION_RATE_HZ = 50.0
+"""Rate [Hz] at which candidate blends are sampled for the ``clearance`` check."""
 
 BLEND_LIMIT_FRACTION = 0.97
 """Blends are planned to this fraction of the velocity and acceleration limits:
@@ -523,7 +526,8 @@ def _round_up(x: float, rate: int | None) -> float:
 
 
 def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLimits,
-            params: ComposeParams | None = None) -> Composition:
+            params: ComposeParams | None = None,
+            clearance: Callable[[np.ndarray], float] | None = None) -> Composition:
     """Compose the scheduled gestures into one C2 trajectory within the limits.
 
     Args:
@@ -532,6 +536,10 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
             played, e.g. no clip), same order.
         limits: joint limits and rest pose.
         params: composer parameters (default :class:`ComposeParams()`).
+        clearance: optional ``clearance(q) -> float``, the smallest self-collision
+            distance [m] over configurations ``q`` of shape (K, n_joints); blends
+            chosen among alternatives must keep it >= 0 (sampled at
+            :data:`BLEND_COLLISION_RATE_HZ`). None: blends are not collision-checked.
 
     Returns:
         A :class:`Composition` whose plan carries the composer's extra delays.
@@ -547,6 +555,14 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
     """
     p = ComposeParams() if params is None else params
     gs = plan.gestures
+
+    def clear(found) -> bool:
+        if clearance is None:
+            return True
+        T, c = found
+        u = np.linspace(0.0, 1.0, max(3, int(math.ceil(T * BLEND_COLLISION_RATE_HZ)) + 1))
+        return clearance(_quintic_eval(c, u, T)[0]) >= 0.0
+
     if len(motions) != len(gs):
         raise InputError("compose", "motions", f"expected {len(gs)} motions (one per gesture), got {len(motions)}")
     n = len(limits.joint_names)
@@ -617,18 +633,20 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
                            limits, p, f"rest -> {gs[j0].label}")
 
         T, c = start_blend(w0[j0])
-        if w0[j0] - T < min(0.0, t_speech):
+        if w0[j0] - T < min(0.0, t_speech) or not clear((T, c)):
             # The motion would start before the speech and need a silent lead-in: take
-            # that time from the first gesture's preparation where the limits allow.
+            # that time from the first gesture's preparation where the limits (and the
+            # clearance) allow.
+            e0_0, best = w0[j0], (w0[j0] - T if clear((T, c)) else -math.inf)
             for lam in TRIM_STEPS:
-                e0 = w0[j0] + lam * (w0_ceil[j0] - w0[j0])
+                e0 = e0_0 + lam * (w0_ceil[j0] - e0_0)
                 try:
                     T2, c2 = start_blend(e0)
                 except InfeasibleBlend:     # too fast a state to reach from rest: trim less
                     continue
-                if e0 - T2 > w0[j0] - T:
-                    w0[j0], T, c = e0, T2, c2
-                    if w0[j0] - T >= min(0.0, t_speech):
+                if clear((T2, c2)) and e0 - T2 > best:
+                    w0[j0], T, c, best = e0, T2, c2, e0 - T2
+                    if best >= min(0.0, t_speech):
                         break
         blends.append(Blend(w0[j0] - T, T, c, "start", None, j0))
         for a, b in zip(played[:-1], played[1:]):
@@ -640,20 +658,28 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
             sa, sb = state(a, ta, shift[a]), state(b, tb, acc)
             length0 = tb - ta
             found = _shortest_quintic(sa, sb, length0, limits, p, p.max_blend_s)
-            if found is not None and found[0] > length0 + _TIME_TOL_S:
-                # A longer blend than the gap: take it from the windows (a's retraction,
-                # b's preparation) before delaying b and everything after it.
+            if found is not None and (found[0] > length0 + _TIME_TOL_S or not clear(found)):
+                # A longer blend than the gap (or one that brushes the body): take the
+                # time from the windows (a's retraction, b's preparation) before
+                # delaying b and everything after it; blends that collide are refused.
+                best = found[0] - length0 if clear(found) else math.inf
+                e1_0, e0_0 = w1[a], w0[b]
                 for lam in TRIM_STEPS:
-                    e1 = w1[a] - lam * (w1[a] - w1_floor[a])
-                    e0 = w0[b] + lam * (w0_ceil[b] - w0[b])
+                    e1 = e1_0 - lam * (e1_0 - w1_floor[a])
+                    e0 = e0_0 + lam * (w0_ceil[b] - e0_0)
                     ta2, tb2 = e1 + shift[a], e0 + acc
                     sa2, sb2 = state(a, ta2, shift[a]), state(b, tb2, acc)
                     alt = _shortest_quintic(sa2, sb2, tb2 - ta2, limits, p, p.max_blend_s)
-                    if alt is not None and alt[0] - (tb2 - ta2) < found[0] - length0 - _TIME_TOL_S:
+                    if alt is None or not clear(alt):
+                        continue
+                    if alt[0] - (tb2 - ta2) < best - _TIME_TOL_S:
+                        best = alt[0] - (tb2 - ta2)
                         w1[a], w0[b] = e1, e0
                         ta, tb, sa, sb, length0, found = ta2, tb2, sa2, sb2, tb2 - ta2, alt
-                        if found[0] <= length0 + _TIME_TOL_S:
-                            break
+                    if best <= _TIME_TOL_S:
+                        break
+                if not math.isfinite(best):
+                    logger.warning("blend %s: every candidate comes closer than the clearance", label)
             if found is None:
                 # Sequential fallback: a plays to its own end (back at rest), b from its
                 # own start; the rest-to-rest quintic between two poses inside the limits

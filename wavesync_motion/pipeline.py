@@ -590,7 +590,12 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "full", alignm
     cp = compose_params or ComposeParams()
     cp = replace(cp, rate_hz=float(rate_hz), audio_rate_hz=int(sample_rate) if audio is not None and sample_rate
                  else cp.audio_rate_hz)
-    comp = compose(plan, [pg.motion for pg in prepared], limits, cp)
+    from .feasibility import self_collision_distances
+
+    def clearance(q: np.ndarray) -> float:   # blends keep the same clearance as styled gestures
+        return float(np.min(self_collision_distances(robot, q))) - STYLE_CLEARANCE_M
+
+    comp = compose(plan, [pg.motion for pg in prepared], limits, cp, clearance=clearance)
 
     # ---- speech with the pauses (the scheduler's, the composer's and the lead-in)
     new_timings, new_audio = insert_pauses(timings, audio, sample_rate if audio is not None else None,
