@@ -112,3 +112,15 @@ def test_collision_pairs_curated(g1):
     assert ("left_elbow_link", "left_shoulder_yaw_link") not in pairs
     assert any({"torso_link", "left_wrist_yaw_link"} == set(p) for p in pairs)
     assert "left_ankle_roll_link" not in names  # hands never reach the ankles
+
+
+def test_shipped_collision_pairs_match_a_fresh_curation(g1, talos):
+    """robots/collision_pairs/ spares a fresh machine the curation; it must not be stale."""
+    import json
+
+    from wavesync_motion.robot import SHIPPED_PAIRS_FOLDER, curate_collision_pairs
+
+    for robot in (g1, talos):
+        shipped = robot.profile.path.parent / SHIPPED_PAIRS_FOLDER / robot.collision_pairs_file_name
+        assert shipped.is_file(), f"run tools/curate_collision_pairs.py --robot {robot.name}"
+        assert [tuple(p) for p in json.loads(shipped.read_text())] == curate_collision_pairs(robot)

@@ -32,6 +32,9 @@ else:  # pragma: no cover
 
 logger = logging.getLogger(__name__)
 
+#: Folder, next to a profile, that may ship its curated collision pairs.
+SHIPPED_PAIRS_FOLDER = "collision_pairs"
+
 #: Built-in robot names (profiles shipped in ``robots/``).
 BUILTIN_ROBOTS = ("g1", "talos")
 DEFAULT_ROBOT = "g1"
@@ -499,26 +502,38 @@ class Robot:
     def collision_pairs(self) -> tuple[tuple[str, str], ...]:
         """Curated self-collision link pairs (see the profile's ``[collisions]``).
 
-        Curation samples configurations (about 2 s), so the result is cached in
-        ``$XDG_CACHE_HOME/wavesync-motion/`` keyed by the profile and URDF hash.
+        Curation samples configurations (about 2 s), so its result is looked up first
+        in ``$XDG_CACHE_HOME/wavesync-motion/``, then in the ``collision_pairs/``
+        folder next to the profile (shipped for the built-in robots, written by
+        ``tools/curate_collision_pairs.py``), by a key of the profile, URDF and
+        curation settings; a curation is cached in the former.
         """
         import json
 
         from ._io import write_json_atomic
 
-        settings = dataclasses.asdict(self.profile.collisions)
-        key = hashlib.sha256(json.dumps([self.profile_hash, settings], sort_keys=True).encode()).hexdigest()[:20]
-        cache = _cache_dir() / f"collision_pairs_{self.name}_{key}.json"
-        try:
-            return tuple(tuple(p) for p in json.loads(cache.read_text()))
-        except (OSError, ValueError):
-            pass
+        name = self.collision_pairs_file_name
+        for folder in (_cache_dir(), self.profile.path.parent / SHIPPED_PAIRS_FOLDER):
+            try:
+                return tuple(tuple(p) for p in json.loads((folder / name).read_text()))
+            except (OSError, ValueError):
+                continue
         pairs = tuple(curate_collision_pairs(self))
         try:
-            write_json_atomic(cache, [list(p) for p in pairs])
+            write_json_atomic(_cache_dir() / name, [list(p) for p in pairs])
         except OSError as exc:  # a read-only cache is not an error
             logger.debug("cannot cache collision pairs: %s", exc)
         return pairs
+
+    @property
+    def collision_pairs_file_name(self) -> str:
+        """``collision_pairs_<robot>_<key>.json``: the key hashes the profile, the URDF
+        and the curation settings, so a stale file is never used."""
+        import json
+
+        settings = dataclasses.asdict(self.profile.collisions)
+        key = hashlib.sha256(json.dumps([self.profile_hash, settings], sort_keys=True).encode()).hexdigest()[:20]
+        return f"collision_pairs_{self.name}_{key}.json"
 
     def __repr__(self) -> str:
         return f"Robot({self.name!r}, {self.n_joints} controlled joints)"

@@ -1,0 +1,43 @@
+"""Curate a robot's self-collision pairs and ship them next to its profile.
+
+``python tools/curate_collision_pairs.py --robot g1`` runs the profile's curation
+rules (docs/retargeting.md, "Collision pairs") and writes
+``robots/collision_pairs/collision_pairs_<robot>_<key>.json``, so a fresh machine
+does not pay the ~2 s curation on its first run. The key hashes the profile, the URDF
+and the settings: after editing either, run this again (a test checks the shipped
+files against a fresh curation).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+
+from wavesync_motion._errors import WavesyncError
+from wavesync_motion._io import write_json_atomic
+from wavesync_motion.robot import SHIPPED_PAIRS_FOLDER, Robot, curate_collision_pairs
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--robot", action="append", help="robot name or profile (repeatable; default: g1 and talos)")
+    args = ap.parse_args(argv)
+    try:
+        for name in args.robot or ["g1", "talos"]:
+            robot = Robot.load(name)
+            pairs = curate_collision_pairs(robot)
+            folder = robot.profile.path.parent / SHIPPED_PAIRS_FOLDER
+            stale = sorted(folder.glob(f"collision_pairs_{robot.name}_*.json"))
+            path = folder / robot.collision_pairs_file_name
+            write_json_atomic(path, [list(p) for p in pairs])
+            for old in stale:
+                if old != path:
+                    old.unlink()
+            print(f"{robot.name}: {len(pairs)} pairs -> {path}")
+    except WavesyncError as exc:
+        print(f"curate_collision_pairs: error: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
