@@ -11,7 +11,7 @@ from wavesync_motion import InputError
 from wavesync_motion._io import write_npz_atomic
 from wavesync_motion.cli import main
 from wavesync_motion.retargeting import Targets, load_robot_motion
-from wavesync_motion.smpl import HumanMotion, load_amass
+from wavesync_motion.smpl import HumanMotion
 
 FPS = 30.0
 

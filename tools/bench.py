@@ -44,6 +44,8 @@ TOOLS = Path(__file__).resolve().parent
 if str(TOOLS) not in sys.path:
     sys.path.insert(0, str(TOOLS))
 
+from bench_timing import median_seconds  # noqa: E402  (tools/ is on the path now)
+
 SECTIONS = ("retarget", "dmp", "scheduler", "speech", "library", "pipeline", "say")
 
 SENTENCE_10 = "Hello everyone, welcome to our research space and the big screen."
@@ -95,12 +97,7 @@ def machine() -> dict[str, Any]:
 
 
 def _median_time(fn: Callable[[], Any], repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return median_seconds(fn, repeats)
 
 
 def _module(name: str):

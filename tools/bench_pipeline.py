@@ -10,22 +10,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import time
 from pathlib import Path
 from typing import Any, Callable
+
+from bench_timing import median_seconds
 
 TARGET_MS = 200.0
 RATE_HZ = 100.0
 
 
 def _median_ms(fn: Callable[[], Any], repeats: int) -> float:
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return 1e3 * statistics.median(times)
+    return 1e3 * median_seconds(fn, repeats)
 
 
 def run(quick: bool = False) -> dict[str, Any]:

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from bench_timing import median_seconds
 from wavesync_motion.feasibility import topp_min_duration
 from wavesync_motion.wavefront import GestureRequest, SchedulerParams, Word, schedule
 
@@ -75,13 +76,7 @@ def random_dialogue(n_gestures: int, seed: int = 0) -> tuple[list[Word], list[Ge
 
 
 def _median_time(fn, repeats: int) -> float:
-    fn()                                                          # warm-up
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    return median_seconds(fn, repeats, warmup=True)
 
 
 def bench_scheduler(quick: bool = False, params: SchedulerParams | None = None) -> dict[str, Any]:

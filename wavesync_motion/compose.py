@@ -33,7 +33,7 @@ import numpy as np
 from ._errors import InfeasibleGesture, InputError, WavesyncError
 from .dmp import DMP, Modulation
 from .feasibility import POSITION_TOL_RAD, LimitReport, check_limits
-from .wavefront import Pause, Plan, ScheduledGesture, ScheduledWord
+from .wavefront import Pause, Plan, ScheduledWord
 
 logger = logging.getLogger(__name__)
 

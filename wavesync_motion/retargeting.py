@@ -495,7 +495,7 @@ def load_robot_motion(path: str | os.PathLike, robot: Robot) -> tuple[RobotMotio
     the neutral pose; frames outside the effective position limits are *reported*
     in the returned dict (never silently clamped).
     """
-    from .smpl import _open_npz, _scalar
+    from .smpl import _open_npz, read_frames, read_rate
 
     path = Path(path)
     data = _open_npz(path)
@@ -503,23 +503,10 @@ def load_robot_motion(path: str | os.PathLike, robot: Robot) -> tuple[RobotMotio
         if key not in data:
             raise InputError(path, key, "missing (a robot-space clip needs joint_names, q and fps)")
     names = [str(n) for n in np.asarray(data["joint_names"]).ravel()]
-    try:
-        q = np.asarray(data["q"], dtype=float)
-    except (TypeError, ValueError):
-        raise InputError(path, "q", "not numeric") from None
-    if q.ndim != 2 or q.shape[1] != len(names):
+    q = read_frames(data, path, "q")
+    if q.shape[1] != len(names):
         raise InputError(path, "q", f"expected shape (n_frames, {len(names)}), got {q.shape}")
-    if q.shape[0] < 2:
-        raise InputError(path, "q", f"need at least 2 frames, got {q.shape[0]}")
-    if not np.all(np.isfinite(q)):
-        bad = int(np.argwhere(~np.isfinite(q))[0, 0])
-        raise InputError(path, "q", f"non-finite value (NaN or inf) at frame {bad}")
-    try:
-        fps = float(_scalar(data, path, "fps"))
-    except (TypeError, ValueError):
-        raise InputError(path, "fps", "not a number") from None
-    if not np.isfinite(fps) or fps <= 0:
-        raise InputError(path, "fps", f"expected a positive frame rate, got {fps}")
+    fps = read_rate(data, path, "fps")
     unknown = [n for n in names if n not in robot.joint_names]
     if unknown:
         raise InputError(path, "joint_names", f"unknown joint(s) {', '.join(unknown)}; "

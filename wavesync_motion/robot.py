@@ -595,12 +595,6 @@ def build_collision_model(robot: Robot):
     return geom
 
 
-def _tf(placement):
-    import coal
-
-    return coal.Transform3s(placement.rotation, placement.translation)
-
-
 def _link_of(model, geom_obj) -> str:
     return model.frames[geom_obj.parentFrame].name
 
@@ -613,7 +607,6 @@ def curate_collision_pairs(robot: Robot) -> list[tuple[str, str]]:
     excluded by the profile, and are at least ``neutral_clearance_m`` apart at the
     neutral pose (closer ones touch by design, e.g. a shoulder bracket on the torso).
     """
-    import coal
     import pinocchio as pin
 
     model = robot.model

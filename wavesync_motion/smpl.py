@@ -300,6 +300,42 @@ def _scalar(data, path: Path, key: str):
     return arr.reshape(()).item()
 
 
+def read_frames(data, path: Path, key: str, widths: tuple[int, ...] | None = None) -> np.ndarray:
+    """A per-frame array of an ``.npz``: numeric, shape (n_frames >= 2, width), finite.
+
+    Args:
+        data: the opened archive.
+        key: the field (``"poses"``, ``"q"``, ...).
+        widths: accepted widths (None: any).
+    Raises:
+        InputError: naming ``path`` and ``key``.
+    """
+    try:
+        arr = np.asarray(data[key], dtype=float)
+    except (ValueError, TypeError) as exc:
+        raise InputError(path, key, f"not numeric ({exc})") from None
+    if arr.ndim != 2 or (widths is not None and arr.shape[1] not in widths):
+        expected = "|".join(map(str, widths)) if widths else "width"
+        raise InputError(path, key, f"expected shape (n_frames, {expected}), got {arr.shape}")
+    if arr.shape[0] < 2:
+        raise InputError(path, key, f"need at least 2 frames, got {arr.shape[0]}")
+    if not np.all(np.isfinite(arr)):
+        bad = int(np.argwhere(~np.isfinite(arr))[0, 0])
+        raise InputError(path, key, f"non-finite value (NaN or inf) at frame {bad}")
+    return arr
+
+
+def read_rate(data, path: Path, key: str) -> float:
+    """A positive, finite frame rate [Hz] stored as a scalar under ``key``."""
+    try:
+        rate = float(_scalar(data, path, key))
+    except (TypeError, ValueError):
+        raise InputError(path, key, "not a number") from None
+    if not np.isfinite(rate) or rate <= 0:
+        raise InputError(path, key, f"expected a positive frame rate, got {rate}")
+    return rate
+
+
 def is_robot_motion_file(path: str | Path) -> bool:
     """True if ``path`` is a robot-space clip (has ``joint_names`` and ``q``), not SMPL."""
     data = _open_npz(Path(path))
@@ -323,36 +359,15 @@ def load_amass(path: str | Path, up: str = "z") -> HumanMotion:
         data = _open_npz(path)
         if "poses" not in data:
             raise InputError(path, "poses", "missing (not an AMASS/SMPL demonstration)")
-        try:
-            poses = np.asarray(data["poses"], dtype=float)
-        except (ValueError, TypeError) as exc:
-            raise InputError(path, "poses", f"not numeric ({exc})") from None
-        if poses.ndim != 2 or poses.shape[1] not in POSE_WIDTHS:
-            raise InputError(path, "poses", f"expected shape (n_frames, 72|156|165), got {poses.shape}")
-        if poses.shape[0] < 2:
-            raise InputError(path, "poses", f"need at least 2 frames, got {poses.shape[0]}")
-        if not np.all(np.isfinite(poses)):
-            bad = int(np.argwhere(~np.isfinite(poses))[0, 0])
-            raise InputError(path, "poses", f"non-finite value (NaN or inf) at frame {bad}")
+        poses = read_frames(data, path, "poses", POSE_WIDTHS)
         n = poses.shape[0]
-        if "trans" in data:
-            trans = np.asarray(data["trans"], dtype=float)
-            if trans.shape != (n, 3):
-                raise InputError(path, "trans", f"expected shape ({n}, 3), got {trans.shape}")
-            if not np.all(np.isfinite(trans)):
-                bad = int(np.argwhere(~np.isfinite(trans))[0, 0])
-                raise InputError(path, "trans", f"non-finite value (NaN or inf) at frame {bad}")
-        else:
-            trans = np.zeros((n, 3))
+        trans = read_frames(data, path, "trans", (3,)) if "trans" in data else np.zeros((n, 3))
+        if trans.shape[0] != n:
+            raise InputError(path, "trans", f"expected shape ({n}, 3), got {trans.shape}")
         fps_key = next((k for k in ("mocap_framerate", "mocap_frame_rate") if k in data), None)
         if fps_key is None:
             raise InputError(path, "mocap_framerate", "missing frame rate (mocap_framerate or mocap_frame_rate)")
-        try:
-            fps = float(_scalar(data, path, fps_key))
-        except (TypeError, ValueError):
-            raise InputError(path, fps_key, "not a number") from None
-        if not np.isfinite(fps) or fps <= 0:
-            raise InputError(path, fps_key, f"expected a positive frame rate, got {fps}")
+        fps = read_rate(data, path, fps_key)
         betas = np.asarray(data["betas"], dtype=float).ravel() if "betas" in data else np.zeros(0)
         if not np.all(np.isfinite(betas)):
             raise InputError(path, "betas", "non-finite value (NaN or inf)")
