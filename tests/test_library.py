@@ -158,7 +158,21 @@ def test_clip_contents(g1_library):
         assert rec["source"]["path"] == f"retarget/demos/{clip.label}.npz"
         sha = hashlib.sha256((DEMOS / f"{clip.label}.npz").read_bytes()).hexdigest()
         assert rec["source"]["sha256"] == sha
-        assert rec["dmp_fit"]["max_relative_rms"] < 0.06
+        assert rec["dmp_fit"]["max_relative_rms"] <= 0.01 and rec["dmp_fit"]["reproduction_ok"]
+
+
+def test_every_clip_reproduces_its_demonstration_within_1_percent(g1_library, talos_library):
+    """Recomputed from the stored DMP (at the nominal duration, tau maps time exactly)
+    against the stored keyframes: RMS error <= 1% of each joint's range of motion."""
+    for lib in (g1_library, talos_library):
+        for clip in lib:
+            q = clip.keyframes
+            t = np.arange(len(q)) / clip.fps * (clip.nominal_duration_s / clip.demo_duration_s)
+            y = clip.dmp.rollout(np.minimum(t, clip.nominal_duration_s), derivatives=False).q
+            rms = np.sqrt(np.mean((y - q) ** 2, axis=0))
+            rom = np.ptp(q, axis=0)
+            rel = np.divide(rms, rom, out=np.zeros_like(rms), where=rom > 0)
+            assert rel.max() <= 0.01 + 1e-9, (lib.robot.name, clip.label, clip.joint_names[int(rel.argmax())], rel.max())
 
 
 def test_nominal_rollout_is_feasible_and_stroke_is_at_phi(g1_library, talos_library):

@@ -646,7 +646,7 @@ def _arm_length(robot) -> float:
 #: of that joint's range of motion is kept (fewer bases give a smoother rollout,
 #: hence a shorter feasible duration). Brisk retargeted strokes need more: with 40
 #: bases the worst G1 clip reaches 4%, with 80 every G1 clip is below 0.6%.
-DMP_BASIS_LADDER = (40, 60, 80, 100, 120)
+DMP_BASIS_LADDER = (40, 60, 80, 100, 120, 160)
 #: Required reproduction: RMS error / range of motion, per joint (the issue: 1%).
 REPRODUCTION_TOLERANCE = 0.01
 
