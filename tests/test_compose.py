@@ -184,7 +184,7 @@ def test_c2_at_every_blend_boundary(seed):
 def test_limits_on_adversarial_schedules(seed):
     """Very short gaps (no wavefront, 0.12 s words, no pause between segments) and the largest
     amplitude the position limits allow (up to 0.1 mrad): every boundary is bridged within
-    every limit, by a lengthened hand-over or the sequential fallback."""
+    every limit, by a lengthened hand-over or the via-rest fallback."""
     rng = np.random.default_rng(100 + seed)
     n = 5
     lim = _limits(n, vel=1.5, acc=6.0)
@@ -202,7 +202,7 @@ def test_limits_on_adversarial_schedules(seed):
     assert np.max(np.abs(tr.qdd) / lim.acceleration) <= 1.0 + 1e-9
     # blends were lengthened: delays were needed and recorded as pauses
     assert comp.plan.total_delay_s > plan.total_delay_s
-    assert {b.kind for b in comp.blends} & {"handover", "sequential"}
+    assert {b.kind for b in comp.blends} & {"handover", "via_rest"}
     # every stroke is still played, on its (shifted) target
     for g, w in zip(comp.plan.gestures, comp.windows):
         assert w[0] - 1e-9 <= g.peak_s <= w[1] + 1e-9

@@ -229,3 +229,22 @@ def test_compose_checks_blends_with_the_clearance_function(g1, g1_library, speec
     monkeypatch.setattr(pipeline, "compose", spy)
     plan_dialogue(script, sp.timings, g1, g1_library, audio=sp.audio, sample_rate=sp.sample_rate, seed=0)
     assert seen and all(len(s) == 2 and s[1] == g1.n_joints and s[0] >= 3 for s in seen)
+
+
+@pytest.mark.parametrize("first, second", [("no", "me"), ("hello", "present"), ("stop", "that"),
+                                           ("welcome", "think")])
+def test_gestures_around_a_speech_only_segment(first, second, g1, g1_library):
+    """A long speech-only segment between two gestures: no single quintic bridges the
+    gap within the limits (its boundary accelerations build up velocity), so the arm
+    goes through the rest pose; the audit is ok, clear of the body."""
+    script = Script.from_json({"sequence": [
+        {"text": "No, I never said that.", "emphasized_word": "never", "body_language": {"action": first},
+         "emotion": "serious"},
+        {"text": "We talked about the weather and the long drive home for a while", "emphasized_word": None,
+         "body_language": {"action": None}, "emotion": "neutral"},
+        {"text": "and then you asked me", "emphasized_word": "me", "body_language": {"action": second},
+         "emotion": "neutral"}]})
+    sp = synthesize(script)
+    res = plan_dialogue(script, sp.timings, g1, g1_library, audio=sp.audio, sample_rate=sp.sample_rate, seed=0)
+    assert res.audit.ok, res.audit
+    assert [g.label for g in res.plan.gestures] == [first, second]

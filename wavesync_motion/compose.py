@@ -317,9 +317,10 @@ class Blend:
         coeffs: coefficients of x(u) = sum_k c_k u^k in the blend phase
             u = (t - t0)/T, shape (6, n_joints).
         kind: ``"start"`` (rest -> gesture), ``"handover"`` (gesture -> gesture at
-            their crossover windows), ``"sequential"`` (gesture -> gesture when no
-            hand-over blend respects the limits: the first plays to its end, the
-            second from its start), ``"end"`` (gesture -> rest).
+            their crossover windows), ``"via_rest"`` (one of a pair: gesture -> rest
+            pose, then rest pose -> next gesture, with the rest pose held between,
+            when no direct hand-over respects the limits and the clearance),
+            ``"end"`` (gesture -> rest).
         before, after: gesture indices on either side (None for rest).
         delay_s: time in [s] this blend added to the timeline (a pause).
     """
@@ -678,20 +679,43 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
                         ta, tb, sa, sb, length0, found = ta2, tb2, sa2, sb2, tb2 - ta2, alt
                     if best <= _TIME_TOL_S:
                         break
-                if not math.isfinite(best):
-                    logger.warning("blend %s: every candidate comes closer than the clearance", label)
+                if not math.isfinite(best):     # every direct blend brushes the body
+                    logger.info("blend %s: every direct candidate comes closer than the clearance", label)
+                    found = None
             if found is None:
-                # Sequential fallback: a plays to its own end (back at rest), b from its
-                # own start; the rest-to-rest quintic between two poses inside the limits
-                # stays inside them (monotone profile) and is feasible once long enough.
-                kind = "sequential"
-                w1[a], w0[b] = gs[a].end_s, gs[b].start_s
-                ta, tb = w1[a] + shift[a], w0[b] + acc
-                sa, sb = state(a, ta, shift[a]), state(b, tb, acc)
-                length0 = tb - ta
-                need = max(length0, p.min_blend_s, _rest_to_rest_time(sb[0] - sa[0], limits, p.limit_fraction))
-                found = _bridge(sa, sb, need, limits, p, label)
-                logger.info("blend %s: no hand-over within the limits; played sequentially", label)
+                # Via-rest fallback: no single quintic joins the two states within the
+                # limits (e.g. a long gap: a long quintic lets the boundary
+                # accelerations build up velocity), or every one brushes the body. Return to the rest pose, hold it,
+                # and start the next gesture from rest, as at the start and the end of
+                # the dialogue; only the time the two blends need beyond the gap is a delay.
+                for own_ends in (False, True):
+                    if own_ends:  # from a's own end, to b's own start: slow, near rest
+                        w1[a], w0[b] = gs[a].end_s, gs[b].start_s
+                        ta, tb = w1[a] + shift[a], w0[b] + acc
+                        sa, sb = state(a, ta, shift[a]), state(b, tb, acc)
+                        length0 = tb - ta
+                    try:
+                        out_T, out_c = _bridge(sa, rest, max(p.min_blend_s, _rest_to_rest_time(
+                            rest[0] - sa[0], limits, p.limit_fraction)), limits, p, f"{label} (to rest)")
+                        in_T, in_c = _bridge(rest, sb, max(p.min_blend_s, _rest_to_rest_time(
+                            sb[0] - rest[0], limits, p.limit_fraction)), limits, p, f"{label} (from rest)")
+                        break
+                    except InfeasibleBlend:
+                        if own_ends:
+                            raise
+                if not (clear((out_T, out_c)) and clear((in_T, in_c))):
+                    logger.warning("blend %s: the way through the rest pose comes closer than the clearance", label)
+                extra = _round_up(out_T + in_T - length0, p.audio_rate_hz) \
+                    if out_T + in_T > length0 + _TIME_TOL_S else 0.0
+                if extra > 0:
+                    acc += extra
+                    own_delay[b] += extra
+                    for j in range(b, len(gs)):
+                        shift[j] = acc
+                blends.append(Blend(ta, out_T, out_c, "via_rest", a, None, 0.0))
+                blends.append(Blend(w0[b] + acc - in_T, in_T, in_c, "via_rest", None, b, extra))
+                logger.info("blend %s: no direct hand-over within the limits; through the rest pose", label)
+                continue
             T, c = found
             extra = _round_up(T - length0, p.audio_rate_hz) if T > length0 + _TIME_TOL_S else 0.0
             if extra > 0:
