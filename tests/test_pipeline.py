@@ -126,7 +126,14 @@ def test_failed_write_leaves_nothing(tmp_path, monkeypatch, g1, g1_library, spee
     monkeypatch.setattr(wf, "plot_pulses", boom)
     with pytest.raises(RuntimeError):
         res.write(tmp_path / "out")
-    assert list((tmp_path / "out").iterdir()) == []
+    assert not (tmp_path / "out").exists()          # the folder it created is gone again
+    # an existing folder keeps its earlier outputs untouched
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "schedule.json").write_text("earlier")
+    with pytest.raises(RuntimeError):
+        res.write(tmp_path / "old")
+    assert [p.name for p in (tmp_path / "old").iterdir()] == ["schedule.json"]
+    assert (tmp_path / "old" / "schedule.json").read_text() == "earlier"
 
 
 def _brute_force_min_distance(robot, q: np.ndarray) -> float:

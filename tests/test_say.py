@@ -86,7 +86,7 @@ def test_say_bad_input(tmp_path, capsys, case):
     assert main(args) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err[-1].startswith("wavesync say: error:") and "Traceback" not in "\n".join(err)
-    assert not out.exists() or not any(out.iterdir())  # nothing (half-)written
+    assert not out.exists()  # nothing (half-)written, not even the folder
 
 
 @pytest.mark.skipif(os.geteuid() == 0, reason="root ignores directory permissions")
@@ -96,7 +96,7 @@ def test_say_unwritable_output(tmp_path, capsys):
     locked.chmod(stat.S_IRUSR | stat.S_IXUSR)
     try:
         assert main(["say", TEXT, "--out", str(locked / "out")]) == 2
-        assert "cannot write the output folder" in capsys.readouterr().err
+        assert "cannot write here" in capsys.readouterr().err
     finally:
         locked.chmod(stat.S_IRWXU)
 
@@ -106,8 +106,29 @@ def test_say_output_path_is_a_file(tmp_path, capsys):
     target = tmp_path / "file"
     target.write_text("x")
     assert main(["say", TEXT, "--out", str(target)]) == 2
-    assert "cannot write the output folder" in capsys.readouterr().err
+    assert "cannot write here" in capsys.readouterr().err
     assert target.read_text() == "x"
+
+
+@pytest.mark.parametrize("command", ["speak", "schedule", "preview", "retarget"])
+def test_every_command_reports_an_unwritable_output_in_one_line(hello, tmp_path, capsys, command):
+    """A file where an output folder should be: one line, exit 2, for every command."""
+    from pathlib import Path
+
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    demo = Path(__file__).resolve().parents[1] / "retarget" / "demos" / "beat.npz"
+    args = {
+        "speak": ["speak", "Hello there.", "--out", str(blocker)],
+        "schedule": ["schedule", str(hello / "script.json"), "--timings", str(hello / "timings.json"),
+                     "--out", str(blocker)],
+        "preview": ["preview", str(hello), "--html", str(blocker / "p.html")],
+        "retarget": ["retarget", str(demo), "--out", str(blocker / "beat_g1.npz"), "--no-self-collision"],
+    }[command]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "cannot write here" in err[0] and "Traceback" not in err[0]
+    assert blocker.read_text() == "x"
 
 
 def test_say_exits_1_when_the_audit_fails(tmp_path, capsys):

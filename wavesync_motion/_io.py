@@ -8,24 +8,35 @@ import contextlib
 import io
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 from typing import Any, Iterator
 
 import numpy as np
 
+from ._errors import InputError
+
+
+def _unwritable(path: Path, exc: OSError) -> InputError:
+    return InputError(path, "", f"cannot write here ({exc.strerror or exc})")
+
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path next to ``path``; rename it onto ``path`` on success.
 
-    On any exception the temporary file is removed and ``path`` is untouched.
+    On any exception the temporary file is removed and ``path`` is untouched. A
+    folder that cannot be created or written is an :class:`InputError` naming it.
     ``suffix`` defaults to ``path``'s own suffix (some writers, e.g. numpy, care).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix if suffix is not None else path.suffix,
-                               dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix if suffix is not None else path.suffix,
+                                   dir=path.parent)
+    except OSError as exc:
+        raise _unwritable(path.parent, exc) from None
     os.close(fd)
     tmp_path = Path(tmp)
     try:
@@ -36,6 +47,37 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
         raise
+
+
+@contextlib.contextmanager
+def staged_outputs(out_dir: str | os.PathLike) -> Iterator[Path]:
+    """Write a set of output files all or nothing.
+
+    Yields a staging folder inside ``out_dir``; when the block succeeds, every file in
+    it is renamed into ``out_dir`` (each rename atomic). On any exception the staging
+    folder is removed, ``out_dir``'s earlier files are untouched, and ``out_dir``
+    itself is removed again if this call created it. A folder that cannot be
+    created or written is an :class:`InputError` naming it.
+    """
+    out = Path(out_dir)
+    created = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=".wavesync-staging-", dir=out))
+    except OSError as exc:
+        raise _unwritable(out, exc) from None
+    try:
+        yield staging
+        for f in sorted(staging.iterdir()):
+            if f.is_file():
+                os.replace(f, out / f.name)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        if created:
+            with contextlib.suppress(OSError):
+                out.rmdir()  # only if empty
+        raise
+    shutil.rmtree(staging, ignore_errors=True)
 
 
 def _umask() -> int:

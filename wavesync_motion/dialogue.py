@@ -12,17 +12,17 @@ half-written output behind.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import logging
 import os
 import re
-import shutil
-import tempfile
 import time
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
 from ._errors import InputError
+from ._io import staged_outputs
 
 logger = logging.getLogger(__name__)
 
@@ -68,15 +68,6 @@ class SayResult:
     def ok(self) -> bool:
         """The audit verdict."""
         return bool(self.dialogue.audit.ok)
-
-
-def _writable_dir(out: Path) -> Path:
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        probe = tempfile.mkdtemp(prefix=".wavesync-staging-", dir=out)
-    except OSError as exc:
-        raise InputError(out, "", f"cannot write the output folder ({exc.strerror or exc})") from None
-    return Path(probe)
 
 
 def say(text: str | None = None, *, script=None, robot="g1", library=None, out_dir: str | os.PathLike | None = None,
@@ -135,8 +126,7 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
     if library is None or isinstance(library, (str, os.PathLike)):
         library = load_library(robot, library)
     out = Path(out_dir) if out_dir is not None else None
-    staging = _writable_dir(out) if out is not None else None
-    try:
+    with (staged_outputs(out) if out is not None else contextlib.nullcontext(None)) as staging:
         stage("script")
         if script is not None:
             script = script if isinstance(script, Script) else Script.from_json(script)
@@ -155,7 +145,6 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
         extra = {} if rate_hz is None else {"rate_hz": rate_hz}
         dialogue = plan_dialogue(script, spoken.timings, robot, library, mode=mode, alignment=alignment,
                                  seed=seed, audio=spoken.audio, sample_rate=spoken.sample_rate, **extra)
-        files: list[Path] = []
         if staging is not None:
             stage("siw")
             wave = SIW.from_script(script, dialogue.timings)
@@ -170,12 +159,7 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
                 from .preview import export_html
 
                 export_html(staging, robot, staging / "preview.html", audio=staging / "speech.wav")
-            for f in sorted(staging.iterdir()):
-                if f.is_file():
-                    os.replace(f, out / f.name)
-                    files.append(out / f.name)
+            names = sorted(f.name for f in staging.iterdir() if f.is_file())
         stage(None)
-    finally:
-        if staging is not None:
-            shutil.rmtree(staging, ignore_errors=True)
-    return SayResult(script, spoken, dialogue, out, tuple(files), dict(times))
+    files = tuple(out / n for n in names) if out is not None else ()
+    return SayResult(script, spoken, dialogue, out, files, dict(times))

@@ -36,8 +36,6 @@ from __future__ import annotations
 import logging
 import math
 import os
-import shutil
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -457,14 +455,12 @@ class DialogueResult:
         renamed into place only when all of them succeeded: a failure leaves no
         new file (earlier outputs of the same names stay as they were).
         """
-        from ._io import write_json_atomic, write_npz_atomic, write_text_atomic
+        from ._io import staged_outputs, write_json_atomic, write_npz_atomic, write_text_atomic
         from .speech import write_wav
         from .wavefront import plot_pulses
 
         out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=".wavesync-", dir=out))
-        try:
+        with staged_outputs(out) as tmp:
             tr = self.trajectory
             write_json_atomic(tmp / "schedule.json", self.schedule_json())
             write_npz_atomic(tmp / "trajectory.npz", t=np.asarray(tr.t), q=np.asarray(tr.q),
@@ -479,13 +475,8 @@ class DialogueResult:
                             title=f"{self.robot_name}: {self.plan.params.mode}, {self.plan.params.alignment}; "
                                   f"total delay {1e3 * self.plan.total_delay_s:.0f} ms, "
                                   f"audit {'ok' if self.audit.ok else 'NOT ok'}")
-            written = []
-            for f in sorted(tmp.iterdir()):
-                os.replace(f, out / f.name)
-                written.append(out / f.name)
-            return written
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
+            names = sorted(f.name for f in tmp.iterdir() if f.is_file())
+        return [out / n for n in names]
 
 
 def trajectory_csv(tr: Trajectory) -> str:

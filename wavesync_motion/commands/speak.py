@@ -9,7 +9,7 @@ import argparse
 from pathlib import Path
 
 from .._errors import InputError
-from .._io import write_json_atomic
+from .._io import staged_outputs, write_json_atomic
 
 
 def register(subparsers) -> None:
@@ -34,11 +34,12 @@ def run(args: argparse.Namespace) -> int:
     rate = DEFAULT_RATE_WPM if args.rate is None else args.rate
     speech = synthesize(source, voice=args.voice, rate_wpm=rate)
     out: Path = args.out
-    write_wav(out / "speech.wav", speech.audio, speech.sample_rate)
     doc = speech.timings.to_json()
     doc.update({"audio_duration_s": round(speech.duration_s, 6), "voice": args.voice, "rate_wpm": rate,
                 "text": speech.text})
-    write_json_atomic(out / "timings.json", doc)
+    with staged_outputs(out) as staging:   # both files or neither
+        write_wav(staging / "speech.wav", speech.audio, speech.sample_rate)
+        write_json_atomic(staging / "timings.json", doc)
     print(f"wrote {out / 'speech.wav'} ({speech.duration_s:.2f} s) and {out / 'timings.json'} "
           f"({len(speech.timings.words)} words)")
     return 0
