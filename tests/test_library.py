@@ -299,6 +299,24 @@ def test_build_tool_exit_code(tmp_path, monkeypatch):
     assert tool.main(args + ["--allow-rejects"]) == 0
 
 
+def test_a_demonstration_that_crashes_is_rejected_not_fatal(tmp_path):
+    """Anything a broken file raises becomes a rejection; the other clips still build."""
+    folder = _demo_folder(tmp_path)
+    _sidecar(folder, "broken", 'label = "broken"\ntype = "beat"\nhands = "right"\n')
+    data = dict(np.load(folder / "beat.npz"))
+    data["betas"] = np.array(["1.0"] * 16)                       # strings where numbers belong
+    np.savez(folder / "broken.npz", **data)
+    result = build_library("g1", folder, jobs=1)
+    assert result.library.labels == ("beat",)
+    (rej,) = result.rejections
+    assert rej.kind == "load" and "betas" in rej.message and "broken.npz" in rej.message
+
+
+def test_reserved_label_is_rejected():
+    with pytest.raises(InputError, match="label.*reserved"):
+        Sidecar.from_dict({"label": "manifest", "type": "beat", "hands": "right"}, "x.toml")
+
+
 # --------------------------------------------------------------------------- robot-space clips
 
 

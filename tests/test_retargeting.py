@@ -141,6 +141,23 @@ def test_robot_space_clip_validation(tmp_path, g1):
         load_robot_motion(path, g1)
 
 
+def test_robot_clip_with_non_string_joint_names(tmp_path, g1):
+    path = tmp_path / "clip.npz"
+    np.savez(path, joint_names=np.array([1.0, 2.0]), q=np.zeros((5, 2)), fps=np.float64(30))
+    with pytest.raises(InputError, match="clip.npz: joint_names: expected a vector of strings"):
+        load_robot_motion(path, g1)
+    np.savez(path, joint_names=np.array(["a", None], dtype=object), q=np.zeros((5, 2)), fps=np.float64(30))
+    with pytest.raises(InputError, match="clip.npz: joint_names: unreadable"):
+        load_robot_motion(path, g1)
+
+
+def test_a_motion_without_heading_is_a_clear_error(g1_retargeter):
+    """SMPL's rest pose stored y-up but read as z-up: the body 'faces' the sky."""
+    motion = HumanMotion(np.zeros((5, 22, 3)), np.zeros((5, 3)), 30.0, source="lying.npz")
+    with pytest.raises(InputError, match="lying.npz: poses: .*heading.*up='y'"):
+        g1_retargeter.targets(motion)
+
+
 def test_cli_retarget(tmp_path, capsys):
     demo = save_amass(tmp_path / "demo.npz", arm_demo(n=30))
     out = tmp_path / "out" / "demo_g1.npz"

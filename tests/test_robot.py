@@ -79,6 +79,12 @@ def test_unknown_frame_lists_valid_names(tmp_path):
     (lambda t: t.replace("left_elbow_joint = 1.20", "left_elbow_joint = 9.0"), "neutral.left_elbow_joint"),
     (lambda t: t.replace('human = "left_wrist"', 'human = "left_paw"'), "keypoints[2].human"),
     (lambda t: t.replace('path = "robots/g1_description', 'path = "robots/nothing'), "urdf"),
+    (lambda t: t.replace("default = 8.0", 'default = "8"'), "limits.velocity.default"),
+    (lambda t: t.replace("forward = [1.0, 0.0, 0.0]", "forward = [0.0, 0.0, 2.0]"), "base.forward"),
+    (lambda t: t.replace('human = "left_shoulder"\nrobot = "left_shoulder_roll_link"',
+                         'human = "left_shoulder"\nrobot = "left_shoulder_roll_link"\nanchor = "left_elbow"'),
+     "anchor"),
+    (lambda t: t.replace("left_elbow_joint = 1.20", "left_elbow_joint = 2.09"), "neutral.left_elbow_joint"),
 ])
 def test_broken_profiles(tmp_path, edit, field):
     path = _copy_profile(tmp_path, edit)
@@ -124,3 +130,15 @@ def test_shipped_collision_pairs_match_a_fresh_curation(g1, talos):
         shipped = robot.profile.path.parent / SHIPPED_PAIRS_FOLDER / robot.collision_pairs_file_name
         assert shipped.is_file(), f"run tools/curate_collision_pairs.py --robot {robot.name}"
         assert [tuple(p) for p in json.loads(shipped.read_text())] == curate_collision_pairs(robot)
+
+
+def test_style_offset_moves_the_hands_as_mirror_images(g1, talos):
+    """The posture direction of the style's spatial offset opens both arms alike."""
+    for robot, hands in ((g1, ("left_rubber_hand", "right_rubber_hand")),
+                         (talos, ("gripper_left_base_link", "gripper_right_base_link"))):
+        d = np.asarray(robot.posture_direction)
+        (l0, r0), _ = robot.frame_placements(robot.neutral, hands)
+        (l1, r1), _ = robot.frame_placements(robot.neutral + 0.2 * d, hands)
+        dl, dr = l1 - l0, r1 - r0
+        np.testing.assert_allclose(dl * [1, -1, 1], dr, atol=2e-3, err_msg=robot.name)
+        assert np.linalg.norm(dl) > 0.02, robot.name          # it moves the hands noticeably

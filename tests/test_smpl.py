@@ -120,6 +120,8 @@ def test_load_amass_widths(tmp_path, width):
 @pytest.mark.parametrize("case, field", [
     ("nan", "poses"), ("inf_trans", "trans"), ("shape", "poses"), ("no_fps", "mocap_framerate"),
     ("one_frame", "poses"), ("bad_trans", "trans"), ("zero_fps", "mocap_framerate"),
+    ("string_poses", "poses"), ("bool_fps", "mocap_framerate"), ("string_betas", "betas"),
+    ("betas_per_frame", "betas"), ("numeric_gender", "gender"),
 ])
 def test_bad_amass(tmp_path, case, field):
     poses = np.zeros((4, 156))
@@ -140,11 +142,26 @@ def test_bad_amass(tmp_path, case, field):
         extra["trans"] = np.zeros((3, 3))
     elif case == "zero_fps":
         extra["mocap_framerate"] = np.float64(0)
+    elif case == "string_poses":
+        poses = poses.astype(str)
+    elif case == "bool_fps":
+        extra["mocap_framerate"] = np.bool_(True)
+    elif case == "string_betas":
+        extra["betas"] = np.array(["0.1"] * 16)
+    elif case == "betas_per_frame":
+        extra["betas"] = np.zeros((4, 16))
+    elif case == "numeric_gender":
+        extra["gender"] = np.float64(1.0)
     path = write_amass(tmp_path / "bad.npz", poses, **extra)
     with pytest.raises(InputError) as err:
         load_amass(path)
     message = str(err.value)
     assert "bad.npz" in message and field in message and "\n" not in message
+
+
+def test_bytes_gender_is_decoded(tmp_path):
+    motion = load_amass(write_amass(tmp_path / "a.npz", np.zeros((3, 156)), gender=np.array(b"female")))
+    assert motion.gender == "female"
 
 
 def test_truncated_and_not_npz(tmp_path):

@@ -24,6 +24,7 @@ import sys
 from pathlib import Path
 
 from wavesync_motion import _paths
+from wavesync_motion._io import write_text_atomic
 from wavesync_motion._errors import WavesyncError
 from wavesync_motion.library import BuildResult, build_library
 
@@ -91,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
         lines.append(f"REJECTED [{r.kind}] {r.message}")
     print("\n".join(lines))
     log = Path(args.log) if args.log else out / "build.log"
-    log.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    write_text_atomic(log, "\n".join(lines) + "\n")
     if result.rejections and not args.allow_rejects:
         print(f"{len(result.rejections)} demonstration(s) rejected (use --allow-rejects to accept)", file=sys.stderr)
         return 1

@@ -115,6 +115,8 @@ STROKE_PHASE_BOUNDS = (0.05, 0.95)
 strictly inside the clip); a sidecar's ``stroke_s`` must lie strictly inside the clip."""
 
 _LABEL_RE = re.compile(r"^[a-z0-9][a-z0-9_]*$")
+#: Labels whose clip file name is taken by the library itself.
+RESERVED_LABELS = frozenset({"manifest"})
 _SIDECAR_FIELDS = ("label", "type", "hands", "stroke_s", "tags", "synonyms", "description")
 
 
@@ -329,6 +331,8 @@ class Sidecar:
         label = raw["label"]
         if not _LABEL_RE.match(label):
             raise bad("label", f"expected lower-case letters, digits and '_', got {label!r}")
+        if label in RESERVED_LABELS:
+            raise bad("label", f"{label!r} is reserved (its clip file would be the library's {label}.json)")
         if raw["type"] not in GESTURE_TYPES:
             raise bad("type", f"unknown type {raw['type']!r}; expected one of {', '.join(GESTURE_TYPES)}")
         if raw["hands"] not in HANDS:
@@ -1153,6 +1157,10 @@ def _build_job(demo: str, sidecar: Sidecar) -> tuple[str, dict[str, Any] | None,
         return demo, None, Rejection(_display_path(demo), exc.kind, str(exc)), {}
     except WavesyncError as exc:
         return demo, None, Rejection(_display_path(demo), "load", f"{_display_path(demo)}: {exc}"), {}
+    except Exception as exc:  # noqa: BLE001 - one broken demonstration must not stop the build
+        logger.debug("unexpected failure on %s", demo, exc_info=True)
+        return demo, None, Rejection(_display_path(demo), "load",
+                                     f"{_display_path(demo)}: {type(exc).__name__}: {exc}"), {}
     return demo, clip.to_dict(), None, timings
 
 

@@ -165,13 +165,21 @@ def _basis(forward: np.ndarray, up: np.ndarray) -> np.ndarray:
     return np.column_stack([f, np.cross(up, f), up])
 
 
-def heading_alignment(motion_rotations: np.ndarray, robot: Robot) -> np.ndarray:
+#: Smallest horizontal part of the human's forward axis at the first frame for a
+#: heading to exist (sin of ~6 degrees from vertical).
+HEADING_MIN_HORIZONTAL = 0.1
+
+
+def heading_alignment(motion_rotations: np.ndarray, robot: Robot, source: str = "motion") -> np.ndarray:
     """Rotation W (3, 3) from the (z-up) human world into the robot's base frame.
 
     The human's forward direction is the horizontal part of SMPL's +z axis of the
     root at the first frame; W turns it onto the robot's forward axis about up.
     """
     forward_h = motion_rotations[0, 0] @ np.array([0.0, 0.0, 1.0])
+    if np.linalg.norm(forward_h[:2]) < HEADING_MIN_HORIZONTAL:
+        raise InputError(source, "poses", "the body faces straight up or down at frame 0 (its root orientation "
+                                          "has no heading): a y-up file? load it with up='y'")
     b_h = _basis(forward_h, np.array([0.0, 0.0, 1.0]))
     b_r = _basis(np.asarray(robot.profile.forward), np.asarray(robot.profile.up))
     return b_r @ b_h.T
@@ -184,7 +192,8 @@ def smpl_axes_in_robot(robot: Robot) -> np.ndarray:
     return np.column_stack([left, up, forward])
 
 
-def compute_targets(positions: np.ndarray, rotations: np.ndarray, skeleton: Skeleton, robot: Robot) -> Targets:
+def compute_targets(positions: np.ndarray, rotations: np.ndarray, skeleton: Skeleton, robot: Robot,
+                    source: str = "motion") -> Targets:
     """Robot keypoint targets from human joint positions/orientations (all frames).
 
     Args:
@@ -194,7 +203,7 @@ def compute_targets(positions: np.ndarray, rotations: np.ndarray, skeleton: Skel
         robot: the target robot.
     """
     profile = robot.profile
-    w = heading_alignment(rotations, robot)
+    w = heading_alignment(rotations, robot, source)
     m = smpl_axes_in_robot(robot)
     rel = (positions - positions[:, :1]) @ w.T                    # pelvis fixed, robot axes
     q_orient = np.einsum("ij,tkjl,ml->tkim", w, rotations, m)      # W R M^T per joint
@@ -365,7 +374,7 @@ class Retargeter:
         motion = motion.to_z_up()
         skeleton = self._skeleton(motion)
         positions, rotations = forward_kinematics(motion.poses, motion.trans, skeleton)
-        return compute_targets(positions, rotations, skeleton, self.robot)
+        return compute_targets(positions, rotations, skeleton, self.robot, motion.source)
 
     def retarget(self, motion: HumanMotion) -> tuple[RobotMotion, RetargetReport]:
         """Retarget one human motion; returns the joint trajectory and its report."""
@@ -502,7 +511,14 @@ def load_robot_motion(path: str | os.PathLike, robot: Robot) -> tuple[RobotMotio
     for key in ("joint_names", "q", "fps"):
         if key not in data:
             raise InputError(path, key, "missing (a robot-space clip needs joint_names, q and fps)")
-    names = [str(n) for n in np.asarray(data["joint_names"]).ravel()]
+    try:
+        raw_names = np.asarray(data["joint_names"])
+    except (ValueError, TypeError) as exc:   # e.g. an object array (allow_pickle=False)
+        raise InputError(path, "joint_names", f"unreadable ({exc})") from None
+    if raw_names.dtype.kind not in "US" or raw_names.ndim != 1:
+        raise InputError(path, "joint_names", f"expected a vector of strings, got dtype {raw_names.dtype} "
+                                              f"shape {raw_names.shape}")
+    names = [n.decode() if isinstance(n, bytes) else str(n) for n in raw_names.tolist()]
     q = read_frames(data, path, "q")
     if q.shape[1] != len(names):
         raise InputError(path, "q", f"expected shape (n_frames, {len(names)}), got {q.shape}")

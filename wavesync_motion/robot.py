@@ -185,14 +185,17 @@ class RobotProfile:
                 raise ProfileError(path, f"collisions.exclude[{i}]", f"expected [link, link], got {pair!r}")
             exclude.append((pair[0], pair[1]))
         style = r.sub(raw, "style", required=False)
+        forward, up = r.vec3(base, "base.forward", (1.0, 0.0, 0.0)), r.vec3(base, "base.up", (0.0, 0.0, 1.0))
+        if abs(float(np.dot(forward, up))) > 0.99:
+            raise ProfileError(path, "base.forward", f"{list(forward)} is (nearly) parallel to base.up {list(up)}")
         return cls(
             name=r.get(raw, "name", str),
             description=r.get(raw, "description", str, ""),
             path=path,
             urdf_path=urdf_path,
             base_frame=r.get(base, "base.frame", str),
-            forward=r.vec3(base, "base.forward", (1.0, 0.0, 0.0)),
-            up=r.vec3(base, "base.up", (0.0, 0.0, 1.0)),
+            forward=forward,
+            up=up,
             controlled=controlled,
             neutral=r.joint_map(raw, "neutral"),
             tpose=r.joint_map(raw, "tpose"),
@@ -213,6 +216,7 @@ class RobotProfile:
                 exclude=tuple(exclude),
                 reach_samples=int(r.number(coll, "collisions.reach_samples", 2000, lo=0)),
                 reach_threshold_m=r.number(coll, "collisions.reach_threshold_m", 0.03, lo=0.0),
+                reach_seed=int(r.number(coll, "collisions.reach_seed", 0, lo=0)),
             ),
             posture_direction=r.joint_map(style, "posture_direction", prefix="style.posture_direction"),
         )
@@ -247,7 +251,8 @@ class _Reader:
             return default
         value = parent[key]
         if not isinstance(value, kind):
-            raise ProfileError(self.path, field, f"expected {kind.__name__}, got {type(value).__name__} {value!r}")
+            names = " or ".join(k.__name__ for k in kind) if isinstance(kind, tuple) else kind.__name__
+            raise ProfileError(self.path, field, f"expected {names}, got {type(value).__name__} {value!r}")
         return value
 
     def number(self, parent: Mapping[str, Any], field: str, default: Any = _MISSING, lo: float | None = None) -> float:
@@ -370,6 +375,14 @@ class Robot:
                     raise ProfileError(path, field, f"unknown SMPL joint {joint!r}; valid: {', '.join(SMPL_JOINT_INDEX)}")
             if kp.anchor is not None and kp.anchor not in humans:
                 raise ProfileError(path, f"keypoints[{i}].anchor", f"anchor {kp.anchor!r} is not itself a keypoint")
+        anchor_of = {kp.human: kp.anchor for kp in profile.keypoints}
+        for i, kp in enumerate(profile.keypoints):
+            seen, joint = {kp.human}, kp.anchor
+            while joint is not None:
+                if joint in seen:
+                    raise ProfileError(path, f"keypoints[{i}].anchor", f"anchors form a cycle through {joint!r}")
+                seen.add(joint)
+                joint = anchor_of.get(joint)
         if profile.torso is not None and profile.torso.human not in SMPL_JOINT_INDEX:
             raise ProfileError(path, "torso.human", f"unknown SMPL joint {profile.torso.human!r}")
 
@@ -400,6 +413,12 @@ class Robot:
             q_full[model.joints[model.getJointId(name)].idx_q] = value
         self.neutral_full = _readonly(q_full)
         self.neutral = _readonly(q_full[self.q_index])
+        outside = (self.neutral < self.lower) | (self.neutral > self.upper)
+        if np.any(outside):
+            k = int(np.argmax(outside))
+            raise ProfileError(path, f"neutral.{self.joint_names[k]}",
+                               f"{self.neutral[k]:.4f} is outside the effective limits [{self.lower[k]:.4f}, "
+                               f"{self.upper[k]:.4f}] (URDF minus limits.position.margin)")
         for field, pose in (("neutral", profile.neutral), ("tpose", profile.tpose)):
             for name, value in pose.items():
                 j = model.getJointId(name)

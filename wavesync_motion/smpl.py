@@ -311,9 +311,12 @@ def read_frames(data, path: Path, key: str, widths: tuple[int, ...] | None = Non
         InputError: naming ``path`` and ``key``.
     """
     try:
-        arr = np.asarray(data[key], dtype=float)
-    except (ValueError, TypeError) as exc:
-        raise InputError(path, key, f"not numeric ({exc})") from None
+        raw = np.asarray(data[key])
+    except (ValueError, TypeError) as exc:   # e.g. an object array (allow_pickle=False)
+        raise InputError(path, key, f"unreadable ({exc})") from None
+    if raw.dtype.kind not in "iuf":
+        raise InputError(path, key, f"expected real numbers, got dtype {raw.dtype}")
+    arr = raw.astype(float)
     if arr.ndim != 2 or (widths is not None and arr.shape[1] not in widths):
         expected = "|".join(map(str, widths)) if widths else "width"
         raise InputError(path, key, f"expected shape (n_frames, {expected}), got {arr.shape}")
@@ -325,12 +328,45 @@ def read_frames(data, path: Path, key: str, widths: tuple[int, ...] | None = Non
     return arr
 
 
+def _read_betas(data, path: Path) -> np.ndarray:
+    """Shape coefficients: a vector (B,) or one row (1, B) of finite reals (empty when absent)."""
+    if "betas" not in data:
+        return np.zeros(0)
+    try:
+        raw = np.asarray(data["betas"])
+    except (ValueError, TypeError) as exc:
+        raise InputError(path, "betas", f"unreadable ({exc})") from None
+    if raw.dtype.kind not in "iuf" or not (raw.ndim == 1 or (raw.ndim == 2 and raw.shape[0] == 1)):
+        raise InputError(path, "betas", f"expected a vector of real numbers, got dtype {raw.dtype} shape {raw.shape}")
+    betas = raw.astype(float).ravel()
+    if not np.all(np.isfinite(betas)):
+        raise InputError(path, "betas", "non-finite value (NaN or inf)")
+    return betas
+
+
+def _read_gender(data, path: Path) -> str:
+    if "gender" not in data:
+        return "neutral"
+    try:
+        value = _scalar(data, path, "gender")
+    except (ValueError, TypeError) as exc:
+        raise InputError(path, "gender", f"unreadable ({exc})") from None
+    if isinstance(value, bytes):
+        value = value.decode("utf-8", "replace")
+    if not isinstance(value, str):
+        raise InputError(path, "gender", f"expected a string, got {value!r}")
+    return value
+
+
 def read_rate(data, path: Path, key: str) -> float:
     """A positive, finite frame rate [Hz] stored as a scalar under ``key``."""
     try:
-        rate = float(_scalar(data, path, key))
+        value = _scalar(data, path, key)
     except (TypeError, ValueError):
-        raise InputError(path, key, "not a number") from None
+        raise InputError(path, key, "unreadable") from None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(path, key, f"expected a number, got {value!r}")
+    rate = float(value)
     if not np.isfinite(rate) or rate <= 0:
         raise InputError(path, key, f"expected a positive frame rate, got {rate}")
     return rate
@@ -368,10 +404,8 @@ def load_amass(path: str | Path, up: str = "z") -> HumanMotion:
         if fps_key is None:
             raise InputError(path, "mocap_framerate", "missing frame rate (mocap_framerate or mocap_frame_rate)")
         fps = read_rate(data, path, fps_key)
-        betas = np.asarray(data["betas"], dtype=float).ravel() if "betas" in data else np.zeros(0)
-        if not np.all(np.isfinite(betas)):
-            raise InputError(path, "betas", "non-finite value (NaN or inf)")
-        gender = str(_scalar(data, path, "gender")) if "gender" in data else "neutral"
+        betas = _read_betas(data, path)
+        gender = _read_gender(data, path)
     except (zipfile.BadZipFile, EOFError, OSError) as exc:
         raise InputError(path, "", f"truncated or unreadable .npz ({exc})") from None
     body = poses[:, : 3 * N_JOINTS].reshape(n, N_JOINTS, 3)
