@@ -377,3 +377,18 @@ def test_committed_library_matches_a_fresh_build(robot):
 def test_clip_rejects_a_foreign_robot(g1_library, talos):
     with pytest.raises(InputError, match="joint_names"):
         Clip(g1_library.get("beat").to_dict(), talos)
+
+
+@pytest.mark.parametrize("damage, field", [
+    (lambda m, c: m.update(clips=[]), "clips"),
+    (lambda m, c: m["clips"]["beat"].pop("file"), "clips.beat.file"),
+    (lambda m, c: m.update(robot=["g1"]), "robot"),
+])
+def test_malformed_manifest_is_a_clear_error(g1_library, tmp_path, damage, field):
+    folder = tmp_path / "lib"
+    g1_library.save(folder)
+    manifest = json.loads((folder / MANIFEST).read_text())
+    damage(manifest, None)
+    (folder / MANIFEST).write_text(json.dumps(manifest))
+    with pytest.raises(InputError, match=f"manifest.json: {field}"):
+        GestureLibrary.load(folder)

@@ -1094,9 +1094,11 @@ class GestureLibrary:
         if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
             got = manifest.get("format") if isinstance(manifest, dict) else None
             raise InputError(str(mpath), "format", f"expected {FORMAT!r}, got {got!r} (rebuild the library)")
-        for key in ("robot", "joint_names", "clips"):
+        for key, kind in (("robot", str), ("joint_names", list), ("clips", dict)):
             if key not in manifest:
                 raise InputError(str(mpath), key, "missing")
+            if not isinstance(manifest[key], kind):
+                raise InputError(str(mpath), key, f"expected a {kind.__name__}, got {type(manifest[key]).__name__}")
         if robot is None:
             robot = Robot.load(manifest["robot"])
         elif isinstance(robot, (str, os.PathLike)):
@@ -1112,6 +1114,8 @@ class GestureLibrary:
                            str(manifest.get("profile_hash"))[:12], robot.profile_hash[:12])
         clips = []
         for label, entry in sorted(manifest["clips"].items()):
+            if not isinstance(entry, dict) or not isinstance(entry.get("file"), str):
+                raise InputError(str(mpath), f"clips.{label}.file", "missing or not a file name")
             cpath = folder / Path(entry["file"]).name
             try:
                 text = cpath.read_text(encoding="utf-8")
@@ -1123,6 +1127,8 @@ class GestureLibrary:
                 data = json.loads(text)
             except ValueError as exc:
                 raise InputError(str(cpath), "", f"not valid JSON ({exc})") from None
+            if not isinstance(data, dict):
+                raise InputError(str(cpath), "", f"expected a JSON object, got {type(data).__name__}")
             clip = Clip(data, robot, source=str(cpath))
             if clip.label != label:
                 raise InputError(str(cpath), "label", f"{clip.label!r} but the manifest says {label!r}")
