@@ -286,3 +286,23 @@ def test_synthesis_is_a_pure_function_of_its_inputs():
     again = synthesize(text)
     assert np.array_equal(first.audio, again.audio)
     assert first.timings == again.timings
+
+
+def test_loading_with_audio_keeps_phoneme_stress_and_checks_the_fit(tmp_path):
+    from wavesync_motion import InputError
+    from wavesync_motion._io import write_json_atomic
+    from wavesync_motion.speech import load_timings, synthesize
+
+    sp = synthesize("This is significant.")
+    path = tmp_path / "timings.json"
+    write_json_atomic(path, sp.timings.to_json())
+    again = load_timings(path, sp.audio, sp.sample_rate)
+    assert again.stress_source == "espeak-phonemes"
+    assert [w.stress_s for w in again.words] == pytest.approx([w.stress_s for w in sp.timings.words], abs=1e-6)
+    # a Whisper-like import (no stress) takes the energy peak from the audio
+    plain = tmp_path / "plain.json"
+    plain.write_text(json.dumps([{"word": w.word, "start": w.start, "end": w.end} for w in sp.timings.words]))
+    assert load_timings(plain, sp.audio, sp.sample_rate).stress_source == "energy"
+    # timings that run past the audio do not belong to it
+    with pytest.raises(InputError, match="timings.json: words: the last word ends"):
+        load_timings(path, sp.audio[: sp.sample_rate // 4], sp.sample_rate)

@@ -536,12 +536,16 @@ def load_timings(path: str | os.PathLike, audio: np.ndarray | None = None,
 
     Args:
         path: the file.
-        audio: the matching waveform, shape (n_samples,); when given, ``stress_s``
-            is the energy peak inside each word (``stress_source="energy"``).
+        audio: the matching waveform, shape (n_samples,); when given and the file
+            has no stress times of its own (``stress_source`` word centres, e.g.
+            a Whisper import), ``stress_s`` becomes the energy peak inside each word
+            (``stress_source="energy"``); eSpeak's phoneme stress is kept. The words
+            must lie within the audio (:data:`AUDIO_END_TOLERANCE_S`).
         sample_rate: of ``audio`` [Hz]; required with ``audio``.
 
     Raises:
-        InputError: unreadable, truncated or malformed file, naming the entry.
+        InputError: unreadable, truncated or malformed file, naming the entry;
+            timings that run past the end of the audio.
     """
     path = Path(path)
     source = str(path)
@@ -560,8 +564,21 @@ def load_timings(path: str | os.PathLike, audio: np.ndarray | None = None,
     if audio is not None:
         if not sample_rate:
             raise InputError("sample_rate", "", "required together with audio")
-        timings = Timings(energy_stress(timings.words, audio, sample_rate), STRESS_ENERGY, int(sample_rate))
+        duration = len(audio) / float(sample_rate)
+        last = max((w.end for w in timings.words), default=0.0)
+        if last > duration + AUDIO_END_TOLERANCE_S:
+            raise InputError(source, "words", f"the last word ends at {last:.3f} s but the audio lasts "
+                                              f"{duration:.3f} s: timings and audio do not belong together")
+        if timings.stress_source == STRESS_CENTER:
+            timings = Timings(energy_stress(timings.words, audio, sample_rate), STRESS_ENERGY, int(sample_rate))
+        else:
+            timings = Timings(timings.words, timings.stress_source, int(sample_rate))
     return timings
+
+
+#: How far [s] the last word may end after the end of the audio it is loaded with
+#: (rounding of exported timestamps).
+AUDIO_END_TOLERANCE_S = 0.25
 
 
 def _timings_from_obj(obj: Any, source: str) -> Timings:
