@@ -251,6 +251,12 @@ def prepare_gesture(clip, robot_limits: JointLimits, posture_direction: np.ndarr
         d_uni = uniform_scaling_min_duration(tt, qq, lim.velocity, lim.acceleration, margin=UNIFORM_BOUND_MARGIN)
         path = qq[np.linspace(0, len(qq) - 1, TOPP_PATH_POINTS).round().astype(int)]
         d_topp = topp_min_duration(path, lim.velocity, lim.acceleration, label=label)
+        # The styled clip's nominal duration is its tempo's, slowed only where the
+        # robot's limits demand (an expansive, quick style may ask for more than the
+        # robot can do): the scheduler then compresses within [L, D0].
+        if max(d_topp, d_uni) > d0:
+            d0 = max(d_topp, d_uni)
+            motion = DMPMotion(dmp, mod, d0, phi, label)
         hit = (clip, motion, d0, d_topp, d_uni, capped.emotion)
         _cache_put(key, hit)
     _, motion, d0, d_topp, d_uni, emo = hit

@@ -83,7 +83,10 @@ def run(args: argparse.Namespace) -> int:
         on = f"on {word!r}" if word else "on the segment's peak"
         print(f"  {g.label:12s} {on:28s} stroke {g.peak_s:6.2f} s (target {g.target_s:6.2f} s), "
               f"duration {g.duration_s:.2f} s (nominal {g.nominal_duration_s:.2f} s)")
-    print(f"  inserted pause {d.plan.total_delay_s * 1000:.0f} ms; audit {'ok' if audit.ok else 'NOT ok'}: "
+    lead = d.composition.lead_in_s
+    print(f"  silence inserted {d.plan.total_delay_s * 1000:.0f} ms ({lead * 1000:.0f} ms before the first word "
+          f"while the first gesture prepares, {(d.plan.total_delay_s - lead) * 1000:.0f} ms between segments)")
+    print(f"  audit {'ok' if audit.ok else 'NOT ok'}: "
           f"velocity ratio {audit.max_velocity_ratio:.2f}, acceleration ratio {audit.max_acceleration_ratio:.2f}, "
           f"min self-distance {audit.min_self_distance_m * 1000:.0f} mm")
     print(f"  wrote {len(result.files)} files to {out}/: {', '.join(f.name for f in result.files)}")
