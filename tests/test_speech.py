@@ -306,3 +306,12 @@ def test_loading_with_audio_keeps_phoneme_stress_and_checks_the_fit(tmp_path):
     # timings that run past the audio do not belong to it
     with pytest.raises(InputError, match="timings.json: words: the last word ends"):
         load_timings(path, sp.audio[: sp.sample_rate // 4], sp.sample_rate)
+
+
+def test_alignment_matches_numbers_written_either_way():
+    from wavesync_motion.speech import Timings, WordTiming, align
+
+    timed = Timings(tuple(WordTiming(w, 0.5 * i, 0.5 * i + 0.4, 0.5 * i + 0.1) for i, w in
+                          enumerate(["it", "took", "forty-two", "days", "the", "second", "time"])))
+    out = align(["It", "took", "42", "days", "the", "2nd", "time"], timed)
+    assert [w.start for w in out.words] == [w.start for w in timed.words]   # all matched, none interpolated

@@ -689,6 +689,38 @@ _NUMBER_WORDS = {w: str(i) for i, w in enumerate(
 _NUMBER_WORDS.update({w: str(10 * (i + 2)) for i, w in enumerate(
     "twenty thirty forty fifty sixty seventy eighty ninety".split())})
 _NUMBER_WORDS.update({"hundred": "100", "thousand": "1000", "million": "1000000"})
+_ORDINAL_WORDS = {w: i + 1 for i, w in enumerate(
+    "first second third fourth fifth sixth seventh eighth ninth tenth eleventh twelfth thirteenth fourteenth "
+    "fifteenth sixteenth seventeenth eighteenth nineteenth".split())}
+_ORDINAL_WORDS.update({w: 10 * (i + 2) for i, w in enumerate(
+    "twentieth thirtieth fortieth fiftieth sixtieth seventieth eightieth ninetieth".split())})
+_ORDINAL_RE = re.compile(r"^(\d+)(?:st|nd|rd|th)$")
+_SCALES = {"hundred": 100, "thousand": 1000, "million": 1000000}
+
+
+def _number_value(parts: list[str]) -> tuple[int, bool] | None:
+    """(value, ordinal) of number words such as ["forty", "two"] or ["twenty", "first"],
+    or None when a part is not a number word."""
+    total = current = 0
+    ordinal = False
+    for k, part in enumerate(parts):
+        if part in _ORDINAL_WORDS and k == len(parts) - 1:
+            current += _ORDINAL_WORDS[part]
+            ordinal = True
+        elif part in _SCALES:
+            current = max(current, 1) * _SCALES[part]
+            if _SCALES[part] >= 1000:
+                total, current = total + current, 0
+        elif part in _NUMBER_WORDS:
+            current += int(_NUMBER_WORDS[part])
+        else:
+            return None
+    return total + current, ordinal
+
+
+def _number_token(value: int, ordinal: bool) -> str:
+    """The one normalized form of a number: "42", or "21st"-style ordinals as "21th"."""
+    return f"{value}th" if ordinal else str(value)
 
 
 def _subtokens(word: str) -> list[str]:
@@ -697,10 +729,15 @@ def _subtokens(word: str) -> list[str]:
     "five" -> 5), hyphenated parts."""
     w = unicodedata.normalize("NFKD", normalize_word(word))
     w = "".join(ch for ch in w if not unicodedata.combining(ch))
+    parts = [x for x in re.split(r"[-\s]+", w) if x]
+    number = _number_value(parts) if parts else None
+    if number is not None:                      # "forty-two" -> 42, "twenty-first" -> 21th
+        return [_number_token(*number)]
+    m = _ORDINAL_RE.match(w)
+    if m:                                       # "21st" -> 21th, "2nd" -> 2th
+        return [_number_token(int(m.group(1)), True)]
     out: list[str] = []
-    for part in re.split(r"[-\s]+", w):
-        if not part:
-            continue
+    for part in parts:
         if re.fullmatch(r"\d+(?:,\d{3})+(?:\.\d+)?", part):
             out.append(part.replace(",", ""))
             continue
