@@ -43,7 +43,7 @@ def test_quick_bench_measures_every_figure(quick):
     assert res["pipeline"]["s2_plan_ms"] > 0
     assert {"tts_s", "schedule_compose_audit_s", "write_outputs_s"} <= set(res["pipeline"]["say_stages"])
     assert "skipped" in res["library"]                               # --quick never builds the library
-    assert "cold_s" in res["say"] or "skipped" in res["say"]
+    assert res["say"]["cold_s"] > 0                                  # the say command exists: it is measured
     names = [t["target"] for t in res["targets"]]
     assert len(names) == len(bench.TARGETS) + 1
     for t in res["targets"]:

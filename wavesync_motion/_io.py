@@ -80,6 +80,25 @@ def staged_outputs(out_dir: str | os.PathLike) -> Iterator[Path]:
     shutil.rmtree(staging, ignore_errors=True)
 
 
+def open_npz(path: str | os.PathLike):
+    """Open an ``.npz`` archive for reading (``allow_pickle=False``).
+
+    A missing file, a file that is not a zip archive (a text file, a single ``.npy``
+    array) or a truncated archive is an :class:`InputError` naming the file.
+    """
+    import zipfile
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "", "file not found")
+    if not zipfile.is_zipfile(path):
+        raise InputError(path, "", "not an .npz archive (no zip signature: a text file or a single .npy array?)")
+    try:
+        return np.load(path, allow_pickle=False)
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise InputError(path, "", f"not a readable .npz archive ({exc.__class__.__name__}: {exc})") from None
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)

@@ -113,8 +113,10 @@ def load_trajectory(source: str | os.PathLike | Mapping[str, Any] | Trajectory) 
     if not path.is_file():
         raise InputError(str(path), "", "trajectory file not found (expected an output folder holding "
                                         "trajectory.npz, or the .npz itself)")
+    from ._io import open_npz
+
     try:
-        with np.load(path, allow_pickle=False) as npz:
+        with open_npz(path) as npz:
             arrays = {k: npz[k] for k in npz.files}
     except (OSError, ValueError, EOFError) as exc:
         raise InputError(str(path), "", f"not a readable .npz ({exc})") from None

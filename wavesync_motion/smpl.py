@@ -28,6 +28,7 @@ from typing import Mapping
 import numpy as np
 
 from ._errors import InputError
+from ._io import open_npz
 
 logger = logging.getLogger(__name__)
 
@@ -282,15 +283,7 @@ def forward_kinematics(poses: np.ndarray, trans: np.ndarray, skeleton: Skeleton)
 
 
 def _open_npz(path: Path):
-    if not path.exists():
-        raise InputError(path, "", "file not found")
-    try:
-        data = np.load(path, allow_pickle=False)
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
-        raise InputError(path, "", f"not a readable .npz file ({exc.__class__.__name__}: {exc})") from None
-    if not isinstance(data, np.lib.npyio.NpzFile):
-        raise InputError(path, "", "expected an .npz archive, got a single array")
-    return data
+    return open_npz(path)
 
 
 def _scalar(data, path: Path, key: str):
