@@ -259,7 +259,7 @@ def test_build_rejects_each_bad_demonstration_kind(tmp_path):
                 "c_hands": ("sidecar", "unknown hands 'three'"), "d_stroke": ("sidecar", "stroke_s: 9.0 s is outside"),
                 "e_dup": ("duplicate", "duplicate label 'beat'"), "f_toml": ("sidecar", "not valid TOML"),
                 "g_unknown": ("sidecar", "synonym: unknown field"), "h_nosidecar": ("sidecar", "sidecar not found"),
-                "i_corrupt": ("load", "not a readable .npz")}
+                "i_corrupt": ("load", "not an .npz archive")}
     assert set(got) == set(expected)
     for name, (kind, text) in expected.items():
         assert got[name][0] == kind and text in got[name][1], (name, got[name])

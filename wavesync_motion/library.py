@@ -343,6 +343,8 @@ class Sidecar:
             if not isinstance(value, list) or not all(isinstance(v, str) and v.strip() for v in value):
                 raise bad(field, f"expected a list of non-empty strings, got {value!r}")
             words[field] = tuple(value)
+        if not isinstance(raw.get("description", ""), str):
+            raise bad("description", f"expected a string, got {raw['description']!r}")
         stroke = raw.get("stroke_s")
         if stroke is not None:
             if isinstance(stroke, bool) or not isinstance(stroke, (int, float)) or not math.isfinite(stroke) \
@@ -783,9 +785,12 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
                                           f"(min distance {rep['min_self_distance_m'] * 1000:.1f} mm)", "collision")
     demo_duration = (n - 1) / fps
     if sidecar.stroke_s is not None:
-        if not 0.0 < sidecar.stroke_s < demo_duration:
-            raise DemoRejected(src, "stroke_s", f"{sidecar.stroke_s} s is outside the clip (0, {demo_duration:.3f}) s",
-                               "sidecar")
+        lo, hi = (b * demo_duration for b in STROKE_PHASE_BOUNDS)
+        if not lo <= sidecar.stroke_s <= hi:
+            raise DemoRejected(src, "stroke_s", f"{sidecar.stroke_s} s is not inside the clip: expected "
+                                                f"[{lo:.3f}, {hi:.3f}] s ({STROKE_PHASE_BOUNDS[0]:.0%}–"
+                                                f"{STROKE_PHASE_BOUNDS[1]:.0%} of {demo_duration:.3f} s; a stroke "
+                                                "needs a preparation and a retraction)", "sidecar")
         phase, stroke_source = sidecar.stroke_s / demo_duration, "sidecar"
     detected = detect_stroke_phase(robot, q, sidecar.hands)
     if sidecar.stroke_s is None:
@@ -1052,11 +1057,18 @@ class GestureLibrary:
         naming a missing clip. Clip files of labels no longer in the library are removed.
         Same library → byte-identical files.
         """
+        from ._io import staged_outputs
+
         folder = Path(path)
-        folder.mkdir(parents=True, exist_ok=True)
-        for clip in self:
-            write_text_atomic(folder / f"{clip.label}.json", dumps_json(clip.to_dict()))
         manifest = self.manifest()
+        # Every file is written in full before any is replaced (a failure leaves the
+        # library as it was); then the clip files are renamed into place, the
+        # manifest last.
+        with staged_outputs(folder) as staging:
+            for clip in self:
+                write_text_atomic(staging / f"{clip.label}.json", dumps_json(clip.to_dict()))
+            for clip in self:
+                os.replace(staging / f"{clip.label}.json", folder / f"{clip.label}.json")
         old = folder / MANIFEST
         stale: list[str] = []
         if old.is_file():
@@ -1065,7 +1077,7 @@ class GestureLibrary:
             except (ValueError, KeyError, TypeError):
                 stale = []
         write_text_atomic(old, dumps_json(manifest))
-        for name in stale:
+        for name in stale:  # clip files of labels no longer in the library
             target = folder / Path(name).name
             if target.is_file():
                 target.unlink()

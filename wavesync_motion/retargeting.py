@@ -36,7 +36,7 @@ import numpy as np
 
 from . import _paths
 from ._errors import InputError
-from ._io import write_json_atomic, write_npz_atomic
+from ._io import atomic_path, write_json_atomic, write_npz_atomic
 from .robot import Robot, use_convex_hulls
 from .smpl import (
     JOINT_INDEX,
@@ -554,6 +554,8 @@ def retarget_file(demo: str | os.PathLike, robot: Robot, out: str | os.PathLike,
     result, report = retargeter.retarget(motion)
     out = Path(out)
     report_path = Path(report_path) if report_path else out.with_suffix(".report.json")
-    result.save(out)
-    write_json_atomic(report_path, report.to_json())
+    # both written in full before either is renamed into place
+    with atomic_path(out) as tmp_motion, atomic_path(report_path) as tmp_report:
+        result.save(tmp_motion)
+        write_json_atomic(tmp_report, report.to_json())
     return report

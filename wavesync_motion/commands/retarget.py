@@ -22,11 +22,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..retargeting import RetargetOptions, retarget_file
     from ..robot import Robot
-    from ..smpl import default_skeleton, load_amass
+    from ..smpl import default_skeleton
 
     robot = Robot.load(args.robot)
-    load_amass(args.demo)  # validate before the (slow) solver build
-    default_skeleton(args.height)
+    default_skeleton(args.height)  # validate before the (slow) solver build
     options = RetargetOptions(self_collision=not args.no_self_collision, height_m=args.height,
                               smpl_model=args.smpl_model)
     out = Path(args.out)
