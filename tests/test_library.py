@@ -256,7 +256,7 @@ def test_build_rejects_each_bad_demonstration_kind(tmp_path):
     assert result.library.labels == ("beat",)
     got = {Path(r.source).stem: (r.kind, r.message) for r in result.rejections}
     expected = {"a_missing": ("sidecar", "label: missing"), "b_type": ("sidecar", "unknown type 'dance'"),
-                "c_hands": ("sidecar", "unknown hands 'three'"), "d_stroke": ("sidecar", "stroke_s: 9.0 s is outside"),
+                "c_hands": ("sidecar", "unknown hands 'three'"), "d_stroke": ("sidecar", "stroke_s: 9.0 s is not inside the clip"),
                 "e_dup": ("duplicate", "duplicate label 'beat'"), "f_toml": ("sidecar", "not valid TOML"),
                 "g_unknown": ("sidecar", "synonym: unknown field"), "h_nosidecar": ("sidecar", "sidecar not found"),
                 "i_corrupt": ("load", "not an .npz archive")}
