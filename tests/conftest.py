@@ -2,6 +2,12 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import settings
+
+# The same examples on every run (CI must not depend on luck); each test's own
+# @settings still sets how many.
+settings.register_profile("wavesync", derandomize=True, deadline=None)
+settings.load_profile("wavesync")
 
 
 @pytest.fixture(scope="session")

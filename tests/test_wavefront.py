@@ -240,9 +240,16 @@ def test_overlap_objective_and_argmax_against_numeric_integration(cw, dur, phi, 
     best = grid[int(np.argmax(f))]
     got = plan.gestures[0].peak_s
     f_got = overlap_objective(np.array([got]), dur, phi, cs, als, sigma)[0]
-    assert f_got >= f.max() - 1e-12
-    if np.sum(f >= f.max() - 1e-6 * f.max()) < 20:     # no near-tie between distant maxima
+    # the grid's local maxima that tie with the global one (to 1e-6 relative): with
+    # two near-equal words, either is the argmax (they differ below the optimizer's
+    # tolerance); otherwise the scheduler must find the unique one to 1 ms
+    interior = (f[1:-1] >= f[:-2]) & (f[1:-1] >= f[2:])
+    maxima = grid[1:-1][interior & (f[1:-1] >= f.max() * (1 - 1e-6))]
+    assert np.min(np.abs(maxima - got)) <= 1e-3 + 1e-9
+    assert f_got >= f.max() * (1 - 1e-6)
+    if np.ptp(maxima) <= 2e-3:                          # a unique maximum
         assert abs(got - best) <= 1e-3
+        assert f_got >= f.max() - 1e-12
 
 
 @settings(max_examples=150, deadline=None)
