@@ -32,7 +32,7 @@ from wavesync_motion.style import EMOTION_RANGES, Style
 DEMOS = _paths.data_dir("retarget") / "demos"
 LIBRARY = _paths.data_dir("library")
 #: Demonstrations the Talos build rejects (hand error p95 above 15 % of its arm).
-TALOS_REJECTED = {"attention", "stop", "think"}
+TALOS_REJECTED = {"attention", "stop", "tall", "think"}
 
 
 @pytest.fixture(scope="module")

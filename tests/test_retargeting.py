@@ -189,3 +189,25 @@ def test_cli_retarget_bad_input(tmp_path, capsys, case):
     assert err.startswith("wavesync retarget: error:") and len(err.splitlines()) == 1
     assert "Traceback" not in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["demo.npz"]  # nothing written, no temp files
+
+
+@pytest.mark.parametrize("name", ["g1", "talos"])
+def test_human_t_pose_maps_onto_the_robot_t_pose(name):
+    """SMPL's rest T-pose, z-up as in AMASS: every keypoint target lands on the robot's
+    own T-pose (profile [tpose]) up to the robot's link offsets, hand orientations
+    exactly. A swapped axis, sign or scale would be off by tens of centimetres."""
+    from wavesync_motion.retargeting import compute_targets
+    from wavesync_motion.robot import Robot
+    from wavesync_motion.smpl import default_skeleton, forward_kinematics
+
+    robot, skeleton = Robot.load(name), default_skeleton()
+    poses = np.zeros((1, 22, 3))
+    poses[:, 0] = [np.pi / 2, 0.0, 0.0]
+    targets = compute_targets(*forward_kinematics(poses, np.zeros((1, 3)), skeleton), skeleton, robot)
+    frames = list(targets.positions)
+    pos, rot = robot.frame_placements(np.asarray(robot.tpose_full)[robot.q_index], frames)
+    for f, p in zip(frames, pos):
+        assert np.linalg.norm(targets.positions[f][0] - p) < 0.025, f
+    for f, r in targets.rotations.items():
+        angle = Rotation.from_matrix(r[0].T @ rot[frames.index(f)]).magnitude()
+        assert np.degrees(angle) < 0.5, f

@@ -427,7 +427,7 @@ class Robot:
                     raise ProfileError(path, f"{field}.{name}",
                                        f"{value} outside the URDF limits [{model.lowerPositionLimit[i]:.3f}, "
                                        f"{model.upperPositionLimit[i]:.3f}]")
-        q_t = q_full.copy()
+        q_t = pin.neutral(model)  # the URDF zero, not the relaxed neutral: only the listed joints move
         for name, value in profile.tpose.items():
             q_t[model.joints[model.getJointId(name)].idx_q] = value
         self.tpose_full = _readonly(q_t)
