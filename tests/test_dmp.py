@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import json
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,22 +22,8 @@ from wavesync_motion.dmp import (
 )
 
 
-def gesture_clip(n_joints: int = 17, duration_s: float = 3.0, fps: float = 30.0, seed: int = 0):
-    """Smooth gesture-like clip: rest -> raised pose with a beat -> rest.
-
-    Returns (Y, dt_s) with Y of shape (n_frames, n_joints) in [rad].
-    """
-    rng = np.random.default_rng(seed)
-    t = np.arange(int(round(duration_s * fps)) + 1) / fps
-    envelope = np.sin(np.pi * t / duration_s) ** 2
-    rest = rng.uniform(-0.5, 0.5, n_joints)
-    raise_amp = rng.uniform(-0.6, 0.6, n_joints)
-    beat_amp = rng.uniform(-0.3, 0.3, n_joints)
-    t_stroke = rng.uniform(0.35, 0.55) * duration_s
-    width = 0.1 * duration_s
-    beat = -(t - t_stroke) / width * np.exp(-0.5 * ((t - t_stroke) / width) ** 2)
-    Y = rest + envelope[:, None] * raise_amp + (beat * envelope)[:, None] * beat_amp
-    return Y, 1.0 / fps
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+from bench_dmp import gesture_clip  # noqa: E402  (the benchmark's clip is the test's clip)
 
 
 CLIPS = [(17, 3.0, 30.0), (10, 1.2, 100.0), (30, 2.0, 50.0), (12, 1.5, 30.0)]
