@@ -32,7 +32,7 @@ from wavesync_motion.style import EMOTION_RANGES, Style
 DEMOS = _paths.data_dir("retarget") / "demos"
 LIBRARY = _paths.data_dir("library")
 #: Demonstrations the Talos build rejects (hand error p95 above 15 % of its arm).
-TALOS_REJECTED = {"attention", "stop", "tall", "think"}
+TALOS_REJECTED = {"attention", "our", "stop", "tall", "think"}
 
 
 @pytest.fixture(scope="module")
@@ -392,3 +392,22 @@ def test_malformed_manifest_is_a_clear_error(g1_library, tmp_path, damage, field
     (folder / MANIFEST).write_text(json.dumps(manifest))
     with pytest.raises(InputError, match=f"manifest.json: {field}"):
         GestureLibrary.load(folder)
+
+
+def test_a_clip_whose_dmp_cuts_into_the_body_is_rejected(g1, g1_retargeter, monkeypatch):
+    import wavesync_motion.feasibility as feasibility
+
+    real = feasibility.self_collision_distances
+    frames = int(np.load(DEMOS / "beat.npz")["poses"].shape[0])
+    # IK frames in collision: the retargeting report rejects the clip
+    monkeypatch.setattr(feasibility, "self_collision_distances",
+                        lambda robot, q, *a, **k: real(robot, q, *a, **k) - 1.0)
+    with pytest.raises(DemoRejected) as err:
+        build_clip(DEMOS / "beat.npz", g1, g1_retargeter)
+    assert err.value.kind == "collision" and "frames in self-collision" in str(err.value)
+    # IK frames clear but the DMP rollout (sampled at another count) cuts into the body
+    monkeypatch.setattr(feasibility, "self_collision_distances",
+                        lambda robot, q, *a, **k: real(robot, q, *a, **k) - (0.0 if len(q) == frames else 1.0))
+    with pytest.raises(DemoRejected) as err:
+        build_clip(DEMOS / "beat.npz", g1, g1_retargeter)
+    assert err.value.kind == "collision" and "its DMP comes" in str(err.value)

@@ -203,6 +203,13 @@ def _differences(t: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return v, acc
 
 
+UNIFORM_BOUND_MARGIN = 0.02
+"""Fraction of the velocity/acceleration limits withheld from every uniform-scaling
+bound the library and the pipeline compute: a rollout at exactly that bound touches
+the limits, and sampled checks of it must not fail by round-off (the library's audit
+once flagged a clip at velocity ratio 1 + 1e-8)."""
+
+
 def uniform_scaling_min_duration(t: np.ndarray, q: np.ndarray, vel_limit: np.ndarray, acc_limit: np.ndarray,
                                  margin: float = 0.0) -> float:
     """Shortest duration in [s] of a sampled clip under uniform time scaling.

@@ -48,7 +48,7 @@ from . import _paths
 from ._errors import InfeasibleGesture, InputError, WavesyncError
 from ._io import write_text_atomic
 from .dmp import DMP, check_limits
-from .feasibility import DEFAULT_LIMIT_MARGIN, topp_min_duration
+from .feasibility import DEFAULT_LIMIT_MARGIN, UNIFORM_BOUND_MARGIN, topp_min_duration
 from .style import Style, cap_style_to_limits, style_for_emotion
 
 if sys.version_info >= (3, 11):
@@ -115,6 +115,10 @@ STROKE_PHASE_BOUNDS = (0.05, 0.95)
 strictly inside the clip); a sidecar's ``stroke_s`` must lie strictly inside the clip."""
 
 _LABEL_RE = re.compile(r"^[a-z0-9][a-z0-9_]*$")
+#: Rate [Hz] (over the nominal duration) at which a clip's DMP rollout is checked
+#: for self-collision at build time.
+CLEARANCE_RATE_HZ = 50.0
+
 #: Labels whose clip file name is taken by the library itself.
 RESERVED_LABELS = frozenset({"manifest"})
 _SIDECAR_FIELDS = ("label", "type", "hands", "stroke_s", "tags", "synonyms", "description")
@@ -589,10 +593,12 @@ class Clip:
 
 
 def _uniform_bound(dmp: DMP, robot, modulation=None) -> float:
-    """Shortest duration [s] of a uniformly time-scaled DMP rollout within vel/acc limits."""
+    """Shortest duration [s] of a uniformly time-scaled DMP rollout within the vel/acc
+    limits less :data:`~.feasibility.UNIFORM_BOUND_MARGIN`."""
     r = dmp.rollout(rate_hz=FEASIBILITY_RATE_HZ, modulation=modulation, derivatives=True)
-    rv = float(np.max(np.abs(r.qd) / robot.velocity_limit, initial=0.0))
-    ra = float(np.max(np.abs(r.qdd) / robot.acceleration_limit, initial=0.0))
+    keep = 1.0 - UNIFORM_BOUND_MARGIN
+    rv = float(np.max(np.abs(r.qd) / (keep * robot.velocity_limit), initial=0.0))
+    ra = float(np.max(np.abs(r.qdd) / (keep * robot.acceleration_limit), initial=0.0))
     return dmp.duration_s * max(rv, math.sqrt(ra))
 
 
@@ -810,6 +816,18 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
               alpha_y=dmp_demo.alpha_y, alpha_z=dmp_demo.alpha_z, overlap=dmp_demo.overlap)
     dmp_limits = check_limits(dmp.rollout(rate_hz=FEASIBILITY_RATE_HZ, derivatives=False).q,
                               robot.lower, robot.upper, tol=1e-9)
+    # The encoded motion must be clear of the body too: the IK kept its frames apart by
+    # the profile's margin, but the DMP reproduces them only to ~1% and can cut a
+    # corner into the torso; every style is reduced towards this motion, so it must be
+    # clear itself.
+    from .feasibility import self_collision_distances
+
+    clearance = float(np.min(self_collision_distances(
+        robot, dmp.rollout(np.linspace(0.0, nominal, max(8, int(np.ceil(nominal * CLEARANCE_RATE_HZ)) + 1)),
+                           derivatives=False).q)))
+    if clearance < 0.0:
+        raise DemoRejected(src, "motion", f"its DMP comes {-clearance * 1000:.1f} mm into the body on {robot.name} "
+                                          "(self-collision; the IK frames were clear)", "collision")
     record = {
         "format": CLIP_FORMAT,
         **sidecar.to_dict(),

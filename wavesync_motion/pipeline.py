@@ -82,10 +82,6 @@ COLLISION_STRIDE = 1
 UNIFORM_BOUND_RATE_HZ = 1000.0
 """Rate [Hz] of the styled rollout on which the uniform-scaling bound is measured."""
 
-UNIFORM_BOUND_MARGIN = 0.02
-"""Fraction of the velocity/acceleration limits withheld from the uniform-scaling
-bound: the bound is measured on a 1 kHz sample of the rollout, the composed
-trajectory is checked on 100 Hz finite differences (always below the true peak)."""
 
 TOPP_PATH_POINTS = 100
 """Waypoints of the styled path handed to TOPP-RA."""
@@ -201,7 +197,7 @@ def prepare_gesture(clip, robot_limits: JointLimits, posture_direction: np.ndarr
     Raises:
         InfeasibleGesture: the style cannot be capped to the limits, or TOPP-RA fails.
     """
-    from .feasibility import ToppraError, topp_min_duration, uniform_scaling_min_duration
+    from .feasibility import UNIFORM_BOUND_MARGIN, ToppraError, topp_min_duration, uniform_scaling_min_duration
     from .style import cap_style_to_limits, style_for_emotion
 
     lim = robot_limits
