@@ -22,8 +22,15 @@ EXIT_USER_ERROR = 2
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="wavesync", description=__doc__.splitlines()[0])
+    from . import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="wavesync",
+        description="Humanoid robots that gesture in time with their speech (WaveSync): speak a text with "
+                    "synchronized gestures, or run one stage of the pipeline.",
+        epilog="Start with: wavesync say \"Hello everyone, welcome to our research space.\" --out out/hello")
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    parser.add_argument("--version", action="version", version=f"wavesync-motion {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
         try:
