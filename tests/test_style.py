@@ -123,7 +123,7 @@ def test_cap_style_to_limits(caplog):
     direction[0] = 1.0
     nominal_q = dmp.rollout(rate_hz=100, tau=style.tau, modulation=style.modulation(dmp, direction, 0.5)).q
     assert not check_limits(nominal_q, lower, upper).ok  # a 1.3x excursion leaves a 3 cm margin
-    with caplog.at_level(logging.WARNING, logger="wavesync_motion.style"):
+    with caplog.at_level(logging.INFO, logger="wavesync_motion.style"):   # logged (info), not silent
         capped = cap_style_to_limits(style, dmp, lower, upper, direction=direction, label="wave")
     assert capped.amplitude < style.amplitude and "wave" in caplog.text
     assert 0 < capped.offset < style.offset  # the offset alone left the 3 cm margin on joint 0

@@ -268,13 +268,13 @@ def cap_style_to_limits(style: Style, dmp: DMP, lower: np.ndarray, upper: np.nda
             except InfeasibleGesture:
                 hi = mid
         offset = lo * base.offset
-        logger.warning("%s: %s offset %.3g rad reduced to %.3g rad by position limits", label, style.emotion,
+        logger.info("%s: %s offset %.3g rad reduced to %.3g rad by position limits", label, style.emotion,
                        base.offset, offset)
         a = max_amplitude(dmp, lower, upper, replace(base, offset=offset), label=label)
     if a >= style.amplitude and offset == base.offset:
         return style
     if a < style.amplitude:
-        logger.warning("%s: %s amplitude %.3f capped to %.3f by position limits", label, style.emotion,
+        logger.info("%s: %s amplitude %.3f capped to %.3f by position limits", label, style.emotion,
                        style.amplitude, a)
     return replace(style, amplitude=min(a, style.amplitude),
                    offset=offset if base.offset != 0.0 else style.offset)
