@@ -659,11 +659,12 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
             sa, sb = state(a, ta, shift[a]), state(b, tb, acc)
             length0 = tb - ta
             found = _shortest_quintic(sa, sb, length0, limits, p, p.max_blend_s)
-            if found is not None and (found[0] > length0 + _TIME_TOL_S or not clear(found)):
+            base_clear = found is not None and clear(found)
+            if found is not None and (found[0] > length0 + _TIME_TOL_S or not base_clear):
                 # A longer blend than the gap (or one that brushes the body): take the
                 # time from the windows (a's retraction, b's preparation) before
                 # delaying b and everything after it; blends that collide are refused.
-                best = found[0] - length0 if clear(found) else math.inf
+                best = found[0] - length0 if base_clear else math.inf
                 e1_0, e0_0 = w1[a], w0[b]
                 for lam in TRIM_STEPS:
                     e1 = e1_0 - lam * (e1_0 - w1_floor[a])
