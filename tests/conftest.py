@@ -10,6 +10,16 @@ settings.register_profile("wavesync", derandomize=True, deadline=None)
 settings.load_profile("wavesync")
 
 
+def pytest_report_header(config):
+    """Which BLAS kernel numpy runs (OPENBLAS_CORETYPE selects it; docs/determinism.md)."""
+    import numpy  # noqa: F401 - loads the BLAS that threadpoolctl inspects
+    from threadpoolctl import threadpool_info
+
+    kernels = ", ".join(f"{i['internal_api']} {i.get('architecture', '?')}" for i in threadpool_info()
+                        if i.get("user_api") == "blas")
+    return f"BLAS kernel: {kernels or 'unknown'}"
+
+
 @pytest.fixture(scope="session")
 def g1():
     from wavesync_motion.robot import Robot

@@ -14,6 +14,9 @@ sys.path.insert(0, str(TOOLS))
 
 import audit_feasibility as audit  # noqa: E402
 
+#: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
+pytestmark = pytest.mark.numerics
+
 FPS = 30.0
 
 

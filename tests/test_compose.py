@@ -21,6 +21,9 @@ from wavesync_motion.dmp import DMP, Modulation, max_amplitude
 from wavesync_motion.feasibility import check_limits, uniform_scaling_min_duration
 from wavesync_motion.wavefront import GestureRequest, SchedulerParams, Word, schedule
 
+#: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
+pytestmark = pytest.mark.numerics
+
 
 # --------------------------------------------------------------------------- synthetic gestures
 

@@ -25,6 +25,9 @@ from wavesync_motion.dmp import (
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 from bench_dmp import gesture_clip  # noqa: E402  (the benchmark's clip is the test's clip)
 
+#: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
+pytestmark = pytest.mark.numerics
+
 
 CLIPS = [(17, 3.0, 30.0), (10, 1.2, 100.0), (30, 2.0, 50.0), (12, 1.5, 30.0)]
 
@@ -62,7 +65,22 @@ def test_still_joint_has_zero_error_and_zero_weights():
     dmp = DMP.fit(Y, dt)
     assert np.allclose(dmp.weights[2], 0.0, atol=1e-9)
     rep = dmp.reproduction_error(Y, dt)
-    assert rep.relative[2] == 0.0 and rep.rms[2] < 1e-9
+    assert rep.relative[2] < 1e-7 and rep.rms[2] < 1e-9    # relative to MIN_RANGE_OF_MOTION
+
+
+def test_fit_smoothest_meets_its_tolerance_with_the_largest_ridge():
+    """The ridge is the root of a monotone error: at it the tolerance holds, a little
+    above it does not; more smoothing gives a lower peak acceleration."""
+    Y, dt = gesture_clip(5)
+    Y = Y + 1e-3 * np.sin(np.arange(len(Y))[:, None] * 2.1)        # frame-rate ripple to smooth away
+    dmp, ridge = DMP.fit_smoothest(Y, dt, 0.009)
+    assert dmp.reproduction_error(Y, dt).max_relative <= 0.009
+    above = DMP.fit(Y, dt, n_basis=dmp.n_basis, ridge=ridge * 1.01)
+    assert above.reproduction_error(Y, dt).max_relative > 0.009
+    rough = DMP.fit(Y, dt, n_basis=dmp.n_basis, ridge=1e-6)
+    assert np.abs(dmp.rollout().qdd).max() < np.abs(rough.rollout().qdd).max()
+    with pytest.raises(InputError, match="max_relative_rms"):
+        DMP.fit_smoothest(Y, dt, 0.0)
 
 
 # --------------------------------------------------------------------------- Eq. 5 and tau

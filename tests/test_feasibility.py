@@ -13,6 +13,9 @@ from wavesync_motion.feasibility import (
     uniform_scaling_min_duration,
 )
 
+#: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
+pytestmark = pytest.mark.numerics
+
 
 def _gesture(n_joints: int, n_points: int = 120, seed: int = 0) -> np.ndarray:
     """A smooth rest-to-rest gesture path in [rad], shape (n_points, n_joints)."""

@@ -23,8 +23,11 @@ from wavesync_motion.library import (
     UnknownGesture,
     build_clip,
     build_library,
+    compare_libraries,
     dumps_json,
+    library_staleness,
     normalize_word,
+    stale_message,
 )
 from wavesync_motion.retargeting import RobotMotion
 from wavesync_motion.style import EMOTION_RANGES, Style
@@ -163,15 +166,17 @@ def test_clip_contents(g1_library):
 
 def test_every_clip_reproduces_its_demonstration_within_1_percent(g1_library, talos_library):
     """Recomputed from the stored DMP (at the nominal duration, tau maps time exactly)
-    against the stored keyframes: RMS error <= 1% of each joint's range of motion."""
+    against the stored keyframes: RMS error <= 1% of each joint's range of motion
+    (at least MIN_RANGE_OF_MOTION, for joints the demonstration holds still)."""
+    from wavesync_motion.dmp import MIN_RANGE_OF_MOTION
+
     for lib in (g1_library, talos_library):
         for clip in lib:
             q = clip.keyframes
             t = np.arange(len(q)) / clip.fps * (clip.nominal_duration_s / clip.demo_duration_s)
             y = clip.dmp.rollout(np.minimum(t, clip.nominal_duration_s), derivatives=False).q
             rms = np.sqrt(np.mean((y - q) ** 2, axis=0))
-            rom = np.ptp(q, axis=0)
-            rel = np.divide(rms, rom, out=np.zeros_like(rms), where=rom > 0)
+            rel = rms / np.maximum(np.ptp(q, axis=0), MIN_RANGE_OF_MOTION)
             assert rel.max() <= 0.01 + 1e-9, (lib.robot.name, clip.label, clip.joint_names[int(rel.argmax())], rel.max())
 
 
@@ -363,15 +368,106 @@ def test_sidecar_validation():
 # --------------------------------------------------------------------------- committed libraries
 
 
+@pytest.mark.numerics
 @pytest.mark.parametrize("robot", ["g1", "talos"])
-def test_committed_library_matches_a_fresh_build(robot):
+def test_committed_library_is_current_and_matches_a_fresh_build(robot):
+    """Staleness is decided by the build's inputs (hashes of demonstrations, sidecars,
+    profile, settings, build version), and the fresh build, under whatever BLAS kernel
+    this process runs, equals the committed files within the cross-CPU tolerance."""
+    folder = LIBRARY / robot
+    reasons = library_staleness(folder, robot, DEMOS)
+    assert not reasons, stale_message(folder, robot, reasons)
     result = build_library(robot, DEMOS, jobs=2)
     assert {Path(r.source).stem for r in result.rejections} == (TALOS_REJECTED if robot == "talos" else set())
-    folder = LIBRARY / robot
-    assert dumps_json(result.library.manifest()) == (folder / MANIFEST).read_text(), \
-        f"library/{robot} is stale: rerun python tools/build_library.py --robot {robot}"
-    for clip in result.library:
-        assert dumps_json(clip.to_dict()) == (folder / f"{clip.label}.json").read_text(), clip.label
+    differences = compare_libraries(GestureLibrary.load(folder), result.library)
+    assert not differences, stale_message(folder, robot, differences)
+
+
+def test_a_changed_demonstration_makes_the_library_stale(tmp_path, g1, g1_retargeter):
+    demos = tmp_path / "demos"
+    shutil.copytree(DEMOS, demos)
+    assert library_staleness(LIBRARY / "g1", g1, demos) == []
+    with np.load(demos / "beat.npz") as z:
+        data = {k: z[k] for k in z.files}
+    data["poses"] = data["poses"].copy()
+    from wavesync_motion.smpl import JOINT_INDEX
+
+    elbow = 3 * JOINT_INDEX["right_elbow"]
+    data["poses"][10:20, elbow:elbow + 3] += 0.2     # the right elbow's keyframes move
+    np.savez(demos / "beat.npz", **data)
+    reasons = library_staleness(LIBRARY / "g1", g1, demos)
+    assert reasons == ["demonstration beat.npz (or its sidecar) changed"]
+    message = stale_message(LIBRARY / "g1", "g1", reasons)
+    assert "beat.npz" in message and "rerun python tools/build_library.py --robot g1" in message
+    # the numbers tell the same: the clip rebuilt from the changed demonstration differs
+    changed, _ = build_clip(demos / "beat.npz", g1, g1_retargeter)
+    committed = GestureLibrary.load(LIBRARY / "g1", g1)
+    fresh = GestureLibrary(g1, [changed if c.label == "beat" else c for c in committed],
+                           settings=committed.settings, inputs=committed.inputs)
+    differences = compare_libraries(committed, fresh)
+    assert any(d.startswith("beat.json: keyframes") for d in differences)
+    assert any(d.startswith("beat.json: dmp") for d in differences)
+    assert all(d.startswith(("beat.json", "manifest.json: clips.beat")) for d in differences)
+    # a sidecar edit, a profile change and a new build version are inputs too
+    (demos / "beat.toml").write_text((demos / "beat.toml").read_text() + "\n")
+    np.savez(demos / "beat.npz", **{k: v for k, v in np.load(DEMOS / "beat.npz").items()})
+    assert library_staleness(LIBRARY / "g1", g1, demos) == ["demonstration beat.npz (or its sidecar) changed"]
+    (demos / "beat.toml").unlink()
+    (demos / "beat.npz").unlink()
+    assert library_staleness(LIBRARY / "g1", g1, demos) == ["demonstration beat.npz was removed"]
+
+
+def test_staleness_sees_the_build_version_and_the_settings(tmp_path, g1, monkeypatch):
+    import wavesync_motion.library as library
+
+    folder = tmp_path / "lib"
+    shutil.copytree(LIBRARY / "g1", folder)
+    monkeypatch.setattr(library, "BUILD_VERSION", library.BUILD_VERSION + 1)
+    assert library_staleness(folder, g1, DEMOS) == [f"build version {library.BUILD_VERSION - 1} -> "
+                                                    f"{library.BUILD_VERSION}"]
+    monkeypatch.undo()
+    monkeypatch.setattr(library, "NOMINAL_DURATION_MARGIN", 0.1)
+    assert library_staleness(folder, g1, DEMOS) == ["the build settings changed"]
+    monkeypatch.undo()
+    manifest = json.loads((folder / MANIFEST).read_text())
+    del manifest["inputs"]
+    (folder / MANIFEST).write_text(json.dumps(manifest))
+    assert "no recorded build inputs" in library_staleness(folder, g1, DEMOS)[0]
+
+
+@pytest.mark.numerics
+def test_two_builds_on_one_machine_are_byte_identical(tmp_path):
+    """In one process and in worker processes, the same inputs give the same bytes."""
+    demos = [DEMOS / f"{label}.npz" for label in ("beat", "point", "small")]
+    a = build_library("g1", demos, jobs=1).library.save(tmp_path / "a")
+    b = build_library("g1", demos, jobs=2).library.save(tmp_path / "b")
+    names = sorted(p.name for p in a.iterdir())
+    assert names == sorted(p.name for p in b.iterdir()) and len(names) == 4
+    for name in names:
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+
+
+def test_compare_libraries_tolerates_float_noise_only(g1_library):
+    """Last-digit noise in every number is equal; a change of 1e-4 rad is not."""
+    from wavesync_motion.numerics import ATOL
+
+    clip = g1_library.get("beat")
+
+    def perturbed(scale: float):
+        data = clip.to_dict()
+        data["keyframes"] = (np.asarray(data["keyframes"]) + scale).tolist()
+        data["nominal_duration_s"] += scale
+        d = data["dmp"]
+        d["duration_s"] = data["nominal_duration_s"]
+        d["weights"] = (np.asarray(d["weights"]) * (1 + 1e-9)).tolist()
+        return GestureLibrary(g1_library.robot, [Clip(data, g1_library.robot) if c.label == "beat" else c
+                                                 for c in g1_library], settings=g1_library.settings,
+                              inputs=g1_library.inputs)
+
+    assert compare_libraries(g1_library, perturbed(0.1 * ATOL)) == []
+    differences = compare_libraries(g1_library, perturbed(10 * ATOL))
+    assert any(d.startswith("beat.json: keyframes") for d in differences)
+    assert any(d.startswith("beat.json: nominal_duration_s") for d in differences)
 
 
 def test_clip_rejects_a_foreign_robot(g1_library, talos):

@@ -12,6 +12,9 @@ from wavesync_motion.pipeline import load_library, plan_dialogue
 from wavesync_motion.script import Script
 from wavesync_motion.speech import read_wav, synthesize
 
+#: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
+pytestmark = pytest.mark.numerics
+
 SCENES = ("s1_greeting", "s2_casual", "s3_descriptive", "s4_warning", "s5_thinking")
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 

@@ -26,6 +26,9 @@ from wavesync_motion.wavefront import (
     schedule,
 )
 
+#: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
+pytestmark = pytest.mark.numerics
+
 TOL_S = 1e-7  # numerical slack of the invariant checks in [s]
 
 

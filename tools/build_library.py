@@ -2,6 +2,13 @@
 
     python tools/build_library.py --robot g1 [--demos retarget/demos] [--out library/g1]
                                   [--jobs N] [--allow-rejects] [--log PATH]
+    python tools/build_library.py --robot g1 --check [--rebuild]
+
+``--check`` writes nothing: it compares the library's recorded build inputs (build
+version, profile + URDF, settings, every demonstration and sidecar) with the current
+ones and exits 1, listing why, when they differ. With ``--rebuild`` it also builds
+in memory and compares the result numerically within the cross-CPU tolerance
+(docs/determinism.md).
 
 Each demonstration (``*.npz`` + ``*.toml`` sidecar) is retargeted (PlaCo IK), checked
 against the robot's limits, fitted with a DMP and written to ``OUT/<label>.json``
@@ -26,7 +33,7 @@ from pathlib import Path
 from wavesync_motion import _paths
 from wavesync_motion._io import write_text_atomic
 from wavesync_motion._errors import WavesyncError
-from wavesync_motion.library import BuildResult, build_library
+from wavesync_motion.library import BuildResult, GestureLibrary, build_library, compare_libraries, library_staleness, stale_message
 
 
 def table(result: BuildResult) -> list[str]:
@@ -51,6 +58,27 @@ def table(result: BuildResult) -> list[str]:
     return rows
 
 
+def check(args: argparse.Namespace) -> int:
+    """``--check``: exit 0 when the library is current, 1 (with the reasons) when stale."""
+    try:
+        from wavesync_motion.robot import Robot
+
+        robot = Robot.load(args.robot)
+        out = Path(args.out) if args.out else _paths.data_dir("library") / robot.name
+        reasons = library_staleness(out, robot, args.demos)
+        if not reasons and args.rebuild:
+            fresh = build_library(robot.profile.path, args.demos, jobs=args.jobs).library
+            reasons = compare_libraries(GestureLibrary.load(out, robot), fresh)
+    except WavesyncError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if reasons:
+        print(stale_message(out, args.robot, reasons), file=sys.stderr)
+        return 1
+    print(f"{out}: up to date")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--robot", default="g1", help="robot name (g1, talos) or profile .toml (default: g1)")
@@ -60,8 +88,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--allow-rejects", action="store_true", help="exit 0 even if demonstrations were rejected")
     p.add_argument("--log", help="build log with timings (default: OUT/build.log)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--check", action="store_true", help="only tell whether OUT is up to date (exit 1 if stale)")
+    p.add_argument("--rebuild", action="store_true", help="with --check: also build and compare numerically")
     args = p.parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    if args.check:
+        return check(args)
 
     try:
         demos = Path(args.demos) if args.demos else _paths.data_dir("retarget") / "demos"

@@ -22,7 +22,7 @@ Conventions (see ``docs/dmp.md`` for the reasons):
   ``t / tau`` (to rounding), and velocities / accelerations scale by
   ``1 / tau`` and ``1 / tau^2``.
 * :meth:`DMP.fit` solves for the weights by ridge least squares of the rollout on
-  the demonstration (default), or by Ijspeert's locally weighted regression of the
+  the demonstration (default; Jacobi-scaled, so the solve is well-conditioned), or by Ijspeert's locally weighted regression of the
   forcing target (``method="lwr"``, which needs ~3x the bases for 1 % error).
 * The path is affine in the forcing weights, so style operations (amplitude,
   weight noise) are exact and the largest amplitude within position limits has a
@@ -62,9 +62,25 @@ DEFAULT_FINAL_Z = 0.01
 #: the clip duration. 40 reproduces 1.2-3 s gestures within 1 % of each joint's range
 #: (see docs/dmp.md and tests/test_dmp.py).
 DEFAULT_N_BASIS = 40
-#: Tikhonov factor of the least-squares fit, relative to the mean diagonal of the
-#: normal matrix: keeps the weights bounded when bases outnumber informative frames.
-DEFAULT_RIDGE = 1e-8
+#: Tikhonov factor of the least-squares fit, on the column-normalized design (each
+#: basis response scaled to unit norm over the demonstration frames). It bounds the
+#: condition number of the normal matrix by ``1 + n_basis / ridge`` (1.6e7 at 160
+#: bases), so rounding differences between BLAS kernels (~1e-16) move the rollout by
+#: ~1e-12 rad instead of the ~1e-8 of an unscaled 1e-8 ridge (docs/determinism.md).
+DEFAULT_RIDGE = 1e-5
+#: Floor of the range of motion [rad] that reproduction errors are relative to: a
+#: joint the demonstration holds still (TALOS's torso moves 1e-15 rad in some clips,
+#: IK rounding) is judged on an absolute error of 1e-4 rad at 1 %, not on the ratio
+#: of two rounding residues.
+MIN_RANGE_OF_MOTION = 1e-2
+#: Bases per joint of :meth:`DMP.fit_smoothest` (the ridge, not the count, sets the
+#: smoothness; 200 reproduce every committed clip within 1 %, docs/dmp.md).
+SMOOTH_FIT_N_BASIS = 200
+#: Ridge range searched by :meth:`DMP.fit_smoothest`: the lowest bounds the condition
+#: number by 1 + 200 / 1e-6 = 2e8; above 10 the fit is the unforced spring.
+SMOOTH_FIT_RIDGE_RANGE = (1e-6, 10.0)
+#: Accuracy of that search in log10(ridge) (a relative 2e-9 in the ridge).
+SMOOTH_FIT_LOG_TOL = 1e-9
 #: Activation of a basis function at its neighbour's centre (sets the widths).
 DEFAULT_OVERLAP = 0.7
 #: Nodes of the fixed phase grid on which the basis responses are computed. The
@@ -163,9 +179,38 @@ class _Basis:
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, dtype=float)  # copy
+    # C order whatever the source's layout: a transposed (Fortran-ordered) array
+    # sends the same matrix product down another BLAS path, which rounds differently.
+    a = np.array(a, dtype=float, order="C")  # copy
     a.setflags(write=False)
     return a
+
+
+def _ridge_solve(A: np.ndarray, Y: np.ndarray, ridge: float) -> np.ndarray:
+    """Tikhonov least squares ``argmin_W |A W - Y|^2 + ridge |D W|^2`` on unit columns.
+
+    ``D = diag(|A_i|)`` scales each basis to unit norm, so ``ridge`` has the same
+    meaning for every basis (late bases, damped by the canonical variable, are not
+    penalized harder) and the normal matrix ``An^T An + ridge I`` has eigenvalues in
+    ``[ridge, n_basis + ridge]``: Cholesky on it is backward stable.
+
+    Args:
+        A: design, shape (n_steps, n_basis).
+        Y: targets, shape (n_steps, n_dims).
+        ridge: dimensionless Tikhonov factor (> 0).
+
+    Returns:
+        weights, shape (n_basis, n_dims).
+    """
+    import scipy.linalg
+
+    d = np.sqrt(np.einsum("ki,ki->i", A, A))
+    d[d == 0.0] = 1.0
+    An = A / d
+    G = An.T @ An
+    G[np.diag_indices_from(G)] += ridge
+    W = scipy.linalg.cho_solve(scipy.linalg.cho_factor(G), An.T @ Y)
+    return W / d[:, None]
 
 
 def _responses(basis: _Basis, alpha_y: float, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
@@ -251,7 +296,7 @@ class ReproductionReport:
     Attributes:
         rms: RMS position error per joint, shape (n_dims,), in the demo's unit.
         range_of_motion: max - min of the demonstration per joint, shape (n_dims,).
-        relative: ``rms / range_of_motion`` (0 where the joint does not move),
+        relative: ``rms / max(range_of_motion, MIN_RANGE_OF_MOTION)``,
             shape (n_dims,).
         max_relative: the worst joint's relative error.
     """
@@ -535,8 +580,8 @@ class DMP:
             alpha_y: transformation-system gain (beta_y = alpha_y / 4).
             final_z: canonical variable at the end of the demonstration, in (0, 1).
             overlap: basis activation at the neighbouring centre, in (0, 1).
-            ridge: ``"lstsq"`` Tikhonov factor, relative to the mean diagonal of the
-                normal matrix (dimensionless, >= 0).
+            ridge: ``"lstsq"`` Tikhonov factor on the column-normalized design
+                (dimensionless, > 0; it keeps the solve well-conditioned).
             source: name used in error messages (e.g. the clip's file).
         """
         Y = np.asarray(Y, dtype=float)
@@ -552,8 +597,8 @@ class DMP:
             raise InputError(source, "final_z", f"expected in (0, 1), got {final_z!r}")
         if not 0.0 < overlap < 1.0:
             raise InputError(source, "overlap", f"expected in (0, 1), got {overlap!r}")
-        if not (np.isfinite(ridge) and ridge >= 0):
-            raise InputError(source, "ridge", f"expected >= 0, got {ridge!r}")
+        if not (np.isfinite(ridge) and ridge > 0):
+            raise InputError(source, "ridge", f"expected > 0, got {ridge!r}")
         if method not in ("lstsq", "lwr"):
             raise InputError(source, "method", f"expected 'lstsq' or 'lwr', got {method!r}")
         n_steps = Y.shape[0]
@@ -568,9 +613,7 @@ class DMP:
         if method == "lstsq":
             A = basis.evaluate(s, 0)[:, 0]  # (n_steps, n_basis)
             target = Y - _baseline(x0, v0, g, alpha_y, s, 0)[0]  # (n_steps, n_dims)
-            G = A.T @ A
-            G[np.diag_indices_from(G)] += ridge * np.trace(G) / G.shape[0]
-            W = np.linalg.solve(G, A.T @ target).T
+            W = _ridge_solve(A, target, ridge).T
         else:
             Yd = np.gradient(Y, s, axis=0, edge_order=2)
             Ydd = np.gradient(Yd, s, axis=0, edge_order=2)
@@ -581,6 +624,74 @@ class DMP:
             den = (psi * (z * z)[:, None]).sum(axis=0)  # (n_basis,)
             W = (num / den[:, None]).T
         return cls(W, x0, g, T, v0 / T, alpha_y=alpha_y, alpha_z=alpha_z, overlap=overlap)
+
+    @classmethod
+    def fit_smoothest(cls, Y: np.ndarray, dt_s: float, max_relative_rms: float, *,
+                      n_basis: int = SMOOTH_FIT_N_BASIS, ridge_range: tuple[float, float] = SMOOTH_FIT_RIDGE_RANGE,
+                      alpha_y: float = DEFAULT_ALPHA_Y, final_z: float = DEFAULT_FINAL_Z,
+                      overlap: float = DEFAULT_OVERLAP, source: str = _SOURCE) -> tuple["DMP", float]:
+        """The smoothest least-squares DMP that reproduces ``Y`` within a tolerance.
+
+        Fits with ``n_basis`` bases and the *largest* ridge in ``ridge_range`` whose
+        worst joint RMS error is at most ``max_relative_rms`` of that joint's range
+        of motion. Each joint's residual grows monotonically with the ridge, so the
+        worst one does too and the ridge is the root of one monotone function
+        (Brent's method in log ridge, on an eigendecomposition of the scaled normal
+        matrix). The result depends continuously on ``Y``: unlike picking a basis
+        count from a ladder by a threshold test, a rounding difference cannot flip it
+        to another discrete choice (docs/determinism.md). The ridge also sets the
+        smoothness: the rollout is as smooth as the tolerance allows.
+
+        Args:
+            Y: demonstrated positions, shape (n_steps, n_dims), n_steps >= 4.
+            dt_s: sample period in [s].
+            max_relative_rms: tolerance on RMS error / range of motion (dimensionless, > 0).
+            n_basis: bases per joint.
+            ridge_range: ``(lowest, highest)`` ridge tried (dimensionless, > 0). The
+                lowest bounds the condition number (``1 + n_basis / lowest``); when
+                even it misses the tolerance, it is used and the caller sees the error.
+
+        Returns:
+            ``(dmp, ridge)``.
+        """
+        import scipy.optimize
+
+        if not (np.isfinite(max_relative_rms) and max_relative_rms > 0):
+            raise InputError(source, "max_relative_rms", f"expected > 0, got {max_relative_rms!r}")
+        lo, hi = (float(r) for r in ridge_range)
+        if not (0 < lo < hi and np.isfinite(hi)):
+            raise InputError(source, "ridge_range", f"expected 0 < lowest < highest, got {ridge_range!r}")
+        probe = cls.fit(Y, dt_s, n_basis=n_basis, alpha_y=alpha_y, final_z=final_z, overlap=overlap, ridge=hi,
+                        source=source)  # validates the arguments
+        Y = np.asarray(Y, dtype=float)
+        n_steps = Y.shape[0]
+        s = np.arange(n_steps) / (n_steps - 1)
+        v0 = (-3.0 * Y[0] + 4.0 * Y[1] - Y[2]) * ((n_steps - 1) / 2.0)
+        A = probe._basis.evaluate(s, 0)[:, 0]
+        target = Y - _baseline(Y[0], v0, Y[-1], probe.alpha_y, s, 0)[0]
+        d = np.sqrt(np.einsum("ki,ki->i", A, A))
+        d[d == 0.0] = 1.0
+        An = A / d
+        eig, V = np.linalg.eigh(An.T @ An)
+        b = V.T @ (An.T @ target)  # (n_basis, n_dims)
+        scale = np.maximum(Y.max(axis=0) - Y.min(axis=0), MIN_RANGE_OF_MOTION)
+
+        def excess(log_ridge: float) -> float:
+            W = V @ (b / (eig + 10.0 ** log_ridge)[:, None])
+            rms = np.sqrt(np.mean((An @ W - target) ** 2, axis=0))
+            return float(np.max(rms / scale)) - max_relative_rms
+
+        a, c = math.log10(lo), math.log10(hi)
+        if excess(c) <= 0:
+            ridge = hi
+        elif excess(a) >= 0:
+            ridge = lo
+        else:
+            ridge = 10.0 ** scipy.optimize.brentq(excess, a, c, xtol=SMOOTH_FIT_LOG_TOL, rtol=4 * np.finfo(float).eps)
+            while excess(math.log10(ridge)) > 0:  # the bracket's feasible side, never the infeasible one
+                ridge /= 10.0 ** SMOOTH_FIT_LOG_TOL
+        return cls.fit(Y, dt_s, n_basis=n_basis, alpha_y=alpha_y, final_z=final_z, overlap=overlap, ridge=ridge,
+                       source=source), ridge
 
     def reproduction_error(self, Y: np.ndarray, dt_s: float) -> ReproductionReport:
         """RMS error of the nominal rollout against a demonstration.
@@ -596,7 +707,7 @@ class DMP:
         q = self.rollout(t, derivatives=False).q
         rms = np.sqrt(np.mean((q - Y) ** 2, axis=0))
         rom = Y.max(axis=0) - Y.min(axis=0)
-        rel = np.divide(rms, rom, out=np.zeros_like(rms), where=rom > 0)
+        rel = rms / np.maximum(rom, MIN_RANGE_OF_MOTION)
         return ReproductionReport(rms, rom, rel, float(rel.max()))
 
     # ----------------------------------------------------------------- phase / time

@@ -19,6 +19,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
+from typing import Iterator
 
 import numpy as np
 
@@ -163,11 +164,58 @@ def topp_min_duration(q_path: np.ndarray, vel_limit: np.ndarray, acc_limit: np.n
     if float(excursion.max()) < STATIC_PATH_TOL_RAD:
         return float(np.max(np.maximum(excursion / v, np.sqrt(2.0 * excursion / a))))
 
+    t0 = time.perf_counter()
+    last: ToppraError | None = None
+    for waypoints in _topp_attempts(q):
+        try:
+            duration = _topp_once(waypoints, v, a, label, gridpoints)
+            break
+        except ToppraError as exc:
+            if exc.return_code != "FailUncontrollable":
+                raise
+            last = exc
+    else:
+        assert last is not None
+        raise last
+    logger.debug("TOPP-RA %s: %.3f s in %.1f ms", label, duration, 1e3 * (time.perf_counter() - t0))
+    return duration
+
+
+#: Resampling factors of the waypoints tried after a ``FailUncontrollable``: the
+#: original waypoints first, then the same time-uniform path at about 2x and 4x the
+#: points (a cubic spline through the originals, which it contains).
+TOPP_RESAMPLE_FACTORS = (1, 2, 4)
+
+
+def _topp_attempts(q: np.ndarray) -> Iterator[np.ndarray]:
+    """The original waypoints, then denser samplings of the same time-uniform path.
+
+    TOPP-RA's ``FailUncontrollable`` on a path that a slow traversal clearly follows
+    (velocity and acceleration boxes only, at rest at both ends) is numerical: it
+    comes from how the holds and the grid fall on the waypoints, and the same path
+    at another sampling goes through (a TALOS clip failed at 73 waypoints and gave
+    2.59 s at 74). Each attempt is deterministic, so the result is too.
+    """
+    from scipy.interpolate import CubicSpline
+
+    n = q.shape[0]
+    spline = None
+    for factor in TOPP_RESAMPLE_FACTORS:
+        if factor == 1:
+            yield q
+            continue
+        spline = spline or CubicSpline(np.arange(n, dtype=float), q, axis=0)
+        yield spline(np.linspace(0.0, n - 1.0, factor * (n - 1) + 1))
+
+
+def _topp_once(q: np.ndarray, v: np.ndarray, a: np.ndarray, label: str, gridpoints: int) -> float:
+    """One TOPP-RA solve of the waypoints ``q`` (shape (n_points, n_joints)) at rest at
+    both ends, under joint velocity / acceleration boxes ``v``, ``a`` (shape (n_joints,))."""
     import toppra
     import toppra.algorithm as algo
     import toppra.constraint as constraint
 
-    t0 = time.perf_counter()
+    n = q.shape[1]
     q, ss = hold_free_parameter(q)
     try:
         path = toppra.SplineInterpolator(ss, q)
@@ -185,7 +233,6 @@ def topp_min_duration(q_path: np.ndarray, vel_limit: np.ndarray, acc_limit: np.n
     duration = float(traj.duration)
     if not np.isfinite(duration) or duration <= 0:
         raise ToppraError(label, "ErrUnknown", f"non-positive duration {duration!r}")
-    logger.debug("TOPP-RA %s: %.3f s in %.1f ms", label, duration, 1e3 * (time.perf_counter() - t0))
     return duration
 
 

@@ -47,7 +47,7 @@ import numpy as np
 from . import _paths
 from ._errors import InfeasibleGesture, InputError, WavesyncError
 from ._io import write_text_atomic
-from .dmp import DMP, check_limits
+from .dmp import DMP, SMOOTH_FIT_N_BASIS, SMOOTH_FIT_RIDGE_RANGE, check_limits
 from .feasibility import DEFAULT_LIMIT_MARGIN, UNIFORM_BOUND_MARGIN, topp_min_duration
 from .style import Style, cap_style_to_limits, style_for_emotion
 
@@ -67,11 +67,20 @@ __all__ = [
     "Sidecar",
     "UnknownGesture",
     "build_clip",
+    "build_inputs",
     "build_library",
+    "compare_libraries",
+    "library_staleness",
     "normalize_word",
+    "stale_message",
 ]
 
 logger = logging.getLogger(__name__)
+
+#: Version of the build algorithm (retargeting, DMP fit, durations, stroke detection).
+#: Recorded in the manifest's ``inputs``; bump it whenever a change to the code
+#: changes what a build writes, so committed libraries are known to be stale.
+BUILD_VERSION = 2
 
 #: Format tag of ``manifest.json``; :meth:`GestureLibrary.load` refuses others.
 FORMAT = "wavesync-library/1"
@@ -114,6 +123,10 @@ STROKE_PHASE_BOUNDS = (0.05, 0.95)
 """A detected stroke phase is clipped into this range (a DMP's stroke must lie
 strictly inside the clip); a sidecar's ``stroke_s`` must lie strictly inside the clip."""
 
+#: A stroke detected from the demonstration starts at the first frame whose hand
+#: excursion is within this distance [m] of the greatest (0.1 mm: far above the
+#: micrometre differences between CPUs, far below any visible stroke).
+STROKE_HOLD_TOLERANCE_M = 1e-4
 _LABEL_RE = re.compile(r"^[a-z0-9][a-z0-9_]*$")
 #: Rate [Hz] (over the nominal duration) at which a clip's DMP rollout is checked
 #: for self-collision at build time.
@@ -629,15 +642,19 @@ def hand_frames(robot, hands: str) -> list[str]:
 
 
 def detect_stroke_phase(robot, q: np.ndarray, hands: str) -> float:
-    """φ of the frame of greatest hand excursion from the first (rest) frame.
+    """φ of the first frame that reaches the greatest hand excursion from the first
+    (rest) frame, within :data:`STROKE_HOLD_TOLERANCE_M`.
 
     The excursion of a frame is the sum over the gesture's hands of the distance [m]
     of the hand frame (FK in the base frame) from its position at frame 0; φ is that
     frame's index over ``n_frames - 1``, clipped into :data:`STROKE_PHASE_BOUNDS`.
+    The tolerance makes a held stroke start at the hold's onset, and keeps a plateau
+    of near-equal frames from picking a different frame on another CPU.
     """
     pos, _ = robot.frame_placements(np.asarray(q), hand_frames(robot, hands))   # (T, h, 3)
     excursion = np.linalg.norm(pos - pos[:1], axis=2).sum(axis=1)                 # (T,)
-    phase = int(np.argmax(excursion)) / (len(q) - 1)
+    first = int(np.argmax(excursion >= excursion.max() - STROKE_HOLD_TOLERANCE_M))
+    phase = first / (len(q) - 1)
     return float(np.clip(phase, *STROKE_PHASE_BOUNDS))
 
 
@@ -653,34 +670,27 @@ def _arm_length(robot) -> float:
     return float(np.mean(lengths)) if lengths else float("inf")
 
 
-#: Basis functions per joint tried for a library clip's DMP, fewest first: the
-#: first count whose worst joint RMS error is within :data:`REPRODUCTION_TOLERANCE`
-#: of that joint's range of motion is kept (fewer bases give a smoother rollout,
-#: hence a shorter feasible duration). Brisk retargeted strokes need more: with 40
-#: bases the worst G1 clip reaches 4%, with 80 every G1 clip is below 0.6%.
-DMP_BASIS_LADDER = (40, 60, 80, 100, 120, 160)
-#: Required reproduction: RMS error / range of motion, per joint (the issue: 1%).
+#: Required reproduction: RMS error / range of motion, per joint.
 REPRODUCTION_TOLERANCE = 0.01
+#: The fit aims at this fraction of :data:`REPRODUCTION_TOLERANCE` (0.9 % RMS), so the
+#: 9-digit rounding of the files and another CPU's last bits cannot push a clip over.
+FIT_TARGET_FRACTION = 0.9
 
 
-def fit_clip_dmp(q: np.ndarray, fps: float, source: str) -> tuple[DMP, Any]:
-    """The DMP of a clip with the fewest bases of :data:`DMP_BASIS_LADDER` that
-    reproduces it within :data:`REPRODUCTION_TOLERANCE`, or the most accurate one
-    (its error is recorded and reported as ``reproduction_ok: false``).
+def fit_clip_dmp(q: np.ndarray, fps: float, source: str) -> tuple[DMP, Any, float]:
+    """The smoothest DMP of a clip that reproduces it within
+    ``FIT_TARGET_FRACTION * REPRODUCTION_TOLERANCE`` (:meth:`~.dmp.DMP.fit_smoothest`).
 
     Args:
         q: the joint trajectory, shape (n_frames, n_joints) [rad].
         fps: its frame rate [Hz].
+
+    Returns:
+        ``(dmp, reproduction_report, ridge)``; a clip that even the lowest ridge does
+        not reproduce within the tolerance is recorded as ``reproduction_ok: false``.
     """
-    best = None
-    for n_basis in DMP_BASIS_LADDER:
-        dmp = DMP.fit(q, 1.0 / fps, n_basis=n_basis, source=source)
-        fit = dmp.reproduction_error(q, 1.0 / fps)
-        if best is None or fit.max_relative < best[1].max_relative:
-            best = (dmp, fit)
-        if fit.max_relative <= REPRODUCTION_TOLERANCE:
-            return dmp, fit
-    return best
+    dmp, ridge = DMP.fit_smoothest(q, 1.0 / fps, FIT_TARGET_FRACTION * REPRODUCTION_TOLERANCE, source=source)
+    return dmp, dmp.reproduction_error(q, 1.0 / fps), ridge
 
 
 def build_settings(robot, retarget_options=None) -> dict[str, Any]:
@@ -690,8 +700,10 @@ def build_settings(robot, retarget_options=None) -> dict[str, Any]:
     opts = retarget_options or RetargetOptions()
     arm = _arm_length(robot)
     return {
-        "dmp_basis_ladder": list(DMP_BASIS_LADDER),
+        "dmp_n_basis": SMOOTH_FIT_N_BASIS,
+        "dmp_ridge_range": list(SMOOTH_FIT_RIDGE_RANGE),
         "reproduction_tolerance": REPRODUCTION_TOLERANCE,
+        "fit_target_fraction": FIT_TARGET_FRACTION,
         "nominal_duration_margin": NOMINAL_DURATION_MARGIN,
         "topp_limit_margin": DEFAULT_LIMIT_MARGIN,
         "unreachable_hand_error_fraction": UNREACHABLE_HAND_ERROR_FRACTION,
@@ -801,7 +813,7 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
     detected = detect_stroke_phase(robot, q, sidecar.hands)
     if sidecar.stroke_s is None:
         phase, stroke_source = detected, "detected"
-    dmp_demo, fit = fit_clip_dmp(q, fps, src)
+    dmp_demo, fit, ridge = fit_clip_dmp(q, fps, src)
     n_path = n
     path = dmp_demo.rollout(np.linspace(0.0, demo_duration, n_path), derivatives=False).q
     try:
@@ -838,7 +850,7 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
         "dmp": dmp.to_dict(),
         "dmp_fit": {"rms_rad": fit.rms, "relative_rms": fit.relative, "max_relative_rms": fit.max_relative,
                     "reproduction_ok": bool(fit.max_relative <= REPRODUCTION_TOLERANCE),
-                    "n_basis": dmp.n_basis, "position_limit_ok": bool(dmp_limits.ok),
+                    "n_basis": dmp.n_basis, "ridge": ridge, "position_limit_ok": bool(dmp_limits.ok),
                     "position_limit_excess_rad": float(max(dmp_limits.above.max(), dmp_limits.below.max()))},
         "demo_duration_s": demo_duration,
         "nominal_duration_s": nominal,
@@ -884,9 +896,12 @@ class GestureLibrary:
     (the shipped library) or :func:`build_library`.
     """
 
-    def __init__(self, robot, clips: Iterable[Clip] = (), settings: Mapping[str, Any] | None = None):
+    def __init__(self, robot, clips: Iterable[Clip] = (), settings: Mapping[str, Any] | None = None,
+                 inputs: Mapping[str, Any] | None = None):
         self.robot = robot
         self.settings: dict[str, Any] = dict(settings) if settings is not None else build_settings(robot)
+        #: What a build read (see :func:`build_inputs`); None for a library assembled by hand.
+        self.inputs: dict[str, Any] | None = dict(inputs) if inputs is not None else None
         self._clips: dict[str, Clip] = {}
         self._index: dict[tuple[str, bool], dict[str, str]] | None = None
         for clip in clips:
@@ -1066,7 +1081,7 @@ class GestureLibrary:
                                  "stroke_phase": clip.stroke_phase}
         return {"format": FORMAT, "robot": self.robot.name, "profile_hash": self.robot.profile_hash,
                 "joint_names": list(self.robot.joint_names), "default_label": self.default_label if clips else None,
-                "settings": self.settings, "clips": clips}
+                "settings": self.settings, "inputs": self.inputs, "clips": clips}
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write ``path/manifest.json`` and one ``<label>.json`` per clip, each atomically.
@@ -1163,7 +1178,8 @@ class GestureLibrary:
             if clip.label != label:
                 raise InputError(str(cpath), "label", f"{clip.label!r} but the manifest says {label!r}")
             clips.append(clip)
-        return cls(robot, clips, settings=manifest.get("settings"))
+        inputs = manifest.get("inputs")
+        return cls(robot, clips, settings=manifest.get("settings"), inputs=inputs if isinstance(inputs, dict) else None)
 
     @classmethod
     def default(cls, robot: str = "g1") -> GestureLibrary:
@@ -1240,14 +1256,7 @@ def build_library(robot: str | os.PathLike, demos: str | os.PathLike | Sequence[
     t0 = time.perf_counter()
     options = options or RetargetOptions()
     robot_obj = Robot.load(robot)
-    if demos is None:
-        demos = _paths.data_dir("retarget") / "demos"
-    if isinstance(demos, (str, os.PathLike)) and Path(demos).is_dir():
-        files = sorted(Path(demos).glob("*.npz"))
-    elif isinstance(demos, (str, os.PathLike)):
-        files = [Path(demos)]
-    else:
-        files = sorted(Path(p) for p in demos)
+    files = _demo_files(demos)
     rejections: list[Rejection] = []
     todo: list[tuple[str, Sidecar]] = []
     owner: dict[str, str] = {}
@@ -1287,7 +1296,8 @@ def build_library(robot: str | os.PathLike, demos: str | os.PathLike | Sequence[
                 results[demo] = (data, rej, tim)
                 if progress:
                     progress(Path(demo).name)
-    library = GestureLibrary(robot_obj, settings=build_settings(robot_obj, options))
+    settings = build_settings(robot_obj, options)
+    library = GestureLibrary(robot_obj, settings=settings, inputs=build_inputs(robot_obj, files, settings))
     timings = {}
     built = []
     for demo in sorted(results):
@@ -1301,3 +1311,136 @@ def build_library(robot: str | os.PathLike, demos: str | os.PathLike | Sequence[
         timings[label] = tim
     rejections.sort(key=lambda r: r.source)
     return BuildResult(library, rejections, timings, time.perf_counter() - t0)
+
+
+# --------------------------------------------------------------------------- staleness
+
+
+def _demo_files(demos: str | os.PathLike | Sequence[str | os.PathLike] | None) -> list[Path]:
+    """The ``.npz`` demonstrations a build reads, sorted."""
+    if demos is None:
+        demos = _paths.data_dir("retarget") / "demos"
+    if isinstance(demos, (str, os.PathLike)) and Path(demos).is_dir():
+        return sorted(Path(demos).glob("*.npz"))
+    if isinstance(demos, (str, os.PathLike)):
+        return [Path(demos)]
+    return sorted(Path(p) for p in demos)
+
+
+def build_inputs(robot, demos: Sequence[str | os.PathLike], settings: Mapping[str, Any]) -> dict[str, Any]:
+    """What a build depends on, as hashes of its inputs (never of its float outputs).
+
+    Returns:
+        ``{"build_version", "profile_hash", "settings_sha256", "demos": {file name:
+        sha256 of the .npz bytes, a zero byte and the .toml sidecar's bytes}}``.
+        Two builds with equal inputs produce libraries equal within
+        :mod:`~wavesync_motion.numerics`' tolerance on any CPU (byte-identical on one).
+    """
+    files = {}
+    for f in sorted(Path(p) for p in demos):
+        h = hashlib.sha256(f.read_bytes() if f.is_file() else b"")
+        sidecar = f.with_suffix(".toml")
+        h.update(b"\0" + (sidecar.read_bytes() if sidecar.is_file() else b""))
+        files[f.name] = h.hexdigest()
+    return {"build_version": BUILD_VERSION, "profile_hash": robot.profile_hash,
+            "settings_sha256": hashlib.sha256(dumps_json(settings).encode()).hexdigest(), "demos": files}
+
+
+def library_staleness(folder: str | os.PathLike, robot=None,
+                      demos: str | os.PathLike | Sequence[str | os.PathLike] | None = None,
+                      options=None) -> list[str]:
+    """Why the library in ``folder`` is not what building ``demos`` for ``robot`` gives.
+
+    Compares the manifest's recorded :func:`build_inputs` with the current ones: the
+    build version, the profile + URDF hash, the settings and every demonstration and
+    sidecar (added, removed or changed). No build is run.
+
+    Args:
+        folder: a ``library/<robot>/`` folder.
+        robot: a :class:`~.robot.Robot`, a name or a profile path (default: the manifest's).
+        demos: the demonstrations (default ``retarget/demos``).
+        options: the :class:`~.retargeting.RetargetOptions` of the build.
+
+    Returns:
+        one line per reason; empty when the library is current.
+    """
+    from .robot import Robot
+
+    folder = Path(folder)
+    try:
+        manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return [f"{folder / MANIFEST}: missing or not valid JSON"]
+    if not isinstance(manifest, dict):
+        return [f"{folder / MANIFEST}: not a JSON object"]
+    if robot is None:
+        robot = Robot.load(manifest.get("robot", "g1"))
+    elif isinstance(robot, (str, os.PathLike)):
+        robot = Robot.load(robot)
+    recorded = manifest.get("inputs")
+    if not isinstance(recorded, dict):
+        return [f"{folder / MANIFEST}: no recorded build inputs (built by an older version)"]
+    current = build_inputs(robot, _demo_files(demos), build_settings(robot, options))
+    reasons = []
+    if recorded.get("build_version") != current["build_version"]:
+        reasons.append(f"build version {recorded.get('build_version')} -> {current['build_version']}")
+    if recorded.get("profile_hash") != current["profile_hash"]:
+        reasons.append(f"the {robot.name} profile or URDF changed")
+    if recorded.get("settings_sha256") != current["settings_sha256"]:
+        reasons.append("the build settings changed")
+    old, new = recorded.get("demos") or {}, current["demos"]
+    for name in sorted(set(old) | set(new)):
+        if name not in new:
+            reasons.append(f"demonstration {name} was removed")
+        elif name not in old:
+            reasons.append(f"demonstration {name} was added")
+        elif old[name] != new[name]:
+            reasons.append(f"demonstration {name} (or its sidecar) changed")
+    return reasons
+
+
+def stale_message(folder: str | os.PathLike, robot: str, reasons: Sequence[str]) -> str:
+    """The one-line message of a stale library: where, why (the first reasons), how to rebuild."""
+    shown = "; ".join(reasons[:5]) + (f"; and {len(reasons) - 5} more" if len(reasons) > 5 else "")
+    return f"{folder} is stale ({shown}): rerun python tools/build_library.py --robot {robot}"
+
+
+def _compare_dmps(a: Mapping[str, Any], b: Mapping[str, Any], path: str) -> list[str]:
+    """Two stored DMPs are equal when their rollouts are (weights of a well-conditioned
+    fit still differ in digits that do not move the rollout; docs/determinism.md)."""
+    from .numerics import ATOL, ROLLOUT_ATOL_RAD, close
+
+    try:
+        da, db = DMP.from_dict(a, path), DMP.from_dict(b, path)
+    except InputError as exc:
+        return [f"{path}: {exc}"]
+    if da.weights.shape != db.weights.shape:
+        return [f"{path}.weights: shape {da.weights.shape} vs {db.weights.shape}"]
+    if not close(da.duration_s, db.duration_s, ATOL, 0.0):
+        return [f"{path}.duration_s: {da.duration_s!r} vs {db.duration_s!r}"]
+    t = np.linspace(0.0, min(da.duration_s, db.duration_s), int(np.ceil(da.duration_s * FEASIBILITY_RATE_HZ)) + 1)
+    qa, qb = da.rollout(t, derivatives=False).q, db.rollout(t, derivatives=False).q
+    worst = float(np.max(np.abs(qa - qb), initial=0.0))
+    return [] if worst <= ROLLOUT_ATOL_RAD else [f"{path}: rollouts differ by {worst:.3g} rad"]
+
+
+def compare_libraries(a: GestureLibrary, b: GestureLibrary) -> list[str]:
+    """Differences between two libraries beyond :mod:`~wavesync_motion.numerics`' tolerance.
+
+    Every field of every clip and of the manifest is compared (numbers within the
+    tolerance, everything else exactly); DMPs are compared by their rollouts at
+    :data:`FEASIBILITY_RATE_HZ`. The manifest's per-file ``sha256`` entries are
+    integrity checks of the float text and are not compared.
+
+    Returns:
+        one line per difference (``"<label>.json: keyframes[3][2]: ..."``); empty when equal.
+    """
+    from .numerics import compare_records
+
+    out = []
+    ignore = frozenset(f"clips.{label}.sha256" for label in set(a.labels) | set(b.labels))
+    out += [f"{MANIFEST}: {d}" for d in compare_records(a.manifest(), b.manifest(), ignore=ignore)]
+    for label in sorted(set(a.labels) & set(b.labels)):
+        out += [f"{label}.json: {d}" for d in compare_records(a.get(label).to_dict(), b.get(label).to_dict(),
+                                                              special={"dmp": _compare_dmps})]
+    return out

@@ -28,6 +28,7 @@ import logging
 import math
 import os
 import signal
+import subprocess
 import threading
 import time
 import uuid
@@ -855,6 +856,10 @@ class _Lowered:
         return self.cmd
 
 
+#: How long [s] the Meshcat server gets to stop after SIGTERM before it is killed.
+SERVER_STOP_TIMEOUT_S = 5.0
+
+
 def serve(trajectory: str | os.PathLike | Mapping[str, Any] | Trajectory, robot: Robot, *,
           loop: bool = True, fps: float = DEFAULT_FPS, max_faces: int = DEFAULT_MAX_FACES,
           zmq_url: str | None = None, on_url: Callable[[str], None] | None = None,
@@ -911,4 +916,24 @@ def serve(trajectory: str | os.PathLike | Mapping[str, Any] | Trajectory, robot:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        _close_window(window)
     return url
+
+
+def _close_window(window) -> None:
+    """Close Meshcat's socket without lingering and stop the server we started.
+
+    Interrupted in the middle of a request, the REQ socket keeps an unsent message,
+    and zmq's default linger made the interpreter's exit wait for it forever.
+    """
+    socket = getattr(window, "zmq_socket", None)
+    if socket is not None:
+        socket.close(linger=0)
+    proc = getattr(window, "server_proc", None)
+    if proc is not None and proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=SERVER_STOP_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()

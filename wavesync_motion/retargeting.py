@@ -62,10 +62,10 @@ class RetargetOptions:
         self_collision: enable PlaCo's soft self-collision avoidance.
         collision_weight: weight of that soft constraint (large: it dominates the
             tracking tasks).
-        max_iterations: solver iterations per frame at most (the velocity budget of
-            a frame is split over them).
-        tolerance_rad: a frame has converged when an iteration moves no joint more
-            than this [rad].
+        max_iterations: solver iterations per frame (the velocity budget of a frame
+            is split over them). Always all of them: an early exit on "moved less
+            than a threshold" is a discontinuity that turns last-bit rounding
+            differences between CPUs into 1e-3 rad differences (docs/determinism.md).
         first_frame_iterations: iterations for the first frame, solved without the
             velocity limit (the robot starts from its neutral pose).
         height_m: body height of the default anthropometric skeleton [m].
@@ -75,7 +75,6 @@ class RetargetOptions:
     self_collision: bool = True
     collision_weight: float = 1000.0
     max_iterations: int = 3
-    tolerance_rad: float = 1e-3
     first_frame_iterations: int = 100
     height_m: float = 1.70
     smpl_model: str | None = None
@@ -420,14 +419,9 @@ class Retargeter:
                 self.torso_task.R_world_frame = torso_world[t]
             first = t == 0
             solver.enable_velocity_limits(not first)
-            q_prev = w.state.q[idx].copy()
             for _ in range(opt.first_frame_iterations if first else opt.max_iterations):
                 solver.solve(True)
                 w.update_kinematics()
-                q_now = w.state.q[idx]
-                if np.max(np.abs(q_now - q_prev)) < opt.tolerance_rad:
-                    break
-                q_prev = q_now.copy()
             q_out[t] = w.state.q[idx]
             for name in self.tasks:
                 reached[name][t] = w.get_T_world_frame(name)[:3, 3]
