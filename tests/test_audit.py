@@ -1,18 +1,14 @@
-"""tools/audit_feasibility.py: clean inputs pass, planted violations are caught (clip, library, schedule)."""
+"""The audit (``wavesync audit``): clean inputs pass, planted violations are caught (clip, library, schedule)."""
 from __future__ import annotations
 
 import copy
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-TOOLS = Path(__file__).resolve().parents[1] / "tools"
-sys.path.insert(0, str(TOOLS))
-
-import audit_feasibility as audit  # noqa: E402
+from wavesync_motion import audit
 
 #: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
 pytestmark = pytest.mark.numerics

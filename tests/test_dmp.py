@@ -11,13 +11,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wavesync_motion import InfeasibleGesture, InputError
+from wavesync_motion.feasibility import position_report
 from wavesync_motion.dmp import (
     ANTICIPATION_HALF_WIDTH,
     DMP,
     OFFSET_RAMP_FRACTION,
     Modulation,
     _basis,
-    check_limits,
     max_amplitude,
 )
 
@@ -243,18 +243,19 @@ def test_weight_noise_is_seeded_and_keeps_the_start(clip):
 # --------------------------------------------------------------------------- limits
 
 
-def test_check_limits_reports_without_clamping(clip):
+def test_position_report_reports_without_clamping(clip):
     Y, _, _ = clip
     lower, upper = Y.min(axis=0), Y.max(axis=0)
-    assert check_limits(Y, lower, upper).ok
+    assert position_report(Y, lower, upper).ok
     upper2 = upper.copy()
     upper2[3] -= 0.05
-    rep = check_limits(Y, lower, upper2)
-    assert not rep.ok and rep.violating_joints == (3,)
+    rep = position_report(Y, lower, upper2)
+    assert not rep.ok and rep.joints == ("joint3",)
     assert rep.above[3] == pytest.approx(0.05) and rep.below.max() == 0.0
-    assert rep.first_violation >= 0 and "joint 3" in rep.describe()
+    assert rep.frames and rep.violations >= len(rep.frames) and "joint3" in rep.describe()
+    assert rep.excess_rad == pytest.approx(0.05)
     with pytest.raises(InputError, match="lower"):
-        check_limits(Y, lower[:-1], upper)
+        position_report(Y, lower[:-1], upper)
 
 
 def test_max_amplitude_is_the_largest_feasible_gain(clip):
@@ -267,9 +268,9 @@ def test_max_amplitude_is_the_largest_feasible_gain(clip):
     assert 1.0 < a < 2.0
     for tau in (0.67, 1.0, 1.8):
         styled = Modulation(amplitude=a, anticipation=0.1, stroke_phase=0.4, weight_noise=mod.weight_noise)
-        assert check_limits(dmp.rollout(rate_hz=100, tau=tau, modulation=styled).q, lower, upper).ok
+        assert position_report(dmp.rollout(rate_hz=100, tau=tau, modulation=styled).q, lower, upper).ok
     over = Modulation(amplitude=a * 1.01, anticipation=0.1, stroke_phase=0.4, weight_noise=mod.weight_noise)
-    assert not check_limits(dmp.rollout(rate_hz=500, modulation=over).q, lower, upper).ok
+    assert not position_report(dmp.rollout(rate_hz=500, modulation=over).q, lower, upper).ok
     # within limits already: the requested amplitude comes back
     assert max_amplitude(dmp, lower - 5, upper + 5, mod) == 2.0
     with pytest.raises(InfeasibleGesture, match="wave"):

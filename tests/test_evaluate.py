@@ -1,16 +1,12 @@
-"""tools/evaluate.py in its smoke mode: tables, results.json, jerk.png, human annotations."""
+"""The evaluation (``wavesync evaluate``) in its smoke mode: tables, results.json, jerk.png, human annotations."""
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
-TOOLS = Path(__file__).resolve().parents[1] / "tools"
-sys.path.insert(0, str(TOOLS))
-
-import evaluate  # noqa: E402
+from wavesync_motion import evaluation as evaluate
 
 
 @pytest.fixture(scope="module")

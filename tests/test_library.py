@@ -13,7 +13,7 @@ import pytest
 
 from wavesync_motion import _paths
 from wavesync_motion._errors import InputError
-from wavesync_motion.feasibility import ToppraError
+from wavesync_motion.feasibility import ToppraFailure
 from wavesync_motion.library import (
     MANIFEST,
     Clip,
@@ -26,7 +26,7 @@ from wavesync_motion.library import (
     compare_libraries,
     dumps_json,
     library_staleness,
-    normalize_word,
+    retrieval_key,
     stale_message,
 )
 from wavesync_motion.retargeting import RobotMotion
@@ -89,9 +89,9 @@ def test_fallback_without_a_beat_label(g1_library, g1):
 
 
 def test_normalization():
-    assert normalize_word("Safety-Lines!") == normalize_word("safety_line")
-    assert normalize_word("stopping") == normalize_word("stops") == normalize_word("stop")
-    assert normalize_word("Waved", stem=False) == "waved"
+    assert retrieval_key("Safety-Lines!") == retrieval_key("safety_line")
+    assert retrieval_key("stopping") == retrieval_key("stops") == retrieval_key("stop")
+    assert retrieval_key("Waved", stem=False) == "waved"
 
 
 def test_vocabulary_and_labels(g1_library):
@@ -198,7 +198,8 @@ def test_rollout_duration_style_and_caches(g1_library):
     assert np.allclose(r.q[0], clip.dmp.start, atol=1e-6)
     d1 = clip.topp_min_duration("happy", seed=3)
     assert clip.topp_min_duration("happy", seed=3) == d1       # cached
-    assert clip.topp_min_duration() == clip.topp_min_duration_s
+    # the build and the pipeline bound a clip with the same function (9 digits stored)
+    assert clip.topp_min_duration() == pytest.approx(clip.topp_min_duration_s, rel=1e-8)
     fast = clip.rollout(duration_s=0.5 * clip.min_duration())
     assert not fast.feasible
     with pytest.raises(Exception, match="exceeds the limits"):
@@ -282,9 +283,11 @@ def test_unreachable_and_infeasible_are_rejected(g1, g1_retargeter, monkeypatch)
     monkeypatch.undo()
 
     def no_topp(*args, label="gesture", **kwargs):
-        raise ToppraError(label, "FailUncontrollable", "test")
+        raise ToppraFailure(label, "FailUncontrollable", "test")
 
-    monkeypatch.setattr(library, "topp_min_duration", no_topp)
+    import wavesync_motion.gesture as gesture
+
+    monkeypatch.setattr(gesture, "topp_min_duration", no_topp)
     with pytest.raises(DemoRejected, match="infeasible under g1's limits: TOPP-RA returned FailUncontrollable") as err:
         build_clip(demo, g1, g1_retargeter)
     assert err.value.kind == "infeasible"

@@ -132,7 +132,7 @@ def test_robot_space_clip_validation(tmp_path, g1):
     np.testing.assert_array_equal(motion.q[:, g1.joint_names.index("right_elbow_joint")],
                                   g1.neutral[g1.joint_names.index("right_elbow_joint")])
     assert "right_elbow_joint" in info["missing_joints"]
-    assert info["limit_violations"]["violations"] > 0 and info["limit_violations"]["joints"] == ["left_elbow_joint"]
+    assert info["limit_violations"].violations > 0 and info["limit_violations"].joints == ("left_elbow_joint",)
     write_npz_atomic(path, joint_names=np.array(["left_knee_joint"]), q=np.zeros((n, 1)), fps=np.float64(30))
     with pytest.raises(InputError, match="joint_names.*left_knee_joint"):
         load_robot_motion(path, g1)

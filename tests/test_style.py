@@ -9,7 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wavesync_motion import InputError
-from wavesync_motion.dmp import DMP, check_limits
+from wavesync_motion.dmp import DMP
+from wavesync_motion.feasibility import position_report
 from wavesync_motion.style import (
     EMOTION_ALIASES,
     EMOTION_RANGES,
@@ -122,13 +123,13 @@ def test_cap_style_to_limits(caplog):
     direction = np.zeros(dmp.n_dims)
     direction[0] = 1.0
     nominal_q = dmp.rollout(rate_hz=100, tau=style.tau, modulation=style.modulation(dmp, direction, 0.5)).q
-    assert not check_limits(nominal_q, lower, upper).ok  # a 1.3x excursion leaves a 3 cm margin
+    assert not position_report(nominal_q, lower, upper).ok  # a 1.3x excursion leaves a 3 cm margin
     with caplog.at_level(logging.INFO, logger="wavesync_motion.style"):   # logged (info), not silent
         capped = cap_style_to_limits(style, dmp, lower, upper, direction=direction, label="wave")
     assert capped.amplitude < style.amplitude and "wave" in caplog.text
     assert 0 < capped.offset < style.offset  # the offset alone left the 3 cm margin on joint 0
     q = dmp.rollout(rate_hz=100, tau=capped.tau, modulation=capped.modulation(dmp, direction, 0.5)).q
-    assert check_limits(q, lower, upper).ok
+    assert position_report(q, lower, upper).ok
     wide = cap_style_to_limits(style, dmp, lower - 1, upper + 1, direction=direction)
     assert wide == style
 
@@ -151,4 +152,4 @@ def test_every_capped_style_stays_within_limits_at_any_tempo(emotion):
                                     direction=direction, stroke_phase=0.45)
         mod = style.modulation(dmp, direction, 0.45)
         for tau in (style.tau, style.tau * 2 / 3):
-            assert check_limits(dmp.rollout(rate_hz=100, tau=tau, modulation=mod).q, lower, upper).ok
+            assert position_report(dmp.rollout(rate_hz=100, tau=tau, modulation=mod).q, lower, upper).ok

@@ -35,7 +35,7 @@ _LAZY = {
     # scheduling and feasibility
     "GestureRequest": "wavefront", "Plan": "wavefront", "ScheduledGesture": "wavefront",
     "SchedulerParams": "wavefront", "Word": "wavefront", "schedule": "wavefront",
-    "LimitReport": "feasibility", "ToppraError": "feasibility", "check_limits": "feasibility",
+    "LimitReport": "feasibility", "ToppraError": "feasibility", "ToppraFailure": "feasibility", "check_limits": "feasibility",
     "self_collision_distances": "feasibility", "topp_min_duration": "feasibility",
     # gesture library
     "Clip": "library", "DemoRejected": "library", "GestureLibrary": "library", "UnknownGesture": "library",

@@ -16,7 +16,7 @@ from typing import Sequence
 from ._errors import WavesyncError
 
 #: Subcommand modules under ``wavesync_motion.commands``, in ``--help`` order.
-COMMANDS = ("say", "speak", "retarget", "schedule", "preview")
+COMMANDS = ("say", "speak", "retarget", "schedule", "preview", "audit", "evaluate")
 
 EXIT_USER_ERROR = 2
 
@@ -33,13 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"wavesync-motion {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
-        try:
-            module = importlib.import_module(f"wavesync_motion.commands.{name}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"wavesync_motion.commands.{name}":
-                raise
-            continue  # not built yet
-        module.register(sub)
+        importlib.import_module(f"wavesync_motion.commands.{name}").register(sub)
     return parser
 
 

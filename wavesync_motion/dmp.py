@@ -44,11 +44,9 @@ from ._errors import InfeasibleGesture, InputError
 
 __all__ = [
     "DMP",
-    "LimitReport",
     "Modulation",
     "ReproductionReport",
     "Rollout",
-    "check_limits",
     "max_amplitude",
 ]
 
@@ -305,58 +303,6 @@ class ReproductionReport:
     range_of_motion: np.ndarray
     relative: np.ndarray
     max_relative: float
-
-
-@dataclass(frozen=True, eq=False)
-class LimitReport:
-    """Position-limit excursions of a trajectory (reported, never clamped).
-
-    Attributes:
-        ok: True when every sample is within ``[lower, upper]`` (+ tolerance).
-        below: how far each joint goes below its lower limit (>= 0), shape (n_dims,).
-        above: how far each joint goes above its upper limit (>= 0), shape (n_dims,).
-        violating_joints: indices of joints that leave their limits.
-        first_violation: index of the first violating sample, or -1.
-    """
-
-    ok: bool
-    below: np.ndarray
-    above: np.ndarray
-    violating_joints: tuple[int, ...]
-    first_violation: int
-
-    def describe(self, joint_names: Sequence[str] | None = None) -> str:
-        """One line per violating joint, e.g. ``"elbow: 0.031 above upper"``."""
-        lines = []
-        for j in self.violating_joints:
-            name = joint_names[j] if joint_names is not None else f"joint {j}"
-            if self.above[j] > 0:
-                lines.append(f"{name}: {self.above[j]:.4g} above upper")
-            if self.below[j] > 0:
-                lines.append(f"{name}: {self.below[j]:.4g} below lower")
-        return "; ".join(lines) if lines else "within limits"
-
-
-def check_limits(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, tol: float = 0.0) -> LimitReport:
-    """Report the position-limit excursions of ``q`` (does not clamp).
-
-    Args:
-        q: positions, shape (n_steps, n_dims).
-        lower: lower limits, shape (n_dims,).
-        upper: upper limits, shape (n_dims,).
-        tol: accepted excursion in the unit of ``q`` (e.g. [rad]).
-    """
-    q = np.asarray(q, dtype=float)
-    if q.ndim != 2:
-        raise InputError(_SOURCE, "q", f"expected shape (n_steps, n_dims), got {q.shape}")
-    lower, upper = _limits(lower, upper, q.shape[1])
-    below = np.maximum(lower - q.min(axis=0), 0.0)
-    above = np.maximum(q.max(axis=0) - upper, 0.0)
-    bad = (below > tol) | (above > tol)
-    rows = np.nonzero(((q < lower - tol) | (q > upper + tol)).any(axis=1))[0]
-    return LimitReport(ok=not bad.any(), below=below, above=above,
-                       violating_joints=tuple(int(j) for j in np.nonzero(bad)[0]),
-                       first_violation=int(rows[0]) if len(rows) else -1)
 
 
 def _limits(lower: Any, upper: Any, n_dims: int) -> tuple[np.ndarray, np.ndarray]:

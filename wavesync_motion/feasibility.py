@@ -19,7 +19,7 @@ from __future__ import annotations
 import logging
 import time
 from dataclasses import dataclass
-from typing import Iterator
+from typing import Iterator, Sequence
 
 import numpy as np
 
@@ -31,8 +31,11 @@ __all__ = [
     "DEFAULT_LIMIT_MARGIN",
     "JointWorst",
     "LimitReport",
+    "PositionReport",
     "ToppraError",
+    "ToppraFailure",
     "check_limits",
+    "position_report",
     "self_collision_distances",
     "topp_min_duration",
     "uniform_scaling_min_duration",
@@ -64,7 +67,7 @@ POSITION_TOL_RAD = 1e-9
 """Slack [rad] before a position counts as outside its limits (rounding only)."""
 
 
-class ToppraError(InfeasibleGesture):
+class ToppraFailure(InfeasibleGesture):
     """TOPP-RA failed to parametrize a gesture's path.
 
     Args:
@@ -77,6 +80,10 @@ class ToppraError(InfeasibleGesture):
     def __init__(self, label: str, return_code: str, detail: str = ""):
         self.return_code = return_code
         super().__init__(label, f"TOPP-RA returned {return_code}" + (f" ({detail})" if detail else ""))
+
+
+#: The earlier name of :class:`ToppraFailure` (it read like toppra's own exception).
+ToppraError = ToppraFailure
 
 
 def _limits(name: str, v, n: int, src: str) -> np.ndarray:
@@ -165,12 +172,12 @@ def topp_min_duration(q_path: np.ndarray, vel_limit: np.ndarray, acc_limit: np.n
         return float(np.max(np.maximum(excursion / v, np.sqrt(2.0 * excursion / a))))
 
     t0 = time.perf_counter()
-    last: ToppraError | None = None
+    last: ToppraFailure | None = None
     for waypoints in _topp_attempts(q):
         try:
             duration = _topp_once(waypoints, v, a, label, gridpoints)
             break
-        except ToppraError as exc:
+        except ToppraFailure as exc:
             if exc.return_code != "FailUncontrollable":
                 raise
             last = exc
@@ -226,13 +233,13 @@ def _topp_once(q: np.ndarray, v: np.ndarray, a: np.ndarray, label: str, gridpoin
             gridpt_max_err_threshold=TOPP_GRID_MAX_ERR, gridpt_min_nb_points=gridpoints)
         traj = instance.compute_trajectory(0.0, 0.0)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:   # toppra's own failures
-        raise ToppraError(label, "ErrUnknown", f"{type(exc).__name__}: {exc}") from exc
+        raise ToppraFailure(label, "ErrUnknown", f"{type(exc).__name__}: {exc}") from exc
     if traj is None:
         code = instance.problem_data.return_code
-        raise ToppraError(label, getattr(code, "name", str(code)), f"{n} joints, {q.shape[0]} waypoints")
+        raise ToppraFailure(label, getattr(code, "name", str(code)), f"{n} joints, {q.shape[0]} waypoints")
     duration = float(traj.duration)
     if not np.isfinite(duration) or duration <= 0:
-        raise ToppraError(label, "ErrUnknown", f"non-positive duration {duration!r}")
+        raise ToppraFailure(label, "ErrUnknown", f"non-positive duration {duration!r}")
     return duration
 
 
@@ -301,6 +308,65 @@ class JointWorst:
     acceleration_frame: int
     position_excess_rad: float
     position_frame: int
+
+
+@dataclass(frozen=True, eq=False)
+class PositionReport:
+    """Position-limit excursions of a trajectory (reported, never clamped).
+
+    Attributes:
+        ok: True when every sample is within ``[lower, upper]`` (+ tolerance).
+        below: how far each joint goes below its lower limit (>= 0) [rad], shape (n_joints,).
+        above: how far each joint goes above its upper limit (>= 0) [rad], shape (n_joints,).
+        violations: number of (frame, joint) samples outside the limits.
+        frames: indices of the frames with a violation, sorted.
+        joints: names of the joints that leave their limits, in joint order.
+    """
+
+    ok: bool
+    below: np.ndarray
+    above: np.ndarray
+    violations: int
+    frames: tuple[int, ...]
+    joints: tuple[str, ...]
+
+    @property
+    def excess_rad(self) -> float:
+        """The largest excursion beyond a limit [rad] (0 when within)."""
+        return float(max(self.below.max(initial=0.0), self.above.max(initial=0.0)))
+
+    def describe(self) -> str:
+        """The violating joints and the largest excursion, e.g. ``"elbow, wrist (0.031 rad)"``."""
+        return f"{', '.join(self.joints)} ({self.excess_rad:.3g} rad)" if self.joints else "within limits"
+
+
+def position_report(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, *, tolerance: float = POSITION_TOL_RAD,
+                    joint_names: Sequence[str] | None = None, source: str = "position_report") -> PositionReport:
+    """Position-limit excursions of ``q`` (does not clamp).
+
+    Args:
+        q: positions [rad], shape (n_frames, n_joints).
+        lower, upper: limits [rad], shape (n_joints,).
+        tolerance: excursion [rad] still counted as within (a solver sitting on a limit).
+        joint_names: names for :attr:`PositionReport.joints` (default ``joint<i>``).
+        source: name used in errors.
+    """
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2:
+        raise InputError(source, "q", f"expected shape (n_frames, n_joints), got {q.shape}")
+    n = q.shape[1]
+    lo, hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    if lo.shape != (n,) or hi.shape != (n,):
+        raise InputError(source, "lower/upper", f"expected shape ({n},), got {lo.shape} and {hi.shape}")
+    if np.any(lo > hi):
+        raise InputError(source, "lower/upper", "a lower limit exceeds its upper limit")
+    names = tuple(joint_names) if joint_names is not None else tuple(f"joint{i}" for i in range(n))
+    bad = (q < lo - tolerance) | (q > hi + tolerance)
+    below = np.maximum(lo - q.min(axis=0, initial=np.inf), 0.0) if len(q) else np.zeros(n)
+    above = np.maximum(q.max(axis=0, initial=-np.inf) - hi, 0.0) if len(q) else np.zeros(n)
+    frames = tuple(int(f) for f in np.flatnonzero(bad.any(axis=1)))
+    joints = tuple(names[j] for j in np.flatnonzero(bad.any(axis=0)))
+    return PositionReport(not bad.any(), below, above, int(bad.sum()), frames, joints)
 
 
 @dataclass(frozen=True)
@@ -373,7 +439,7 @@ def check_limits(t: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndar
     rv = np.abs(v) / v_lim                                    # (T-1, n)
     ra = np.abs(a) / a_lim if len(a) else np.zeros((1, n))    # (T-2, n)
     excess = np.maximum(q - hi, lo - q)                       # > 0 outside the limits
-    viol = int(np.count_nonzero(excess > POSITION_TOL_RAD))
+    viol = position_report(q, lo, hi, source=src).violations
 
     iv, ia, ip = rv.argmax(0), ra.argmax(0), excess.argmax(0)
     cols = np.arange(n)

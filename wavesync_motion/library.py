@@ -47,9 +47,11 @@ import numpy as np
 from . import _paths
 from ._errors import InfeasibleGesture, InputError, WavesyncError
 from ._io import write_text_atomic
-from .dmp import DMP, SMOOTH_FIT_N_BASIS, SMOOTH_FIT_RIDGE_RANGE, check_limits
-from .feasibility import DEFAULT_LIMIT_MARGIN, UNIFORM_BOUND_MARGIN, topp_min_duration
-from .style import Style, cap_style_to_limits, style_for_emotion
+from .compose import DMPMotion, JointLimits
+from .dmp import DMP, SMOOTH_FIT_N_BASIS, SMOOTH_FIT_RIDGE_RANGE, Modulation
+from .gesture import POSITION_MARGIN_RAD, PreparedGesture, cap_style, path_bounds, prepare, resolve_style
+from .feasibility import DEFAULT_LIMIT_MARGIN, position_report
+from .style import Style
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -71,7 +73,7 @@ __all__ = [
     "build_library",
     "compare_libraries",
     "library_staleness",
-    "normalize_word",
+    "retrieval_key",
     "stale_message",
 ]
 
@@ -110,14 +112,8 @@ NOMINAL_DURATION_MARGIN = 0.05
 and its nominal duration is stretched (:func:`nominal_duration`)."""
 
 FEASIBILITY_RATE_HZ = 200.0
-"""Rate [Hz] at which the DMP's analytic velocities/accelerations are sampled for
-the uniform-scaling bound (twice the control rate)."""
-
-ROLLOUT_LIMIT_MARGIN_RAD = 1e-4
-"""Styles are capped to the position limits shrunk by this [rad]: the closed-form
-amplitude cap (:func:`~.dmp.max_amplitude`) holds on the DMP's phase grid, and
-between grid points a rollout was measured to overshoot by up to 1e-5 rad
-(all clips x emotions at their range corners, sampled at 2 kHz)."""
+"""Rate [Hz] at which a clip's nominal rollout is checked against the position
+limits and two builds' rollouts are compared (twice the control rate)."""
 
 STROKE_PHASE_BOUNDS = (0.05, 0.95)
 """A detected stroke phase is clipped into this range (a DMP's stroke must lie
@@ -286,7 +282,7 @@ def _stem(token: str) -> str:
     return t
 
 
-def normalize_word(text: str, stem: bool = True) -> str:
+def retrieval_key(text: str, stem: bool = True) -> str:
     """Retrieval key of a word or phrase: lower case, punctuation and ``_`` as spaces,
     each word stemmed unless ``stem`` is False (``"Safety-Lines!"`` and ``"safety_line"``
     → ``"safety lin"``)."""
@@ -394,7 +390,7 @@ class ClipRollout:
         duration_s: rollout duration D [s].
         tau: DMP time scale ``D / clip.nominal_duration_s``.
         stroke_time_s: stroke instant φ·D [s] from the start.
-        style: the style applied (after :func:`~.style.cap_style_to_limits`).
+        style: the style applied (after :meth:`Clip.capped_style`).
         velocity_ratio: max |qd| / velocity limit over joints and samples.
         acceleration_ratio: max |qdd| / acceleration limit.
     """
@@ -414,11 +410,6 @@ class ClipRollout:
     def feasible(self) -> bool:
         """Within the velocity and acceleration limits (positions always are)."""
         return self.velocity_ratio <= 1.0 and self.acceleration_ratio <= 1.0
-
-
-#: The identity style: the clip as demonstrated (no modulation, no noise).
-IDENTITY_STYLE = Style(emotion="neutral", amplitude=1.0, tempo=1.0, anticipation=0.0, offset=0.0,
-                       perturbation=0.0, seed=0)
 
 
 class Clip:
@@ -478,7 +469,7 @@ class Clip:
         self.keyframes = kf
         self.robot = robot
         self.record: Mapping[str, Any] = d
-        self._cache: dict[tuple[str, Style], Any] = {}
+        self._caps: dict[tuple[str, Style, bool], Style] = {}
 
     # ----------------------------------------------------------------- basics
     def to_dict(self) -> dict[str, Any]:
@@ -506,36 +497,36 @@ class Clip:
         return self.stroke_phase * (self.nominal_duration_s if duration_s is None else float(duration_s))
 
     # ----------------------------------------------------------------- style
-    def _style(self, style: Style | str | None, seed: int) -> Style:
-        if style is None:
-            return IDENTITY_STYLE
-        if isinstance(style, str):
-            return style_for_emotion(style, seed)
-        if not isinstance(style, Style):
-            raise InputError(self.label, "style", f"expected a Style, an emotion name or None, got {style!r}")
-        return style
+    def prepared(self, style: Style | str | None = None, seed: int = 0) -> PreparedGesture:
+        """The clip prepared for scheduling with ``style`` (:func:`~.gesture.prepare`,
+        cached on the clip): capped style, nominal duration and lower bounds, exactly
+        what the pipeline schedules."""
+        return prepare(self, style, self.robot, seed=seed)
 
-    def capped_style(self, style: Style | str | None = None, seed: int = 0) -> Style:
-        """``style`` reduced to stay within the robot's position limits (cached)."""
-        s = self._style(style, seed)
-        key = ("cap", s)
-        if key not in self._cache:
-            r = self.robot
-            m = ROLLOUT_LIMIT_MARGIN_RAD
-            self._cache[key] = cap_style_to_limits(s, self.dmp, np.asarray(r.lower) + m, np.asarray(r.upper) - m,
-                                                   direction=r.posture_direction, stroke_phase=self.stroke_phase,
-                                                   label=self.label)
-        return self._cache[key]
-
-    def _modulation(self, style: Style):
-        key = ("mod", style)
-        if key not in self._cache:
-            self._cache[key] = style.modulation(self.dmp, self.robot.posture_direction, self.stroke_phase)
-        return self._cache[key]
+    def capped_style(self, style: Style | str | None = None, seed: int = 0, *, collisions: bool = False) -> Style:
+        """``style`` reduced to stay within the robot's position limits (closed form)
+        and, with ``collisions``, clear of the body (:func:`~.gesture.cap_style`; what
+        the pipeline plays is ``prepared(style).style``, with collisions). Cached."""
+        resolved = resolve_style(style, seed, self.label)
+        key = ("cap", resolved, collisions)
+        if key not in self._caps:
+            self._caps[key] = cap_style(self, resolved, self.robot, collisions=collisions)
+        return self._caps[key]
 
     def nominal_styled_duration(self, style: Style | str | None = None, seed: int = 0) -> float:
-        """Styled nominal duration [s]: ``nominal_duration_s / tempo``."""
-        return self.capped_style(style, seed).nominal_duration(self.dmp)
+        """Styled nominal duration D0 [s]: ``nominal_duration_s / tempo``, slowed only
+        where the robot's limits demand."""
+        return self.prepared(style, seed).nominal_duration_s
+
+    def topp_min_duration(self, style: Style | str | None = None, seed: int = 0) -> float:
+        """TOPP-RA minimum duration [s] of the styled path (D_TOPP of the scheduler's
+        lower bound). Raises :class:`~.feasibility.ToppraFailure` when TOPP-RA fails."""
+        return self.prepared(style, seed).topp_min_duration_s
+
+    def min_duration(self, style: Style | str | None = None, seed: int = 0) -> float:
+        """Shortest duration [s] at which the styled rollout, time-scaled uniformly (what
+        ``duration_s`` does), stays within the velocity and acceleration limits."""
+        return self.prepared(style, seed).uniform_min_duration_s
 
     # ----------------------------------------------------------------- rollouts
     def rollout(self, style: Style | str | None = None, rate_hz: float = 100.0, duration_s: float | None = None,
@@ -544,8 +535,8 @@ class Clip:
 
         Args:
             style: a :class:`~.style.Style`, an emotion name (drawn with ``seed``) or
-                None (the identity style). It is capped to the position limits first
-                (:func:`~.style.cap_style_to_limits`), which holds for every duration.
+                None (the identity style). It is capped first (:meth:`capped_style`),
+                which holds for every duration.
             rate_hz: sample rate [Hz] when ``t_s`` is None.
             duration_s: rollout duration D [s]; default the styled nominal duration.
             seed: seed of the style draw when ``style`` is an emotion name.
@@ -554,65 +545,23 @@ class Clip:
                 exceeds the velocity or acceleration limits (else a warning is logged;
                 see :meth:`min_duration` for the shortest feasible D).
         """
-        s = self.capped_style(style, seed)
-        D = s.nominal_duration(self.dmp) if duration_s is None else float(duration_s)
+        capped = self.capped_style(style, seed)
+        D = capped.nominal_duration(self.dmp) if duration_s is None else float(duration_s)
         if not (math.isfinite(D) and D > 0):
             raise InputError(self.label, "duration_s", f"expected > 0, got {duration_s!r}")
         tau = D / self.dmp.duration_s
-        r = self.dmp.rollout(t_s, tau=tau, rate_hz=rate_hz, modulation=self._modulation(s), derivatives=True)
+        mod = capped.modulation(self.dmp, self.robot.posture_direction, self.stroke_phase)
+        r = self.dmp.rollout(t_s, tau=tau, rate_hz=rate_hz, modulation=mod, derivatives=True)
         vr = float(np.max(np.abs(r.qd) / self.robot.velocity_limit, initial=0.0))
         ar = float(np.max(np.abs(r.qdd) / self.robot.acceleration_limit, initial=0.0))
-        out = ClipRollout(r.t_s, r.q, r.qd, r.qdd, D, tau, self.stroke_phase * D, s, vr, ar)
+        out = ClipRollout(r.t_s, r.q, r.qd, r.qdd, D, tau, self.stroke_phase * D, capped, vr, ar)
         if not out.feasible:
             msg = (f"rollout of {D:.3f} s exceeds the limits (velocity ratio {vr:.2f}, acceleration ratio "
-                   f"{ar:.2f}); shortest feasible duration {self.min_duration(s):.3f} s")
+                   f"{ar:.2f}); shortest feasible duration {D * max(vr, math.sqrt(ar)):.3f} s")
             if strict:
                 raise InfeasibleGesture(self.label, msg)
             logger.warning("%s: %s", self.label, msg)
         return out
-
-    def _styled_path(self, style: Style, n_points: int) -> np.ndarray:
-        t = np.linspace(0.0, self.dmp.duration_s, n_points)
-        return self.dmp.rollout(t, modulation=self._modulation(style), derivatives=False).q
-
-    def topp_min_duration(self, style: Style | str | None = None, seed: int = 0) -> float:
-        """TOPP-RA minimum duration [s] of the styled (capped) path (cached per style).
-
-        The path is the styled rollout sampled at as many points as the clip has
-        keyframes; limits are the robot's with :data:`~.feasibility.DEFAULT_LIMIT_MARGIN`.
-        This is D_TOPP of the scheduler's lower bound. Raises
-        :class:`~.feasibility.ToppraError` when TOPP-RA fails.
-        """
-        s = self.capped_style(style, seed)
-        if s == IDENTITY_STYLE:
-            return self.topp_min_duration_s
-        key = ("topp", s)
-        if key not in self._cache:
-            self._cache[key] = topp_min_duration(self._styled_path(s, self.keyframes.shape[0]),
-                                                 self.robot.velocity_limit, self.robot.acceleration_limit,
-                                                 label=self.label)
-        return self._cache[key]
-
-    def min_duration(self, style: Style | str | None = None, seed: int = 0) -> float:
-        """Shortest duration [s] at which the styled DMP rollout (uniform time scaling,
-        what ``duration_s`` does) stays within the velocity and acceleration limits
-        (analytic derivatives at :data:`FEASIBILITY_RATE_HZ`; cached per style).
-        Always >= the TOPP-RA minimum of the same path at the same limits."""
-        s = self.capped_style(style, seed)
-        key = ("uniform", s)
-        if key not in self._cache:
-            self._cache[key] = _uniform_bound(self.dmp, self.robot, self._modulation(s))
-        return self._cache[key]
-
-
-def _uniform_bound(dmp: DMP, robot, modulation=None) -> float:
-    """Shortest duration [s] of a uniformly time-scaled DMP rollout within the vel/acc
-    limits less :data:`~.feasibility.UNIFORM_BOUND_MARGIN`."""
-    r = dmp.rollout(rate_hz=FEASIBILITY_RATE_HZ, modulation=modulation, derivatives=True)
-    keep = 1.0 - UNIFORM_BOUND_MARGIN
-    rv = float(np.max(np.abs(r.qd) / (keep * robot.velocity_limit), initial=0.0))
-    ra = float(np.max(np.abs(r.qdd) / (keep * robot.acceleration_limit), initial=0.0))
-    return dmp.duration_s * max(rv, math.sqrt(ra))
 
 
 # --------------------------------------------------------------------------- building
@@ -706,6 +655,7 @@ def build_settings(robot, retarget_options=None) -> dict[str, Any]:
         "fit_target_fraction": FIT_TARGET_FRACTION,
         "nominal_duration_margin": NOMINAL_DURATION_MARGIN,
         "topp_limit_margin": DEFAULT_LIMIT_MARGIN,
+        "position_margin_rad": POSITION_MARGIN_RAD,
         "unreachable_hand_error_fraction": UNREACHABLE_HAND_ERROR_FRACTION,
         "unreachable_hand_error_p95_mm": UNREACHABLE_HAND_ERROR_FRACTION * arm * 1000.0,
         "arm_length_m": arm,
@@ -715,12 +665,12 @@ def build_settings(robot, retarget_options=None) -> dict[str, Any]:
 
 
 def _motion_report(robot, q: np.ndarray, fps: float) -> dict[str, Any]:
-    from .retargeting import limit_ratios
+    from .retargeting import motion_limits
 
-    ratios = limit_ratios(q, fps, robot)
-    return {"frames": int(q.shape[0]), "joint_limit_violations": robot.limit_report(q)["violations"],
-            "max_velocity_ratio": ratios["max_velocity_ratio"],
-            "max_acceleration_ratio": ratios["max_acceleration_ratio"]}
+    ratios = motion_limits(q, fps, robot)
+    return {"frames": int(q.shape[0]), "joint_limit_violations": ratios.position_violations,
+            "max_velocity_ratio": ratios.max_velocity_ratio,
+            "max_acceleration_ratio": ratios.max_acceleration_ratio}
 
 
 def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sidecar: Sidecar | None = None,
@@ -787,9 +737,9 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
     if n < 4:
         raise DemoRejected(src, "frames", f"need at least 4 frames, got {n}", "load")
     limits = robot.limit_report(q)
-    if limits["violations"]:
-        raise DemoRejected(src, "q", f"{limits['violations']} joint values outside {robot.name}'s position limits "
-                                     f"(frames {limits['frames'][:5]}..., joints {', '.join(limits['joints'])})",
+    if limits.violations:
+        raise DemoRejected(src, "q", f"{limits.violations} joint values outside {robot.name}'s position limits "
+                                     f"(frames {list(limits.frames[:5])}..., joints {', '.join(limits.joints)})",
                            "limits")
     hand = rep.get("hand_position_error_mm")
     if hand is not None:
@@ -814,20 +764,18 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
     if sidecar.stroke_s is None:
         phase, stroke_source = detected, "detected"
     dmp_demo, fit, ridge = fit_clip_dmp(q, fps, src)
-    n_path = n
-    path = dmp_demo.rollout(np.linspace(0.0, demo_duration, n_path), derivatives=False).q
+    demo_motion = DMPMotion(dmp_demo, Modulation(stroke_phase=phase), demo_duration, phase, label)
     try:
-        topp = topp_min_duration(path, robot.velocity_limit, robot.acceleration_limit, label=label)
+        topp, uniform = path_bounds(demo_motion, demo_duration, JointLimits.from_robot(robot), label=label)
     except InfeasibleGesture as exc:
         raise DemoRejected(src, "motion", f"infeasible under {robot.name}'s limits: {exc.reason}",
                            "infeasible") from None
-    uniform = _uniform_bound(dmp_demo, robot)
     nominal = nominal_duration(demo_duration, topp, uniform)
     dmp = DMP(dmp_demo.weights, dmp_demo.start, dmp_demo.goal, nominal,
               dmp_demo.start_velocity * (demo_duration / nominal),
               alpha_y=dmp_demo.alpha_y, alpha_z=dmp_demo.alpha_z, overlap=dmp_demo.overlap)
-    dmp_limits = check_limits(dmp.rollout(rate_hz=FEASIBILITY_RATE_HZ, derivatives=False).q,
-                              robot.lower, robot.upper, tol=1e-9)
+    dmp_limits = position_report(dmp.rollout(rate_hz=FEASIBILITY_RATE_HZ, derivatives=False).q,
+                                 robot.lower, robot.upper, source=src)
     # The encoded motion must be clear of the body too: the IK kept its frames apart by
     # the profile's margin, but the DMP reproduces them only to ~1% and can cut a
     # corner into the torso; every style is reduced towards this motion, so it must be
@@ -851,7 +799,7 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
         "dmp_fit": {"rms_rad": fit.rms, "relative_rms": fit.relative, "max_relative_rms": fit.max_relative,
                     "reproduction_ok": bool(fit.max_relative <= REPRODUCTION_TOLERANCE),
                     "n_basis": dmp.n_basis, "ridge": ridge, "position_limit_ok": bool(dmp_limits.ok),
-                    "position_limit_excess_rad": float(max(dmp_limits.above.max(), dmp_limits.below.max()))},
+                    "position_limit_excess_rad": dmp_limits.excess_rad},
         "demo_duration_s": demo_duration,
         "nominal_duration_s": nominal,
         "topp_min_duration_s": topp,
@@ -871,18 +819,9 @@ def _complete_motion(motion, robot, src: str):
     """A RobotMotion in the robot's joint order (missing joints at neutral), validated."""
     from .retargeting import RobotMotion
 
-    names = list(motion.joint_names)
-    unknown = [n for n in names if n not in robot.joint_names]
-    if unknown:
-        raise InputError(src, "joint_names", f"unknown joint(s) {', '.join(unknown)}; {robot.name} controls: "
-                                             f"{', '.join(robot.joint_names)}")
-    q = np.asarray(motion.q, dtype=float)
-    if q.ndim != 2 or q.shape[1] != len(names) or not np.all(np.isfinite(q)):
-        raise InputError(src, "q", f"expected finite values of shape (n_frames, {len(names)}), got {q.shape}")
     if not (math.isfinite(motion.fps) and motion.fps > 0):
         raise InputError(src, "fps", f"expected a positive frame rate, got {motion.fps}")
-    full = np.tile(np.asarray(robot.neutral), (q.shape[0], 1))
-    full[:, [robot.joint_names.index(n) for n in names]] = q
+    full = robot.complete(motion.joint_names, motion.q, source=src)
     return RobotMotion(robot.joint_names, full, motion.fps, source=src, profile_hash=robot.profile_hash)
 
 
@@ -1012,7 +951,7 @@ class GestureLibrary:
             for how, words in (("label", [label]), ("synonym", clip.synonyms), ("tag", clip.tags)):
                 for word in words:
                     for stem in (False, True):
-                        key = normalize_word(word, stem)
+                        key = retrieval_key(word, stem)
                         table = index[(how, stem)]
                         if key and table.setdefault(key, label) != label:
                             logger.debug("%s %r of %s also names %s; keeping %s", how, word, label, table[key],
@@ -1049,7 +988,7 @@ class GestureLibrary:
             self._index = self._build_index()
         for how in self._LEVELS:
             for stem in (False, True):     # an exact spelling beats a stem match ("not" vs "note")
-                key = normalize_word(word or "", stem)
+                key = retrieval_key(word or "", stem)
                 tokens = key.split()
                 table = self._index[(how, stem)]
                 for cand in [key] + (tokens if len(tokens) > 1 else []):

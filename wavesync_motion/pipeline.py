@@ -12,8 +12,9 @@ Steps (``docs/composition.md``):
 1. align the timings to the script's words (:func:`~.speech.align`);
 2. per segment with a gesture: retrieve the clip (``library.find(label)``), draw
    its emotion's style from the seed (:func:`~.style.style_for_emotion`, one
-   independent seed per segment), cap it to the position limits, and compute its
-   lower bound (cached per clip and style);
+   independent seed per segment), and prepare it (:func:`~.gesture.prepare`: the
+   style capped to the position limits and to self-collision clearance, the
+   nominal duration and the lower bounds, cached on the clip);
 3. schedule (:func:`~.wavefront.schedule`);
 4. compose (:func:`~.compose.compose`), which may add pauses of its own;
 5. insert every pause into the timings and the audio (:func:`~.speech.insert_pauses`);
@@ -29,7 +30,7 @@ uniform one, ``lower_bound_s`` the scheduler's L_j).
 
 The library is anything with ``find(label) -> (clip, how)``; a clip provides
 ``label``, ``dmp`` (:class:`~.dmp.DMP`), ``stroke_phase`` and, for ``no_dmp``,
-raw keyframes ``q`` (n_frames, n_joints) at ``fps`` (see :class:`ClipLike`).
+raw ``keyframes`` (n_frames, n_joints) at ``fps`` (see :class:`ClipLike`).
 """
 from __future__ import annotations
 
@@ -47,14 +48,13 @@ from .compose import (
     DEFAULT_RATE_HZ,
     ComposeParams,
     Composition,
-    DMPMotion,
     GestureMotion,
     JointLimits,
-    KeyframeMotion,
     Trajectory,
     compose,
 )
 from .dmp import DMP
+from .gesture import STYLE_CLEARANCE_M, PreparedGesture, prepare
 from .wavefront import MODES, GestureRequest, Plan, SchedulerParams, Word, crossover_height, schedule
 
 logger = logging.getLogger(__name__)
@@ -64,11 +64,10 @@ __all__ = [
     "Audit",
     "ClipLike",
     "DialogueResult",
-    "PreparedGesture",
+    "SegmentGesture",
     "audit_composition",
     "load_library",
     "plan_dialogue",
-    "prepare_gesture",
 ]
 
 MIN_SELF_DISTANCE_M = 0.0
@@ -78,18 +77,6 @@ interpenetrate (distance >= 0 m); the hulls already enclose the meshes."""
 COLLISION_STRIDE = 1
 """Self-distances are computed on every ``COLLISION_STRIDE``-th sample (1 = all:
 ~0.06 ms per sample on the G1's 122 pairs, ~35 ms for scene S2 at 100 Hz)."""
-
-UNIFORM_BOUND_RATE_HZ = 1000.0
-"""Rate [Hz] of the styled rollout on which the uniform-scaling bound is measured."""
-
-
-TOPP_PATH_POINTS = 100
-"""Waypoints of the styled path handed to TOPP-RA."""
-
-STYLE_POSITION_MARGIN_RAD = 1e-4
-"""Styles are capped to the position limits shrunk by this much [rad]: the DMP's own
-``LIMIT_MARGIN`` (1e-6 rad) was measured to leave rollouts up to ~5e-7 rad outside
-the limits at the largest amplitude (between its phase-grid nodes)."""
 
 CROSSOVER_TOL = 1e-6
 """Slack on rho_C when counting crossover violations (the scheduler's own margin is 1 ns)."""
@@ -109,7 +96,7 @@ class ClipLike(Protocol):
     label: str
     dmp: DMP
     stroke_phase: float
-    q: np.ndarray      # raw keyframes [rad], shape (n_frames, n_joints) (``no_dmp``)
+    keyframes: np.ndarray  # raw keyframes [rad], shape (n_frames, n_joints) (``no_dmp``)
     fps: float         # keyframe rate [Hz]
 
 
@@ -117,203 +104,75 @@ def load_library(robot, path: str | os.PathLike | None = None):
     """The gesture library of ``robot`` (``library/<robot>/``) or at ``path``.
 
     Raises:
-        InputError: no library module or no library there.
+        InputError: no library there.
     """
-    try:
-        from .library import GestureLibrary  # type: ignore[attr-defined]
-    except ImportError as exc:
-        raise InputError("library", "", f"the gesture library module is not available: {exc}") from None
+    from .library import GestureLibrary
+
     if path is None:
         return GestureLibrary.default(robot.name)
     return GestureLibrary.load(path, robot)
 
 
-def _clip_keyframes(clip) -> tuple[np.ndarray, float]:
-    for qn, fn in (("q", "fps"), ("keyframes", "fps"), ("raw_q", "raw_fps")):
-        q, fps = getattr(clip, qn, None), getattr(clip, fn, None)
-        if q is not None and fps is not None:
-            return np.asarray(q, dtype=float), float(fps)
-    raise InputError(f"clip {getattr(clip, 'label', '?')}", "q", "no raw keyframes for the no_dmp ablation")
-
-
 # --------------------------------------------------------------------------- gestures
 
 @dataclass(frozen=True, eq=False)
-class PreparedGesture:
-    """One segment's gesture, styled and bounded, ready to schedule.
+class SegmentGesture:
+    """One segment's gesture: where it came from and its :class:`~.gesture.PreparedGesture`.
 
     Attributes:
         segment: segment index.
-        label: the clip's label.
-        requested: the script's action (may differ from ``label`` after retrieval).
+        requested: the script's action (may differ from the clip's label after retrieval).
         how: how the library found it (``library.find``'s second value).
-        emotion: the segment's emotion (resolved), or None in ``no_dmp``.
         seed: the style seed of this segment.
-        motion: what the composer plays.
-        nominal_duration_s: D0 [s] (styled: clip duration / tempo).
-        stroke_phase: phi in (0, 1).
-        topp_min_duration_s: TOPP-RA minimum time of the styled clip [s].
-        uniform_min_duration_s: uniform time-scaling minimum [s] (the exact bound for tau).
+        prepared: the styled, bounded gesture (shared with every other use of the
+            same clip and style: it is cached on the clip).
     """
 
     segment: int
-    label: str
     requested: str
     how: str
-    emotion: str | None
     seed: int
-    motion: GestureMotion
-    nominal_duration_s: float
-    stroke_phase: float
-    topp_min_duration_s: float
-    uniform_min_duration_s: float
+    prepared: PreparedGesture
+
+    @property
+    def label(self) -> str:
+        """The clip's label."""
+        return self.prepared.label
+
+    @property
+    def emotion(self) -> str | None:
+        """The style's emotion (None for raw keyframes)."""
+        return self.prepared.emotion
+
+    @property
+    def motion(self) -> GestureMotion:
+        """What the composer plays."""
+        return self.prepared.motion
+
+    @property
+    def nominal_duration_s(self) -> float:
+        """D0 [s]."""
+        return self.prepared.nominal_duration_s
+
+    @property
+    def stroke_phase(self) -> float:
+        """φ in (0, 1)."""
+        return self.prepared.stroke_phase
+
+    @property
+    def topp_min_duration_s(self) -> float:
+        """TOPP-RA minimum time of the styled path [s]."""
+        return self.prepared.topp_min_duration_s
+
+    @property
+    def uniform_min_duration_s(self) -> float:
+        """Uniform time-scaling minimum [s]."""
+        return self.prepared.uniform_min_duration_s
 
     @property
     def lower_bound_s(self) -> float:
         """max(D_TOPP, D_uniform) [s], passed to the scheduler."""
-        return max(self.topp_min_duration_s, self.uniform_min_duration_s)
-
-
-_PREP_CACHE: dict[tuple, tuple] = {}
-_PREP_CACHE_MAX = 512
-
-
-def prepare_gesture(clip, robot_limits: JointLimits, posture_direction: np.ndarray | None, *,
-                    emotion: str | None, seed: int, mode: str = "full", segment: int = 0,
-                    requested: str | None = None, how: str = "", robot=None) -> PreparedGesture:
-    """Style a clip, build its motion and its lower bounds (cached per clip and style).
-
-    Args:
-        clip: a library clip (:class:`ClipLike`).
-        robot_limits: the robot's limits (:meth:`JointLimits.from_robot`).
-        posture_direction: unit joint-space direction of the style offset, shape (n_joints,).
-        emotion: the segment's emotion (ignored in ``no_dmp``).
-        seed: style seed (non-negative int).
-        mode: scheduler mode; ``no_dmp`` plays raw keyframes without style.
-        segment, requested, how: carried through.
-        robot: when given, the style is also reduced (towards the clip's own motion)
-            until the styled path keeps its self-collision distance >= 0.
-
-    Raises:
-        InfeasibleGesture: the style cannot be capped to the limits, or TOPP-RA fails.
-    """
-    from .feasibility import UNIFORM_BOUND_MARGIN, ToppraError, topp_min_duration, uniform_scaling_min_duration
-    from .style import cap_style_to_limits, style_for_emotion
-
-    lim = robot_limits
-    label = str(getattr(clip, "label", requested or "gesture"))
-    phi = float(clip.stroke_phase)
-    if mode == "no_dmp":
-        key = ("raw", id(clip), lim.velocity.tobytes(), lim.acceleration.tobytes())
-        hit = _PREP_CACHE.get(key)
-        if hit is None:
-            q, fps = _clip_keyframes(clip)
-            motion = KeyframeMotion(q, fps, phi, label)
-            d_raw = motion.nominal_duration_s
-            tt = np.linspace(0.0, d_raw, max(2, int(math.ceil(d_raw * UNIFORM_BOUND_RATE_HZ)) + 1))
-            qq = motion.sample(tt, d_raw)[0]
-            d_uni = uniform_scaling_min_duration(tt, qq, lim.velocity, lim.acceleration, margin=UNIFORM_BOUND_MARGIN)
-            # raw keyframes at their own speed, slowed uniformly only when that breaks the limits
-            d0 = max(d_raw, d_uni)
-            if d0 > d_raw:
-                logger.info("%s: raw keyframes slowed from %.2f s to %.2f s to respect the limits", label, d_raw, d0)
-            try:
-                d_topp = topp_min_duration(q, lim.velocity, lim.acceleration, label=label)
-            except ToppraError as exc:      # raw keyframes can be too rough for TOPP-RA's spline
-                d_topp = float(getattr(clip, "topp_min_duration_s", 0.0))
-                logger.debug("%s: TOPP-RA on the raw keyframes failed (%s); using the clip's %.3f s",
-                             label, exc.return_code, d_topp)
-            hit = (clip, motion, d0, d_topp, d_uni)
-            _cache_put(key, hit)
-        _, motion, d0, d_topp, d_uni = hit
-        return PreparedGesture(segment, label, requested or label, how, None, seed, motion, d0, phi, d_topp, d_uni)
-
-    dmp: DMP = clip.dmp
-    style = style_for_emotion(emotion, seed)
-    key = ("dmp", id(clip), style, robot is not None, lim.lower.tobytes(), lim.upper.tobytes(), lim.velocity.tobytes(),
-           lim.acceleration.tobytes(), None if posture_direction is None else np.asarray(posture_direction).tobytes())
-    hit = _PREP_CACHE.get(key)
-    if hit is None:
-        capped = cap_style_to_limits(style, dmp, lim.lower + STYLE_POSITION_MARGIN_RAD,
-                                     lim.upper - STYLE_POSITION_MARGIN_RAD, direction=posture_direction,
-                                     stroke_phase=phi, label=label)
-        if robot is not None:
-            capped = _cap_style_to_collisions(capped, dmp, robot, posture_direction, phi, label)
-        mod = capped.modulation(dmp, posture_direction, phi)
-        d0 = capped.nominal_duration(dmp)
-        motion = DMPMotion(dmp, mod, d0, phi, label)
-        tt = np.linspace(0.0, d0, max(2, int(math.ceil(d0 * UNIFORM_BOUND_RATE_HZ)) + 1))
-        qq = motion.sample(tt, d0)[0]
-        d_uni = uniform_scaling_min_duration(tt, qq, lim.velocity, lim.acceleration, margin=UNIFORM_BOUND_MARGIN)
-        path = qq[np.linspace(0, len(qq) - 1, TOPP_PATH_POINTS).round().astype(int)]
-        d_topp = topp_min_duration(path, lim.velocity, lim.acceleration, label=label)
-        # The styled clip's nominal duration is its tempo's, slowed only where the
-        # robot's limits demand (an expansive, quick style may ask for more than the
-        # robot can do): the scheduler then compresses within [L, D0].
-        if max(d_topp, d_uni) > d0:
-            d0 = max(d_topp, d_uni)
-            motion = DMPMotion(dmp, mod, d0, phi, label)
-        hit = (clip, motion, d0, d_topp, d_uni, capped.emotion)
-        _cache_put(key, hit)
-    _, motion, d0, d_topp, d_uni, emo = hit
-    return PreparedGesture(segment, label, requested or label, how, emo, seed, motion, d0, phi, d_topp, d_uni)
-
-
-STYLE_COLLISION_STEPS = 8
-"""Bisection steps of the collision-aware style reduction (resolution 2^-8)."""
-
-STYLE_CLEARANCE_M = 0.002
-"""Self-distance [m] a styled path must keep: 2 mm above :data:`MIN_SELF_DISTANCE_M`
-covers the path being checked at :data:`STYLE_COLLISION_RATE_HZ` only."""
-
-STYLE_COLLISION_RATE_HZ = 50.0
-"""Rate [Hz] (at the styled nominal duration) of the path checked for self-collision;
-positions do not depend on tau, so this holds at every scheduled duration."""
-
-
-def _cap_style_to_collisions(style, dmp: DMP, robot, direction, phi: float, label: str):
-    """Shrink ``style`` towards the identity (amplitude 1, no offset, anticipation or
-    noise; tempo kept) until its path stays clear of self-collision (>= 0 m).
-
-    Styles are capped to position limits by :func:`~.style.cap_style_to_limits`; this
-    adds the collision side (:data:`STYLE_CLEARANCE_M`), which the clip itself
-    satisfies (the library rejects colliding demonstrations). Bisection on the blend
-    factor, logged when it acts."""
-    from dataclasses import replace as _replace
-
-    from .feasibility import self_collision_distances
-
-    n = max(8, int(math.ceil(style.nominal_duration(dmp) * STYLE_COLLISION_RATE_HZ)) + 1)
-    s = np.linspace(0.0, dmp.duration_s, n)
-
-    def at(lam: float):
-        return _replace(style, amplitude=1.0 + lam * (style.amplitude - 1.0), offset=lam * style.offset,
-                        anticipation=lam * style.anticipation, perturbation=lam * style.perturbation)
-
-    def clear(st) -> bool:
-        q = dmp.rollout(s, modulation=st.modulation(dmp, direction, phi), derivatives=False).q
-        return float(np.min(self_collision_distances(robot, q))) >= STYLE_CLEARANCE_M
-
-    if clear(style):
-        return style
-    lo, hi = 0.0, 1.0
-    if not clear(at(0.0)):
-        logger.warning("%s: the clip itself comes into self-collision; style left as is", label)
-        return style
-    for _ in range(STYLE_COLLISION_STEPS):
-        mid = 0.5 * (lo + hi)
-        if clear(at(mid)):
-            lo = mid
-        else:
-            hi = mid
-    logger.info("%s: %s style reduced to %.0f %% to avoid self-collision", label, style.emotion, 100 * lo)
-    return at(lo)
-
-
-def _cache_put(key, value) -> None:
-    if len(_PREP_CACHE) >= _PREP_CACHE_MAX:
-        _PREP_CACHE.pop(next(iter(_PREP_CACHE)))
-    _PREP_CACHE[key] = value      # the value holds the clip, so id(clip) is not reused while cached
+        return self.prepared.lower_bound_s
 
 
 def _segment_seed(seed: int, segment: int) -> int:
@@ -421,7 +280,7 @@ class DialogueResult:
     audio: np.ndarray | None
     sample_rate: int | None
     audit: Audit
-    gestures: tuple[PreparedGesture, ...]
+    gestures: tuple[SegmentGesture, ...]
     emphasized_words: tuple[str | None, ...]
     seed: int
     _siw: Any = field(default=None, repr=False)
@@ -521,7 +380,7 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "full", alignm
     Raises:
         InputError: bad inputs (unknown mode, unalignable timings, missing clip, ...).
         InfeasibleGesture: a gesture or blend cannot respect the robot's limits
-            (subclasses: ``ToppraError``, ``InfeasibleBlend``).
+            (subclasses: ``ToppraFailure``, ``InfeasibleBlend``).
         InfeasibleTrajectory: the composed trajectory fails its limit check; nothing
             is returned (or written).
 
@@ -551,10 +410,9 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "full", alignm
         library = load_library(robot)
     timings = align(script, timings)
     limits = JointLimits.from_robot(robot)
-    direction = robot.posture_direction if np.any(robot.posture_direction) else None
 
     # ---- gestures
-    prepared: list[PreparedGesture] = []
+    prepared: list[SegmentGesture] = []
     requests: list[GestureRequest] = []
     emphasized: list[str | None] = []
     spans = script.emphasis_spans
@@ -565,8 +423,9 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "full", alignm
         clip, how = found if isinstance(found, tuple) else (found, "label")
         if clip is None:
             raise InputError("library", seg.action, f"no clip for the action of segment {j}")
-        pg = prepare_gesture(clip, limits, direction, emotion=seg.emotion, seed=_segment_seed(seed, j), mode=mode,
-                             segment=j, requested=seg.action, how=str(how), robot=robot)
+        seg_seed = _segment_seed(seed, j)
+        pg = SegmentGesture(j, seg.action, str(how), seg_seed,
+                            prepare(clip, seg.emotion, robot, seed=seg_seed, raw=mode == "no_dmp"))
         prepared.append(pg)
         emphasized.append(seg.emphasized_word)
         requests.append(GestureRequest(segment=j, nominal_duration_s=pg.nominal_duration_s,

@@ -439,7 +439,7 @@ class Retargeter:
             return np.concatenate([np.linalg.norm(reached[f] - pos_world[f], axis=1) for f in frames]) * 1000.0
 
         hand, elbow = errors(hands), errors(elbows)
-        ratios = limit_ratios(result.q, result.fps, robot)
+        ratios = motion_limits(result.q, result.fps, robot)
         distances = None
         colliding = None
         if self.options.self_collision:
@@ -452,9 +452,9 @@ class Retargeter:
             hand_position_error_mm={"mean": float(hand.mean()), "median": float(np.median(hand)),
                                     "p95": float(np.percentile(hand, 95)), "max": float(hand.max())},
             elbow_position_error_mm={"mean": float(elbow.mean()), "max": float(elbow.max())},
-            joint_limit_violations=robot.limit_report(result.q)["violations"],
-            max_velocity_ratio=ratios["max_velocity_ratio"],
-            max_acceleration_ratio=ratios["max_acceleration_ratio"],
+            joint_limit_violations=robot.limit_report(result.q).violations,
+            max_velocity_ratio=ratios.max_velocity_ratio,
+            max_acceleration_ratio=ratios.max_acceleration_ratio,
             min_self_distance_m=distances,
             self_collision_frames=colliding,
             source=source,
@@ -462,17 +462,15 @@ class Retargeter:
         )
 
 
-def limit_ratios(q: np.ndarray, fps: float, robot: Robot) -> dict[str, float]:
-    """Max |velocity| and |acceleration| ratios of a sampled trajectory (finite differences)."""
+def motion_limits(q: np.ndarray, fps: float, robot: Robot):
+    """:func:`~.feasibility.check_limits` of a motion sampled at ``fps`` [Hz] against the
+    robot's effective limits (positions, finite-difference velocity/acceleration ratios)."""
+    from .feasibility import check_limits
+
     q = np.asarray(q, dtype=float)
-    if q.shape[0] < 2:
-        return {"max_velocity_ratio": 0.0, "max_acceleration_ratio": 0.0}
-    v = np.diff(q, axis=0) * fps
-    a = np.diff(q, 2, axis=0) * fps * fps if q.shape[0] > 2 else np.zeros((1, q.shape[1]))
-    return {
-        "max_velocity_ratio": float(np.max(np.abs(v) / robot.velocity_limit)),
-        "max_acceleration_ratio": float(np.max(np.abs(a) / robot.acceleration_limit)),
-    }
+    t = np.arange(q.shape[0]) / float(fps)
+    return check_limits(t, q, robot.lower, robot.upper, robot.velocity_limit, robot.acceleration_limit,
+                        robot.joint_names)
 
 
 def self_distances(robot: Robot, q: np.ndarray, pairs=None) -> np.ndarray:
@@ -517,21 +515,13 @@ def load_robot_motion(path: str | os.PathLike, robot: Robot) -> tuple[RobotMotio
     if q.shape[1] != len(names):
         raise InputError(path, "q", f"expected shape (n_frames, {len(names)}), got {q.shape}")
     fps = read_rate(data, path, "fps")
-    unknown = [n for n in names if n not in robot.joint_names]
-    if unknown:
-        raise InputError(path, "joint_names", f"unknown joint(s) {', '.join(unknown)}; "
-                                              f"{robot.name} controls: {', '.join(robot.joint_names)}")
-    if len(set(names)) != len(names):
-        raise InputError(path, "joint_names", "duplicate joint names")
-    full = np.tile(np.asarray(robot.neutral), (q.shape[0], 1))
-    cols = [robot.joint_names.index(n) for n in names]
-    full[:, cols] = q
+    full = robot.complete(names, q, source=str(path))
     missing = [n for n in robot.joint_names if n not in names]
     limits = robot.limit_report(full)
     info = {"missing_joints": missing, "limit_violations": limits}
-    if limits["violations"]:
+    if limits.violations:
         logger.warning("%s: %d joint values outside %s's limits (frames %s..., joints %s); not clamped",
-                       path, limits["violations"], robot.name, limits["frames"][:5], ", ".join(limits["joints"]))
+                       path, limits.violations, robot.name, list(limits.frames[:5]), ", ".join(limits.joints))
     return RobotMotion(robot.joint_names, full, fps, source=str(path), profile_hash=robot.profile_hash), info
 
 

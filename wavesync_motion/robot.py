@@ -22,7 +22,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from . import _paths
-from ._errors import ProfileError
+from ._errors import InputError, ProfileError
 from .smpl import JOINT_INDEX as SMPL_JOINT_INDEX
 
 if sys.version_info >= (3, 11):
@@ -499,22 +499,44 @@ class Robot:
             raise ProfileError(self.profile.path, "frame", f"unknown frame {frame!r}; valid frames: {', '.join(names)}")
         return self.model.getFrameId(frame)
 
-    def limit_report(self, q: np.ndarray, tolerance: float = 1e-9) -> dict[str, Any]:
-        """Position-limit excursions of a trajectory (n_frames, n): never clamps.
+    def limit_report(self, q: np.ndarray, tolerance: float = 1e-9):
+        """Position-limit excursions of a trajectory, shape (n_frames, n): never clamps.
 
-        Values within ``tolerance`` [rad] of a limit (floating-point noise of a
-        solver sitting on it) are not excursions.
+        :func:`~.feasibility.position_report` against the effective limits; values
+        within ``tolerance`` [rad] of a limit (a solver sitting on it) are not excursions.
         """
+        from .feasibility import position_report
+
+        return position_report(q, self.lower, self.upper, tolerance=tolerance, joint_names=self.joint_names,
+                               source=self.name)
+
+    def complete(self, joint_names: Sequence[str], q: np.ndarray, source: str = "motion") -> np.ndarray:
+        """A joint trajectory in this robot's joint order; joints it lacks at the neutral pose.
+
+        Args:
+            joint_names: the columns of ``q``, each one of :attr:`joint_names`.
+            q: positions [rad], shape (n_frames, len(joint_names)), finite.
+            source: the file or object named in errors.
+
+        Returns:
+            array, shape (n_frames, n_joints), a new array.
+
+        Raises:
+            InputError: an unknown joint (naming it and the valid ones), or a bad shape.
+        """
+        names = [str(n) for n in joint_names]
+        unknown = [n for n in names if n not in self.joint_names]
+        if unknown:
+            raise InputError(source, "joint_names", f"unknown joint(s) {', '.join(unknown)}; {self.name} controls: "
+                                                    f"{', '.join(self.joint_names)}")
+        if len(set(names)) != len(names):
+            raise InputError(source, "joint_names", "a joint is listed twice")
         q = np.asarray(q, dtype=float)
-        below = q < self.lower - tolerance
-        above = q > self.upper + tolerance
-        bad = below | above
-        frames, joints = np.nonzero(bad)
-        return {
-            "violations": int(bad.sum()),
-            "frames": sorted(set(int(f) for f in frames)),
-            "joints": sorted(set(self.joint_names[j] for j in joints)),
-        }
+        if q.ndim != 2 or q.shape[1] != len(names) or not np.all(np.isfinite(q)):
+            raise InputError(source, "q", f"expected finite values of shape (n_frames, {len(names)}), got {q.shape}")
+        full = np.tile(np.asarray(self.neutral, dtype=float), (q.shape[0], 1))
+        full[:, [self.joint_names.index(n) for n in names]] = q
+        return full
 
     # --------------------------------------------------------- collision model
     @functools.cached_property

@@ -1,0 +1,361 @@
+"""Objective evaluation of the paper's Sec. 4.2: PAM, HbS (Table 2) and jerk (Fig. 4).
+
+    wavesync evaluate [--annotations FILE] [--out DIR] [--robot g1] [--seed 0]
+                      [--scenarios DIR] [--trim 0.1] [--quick]
+
+(``python tools/evaluate.py`` runs the same.)
+
+Runs the five scenarios of ``scenarios/`` (S1-S5, 14 gesture events) through the
+whole pipeline (offline eSpeak NG speech -> schedule -> composition -> audit) in the
+four modes ``full``, ``no_siw``, ``no_dmp``, ``no_wavefront``, each with the default
+``stroke`` alignment and with the paper's ``overlap`` alignment (Eq. 6), and prints
+one Table-2-style table per mode and alignment: events, mean and median PAM, HbS per
+scenario, the unweighted scenario average and the event-weighted (pooled) scores,
+plus the total inserted pause, the number of compressions, the maximal velocity
+ratio and the RMS and peak jerk J(t) (Eq. 14) of the commanded trajectory.
+
+The predicted gesture peak T^_i is the scheduled stroke peak (``peak_s`` of the
+final plan, final timeline). References T*_i:
+
+* ``--annotations FILE``: human press times, ``{"S1": [[t, ...], ...], ...}`` (per
+  scenario, per gesture event in order, a list of annotators' times in [s]), or
+  ``{"timeline": "speech"|"final", "trim": 0.1, "scenarios": {...}}``. Times on the
+  ``speech`` timeline (default: the synthesized audio without pauses) are mapped
+  onto each mode's final timeline through its inserted pauses. Consensus =
+  trimmed mean (``--trim``, default 0.1 from each end).
+* without annotations, two proxies, both reported and named in the table titles:
+  ``t_c``, the emphasized word's (phrase's) centre in the final timeline (the
+  paper's Eq. 2), and ``prominence``, the short-time energy peak inside the word,
+  computed from the final audio.
+
+Writes ``results.json`` and ``jerk.png`` (J(t) of ``full`` against ``no_dmp`` for
+S1, the paper's Fig. 4) into ``--out`` (default ``out/evaluation``). A mode that
+fails on a scenario (e.g. an infeasible gesture) is reported with its error and
+left out of that mode's scores.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import platform
+import sys
+import time
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from ._errors import InputError, WavesyncError
+from ._io import atomic_path, write_text_atomic
+from ._paths import data_dir
+from .metrics import (DEFAULT_TRIM, HBS_TOLERANCE_S, consensus, energy_prominence, event_weighted, jerk,
+                      jerk_summary, scenario_average, scenario_scores, to_final_timeline)
+from .wavefront import MODES
+
+logger = logging.getLogger(__name__)
+
+__all__ = ["ALIGNMENTS", "PROXIES", "add_arguments", "clip_jerk", "evaluate", "load_annotations",
+           "load_scenarios", "main", "run", "run_one", "score_mode"]
+
+ALIGNMENTS = ("stroke", "overlap")
+PROXIES = ("t_c", "prominence")
+COMPRESSION_TOL_S = 1e-6
+"""A gesture counts as compressed when its scheduled duration is this much [s]
+below its nominal duration."""
+QUICK_SCENARIOS = ("S1", "S5")
+
+
+def load_scenarios(folder: Path, only: Sequence[str] | None = None) -> list[tuple[str, Any, Path]]:
+    """(scenario id, Script, file) of ``folder/s*.json`` in file order."""
+    from .script import Script
+
+    out = []
+    for f in sorted(Path(folder).glob("s*.json")):
+        sid = json.loads(f.read_text(encoding="utf-8")).get("scenario", f.stem.split("_")[0].upper())
+        if only and sid not in only:
+            continue
+        out.append((sid, Script.from_json(f), f))
+    if not out:
+        raise FileNotFoundError(f"no scenario files s*.json in {folder}")
+    return out
+
+
+def load_annotations(path: Path) -> tuple[dict[str, list[list[float]]], str, float | None]:
+    """``(press times per scenario and event, timeline, trim or None)``."""
+    raw = json.loads(Path(path).read_text(encoding="utf-8"))
+    timeline, trim = "speech", None
+    if isinstance(raw, dict) and "scenarios" in raw:
+        timeline = raw.get("timeline", "speech")
+        trim = raw.get("trim")
+        raw = raw["scenarios"]
+    if timeline not in ("speech", "final"):
+        raise ValueError(f"{path}: timeline must be 'speech' or 'final', got {timeline!r}")
+    if not isinstance(raw, dict) or not all(isinstance(v, list) and all(isinstance(e, list) for e in v)
+                                            for v in raw.values()):
+        raise ValueError(f"{path}: expected {{scenario: [[press times of event 1], ...]}}")
+    return {str(k): [[float(t) for t in e] for e in v] for k, v in raw.items()}, timeline, trim
+
+
+def _span_times(timings, span: tuple[int, int]) -> tuple[float, float]:
+    w = timings.words
+    return float(w[span[0]].start), float(w[span[1]].end)
+
+
+def run_one(script, speech, robot, library, mode: str, alignment: str, seed: int) -> dict[str, Any]:
+    """One scenario in one mode: the pipeline result reduced to what the tables need."""
+    from .pipeline import plan_dialogue
+
+    t0 = time.perf_counter()
+    res = plan_dialogue(script, speech.timings, robot, library, mode=mode, alignment=alignment, seed=seed,
+                        audio=speech.audio, sample_rate=speech.sample_rate)
+    elapsed = time.perf_counter() - t0
+    spans = script.emphasis_spans
+    events = []
+    for g in res.plan.gestures:
+        span = spans[g.segment]
+        if span is None:
+            continue
+        start, end = _span_times(res.timings, span)
+        events.append({"segment": g.segment, "label": g.label, "peak_s": g.peak_s,
+                       "t_c": 0.5 * (start + end),
+                       "prominence": energy_prominence(res.audio, res.sample_rate, start, end)
+                       if res.audio is not None else 0.5 * (start + end),
+                       "span_s": [start, end]})
+    tr = res.trajectory
+    js = jerk_summary(tr.t, tr.q)
+    return {
+        "events": events,
+        "total_pause_s": float(sum(p.delay_s for p in res.plan.pauses)),
+        "total_delay_s": float(res.plan.total_delay_s),
+        "compressions": int(sum(g.duration_s < g.nominal_duration_s - COMPRESSION_TOL_S for g in res.plan.gestures)),
+        "gestures": len(res.plan.gestures),
+        "audit": res.audit.to_json(),
+        "jerk_rms": js.rms, "jerk_peak": js.peak,
+        "trajectory": (np.asarray(tr.t), np.asarray(tr.q)),
+        "final_word_starts": res.timings.starts,
+        "seconds": elapsed,
+    }
+
+
+def score_mode(runs: dict[str, dict[str, Any]], reference: str, annotations=None, original_starts=None,
+               timeline: str = "speech", trim: float = DEFAULT_TRIM) -> dict[str, Any]:
+    """Table rows of one mode against one reference (a proxy name or ``"human"``)."""
+    scores = []
+    for sid, r in runs.items():
+        if "error" in r:
+            continue
+        pred = [e["peak_s"] for e in r["events"]]
+        if reference == "human":
+            events = annotations.get(sid)
+            if events is None:
+                continue
+            if len(events) != len(pred):
+                raise ValueError(f"annotations of {sid}: {len(events)} events, the schedule has {len(pred)}")
+            ref = np.array([consensus(e, trim) for e in events])
+            if timeline == "speech":
+                ref = np.asarray(to_final_timeline(ref, original_starts[sid], r["final_word_starts"]))
+        else:
+            ref = [e[reference] for e in r["events"]]
+        scores.append(scenario_scores(sid, pred, ref, HBS_TOLERANCE_S))
+    return {"scenarios": [s.to_json() for s in scores], "scenario_average": scenario_average(scores),
+            "event_weighted": event_weighted(scores)}
+
+
+def _kinematics(runs: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    ok = [r for r in runs.values() if "error" not in r]
+    if not ok:
+        return {}
+    return {"total_pause_s": sum(r["total_pause_s"] for r in ok),
+            "compressions": sum(r["compressions"] for r in ok),
+            "gestures": sum(r["gestures"] for r in ok),
+            "max_velocity_ratio": max(r["audit"]["max_velocity_ratio"] for r in ok),
+            "max_acceleration_ratio": max(r["audit"]["max_acceleration_ratio"] for r in ok),
+            "jerk_rms_mean": float(np.mean([r["jerk_rms"] for r in ok])),
+            "jerk_peak_max": max(r["jerk_peak"] for r in ok),
+            "audit_ok": sum(bool(r["audit"]["ok"]) for r in ok),
+            "runs": len(ok)}
+
+
+def format_table(title: str, table: dict[str, Any], kin: dict[str, Any], errors: dict[str, str]) -> str:
+    lines = [title, f"{'Scen.':<14}{'Events':>7}{'Mean PAM':>12}{'Median PAM':>13}{'HbS':>8}"]
+    for s in table["scenarios"]:
+        lines.append(f"{s['scenario']:<14}{s['events']:>7}{s['mean_pam_ms']:>9.1f} ms{s['median_pam_ms']:>10.1f} ms"
+                     f"{s['hbs']:>8.3f}")
+    for sid, err in errors.items():
+        lines.append(f"{sid:<14}  failed: {err}")
+    for name, key in (("Scenario Avg.", "scenario_average"), ("Event-weighted", "event_weighted")):
+        a = table[key]
+        if a["events"]:
+            lines.append(f"{name:<14}{a['events']:>7}{a['mean_pam_ms']:>9.1f} ms{a['median_pam_ms']:>10.1f} ms"
+                         f"{a['hbs']:>8.3f}")
+    if kin:
+        lines.append(f"  pauses {kin['total_pause_s']:.3f} s, compressions {kin['compressions']}/{kin['gestures']}, "
+                     f"max velocity ratio {kin['max_velocity_ratio']:.3f}, jerk RMS {kin['jerk_rms_mean']:.2f} / "
+                     f"peak {kin['jerk_peak_max']:.2f} rad/s^3, audit ok {kin['audit_ok']}/{kin['runs']}")
+    return "\n".join(lines)
+
+
+def plot_jerk(runs_full: dict[str, Any] | None, runs_nodmp: dict[str, Any] | None, path: Path,
+              scenario: str = "S1") -> Path:
+    """Fig. 4: J(t) of ``full`` and ``no_dmp`` for one scenario."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 3))
+    for runs, name, color in ((runs_full, "WaveSync (full)", "C0"), (runs_nodmp, "w/o DMP (no_dmp)", "C3")):
+        r = (runs or {}).get(scenario)
+        if r is None or "error" in r:
+            ax.plot([], [], color=color, label=f"{name}: {'not run' if r is None else 'failed'}")
+            continue
+        t, q = r["trajectory"]
+        ax.plot(t, jerk(t, q), color=color, lw=1.0, label=f"{name} (RMS {r['jerk_rms']:.1f})")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("J(t) [rad/s$^3$]")
+    ax.set_title(f"Joint jerk magnitude, scenario {scenario}")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
+    return path
+
+
+def clip_jerk(library, rate_hz: float = 100.0) -> dict[str, Any]:
+    """Jerk (Eq. 14) of every clip at equal timing: its DMP rollout against its raw
+    keyframes played the way ``no_dmp`` plays them (``KeyframeMotion``: a clamped C2
+    spline), both over the clip's nominal duration, unstyled, at ``rate_hz``.
+
+    The scenario runs compare modes whose gestures last differently (``full``
+    compresses, ``no_dmp`` never does: jerk scales with 1/tau^3); this isolates what
+    the DMP encoding itself does to smoothness.
+    """
+    from .compose import KeyframeMotion
+    from .metrics import jerk
+
+    rows = {}
+    for clip in library:
+        d = float(clip.nominal_duration_s)
+        t = np.linspace(0.0, d, int(round(d * rate_hz)) + 1)
+        j_dmp = jerk(t, clip.dmp.rollout(t, derivatives=False).q)
+        raw = KeyframeMotion(np.asarray(clip.keyframes), float(clip.fps), float(clip.stroke_phase), clip.label)
+        j_raw = jerk(t, raw.sample(t, d)[0])
+        rows[clip.label] = {"dmp_rms": float(np.sqrt(np.mean(j_dmp ** 2))), "dmp_peak": float(j_dmp.max()),
+                            "keyframes_rms": float(np.sqrt(np.mean(j_raw ** 2))), "keyframes_peak": float(j_raw.max())}
+    ratios = [r["dmp_rms"] / r["keyframes_rms"] for r in rows.values() if r["keyframes_rms"] > 0]
+    return {"clips": rows, "dmp_smoother": int(sum(x < 1.0 for x in ratios)), "n": len(ratios),
+            "median_rms_ratio": float(np.median(ratios)) if ratios else None}
+
+
+def evaluate(out_dir: Path, annotations: Path | None = None, *, robot_name: str = "g1", seed: int = 0,
+             scenarios_dir: Path | None = None, trim: float | None = None, quick: bool = False,
+             modes: Sequence[str] = MODES, alignments: Sequence[str] = ALIGNMENTS,
+             library_dir: Path | None = None) -> dict[str, Any]:
+    """Run everything; returns the ``results.json`` object (also written with ``jerk.png``)."""
+    from .library import GestureLibrary
+    from .robot import Robot
+    from .speech import synthesize
+
+    robot = Robot.load(robot_name)
+    library = GestureLibrary.load(library_dir, robot) if library_dir else GestureLibrary.default(robot.name)
+    scen = load_scenarios(scenarios_dir or data_dir("scenarios"), QUICK_SCENARIOS if quick else None)
+    if quick:
+        alignments = alignments[:1]
+    ann, timeline, ann_trim = (load_annotations(annotations) if annotations else (None, "speech", None))
+    trim = trim if trim is not None else (ann_trim if ann_trim is not None else DEFAULT_TRIM)
+    references = ("human",) if ann else PROXIES
+
+    speeches = {sid: synthesize(script) for sid, script, _ in scen}
+    original_starts = {sid: sp.timings.starts for sid, sp in speeches.items()}
+    all_runs: dict[str, dict[str, dict[str, Any]]] = {}
+    results: dict[str, Any] = {"robot": robot.name, "seed": seed, "tau_s": HBS_TOLERANCE_S,
+                               "references": list(references), "trim": trim if ann else None,
+                               "annotation_timeline": timeline if ann else None,
+                               "scenarios": [sid for sid, _, _ in scen], "runs": {}, "tables": {}}
+    text = []
+    for alignment in alignments:
+        for mode in modes:
+            key = f"{mode}/{alignment}"
+            runs: dict[str, dict[str, Any]] = {}
+            for sid, script, _ in scen:
+                try:
+                    runs[sid] = run_one(script, speeches[sid], robot, library, mode, alignment, seed)
+                except Exception as exc:  # a failing mode is a result, reported in the table
+                    logger.warning("%s %s: %s: %s", sid, key, type(exc).__name__, exc)
+                    runs[sid] = {"error": f"{type(exc).__name__}: {exc}"}
+            all_runs[key] = runs
+            errors = {sid: r["error"] for sid, r in runs.items() if "error" in r}
+            kin = _kinematics(runs)
+            results["runs"][key] = {sid: {k: v for k, v in r.items() if k not in ("trajectory", "final_word_starts")}
+                                    for sid, r in runs.items()}
+            results["tables"][key] = {"kinematics": kin, "errors": errors}
+            for ref in references:
+                table = score_mode(runs, ref, ann, original_starts, timeline, trim)
+                results["tables"][key][ref] = table
+                title = (f"== mode {mode}, alignment {alignment}; reference: "
+                         + {"t_c": "proxy t_c (emphasized word centre, final timeline)",
+                            "prominence": "proxy prominence (short-time energy peak in the word, final audio)",
+                            "human": f"human consensus (trimmed mean, trim {trim:g})"}[ref]
+                         + f"; tau = {HBS_TOLERANCE_S:g} s ==")
+                text.append(format_table(title, table, kin, errors))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    jerk_png = plot_jerk(all_runs.get(f"full/{alignments[0]}"), all_runs.get(f"no_dmp/{alignments[0]}"),
+                         out_dir / "jerk.png", scen[0][0] if quick else "S1")
+    cj = clip_jerk(library)
+    results["clip_jerk"] = cj
+    text.append(f"== jerk of the clips at equal timing (nominal duration, unstyled, 100 Hz) ==\n"
+                f"DMP smoother than its raw keyframes (RMS jerk) on {cj['dmp_smoother']} of {cj['n']} clips; "
+                f"median RMS ratio DMP / keyframes {cj['median_rms_ratio']:.3f}")
+    results["machine"] = {"python": platform.python_version(), "numpy": np.__version__,
+                          "platform": platform.platform()}
+    results["text"] = "\n\n".join(text)
+    write_text_atomic(out_dir / "results.json", json.dumps(results, indent=1, default=_json_default) + "\n")
+    results["files"] = [str(out_dir / "results.json"), str(jerk_png)]
+    return results
+
+
+def _json_default(x):
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    raise TypeError(type(x).__name__)
+
+
+def add_arguments(ap: argparse.ArgumentParser) -> None:
+    """The evaluation's command-line options (shared by ``wavesync evaluate`` and the tool)."""
+    ap.add_argument("--annotations", type=Path, default=None, help="human press times (JSON, see above)")
+    ap.add_argument("--out", type=Path, default=Path("out/evaluation"), help="output folder")
+    ap.add_argument("--robot", default="g1")
+    ap.add_argument("--library", type=Path, default=None, help="library folder (default: the shipped one)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--scenarios", type=Path, default=None, help="folder with s*.json (default: scenarios/)")
+    ap.add_argument("--trim", type=float, default=None, help=f"consensus trim fraction (default {DEFAULT_TRIM})")
+    ap.add_argument("--quick", action="store_true", help="S1 and S5, stroke alignment only (smoke test)")
+
+
+def run(a: argparse.Namespace) -> int:
+    """Run the evaluation for parsed arguments and print its tables."""
+    try:
+        res = evaluate(a.out, a.annotations, robot_name=a.robot, seed=a.seed, scenarios_dir=a.scenarios,
+                       trim=a.trim, quick=a.quick, library_dir=a.library)
+    except OSError as exc:
+        raise InputError(str(exc.filename or a.out), "", exc.strerror or str(exc)) from None
+    print(res["text"])
+    print("\nwrote " + ", ".join(res["files"]))
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python tools/evaluate.py``: the same as ``wavesync evaluate``."""
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    add_arguments(ap)
+    a = ap.parse_args(argv)
+    logging.basicConfig(level=logging.ERROR, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return run(a)
+    except WavesyncError as exc:
+        print(f"evaluate: error: {exc}", file=sys.stderr)
+        return 2
