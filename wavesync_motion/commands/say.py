@@ -12,6 +12,8 @@ import sys
 import time
 from pathlib import Path
 
+from . import add_deprecated_alias
+
 EXIT_AUDIT_FAILED = 1
 
 _STAGE_TEXT = {
@@ -26,6 +28,7 @@ _STAGE_TEXT = {
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from ..speech import DEFAULT_RATE_WPM
     from ..wavefront import ALIGNMENTS, MODES
 
     p = sub.add_parser("say", help="speak a text with synchronized gestures (the main job)",
@@ -39,7 +42,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--alignment", choices=ALIGNMENTS, default="stroke", help="peak alignment (default: stroke)")
     p.add_argument("--seed", type=int, default=0, help="style seed (default: 0)")
     p.add_argument("--voice", default="en", help="eSpeak NG voice (default: en)")
-    p.add_argument("--rate-wpm", type=int, default=None, help="speaking rate in words per minute")
+    p.add_argument("--rate-wpm", type=int, default=None, metavar="WPM",
+                   help=f"speaking rate [words per minute] (default: {DEFAULT_RATE_WPM})")
+    add_deprecated_alias(p, "--rate", "--rate-wpm", dest="rate_wpm", type=int)
     p.add_argument("--llm", action="store_true", help="script the text with an OpenAI-compatible LLM server")
     p.add_argument("--llm-url", help="LLM server URL (or WAVESYNC_LLM_URL)")
     p.add_argument("--llm-model", help="LLM model name (or WAVESYNC_LLM_MODEL)")

@@ -12,6 +12,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from . import add_deprecated_alias
+
 EXIT_AUDIT_FAILED = 1
 
 
@@ -30,7 +32,9 @@ def register(subparsers) -> None:
     p.add_argument("--mode", choices=MODES, default="full", help="WaveSync or an ablation (default: full)")
     p.add_argument("--alignment", choices=ALIGNMENTS, default="stroke", help="peak alignment (default: stroke)")
     p.add_argument("--seed", type=int, default=0, help="style seed (default: 0)")
-    p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ, help="control rate in Hz (default: 100)")
+    p.add_argument("--rate-hz", type=float, default=DEFAULT_RATE_HZ, metavar="HZ",
+                   help=f"control rate of the trajectory [Hz] (default: {DEFAULT_RATE_HZ:g})")
+    add_deprecated_alias(p, "--rate", "--rate-hz", dest="rate_hz", type=float)
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.set_defaults(func=run)
 
@@ -47,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
     timings = load_timings(args.timings, audio, sr)
     library = load_library(robot, args.library)
     result = plan_dialogue(args.script, timings, robot, library, mode=args.mode, alignment=args.alignment,
-                           seed=args.seed, rate_hz=args.rate, audio=audio, sample_rate=sr)
+                           seed=args.seed, rate_hz=args.rate_hz, audio=audio, sample_rate=sr)
     result.write(args.out)
     a = result.audit
     print(f"wrote {args.out}: {len(result.plan.gestures)} gesture(s), {result.trajectory.duration_s:.2f} s at "

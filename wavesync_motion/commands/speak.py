@@ -10,9 +10,12 @@ from pathlib import Path
 
 from .._errors import InputError
 from .._io import staged_outputs, write_json_atomic
+from . import add_deprecated_alias
 
 
 def register(subparsers) -> None:
+    from ..speech import DEFAULT_RATE_WPM
+
     p = subparsers.add_parser("speak", help="speak a text or script offline (eSpeak NG) and time every word",
                               description="Speak a text or a script offline (eSpeak NG); write "
                                           "DIR/speech.wav and DIR/timings.json.")
@@ -20,7 +23,9 @@ def register(subparsers) -> None:
     p.add_argument("--script", type=Path, help="a script JSON file (scene-file format)")
     p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--voice", default="en", help="eSpeak NG voice (default: en)")
-    p.add_argument("--rate", type=int, default=None, help="speaking rate in words per minute (default: 175)")
+    p.add_argument("--rate-wpm", type=int, default=None, metavar="WPM",
+                   help=f"speaking rate [words per minute] (default: {DEFAULT_RATE_WPM})")
+    add_deprecated_alias(p, "--rate", "--rate-wpm", dest="rate_wpm", type=int)
     p.set_defaults(func=run)
 
 
@@ -31,7 +36,7 @@ def run(args: argparse.Namespace) -> int:
     if (args.text is None) == (args.script is None):
         raise InputError("speak", "", "give either TEXT or --script FILE")
     source = Script.from_json(args.script) if args.script is not None else args.text
-    rate = DEFAULT_RATE_WPM if args.rate is None else args.rate
+    rate = DEFAULT_RATE_WPM if args.rate_wpm is None else args.rate_wpm
     speech = synthesize(source, voice=args.voice, rate_wpm=rate)
     out: Path = args.out
     doc = speech.timings.to_json()
