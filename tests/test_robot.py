@@ -142,3 +142,11 @@ def test_style_offset_moves_the_hands_as_mirror_images(g1, talos):
         dl, dr = l1 - l0, r1 - r0
         np.testing.assert_allclose(dl * [1, -1, 1], dr, atol=2e-3, err_msg=robot.name)
         assert np.linalg.norm(dl) > 0.02, robot.name          # it moves the hands noticeably
+
+
+def test_frame_placements_rejects_q_of_the_wrong_shape(g1):
+    from wavesync_motion import InputError
+
+    with pytest.raises(InputError, match=r"^q: expected shape \(\.\.\., 17\)") as err:
+        g1.frame_placements(np.zeros(3), ["left_rubber_hand"])
+    assert isinstance(err.value, ValueError)

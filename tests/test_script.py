@@ -157,3 +157,23 @@ def test_round_trip_random_segments(words_weights):
     script = Script((segment,))
     again = Script.from_json(json.loads(json.dumps(script.to_json())))
     assert again == script
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(words=()), "words"),
+    (dict(weights=(0.5,)), "weights"),
+    (dict(weights=(0.5, 1.5)), "weights[1]"),
+    (dict(emphasis=(1, 2)), "emphasis"),
+])
+def test_segment_constructor_raises_input_error(kwargs, field):
+    """Built in Python, a bad segment names itself and the field; still a ValueError."""
+    args = {**dict(text="Hello there", words=("Hello", "there"), weights=(0.5, 0.5)), **kwargs}
+    with pytest.raises(InputError) as err:
+        Segment(**args)
+    assert err.value.field == field and err.value.source == "segment 'Hello there'"
+    assert isinstance(err.value, ValueError)
+
+
+def test_empty_script_raises_input_error():
+    with pytest.raises(InputError, match="script: segments: "):
+        Script(segments=())

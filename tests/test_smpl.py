@@ -195,3 +195,8 @@ def test_skeleton_from_model_file(tmp_path):
     np.savez(path, v_template=v_template, shapedirs=shapedirs, J_regressor=regressor)
     with pytest.raises(InputError, match="kintree_table"):
         skeleton_from_model(path)
+
+
+def test_skeleton_of_the_wrong_shape_names_its_source():
+    with pytest.raises(InputError, match=r"^hand-built: joints: expected shape \(22, 3\)"):
+        Skeleton(np.zeros((21, 3)), "hand-built")

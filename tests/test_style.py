@@ -14,6 +14,7 @@ from wavesync_motion.style import (
     EMOTION_ALIASES,
     EMOTION_RANGES,
     Style,
+    StyleRanges,
     cap_style_to_limits,
     known_emotions,
     resolve_emotion,
@@ -152,3 +153,15 @@ def test_every_capped_style_stays_within_limits_at_any_tempo(emotion):
         mod = style.modulation(dmp, direction, 0.45)
         for tau in (style.tau, style.tau * 2 / 3):
             assert check_limits(dmp.rollout(rate_hz=100, tau=tau, modulation=mod).q, lower, upper).ok
+
+
+@pytest.mark.parametrize("ranges, field", [
+    (((1.0, 0.9), (1, 1), (0, 0), (0, 0), (0, 0)), "amplitude"),
+    (((-0.1, 1), (1, 1), (0, 0), (0, 0), (0, 0)), "amplitude"),
+    (((1, 1), (0, 1), (0, 0), (0, 0), (0, 0)), "tempo"),
+    (((1, 1), (1, 1), (0, 0), (0, float("nan")), (0, 0)), "offset"),
+])
+def test_style_ranges_raise_input_error(ranges, field):
+    with pytest.raises(InputError) as err:
+        StyleRanges(*ranges)
+    assert err.value.source == "style ranges" and err.value.field == field

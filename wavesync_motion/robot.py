@@ -22,7 +22,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from . import _paths
-from ._errors import ProfileError
+from ._errors import InputError, ProfileError
 from .smpl import JOINT_INDEX as SMPL_JOINT_INDEX
 
 if sys.version_info >= (3, 11):
@@ -471,6 +471,9 @@ class Robot:
         Returns:
             ``(positions, rotations)`` of shapes (n_frames, len(frames), 3) [m] and
             (n_frames, len(frames), 3, 3); the leading axis is dropped for 1-D ``q``.
+        Raises:
+            InputError: ``q`` does not have one column per controlled joint.
+            ProfileError: an unknown frame name.
         """
         import pinocchio as pin
 
@@ -478,7 +481,8 @@ class Robot:
         single = q.ndim == 1
         qs = np.atleast_2d(q)
         if qs.shape[1] != self.n_joints:
-            raise ValueError(f"expected q of shape (..., {self.n_joints}), got {q.shape}")
+            raise InputError("q", "", f"expected shape (..., {self.n_joints}) (the {self.n_joints} controlled "
+                                      f"joints of {self.name}) [rad], got {q.shape}")
         ids = [self.frame_id(f) for f in frames]
         base_id = self.frame_id(self.profile.base_frame)
         pos = np.empty((len(qs), len(ids), 3))

@@ -104,17 +104,20 @@ class Segment:
     emotion: str = DEFAULT_EMOTION
 
     def __post_init__(self) -> None:
+        source = f"segment {self.text!r}"
         if len(self.words) == 0:
-            raise ValueError(f"segment {self.text!r} has no words")
+            raise InputError(source, "words", "no words")
         if len(self.weights) != len(self.words):
-            raise ValueError(f"expected {len(self.words)} weights, got {len(self.weights)}")
-        for w in self.weights:
+            raise InputError(source, "weights", f"expected {len(self.words)} weights (one per word), "
+                                                f"got {len(self.weights)}")
+        for i, w in enumerate(self.weights):
             if not (0.0 <= w <= 1.0):
-                raise ValueError(f"weight {w} outside [0, 1]")
+                raise InputError(source, f"weights[{i}]", f"weight {w} is outside [0, 1]")
         if self.emphasis is not None:
             a, b = self.emphasis
             if not (0 <= a <= b < len(self.words)):
-                raise ValueError(f"emphasis span {self.emphasis} outside 0..{len(self.words) - 1}")
+                raise InputError(source, "emphasis",
+                                 f"word span {self.emphasis} is outside 0..{len(self.words) - 1}")
 
     @property
     def emphasized_word(self) -> str | None:
@@ -186,7 +189,7 @@ class Script:
 
     def __post_init__(self) -> None:
         if not self.segments:
-            raise ValueError("a script needs at least one segment")
+            raise InputError("script", "segments", "a script needs at least one segment")
 
     # ---- flattened views (word index = position in ``words``) ----
     @property

@@ -99,7 +99,7 @@ class Skeleton:
     def __post_init__(self):
         joints = np.array(self.joints, dtype=float)
         if joints.shape != (N_JOINTS, 3):
-            raise ValueError(f"skeleton joints: expected shape (22, 3), got {joints.shape}")
+            raise InputError(self.source, "joints", f"expected shape ({N_JOINTS}, 3) [m], got {joints.shape}")
         joints.setflags(write=False)
         object.__setattr__(self, "joints", joints)
 

@@ -69,9 +69,12 @@ class StyleRanges:
         for name in _FIELDS:
             lo, hi = getattr(self, name)
             if not (np.isfinite(lo) and np.isfinite(hi) and lo <= hi):
-                raise ValueError(f"{name}: expected low <= high, got ({lo}, {hi})")
-        if self.amplitude[0] < 0 or self.tempo[0] <= 0 or self.anticipation[0] < 0 or self.perturbation[0] < 0:
-            raise ValueError("amplitude, anticipation, perturbation must be >= 0 and tempo > 0")
+                raise InputError("style ranges", name, f"expected finite low <= high, got ({lo}, {hi})")
+        for name in ("amplitude", "anticipation", "perturbation"):
+            if getattr(self, name)[0] < 0:
+                raise InputError("style ranges", name, f"expected low >= 0, got {getattr(self, name)[0]}")
+        if self.tempo[0] <= 0:
+            raise InputError("style ranges", "tempo", f"expected low > 0, got {self.tempo[0]}")
 
     def midpoint(self, name: str) -> float:
         """Centre of the range of parameter ``name``."""
