@@ -33,3 +33,32 @@ def test_exported_functions_are_not_shadowed_by_submodules():
     assert not modules & set(wavesync_motion.__all__)
     importlib.import_module("wavesync_motion.dialogue")
     assert callable(wavesync_motion.say) and not isinstance(wavesync_motion.say, type(wavesync_motion))
+
+
+def test_type_checking_imports_mirror_the_lazy_table():
+    """The ``if TYPE_CHECKING:`` block imports exactly the ``_LAZY`` names, each from
+    its ``_LAZY`` module, re-exported as ``X as X``."""
+    import ast
+    from pathlib import Path
+
+    tree = ast.parse(Path(wavesync_motion.__file__).read_text(encoding="utf-8"))
+    blocks = [node for node in tree.body if isinstance(node, ast.If)
+              and isinstance(node.test, ast.Name) and node.test.id == "TYPE_CHECKING"]
+    assert len(blocks) == 1
+    imported: dict[str, str] = {}
+    for node in blocks[0].body:
+        assert isinstance(node, ast.ImportFrom) and node.level == 1, ast.dump(node)
+        for alias in node.names:
+            assert alias.asname == alias.name, alias.name   # explicit re-export
+            assert alias.name not in imported, alias.name
+            imported[alias.name] = node.module
+    assert imported == wavesync_motion._LAZY
+
+
+def test_lazy_names_are_not_imported_eagerly():
+    """The TYPE_CHECKING block does not run: a lazy name is not in the package
+    namespace until first used."""
+    code = ("import wavesync_motion as ws; print('Robot' in vars(ws), 'placo' in __import__('sys').modules); "
+            "ws.Robot; print('Robot' in vars(ws))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["False", "False", "True"]

@@ -7,9 +7,56 @@ from __future__ import annotations
 
 import importlib
 import logging
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ._errors import InfeasibleGesture, InputError, ProfileError, WavesyncError
+
+# The names of ``_LAZY`` below, imported for type checkers only (at run time they
+# resolve lazily in ``__getattr__``); tests/test_api.py checks that both lists agree.
+if TYPE_CHECKING:
+    from .robot import Robot as Robot, RobotProfile as RobotProfile
+    from .smpl import (
+        HumanMotion as HumanMotion, Skeleton as Skeleton, default_skeleton as default_skeleton,
+        forward_kinematics as forward_kinematics, load_amass as load_amass,
+    )
+    from .retargeting import (
+        RetargetOptions as RetargetOptions, RetargetReport as RetargetReport, Retargeter as Retargeter,
+        RobotMotion as RobotMotion, load_robot_motion as load_robot_motion,
+    )
+    from .dmp import DMP as DMP, Modulation as Modulation, Rollout as Rollout
+    from .style import (
+        Style as Style, cap_style_to_limits as cap_style_to_limits, style_for_emotion as style_for_emotion,
+    )
+    from .script import Script as Script, Segment as Segment
+    from .scripter import script_from_text as script_from_text
+    from .llm import LLMConfig as LLMConfig, LLMError as LLMError
+    from .speech import (
+        Speech as Speech, Timings as Timings, WordTiming as WordTiming, align as align, insert_pauses as insert_pauses,
+        load_timings as load_timings, synthesize as synthesize,
+    )
+    from .siw import DEFAULT_SIGMA_S as DEFAULT_SIGMA_S, SIW as SIW
+    from .wavefront import (
+        GestureRequest as GestureRequest, Plan as Plan, ScheduledGesture as ScheduledGesture,
+        SchedulerParams as SchedulerParams, Word as Word, schedule as schedule,
+    )
+    from .feasibility import (
+        LimitReport as LimitReport, ToppraError as ToppraError, check_limits as check_limits,
+        self_collision_distances as self_collision_distances, topp_min_duration as topp_min_duration,
+    )
+    from .library import (
+        Clip as Clip, DemoRejected as DemoRejected, GestureLibrary as GestureLibrary, UnknownGesture as UnknownGesture,
+    )
+    from .compose import (
+        Composition as Composition, InfeasibleBlend as InfeasibleBlend, InfeasibleTrajectory as InfeasibleTrajectory,
+        JointLimits as JointLimits, Trajectory as Trajectory,
+    )
+    from .pipeline import Audit as Audit, DialogueResult as DialogueResult, plan_dialogue as plan_dialogue
+    from .dialogue import SayResult as SayResult, say as say
+    from .metrics import (
+        consensus as consensus, event_weighted as event_weighted, hbs as hbs, jerk as jerk, pam as pam,
+        scenario_average as scenario_average, scenario_scores as scenario_scores,
+    )
+    from .preview import export_html as export_html, serve as serve
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 
@@ -55,13 +102,15 @@ __all__ = sorted([
 ])
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module 'wavesync_motion' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
-    globals()[name] = value
-    return value
+if not TYPE_CHECKING:  # hidden from type checkers, so that a misspelt ``ws.X`` is reported
+    def __getattr__(name: str) -> Any:
+        """Import the submodule that defines ``name`` (a key of ``_LAZY``) on first use."""
+        module = _LAZY.get(name)
+        if module is None:
+            raise AttributeError(f"module 'wavesync_motion' has no attribute {name!r}")
+        value = getattr(importlib.import_module(f".{module}", __name__), name)
+        globals()[name] = value
+        return value
 
 
 def __dir__() -> list[str]:
