@@ -40,6 +40,7 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from . import quintic
 from ._errors import InfeasibleGesture, InputError
 
 __all__ = [
@@ -109,24 +110,6 @@ _SOURCE = "dmp"
 # --------------------------------------------------------------------------- basis
 
 
-#: Quintic Hermite interpolation in the power basis of u in [0, 1]: row m holds the
-#: coefficient of u^m for the node data [p0, ds*v0, ds^2*a0, p1 - p0, ds*v1, ds^2*a1].
-#: Using the difference p1 - p0 (not p1) keeps the large positions out of the
-#: higher coefficients, so the second derivative (divided by ds^2) does not lose
-#: digits to cancellation.
-_HERMITE5 = np.array([
-    [1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-    [0.0, 1.0, 0.0, 0.0, 0.0, 0.0],
-    [0.0, 0.0, 0.5, 0.0, 0.0, 0.0],
-    [0.0, -6.0, -1.5, 10.0, -4.0, 0.5],
-    [0.0, 8.0, 1.5, -15.0, 7.0, -1.0],
-    [0.0, -3.0, -0.5, 6.0, -3.0, 0.5],
-])
-
-
-_POWERS = np.arange(6.0)
-
-
 @dataclass(frozen=True)
 class _Basis:
     """Basis functions and their cached responses on the phase grid (read-only).
@@ -134,7 +117,7 @@ class _Basis:
     ``R[k, i]`` is the response x(s_k) of the critically damped transformation system,
     started at rest, to the forcing term of basis i with unit weight; ``Rd``, ``Rdd``
     its first and second derivatives in s. ``coef[k, m, i]`` are the quintic Hermite
-    coefficients of interval k (power m of the local coordinate u).
+    coefficients of interval k (power m of the local coordinate u; :func:`.quintic.coefficients`).
     """
 
     centers_z: np.ndarray  # (n_basis,) in z
@@ -167,15 +150,7 @@ class _Basis:
         ds = 1.0 / (M - 1)
         x = s * (M - 1)
         k = np.clip(x.astype(np.intp), 0, M - 2)
-        u = x - k
-        pw = u[:, None] ** _POWERS  # (T, 6)
-        U = np.zeros((len(s), order + 1, 6))
-        U[:, 0] = pw
-        if order >= 1:
-            U[:, 1, 1:] = pw[:, :5] * (_POWERS[1:] / ds)
-        if order >= 2:
-            U[:, 2, 2:] = pw[:, :4] * (_POWERS[2:] * _POWERS[1:5] / (ds * ds))
-        return U @ self.coef[k]  # (T, order+1, n_basis)
+        return quintic.evaluate(self.coef[k], x - k, ds, order)  # (T, order+1, n_basis)
 
 
 def _readonly(a: np.ndarray) -> np.ndarray:
@@ -257,10 +232,7 @@ def _basis(n_basis: int, alpha_y: float, alpha_z: float, overlap: float) -> _Bas
     R = (4.0 * R2[::2] - R1) / 3.0
     Rd = (4.0 * Rd2[::2] - Rd1) / 3.0
     Rdd = basis.design(s) - alpha_y * Rd - (alpha_y / 2.0) ** 2 * R
-    ds = s[1] - s[0]
-    nodes = np.stack([R[:-1], ds * Rd[:-1], ds * ds * Rdd[:-1], np.diff(R, axis=0), ds * Rd[1:], ds * ds * Rdd[1:]],
-                     axis=1)  # (M-1, 6, N)
-    coef = np.einsum("mj,kjn->kmn", _HERMITE5, nodes)
+    coef = quintic.coefficients(R[:-1], Rd[:-1], Rdd[:-1], R[1:], Rd[1:], Rdd[1:], s[1] - s[0])  # (M-1, 6, N)
     return _Basis(_readonly(centers_z), _readonly(widths), _readonly(centers_s), alpha_z,
                   _readonly(s), _readonly(R), _readonly(Rd), _readonly(Rdd), _readonly(coef))
 
