@@ -218,7 +218,7 @@ def test_cli_writes_preview_next_to_trajectory(out_dir, tmp_path, capsys):
 
 
 def test_subset_of_joints_and_single_frame(g1, tmp_path):
-    one = Trajectory(t=np.zeros(1), q=np.array([[0.3]]), joint_names=("right_elbow_joint",), rate=RATE_HZ)
+    one = Trajectory(t=np.zeros(1), q=np.array([[0.3]]), joint_names=("right_elbow_joint",), rate_hz=RATE_HZ)
     assert export_html(one, g1, tmp_path / "one.html").stat().st_size > 0
 
 

@@ -41,7 +41,7 @@ _LAZY = {
     "Clip": "library", "DemoRejected": "library", "GestureLibrary": "library", "UnknownGesture": "library",
     # composition and the whole pipeline
     "Composition": "compose", "InfeasibleBlend": "compose", "InfeasibleTrajectory": "compose",
-    "JointLimits": "compose", "Trajectory": "compose",
+    "JointLimits": "compose", "Trajectory": "trajectory", "load_trajectory": "trajectory",
     "Audit": "pipeline", "DialogueResult": "pipeline", "plan_dialogue": "pipeline",
     "SayResult": "dialogue", "say": "dialogue",
     # evaluation and preview

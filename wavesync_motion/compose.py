@@ -33,6 +33,7 @@ import numpy as np
 from ._errors import InfeasibleGesture, InputError, WavesyncError
 from .dmp import DMP, Modulation
 from .feasibility import POSITION_TOL_RAD, LimitReport, check_limits
+from .trajectory import Trajectory
 from .wavefront import Pause, Plan, ScheduledWord
 
 logger = logging.getLogger(__name__)
@@ -460,32 +461,6 @@ def _bridge(state_a, state_b, length0: float, lim: JointLimits, p: ComposeParams
 # --------------------------------------------------------------------------- results
 
 @dataclass(frozen=True, eq=False)
-class Trajectory:
-    """A joint trajectory sampled at a fixed rate, starting at t = 0.
-
-    Attributes:
-        t: sample times in [s], shape (T,), ``k / rate_hz``.
-        q: positions in [rad], shape (T, n_joints).
-        qd: velocities in [rad/s], shape (T, n_joints) (analytic, not differenced).
-        qdd: accelerations in [rad/s^2], shape (T, n_joints) (analytic).
-        joint_names: length n_joints.
-        rate_hz: sample rate in [Hz].
-    """
-
-    t: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
-    joint_names: tuple[str, ...]
-    rate_hz: float
-
-    @property
-    def duration_s(self) -> float:
-        """t[-1] in [s]."""
-        return float(self.t[-1])
-
-
-@dataclass(frozen=True, eq=False)
 class Composition:
     """What :func:`compose` returns.
 
@@ -786,10 +761,8 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
         return q, qd, qdd
 
     q, qd, qdd = evaluate(t)
-    traj = Trajectory(t, q, qd, qdd, tuple(limits.joint_names), float(p.rate_hz))
-    for arr in (t, q, qd, qdd):
-        arr.setflags(write=False)
-    report = check_limits(t, q, limits.lower, limits.upper, limits.velocity, limits.acceleration,
+    traj = Trajectory(t=t, q=q, qd=qd, qdd=qdd, joint_names=tuple(limits.joint_names), rate_hz=float(p.rate_hz))
+    report = check_limits(traj.t, traj.q, limits.lower, limits.upper, limits.velocity, limits.acceleration,
                           limits.joint_names)
     if not report.ok:
         raise InfeasibleTrajectory(report)

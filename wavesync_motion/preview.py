@@ -39,6 +39,7 @@ import numpy as np
 
 from ._errors import InputError
 from ._io import write_npz_atomic, write_text_atomic
+from .trajectory import Trajectory, load_trajectory
 
 if TYPE_CHECKING:  # pragma: no cover
     from .robot import Robot
@@ -71,98 +72,6 @@ _STATIC_EPS = 1e-9  # a visual whose transform changes less than this over the c
 
 # --------------------------------------------------------------------------- trajectories
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class Trajectory:
-    """A joint trajectory to preview.
-
-    Attributes:
-        t: sample times, shape (n_frames,) [s], strictly increasing.
-        q: joint angles, shape (n_frames, n_joints) [rad].
-        joint_names: the joints of ``q``'s columns, shape (n_joints,).
-        rate: nominal sample rate [Hz].
-        source: where it came from (a file path or ``"<arrays>"``), for error messages.
-    """
-
-    t: np.ndarray
-    q: np.ndarray
-    joint_names: tuple[str, ...]
-    rate: float
-    source: str = "<arrays>"
-
-    @property
-    def duration_s(self) -> float:
-        return float(self.t[-1] - self.t[0])
-
-
-def load_trajectory(source: str | os.PathLike | Mapping[str, Any] | Trajectory) -> Trajectory:
-    """Read and validate a trajectory.
-
-    Args:
-        source: a ``trajectory.npz`` path, an output folder holding one, a mapping
-            with ``t`` (T,) [s], ``q`` (T, n) [rad], ``joint_names`` (n,) and optionally
-            ``rate`` [Hz], or a :class:`Trajectory` (returned as is).
-    Raises:
-        InputError: naming the file and the field that is missing or malformed.
-    """
-    if isinstance(source, Trajectory):
-        return source
-    if isinstance(source, Mapping):
-        return _validate_trajectory(source, "<arrays>")
-    path = Path(source)
-    if path.is_dir():
-        path = path / "trajectory.npz"
-    if not path.is_file():
-        raise InputError(str(path), "", "trajectory file not found (expected an output folder holding "
-                                        "trajectory.npz, or the .npz itself)")
-    from ._io import open_npz
-
-    try:
-        with open_npz(path) as npz:
-            arrays = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, EOFError) as exc:
-        raise InputError(str(path), "", f"not a readable .npz ({exc})") from None
-    return _validate_trajectory(arrays, str(path))
-
-
-def _validate_trajectory(raw: Mapping[str, Any], source: str) -> Trajectory:
-    for key in ("t", "q", "joint_names"):
-        if key not in raw:
-            raise InputError(source, key, f"missing (has: {', '.join(sorted(raw)) or 'nothing'})")
-    try:
-        t = np.array(raw["t"], dtype=float)
-        q = np.array(raw["q"], dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise InputError(source, "t/q", f"not numeric ({exc})") from None
-    names = np.asarray(raw["joint_names"])
-    if t.ndim != 1 or len(t) < 1:
-        raise InputError(source, "t", f"expected shape (n_frames,) with n_frames >= 1, got {t.shape}")
-    if q.ndim != 2 or q.shape[0] != len(t):
-        raise InputError(source, "q", f"expected shape ({len(t)}, n_joints), got {q.shape}")
-    if names.ndim != 1 or names.shape[0] != q.shape[1] or names.dtype.kind not in "UO":
-        raise InputError(source, "joint_names", f"expected {q.shape[1]} names (one per column of q), "
-                                                f"got {names.dtype} array of shape {names.shape}")
-    joint_names = tuple(str(n) for n in names)
-    if len(set(joint_names)) != len(joint_names):
-        raise InputError(source, "joint_names", "duplicate joint names")
-    if not np.all(np.isfinite(t)):
-        raise InputError(source, "t", "non-finite values")
-    if not np.all(np.isfinite(q)):
-        frame = int(np.argwhere(~np.isfinite(q))[0, 0])
-        raise InputError(source, "q", f"non-finite values (first at frame {frame})")
-    if len(t) > 1 and np.any(np.diff(t) <= 0):
-        raise InputError(source, "t", "not strictly increasing")
-    if "rate" in raw:
-        rate = np.asarray(raw["rate"])
-        if rate.shape != () or rate.dtype.kind not in "iuf" or not np.isfinite(rate) or float(rate) <= 0:
-            raise InputError(source, "rate", f"expected a positive number [Hz], got {raw['rate']!r}")
-        rate = float(rate)
-    else:
-        rate = float(1.0 / np.median(np.diff(t))) if len(t) > 1 else DEFAULT_FPS
-    t.setflags(write=False)
-    q.setflags(write=False)
-    return Trajectory(t=t, q=q, joint_names=joint_names, rate=rate, source=source)
-
-
 def _columns(traj: Trajectory, robot: Robot) -> np.ndarray:
     """Index of each trajectory column in ``robot.joint_names``; errors name the file."""
     index = {n: i for i, n in enumerate(robot.joint_names)}
@@ -176,7 +85,7 @@ def _columns(traj: Trajectory, robot: Robot) -> np.ndarray:
 
 def _resample(traj: Trajectory, fps: float) -> tuple[np.ndarray, np.ndarray]:
     """Keyframe times (k,) [s] from 0 and joint angles (k, n) at ``fps`` (never above the data's rate)."""
-    if len(traj.t) == 1 or fps >= traj.rate:
+    if len(traj.t) == 1 or fps >= traj.rate_hz:
         return traj.t - traj.t[0], np.array(traj.q)
     n = max(2, int(math.floor(traj.duration_s * fps + 1e-9)) + 1)
     times = np.linspace(0.0, traj.duration_s, n) if traj.duration_s > 0 else np.zeros(1)
