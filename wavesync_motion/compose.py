@@ -26,15 +26,16 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, replace
-from typing import Callable, Protocol, Sequence, runtime_checkable
+from typing import Callable, NamedTuple, Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
+from . import quintic
 from ._errors import InfeasibleGesture, InputError, WavesyncError
 from .dmp import DMP, Modulation
 from .feasibility import POSITION_TOL_RAD, LimitReport, check_limits
 from .trajectory import Trajectory
-from .wavefront import Pause, Plan, ScheduledWord
+from .wavefront import Pause, Plan, ScheduledGesture, ScheduledWord
 
 logger = logging.getLogger(__name__)
 
@@ -50,17 +51,19 @@ __all__ = [
     "ComposeParams",
     "DMPMotion",
     "GestureMotion",
+    "GesturePiece",
     "InfeasibleBlend",
     "InfeasibleTrajectory",
     "JointLimits",
     "KeyframeMotion",
+    "Timeline",
     "Trajectory",
     "compose",
     "quintic_blend",
 ]
 
 DEFAULT_RATE_HZ = 100.0
-"""Control rate in [Hz] of the written trajectory (DESIGN.md: default 100 Hz)."""
+"""Control rate in [Hz] of the written trajectory."""
 
 DEFAULT_MIN_BLEND_S = 0.2
 """Shortest blend in [s] the composer starts from at any boundary.
@@ -68,8 +71,8 @@ DEFAULT_MIN_BLEND_S = 0.2
 A hand-over at a crossover has no gap at all; the blend then takes this long,
 cut symmetrically out of the end of one window and the start of the next (within
 :data:`MAX_TRIM_FRACTION`).  0.2 s is a fifth of the shortest gestures of the
-library (~1 s) and the time a quintic needs to absorb a 1 rad/s velocity
-difference at 10 rad/s^2 (1.5 * 1 / 0.2 / 0.2 ... see docs/composition.md)."""
+library (~1 s); a smoothstep velocity change of 1 rad/s over 0.2 s peaks at
+1.5 * 1 / 0.2 = 7.5 rad/s^2, within a 10 rad/s^2 acceleration limit."""
 
 MAX_TRIM_FRACTION = 0.5
 """A blend may take at most this fraction of the time between a window's edge
@@ -308,6 +311,10 @@ class ComposeParams:
 
 # --------------------------------------------------------------------------- blends
 
+State = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""An instant of the trajectory: (q [rad], qd [rad/s], qdd [rad/s^2]), each of shape (n_joints,)."""
+
+
 @dataclass(frozen=True, eq=False)
 class Blend:
     """A quintic from state A at ``t0_s`` to state B at ``t0_s + duration_s``.
@@ -316,7 +323,7 @@ class Blend:
         t0_s: start time in [s] (final timeline).
         duration_s: length T in [s] (> 0).
         coeffs: coefficients of x(u) = sum_k c_k u^k in the blend phase
-            u = (t - t0)/T, shape (6, n_joints).
+            u = (t - t0)/T, shape (6, n_joints) (:func:`.quintic.coefficients`).
         kind: ``"start"`` (rest -> gesture), ``"handover"`` (gesture -> gesture at
             their crossover windows), ``"via_rest"`` (one of a pair: gesture -> rest
             pose, then rest pose -> next gesture, with the rest pose held between,
@@ -339,38 +346,22 @@ class Blend:
         """End time in [s]."""
         return self.t0_s + self.duration_s
 
-    def evaluate(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """q, qd, qdd at absolute times ``t_s`` (shape (K,)), each (K, n_joints)."""
+    def evaluate(self, t_s: np.ndarray) -> State:
+        """q [rad], qd [rad/s], qdd [rad/s^2] at absolute times ``t_s`` [s] (shape (K,)), each (K, n_joints)."""
         u = (np.asarray(t_s, dtype=float) - self.t0_s) / self.duration_s
-        return _quintic_eval(self.coeffs, u, self.duration_s)
+        x = quintic.evaluate(self.coeffs, u, self.duration_s)
+        return x[:, 0], x[:, 1], x[:, 2]
 
 
 def quintic_blend(q0: np.ndarray, v0: np.ndarray, a0: np.ndarray, q1: np.ndarray, v1: np.ndarray,
                   a1: np.ndarray, duration_s: float) -> np.ndarray:
     """Coefficients (6, n) of the quintic matching (q, v, a) at both ends of ``duration_s``.
 
-    In the phase u = t / T the boundary values are (q0, T v0, T^2 a0) and
-    (q1, T v1, T^2 a1); the quintic is unique.  Rest to rest it is the minimum-jerk
-    profile ``q0 + (q1 - q0)(10u^3 - 15u^4 + 6u^5)``.
+    Positions [rad], velocities [rad/s] and accelerations [rad/s^2] of shape (n,);
+    :func:`.quintic.coefficients` for one duration [s]. Rest to rest it is the
+    minimum-jerk profile ``q0 + (q1 - q0)(10u^3 - 15u^4 + 6u^5)``.
     """
-    T = float(duration_s)
-    h = q1 - q0
-    V0, V1 = v0 * T, v1 * T
-    A0, A1 = a0 * (T * T), a1 * (T * T)
-    return np.stack([
-        q0, V0, 0.5 * A0,
-        10.0 * h - 6.0 * V0 - 4.0 * V1 - 1.5 * A0 + 0.5 * A1,
-        -15.0 * h + 8.0 * V0 + 7.0 * V1 + 1.5 * A0 - A1,
-        6.0 * h - 3.0 * V0 - 3.0 * V1 - 0.5 * A0 + 0.5 * A1,
-    ])
-
-
-def _quintic_eval(c: np.ndarray, u: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    u = u[:, None]
-    q = c[0] + u * (c[1] + u * (c[2] + u * (c[3] + u * (c[4] + u * c[5]))))
-    dq = c[1] + u * (2 * c[2] + u * (3 * c[3] + u * (4 * c[4] + u * 5 * c[5])))
-    ddq = 2 * c[2] + u * (6 * c[3] + u * (12 * c[4] + u * 20 * c[5]))
-    return q, dq / T, ddq / (T * T)
+    return quintic.coefficients(q0, v0, a0, q1, v1, a1, float(duration_s))
 
 
 def _rest_to_rest_time(h: np.ndarray, lim: JointLimits, frac: float) -> float:
@@ -381,32 +372,23 @@ def _rest_to_rest_time(h: np.ndarray, lim: JointLimits, frac: float) -> float:
                      np.sqrt(np.max(5.7735 * ah / (frac * lim.acceleration)))))
 
 
-def _coeffs_many(state_a, state_b, Ts: np.ndarray) -> np.ndarray:
-    """Quintic coefficients for several durations at once, shape (K, 6, n)."""
-    qa, va, aa = state_a
-    qb, vb, ab = state_b
-    T = Ts[:, None]
-    h = (qb - qa)[None, :]
-    V0, V1 = va[None, :] * T, vb[None, :] * T
-    A0, A1 = aa[None, :] * T * T, ab[None, :] * T * T
-    q0 = np.broadcast_to(qa, V0.shape)
-    return np.stack([q0, V0, 0.5 * A0,
-                     10.0 * h - 6.0 * V0 - 4.0 * V1 - 1.5 * A0 + 0.5 * A1,
-                     -15.0 * h + 8.0 * V0 + 7.0 * V1 + 1.5 * A0 - A1,
-                     6.0 * h - 3.0 * V0 - 3.0 * V1 - 0.5 * A0 + 0.5 * A1], axis=1)
+_GRID_BASIS = quintic.power_basis(np.linspace(0.0, 1.0, BLEND_GRID_POINTS), 2, 1.0)
+"""Powers of the blend phase and their phase derivatives on the check grid, shape (G, 3, 6)."""
 
 
 def _feasible_mask(c: np.ndarray, Ts: np.ndarray, lim: JointLimits, frac: float) -> np.ndarray:
-    """Which of the K quintics (c: (K, 6, n)) pass the grid check, shape (K,)."""
-    u = np.linspace(0.0, 1.0, BLEND_GRID_POINTS)
-    P = u[None, :] ** np.arange(6)[:, None]                     # (6, G)
-    D1 = np.zeros_like(P)
-    D1[1:] = np.arange(1, 6)[:, None] * P[:-1]
-    D2 = np.zeros_like(P)
-    D2[2:] = (np.arange(2, 6) * np.arange(1, 5))[:, None] * P[:-2]
-    q = np.einsum("kcn,cg->kgn", c, P)
-    qd = np.einsum("kcn,cg->kgn", c, D1) / Ts[:, None, None]
-    qdd = np.einsum("kcn,cg->kgn", c, D2) / (Ts * Ts)[:, None, None]
+    """Which of K quintics pass the grid check, shape (K,).
+
+    Args:
+        c: coefficients, shape (K, 6, n_joints).
+        Ts: their durations [s], shape (K,).
+        lim: the limits (velocity and acceleration at ``frac`` of them).
+        frac: fraction of the velocity and acceleration limits allowed.
+    """
+    x = np.einsum("grm,kmn->rkgn", _GRID_BASIS, c)                      # (3, K, G, n), phase derivatives
+    q = x[0]
+    qd = x[1] / Ts[:, None, None]
+    qdd = x[2] / (Ts * Ts)[:, None, None]
     ok = (np.abs(qd) <= frac * lim.velocity).all(axis=(1, 2))
     ok &= (np.abs(qdd) <= frac * lim.acceleration).all(axis=(1, 2))
     # between grid points a position can exceed its grid maximum by at most
@@ -416,15 +398,19 @@ def _feasible_mask(c: np.ndarray, Ts: np.ndarray, lim: JointLimits, frac: float)
     return ok
 
 
-def _shortest_quintic(state_a, state_b, length0: float, lim: JointLimits, p: ComposeParams,
+def _shortest_quintic(state_a: State, state_b: State, length0: float, lim: JointLimits, p: ComposeParams,
                       t_max: float) -> tuple[float, np.ndarray] | None:
-    """Shortest single quintic of length >= length0 (<= t_max) passing the check, or None.
+    """Shortest single quintic of length >= length0 (<= t_max) [s] passing the check, or None.
 
-    Feasibility is not monotone in the length (long blends let the boundary
-    accelerations build up velocity: their terms scale with a*T), so the lengths
-    are scanned on a geometric grid, then bisected below the first feasible one."""
+    Returns ``(T [s], coefficients (6, n_joints))``.  Feasibility is not monotone in
+    the length (long blends let the boundary accelerations build up velocity: their
+    terms scale with a*T), so the lengths are scanned on a geometric grid, then
+    bisected below the first feasible one."""
+    def coeffs(Ts: np.ndarray) -> np.ndarray:
+        return quintic.coefficients(*state_a, *state_b, Ts)
+
     T0 = max(length0, _TIME_TOL_S)
-    c0 = _coeffs_many(state_a, state_b, np.array([T0]))
+    c0 = coeffs(np.array([T0]))
     if _feasible_mask(c0, np.array([T0]), lim, p.limit_fraction)[0]:
         return T0, c0[0]
     start = max(T0, p.min_blend_s)
@@ -433,25 +419,25 @@ def _shortest_quintic(state_a, state_b, length0: float, lim: JointLimits, p: Com
     Ts = Ts[(Ts > T0) & (Ts <= t_max * (1 + 1e-12))]
     if Ts.size == 0:
         return None
-    ok = _feasible_mask(_coeffs_many(state_a, state_b, Ts), Ts, lim, p.limit_fraction)
+    ok = _feasible_mask(coeffs(Ts), Ts, lim, p.limit_fraction)
     if not ok.any():
         return None
     i = int(np.argmax(ok))
     lo, hi = (Ts[i - 1] if i > 0 else T0), Ts[i]
     for _ in range(BLEND_BISECTION_STEPS):
         mid = 0.5 * (lo + hi)
-        if _feasible_mask(_coeffs_many(state_a, state_b, np.array([mid])), np.array([mid]), lim,
-                          p.limit_fraction)[0]:
+        if _feasible_mask(coeffs(np.array([mid])), np.array([mid]), lim, p.limit_fraction)[0]:
             hi = mid
         else:
             lo = mid
-    return hi, _coeffs_many(state_a, state_b, np.array([hi]))[0]
+    return hi, coeffs(np.array([hi]))[0]
 
 
-def _bridge(state_a, state_b, length0: float, lim: JointLimits, p: ComposeParams,
+def _bridge(state_a: State, state_b: State, length0: float, lim: JointLimits, p: ComposeParams,
             label: str) -> tuple[float, np.ndarray]:
-    """The shortest quintic of length >= length0 from A to B within the limits, or
-    :class:`InfeasibleBlend` when none up to ``max_blend_s`` exists."""
+    """The shortest quintic ``(T [s], coefficients (6, n_joints))`` of length >= length0
+    from A to B within the limits, or :class:`InfeasibleBlend` when none up to
+    ``max_blend_s`` exists."""
     one = _shortest_quintic(state_a, state_b, length0, lim, p, p.max_blend_s)
     if one is None:
         raise InfeasibleBlend(label, "no quintic respects the limits", p.max_blend_s)
@@ -459,6 +445,77 @@ def _bridge(state_a, state_b, length0: float, lim: JointLimits, p: ComposeParams
 
 
 # --------------------------------------------------------------------------- results
+
+@dataclass(frozen=True, eq=False)
+class GesturePiece:
+    """A gesture's motion, played over its window of the final timeline.
+
+    Attributes:
+        t0_s, t1_s: the window in [s] (final timeline).
+        index: the gesture's index in the plan.
+        motion: its motion.
+        start_s: the gesture's start in [s] (final timeline), the motion's local time 0.
+        duration_s: its scheduled duration D in [s] (the motion is time-scaled to it).
+    """
+
+    t0_s: float
+    t1_s: float
+    index: int
+    motion: GestureMotion
+    start_s: float
+    duration_s: float
+
+    def evaluate(self, t_s: np.ndarray) -> State:
+        """q [rad], qd [rad/s], qdd [rad/s^2] at absolute times ``t_s`` [s] (shape (K,)), each (K, n_joints)."""
+        return self.motion.sample(np.asarray(t_s, dtype=float) - self.start_s, self.duration_s)
+
+
+@dataclass(frozen=True, eq=False)
+class Timeline:
+    """The composed motion as ordered pieces, evaluated analytically at any time.
+
+    Attributes:
+        pieces: the blends and the gesture windows, in time order (ascending ``t0_s``).
+        rest: the rest pose in [rad], shape (n_joints,) (read-only), held with zero
+            velocity and acceleration outside every piece: before the first, after
+            the last, and between the two blends of a pass through the rest pose.
+    """
+
+    pieces: tuple[Blend | GesturePiece, ...]
+    rest: np.ndarray
+
+    def __post_init__(self) -> None:
+        rest = np.array(self.rest, dtype=float)
+        rest.setflags(write=False)
+        object.__setattr__(self, "pieces", tuple(self.pieces))
+        object.__setattr__(self, "rest", rest)
+
+    @property
+    def end_s(self) -> float:
+        """End in [s] of the last piece (0 without pieces)."""
+        return self.pieces[-1].t1_s if self.pieces else 0.0
+
+    def evaluate(self, t_s: float | np.ndarray) -> State:
+        """q [rad], qd [rad/s], qdd [rad/s^2] at times ``t_s`` [s] (scalar or shape (K,)), each (K, n_joints).
+
+        A time belongs to the last piece that starts at or before it when it is
+        not past that piece's end (by more than 1e-9 s), else to the rest pose.
+        """
+        ts = np.atleast_1d(np.asarray(t_s, dtype=float))
+        n = len(self.rest)
+        q = np.broadcast_to(self.rest, (len(ts), n)).copy()
+        qd = np.zeros((len(ts), n))
+        qdd = np.zeros((len(ts), n))
+        if not self.pieces:
+            return q, qd, qdd
+        starts = np.array([pc.t0_s for pc in self.pieces])
+        idx = np.searchsorted(starts, ts, side="right") - 1
+        for k, piece in enumerate(self.pieces):
+            sel = np.flatnonzero((idx == k) & (ts <= piece.t1_s + _TIME_TOL_S))
+            if sel.size:
+                q[sel], qd[sel], qdd[sel] = piece.evaluate(ts[sel])
+        return q, qd, qdd
+
 
 @dataclass(frozen=True, eq=False)
 class Composition:
@@ -476,6 +533,8 @@ class Composition:
         lead_in_s: silence in [s] inserted before the first word so that the motion
             (rest -> first gesture) starts at t >= 0; included in the plan's pauses.
         report: :func:`~.feasibility.check_limits` of the sampled trajectory.
+        timeline: the blends and the played windows as one piecewise function
+            (what ``trajectory`` samples).
     """
 
     trajectory: Trajectory
@@ -484,22 +543,383 @@ class Composition:
     windows: tuple[tuple[float, float] | None, ...]
     lead_in_s: float
     report: LimitReport
+    timeline: Timeline
 
-    def state_at(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Evaluate the composed trajectory analytically at any times (shape (K,))."""
-        return self._evaluate(np.asarray(t_s, dtype=float))
-
-    # set by compose(): the piecewise evaluator
-    _evaluate = None  # type: ignore[assignment]
+    def state_at(self, t_s: float | np.ndarray) -> State:
+        """The composed motion at any times [s] (scalar or shape (K,)): q, qd, qdd, each (K, n_joints)."""
+        return self.timeline.evaluate(t_s)
 
 
-# --------------------------------------------------------------------------- composer
+# --------------------------------------------------------------------------- composer steps
 
 def _round_up(x: float, rate: int | None) -> float:
+    """``x`` [s] rounded up to whole samples of ``rate`` [Hz] (unchanged without a rate or when <= 0)."""
     if rate is None or x <= 0:
         return x
     return math.ceil(x * rate - 1e-9) / rate
 
+
+@dataclass(frozen=True, eq=False)
+class _Context:
+    """What every composer step reads: the schedule, the motions, the limits, the parameters.
+
+    Attributes:
+        gestures: ``plan.gestures`` (schedule timeline, before the composer's delays).
+        motions: one per gesture (None: not played).
+        limits: joint limits and rest pose.
+        params: composer parameters.
+        clearance: ``clearance(q (K, n_joints)) -> float`` [m], or None.
+        rest: the rest pose as a state (zero velocity and acceleration).
+    """
+
+    gestures: tuple[ScheduledGesture, ...]
+    motions: tuple[GestureMotion | None, ...]
+    limits: JointLimits
+    params: ComposeParams
+    clearance: Callable[[np.ndarray], float] | None
+    rest: State
+
+    def state(self, j: int, t_s: float, shift_s: float) -> State:
+        """Gesture ``j``'s state at time ``t_s`` [s] of a timeline that delays it by ``shift_s`` [s]."""
+        g = self.gestures[j]
+        q, qd, qdd = self.motions[j].sample(np.array([t_s - (g.start_s + shift_s)]), g.duration_s)
+        return q[0], qd[0], qdd[0]
+
+    def gap(self, a: int, b: int, end_a: float, start_b: float, delays: _Delays) -> _Gap:
+        """From gesture ``a`` at its window end ``end_a`` to ``b`` at its window start ``start_b``
+        (schedule times [s]), on the timeline with the delays so far."""
+        ta, tb = end_a + delays.shift[a], start_b + delays.total
+        return _Gap(ta, tb, self.state(a, ta, delays.shift[a]), self.state(b, tb, delays.total))
+
+    def clear(self, blend: tuple[float, np.ndarray]) -> bool:
+        """Whether the blend ``(T [s], coefficients (6, n_joints))`` keeps the clearance
+        >= 0 at :data:`BLEND_COLLISION_RATE_HZ` (always True without a clearance)."""
+        if self.clearance is None:
+            return True
+        T, c = blend
+        u = np.linspace(0.0, 1.0, max(3, int(math.ceil(T * BLEND_COLLISION_RATE_HZ)) + 1))
+        return self.clearance(quintic.evaluate(c, u, T, order=0)[:, 0]) >= 0.0
+
+    def shortest(self, gap: _Gap) -> tuple[float, np.ndarray] | None:
+        """The shortest quintic over at least ``gap`` within the limits (see :func:`_shortest_quintic`)."""
+        return _shortest_quintic(gap.state0, gap.state1, gap.length_s, self.limits, self.params,
+                                 self.params.max_blend_s)
+
+    def bridge_rest(self, state_a: State, state_b: State, label: str) -> tuple[float, np.ndarray]:
+        """The shortest blend ``(T [s], coefficients)`` between a gesture state and the rest
+        pose (either way), at least ``min_blend_s`` and the minimum-jerk rest-to-rest time
+        of the displacement; :class:`InfeasibleBlend` when none exists."""
+        p = self.params
+        length0 = max(p.min_blend_s, _rest_to_rest_time(state_b[0] - state_a[0], self.limits, p.limit_fraction))
+        return _bridge(state_a, state_b, length0, self.limits, p, label)
+
+
+class _Gap(NamedTuple):
+    """The time between two windows' edges [s] (timeline with the delays so far) and the states there."""
+
+    t0_s: float
+    t1_s: float
+    state0: State
+    state1: State
+
+    @property
+    def length_s(self) -> float:
+        """``t1_s - t0_s`` [s] (0 at a crossover hand-over; negative where windows overlap)."""
+        return self.t1_s - self.t0_s
+
+
+@dataclass(eq=False)
+class _Windows:
+    """The played windows [s] (schedule timeline), trimmed in place by the composer steps.
+
+    Attributes:
+        start, end: per played gesture, the window's current edges.
+        start_max, end_min: how far they may move towards the stroke.
+    """
+
+    start: dict[int, float]
+    end: dict[int, float]
+    start_max: dict[int, float]
+    end_min: dict[int, float]
+
+
+@dataclass(eq=False)
+class _Delays:
+    """The composer's delays [s], accumulated left to right.
+
+    Attributes:
+        shift: per gesture of the plan, the total composer delay before it.
+        own: per gesture, the delay its incoming blend added.
+        total: the total so far (the shift of the next gesture reached).
+    """
+
+    shift: dict[int, float]
+    own: list[float]
+    total: float = 0.0
+
+    @classmethod
+    def none(cls, n_gestures: int) -> _Delays:
+        """No delay for any of ``n_gestures`` gestures."""
+        return cls({j: 0.0 for j in range(n_gestures)}, [0.0] * n_gestures)
+
+    def reach(self, first: int, stop: int) -> None:
+        """Gestures ``first .. stop - 1`` are delayed by the total so far."""
+        for j in range(first, stop):
+            self.shift[j] = self.total
+
+    def add(self, j: int, extra_s: float) -> None:
+        """Delay gesture ``j`` and every later one by ``extra_s`` [s] more."""
+        self.total += extra_s
+        self.own[j] += extra_s
+        self.reach(j, len(self.own))
+
+
+def _played(plan: Plan, motions: Sequence[GestureMotion | None]) -> list[int]:
+    """Indices of the gestures played: with a motion and a window of at least
+    :data:`MIN_WINDOW_S` (a gesture with a motion but no window is logged)."""
+    gs = plan.gestures
+    played = [j for j, g in enumerate(gs)
+              if motions[j] is not None and g.crossover_out_s - g.crossover_in_s >= MIN_WINDOW_S]
+    for j, g in enumerate(gs):
+        if motions[j] is not None and j not in played:
+            logger.warning("gesture %d (%s) has an empty playing window (%s): not played", j, g.label,
+                           plan.params.mode)
+    return played
+
+
+def _windows(gs: Sequence[ScheduledGesture], played: Sequence[int], p: ComposeParams) -> _Windows:
+    """The crossover windows of the played gestures [s], and how far each edge may be
+    trimmed: towards the stroke by at most ``max_trim_fraction`` of the edge -> stroke
+    time (the stroke is never cut)."""
+    start = {j: gs[j].crossover_in_s for j in played}
+    end = {j: gs[j].crossover_out_s for j in played}
+    end_min = {j: end[j] - p.max_trim_fraction * max(0.0, end[j] - max(gs[j].peak_s, start[j])) for j in played}
+    start_max = {j: start[j] + p.max_trim_fraction * max(0.0, min(gs[j].peak_s, end[j]) - start[j])
+                 for j in played}
+    return _Windows(start, end, start_max, end_min)
+
+
+def _trim_short_gaps(played: Sequence[int], win: _Windows, p: ComposeParams) -> None:
+    """Where consecutive played windows are closer than ``min_blend_s`` [s], trim the
+    missing time from both (half each, within their room; ``win`` is updated)."""
+    for a, b in zip(played[:-1], played[1:]):
+        need = p.min_blend_s - (win.start[b] - win.end[a])
+        if need <= 0:
+            continue
+        room_a = win.end[a] - win.end_min[a]
+        room_b = win.start_max[b] - win.start[b]
+        ta = min(room_a, 0.5 * need)
+        tb = min(room_b, need - ta)
+        ta = min(room_a, need - tb)
+        win.end[a] -= ta
+        win.start[b] += tb
+
+
+def _check_windows(ctx: _Context, played: Sequence[int], win: _Windows) -> None:
+    """Raise :class:`InfeasibleGesture` when a played window, at its scheduled duration,
+    breaks the limits (sampled at :data:`GESTURE_CHECK_RATE_HZ`, analytic derivatives)."""
+    lim = ctx.limits
+    for j in played:
+        g = ctx.gestures[j]
+        k = max(2, int(math.ceil((win.end[j] - win.start[j]) * GESTURE_CHECK_RATE_HZ)) + 1)
+        q, qd, qdd = ctx.motions[j].sample(np.linspace(win.start[j], win.end[j], k) - g.start_s, g.duration_s)
+        rv = float(np.max(np.abs(qd) / lim.velocity))
+        ra = float(np.max(np.abs(qdd) / lim.acceleration))
+        outside = bool(np.any(q < lim.lower - POSITION_TOL_RAD) or np.any(q > lim.upper + POSITION_TOL_RAD))
+        if rv > 1.0 or ra > 1.0 or outside:
+            raise InfeasibleGesture(g.label, f"scheduled at {g.duration_s:.3f} s (tau {g.tau:.3f}): velocity ratio "
+                                             f"{rv:.3f}, acceleration ratio {ra:.3f}"
+                                             + (", outside the position limits" if outside else ""))
+
+
+def _start_blend(ctx: _Context, plan: Plan, j0: int, win: _Windows) -> Blend:
+    """The blend from rest into the first played gesture ``j0``, ending where its window starts.
+
+    When it would start before the speech (needing a silent lead-in) or comes closer
+    than the clearance, the window's start moves into the preparation (by
+    :data:`TRIM_STEPS` of its room; ``win`` is updated) for the clear blend that
+    starts latest, stopping at the first that starts with the speech.
+    """
+    t_needed = min(0.0, min((w.start_s for w in plan.words), default=0.0))
+    label = f"rest -> {ctx.gestures[j0].label}"
+
+    def from_rest(e0: float) -> tuple[float, np.ndarray]:
+        return ctx.bridge_rest(ctx.rest, ctx.state(j0, e0, 0.0), label)
+
+    T, c = from_rest(win.start[j0])
+    base_clear = ctx.clear((T, c))
+    if win.start[j0] - T < t_needed or not base_clear:
+        e0_0 = win.start[j0]
+        best = e0_0 - T if base_clear else -math.inf
+        for lam in TRIM_STEPS:
+            e0 = e0_0 + lam * (win.start_max[j0] - e0_0)
+            try:
+                T2, c2 = from_rest(e0)
+            except InfeasibleBlend:     # too fast a state to reach from rest: trim less
+                continue
+            if ctx.clear((T2, c2)) and e0 - T2 > best:
+                win.start[j0], T, c, best = e0, T2, c2, e0 - T2
+                if best >= t_needed:
+                    break
+    return Blend(win.start[j0] - T, T, c, "start", None, j0)
+
+
+def _direct_handover(ctx: _Context, a: int, b: int, win: _Windows,
+                     delays: _Delays) -> tuple[tuple[float, np.ndarray] | None, _Gap]:
+    """The shortest clear quintic from gesture ``a``'s window end to ``b``'s window start.
+
+    When it needs more time than the gap, or comes closer than the clearance, the
+    time is taken from the windows first (``a``'s retraction, ``b``'s preparation, by
+    :data:`TRIM_STEPS` of their room; ``win`` is updated): the first candidate that
+    needs no delay wins, else the one that needs the least.
+
+    Returns:
+        ``((T [s], coefficients (6, n_joints)), gap)``, the blend and the gap it
+        bridges; the blend is None when no quintic up to ``max_blend_s`` respects the
+        limits from the window edges, or when every candidate brushes the body.
+    """
+    gap = ctx.gap(a, b, win.end[a], win.start[b], delays)
+    found = ctx.shortest(gap)
+    if found is None:
+        return None, gap
+    base_clear = ctx.clear(found)
+    if found[0] <= gap.length_s + _TIME_TOL_S and base_clear:
+        return found, gap
+    best = found[0] - gap.length_s if base_clear else math.inf
+    e1_0, e0_0 = win.end[a], win.start[b]
+    for lam in TRIM_STEPS:
+        e1 = e1_0 - lam * (e1_0 - win.end_min[a])
+        e0 = e0_0 + lam * (win.start_max[b] - e0_0)
+        trimmed = ctx.gap(a, b, e1, e0, delays)
+        alt = ctx.shortest(trimmed)
+        if alt is None or not ctx.clear(alt):
+            continue
+        if alt[0] - trimmed.length_s < best - _TIME_TOL_S:
+            best = alt[0] - trimmed.length_s
+            win.end[a], win.start[b] = e1, e0
+            gap, found = trimmed, alt
+        if best <= _TIME_TOL_S:
+            break
+    if not math.isfinite(best):
+        logger.info("blend %s -> %s: every direct candidate comes closer than the clearance",
+                    ctx.gestures[a].label, ctx.gestures[b].label)
+        return None, gap
+    return found, gap
+
+
+def _via_rest(ctx: _Context, a: int, b: int, gap: _Gap, win: _Windows, delays: _Delays) -> list[Blend]:
+    """Gesture ``a`` -> rest pose, held -> gesture ``b``: two blends over ``gap``.
+
+    Used when no single quintic joins the two states within the limits (e.g. over a
+    long gap, where a long quintic lets the boundary accelerations build up velocity)
+    or every one brushes the body.  When the blends fail from the window edges they
+    are planned from ``a``'s own end to ``b``'s own start (slow, near rest; ``win`` is
+    updated).  Only the time the two need beyond the gap delays ``b`` and every later
+    gesture (``delays`` is updated).
+
+    Raises:
+        InfeasibleBlend: not even the blends between the gestures' own ends and rest exist.
+    """
+    gs, p = ctx.gestures, ctx.params
+    label = f"{gs[a].label} -> {gs[b].label}"
+    for own_ends in (False, True):
+        if own_ends:
+            win.end[a], win.start[b] = gs[a].end_s, gs[b].start_s
+            gap = ctx.gap(a, b, win.end[a], win.start[b], delays)
+        try:
+            out_T, out_c = ctx.bridge_rest(gap.state0, ctx.rest, f"{label} (to rest)")
+            in_T, in_c = ctx.bridge_rest(ctx.rest, gap.state1, f"{label} (from rest)")
+            break
+        except InfeasibleBlend:
+            if own_ends:
+                raise
+    if not (ctx.clear((out_T, out_c)) and ctx.clear((in_T, in_c))):
+        logger.warning("blend %s: the way through the rest pose comes closer than the clearance", label)
+    need = out_T + in_T
+    extra = _round_up(need - gap.length_s, p.audio_rate_hz) if need > gap.length_s + _TIME_TOL_S else 0.0
+    if extra > 0:
+        delays.add(b, extra)
+    logger.info("blend %s: no direct hand-over within the limits; through the rest pose", label)
+    return [Blend(gap.t0_s, out_T, out_c, "via_rest", a, None, 0.0),
+            Blend(win.start[b] + delays.total - in_T, in_T, in_c, "via_rest", None, b, extra)]
+
+
+def _handover(ctx: _Context, a: int, b: int, win: _Windows, delays: _Delays) -> list[Blend]:
+    """The blend (or the two via-rest blends) from played gesture ``a`` to the next played
+    gesture ``b``; time the blend needs beyond the gap (rounded up to whole audio
+    samples) delays ``b`` and every later gesture (``delays`` is updated)."""
+    found, gap = _direct_handover(ctx, a, b, win, delays)
+    if found is None:
+        return _via_rest(ctx, a, b, gap, win, delays)
+    T, c = found
+    extra = _round_up(T - gap.length_s, ctx.params.audio_rate_hz) if T > gap.length_s + _TIME_TOL_S else 0.0
+    if extra > 0:
+        T = gap.length_s + extra
+        c = quintic_blend(*gap.state0, *gap.state1, T)
+        delays.add(b, extra)
+        logger.debug("blend %s -> %s lengthened by %.1f ms", ctx.gestures[a].label, ctx.gestures[b].label,
+                     1e3 * extra)
+    return [Blend(gap.t0_s, T, c, "handover", a, b, extra)]
+
+
+def _end_blend(ctx: _Context, jl: int, win: _Windows, delays: _Delays) -> Blend:
+    """The blend from the last played gesture ``jl``, where its window ends, back to rest."""
+    t0 = win.end[jl] + delays.shift[jl]
+    T, c = ctx.bridge_rest(ctx.state(jl, t0, delays.shift[jl]), ctx.rest, f"{ctx.gestures[jl].label} -> rest")
+    return Blend(t0, T, c, "end", jl, None)
+
+
+def _blends(ctx: _Context, plan: Plan, played: Sequence[int], win: _Windows, delays: _Delays) -> list[Blend]:
+    """Every blend, left to right (schedule timeline plus the delays; ``win`` and
+    ``delays`` are updated): rest -> first gesture, each hand-over, last gesture -> rest."""
+    if not played:
+        return []
+    blends = [_start_blend(ctx, plan, played[0], win)]
+    for a, b in zip(played[:-1], played[1:]):
+        delays.reach(a + 1, b + 1)
+        blends += _handover(ctx, a, b, win, delays)
+    delays.reach(played[-1] + 1, len(ctx.gestures))
+    blends.append(_end_blend(ctx, played[-1], win, delays))
+    return blends
+
+
+def _lead_in(blends: list[Blend], plan: Plan, p: ComposeParams) -> tuple[list[Blend], float]:
+    """The blends moved so that the motion and the speech start at t >= 0, and that
+    lead-in [s] (rounded up to whole audio samples)."""
+    t_first = blends[0].t0_s if blends else 0.0
+    t_first = min(t_first, min((w.start_s for w in plan.words), default=0.0))
+    lead = _round_up(max(0.0, -t_first), p.audio_rate_hz)
+    if lead > 0:
+        blends = [replace(bl, t0_s=bl.t0_s + lead) for bl in blends]
+    return blends, lead
+
+
+def _timeline(blends: Sequence[Blend], windows: Sequence[tuple[float, float] | None], plan: Plan,
+              motions: Sequence[GestureMotion | None], rest: np.ndarray) -> Timeline:
+    """The pieces in time order: each blend, followed by the window of the gesture it
+    leads into (``plan`` and ``windows`` in the final timeline)."""
+    pieces: list[Blend | GesturePiece] = []
+    for bl in blends:
+        pieces.append(bl)
+        if bl.after is not None:
+            j = bl.after
+            g = plan.gestures[j]
+            pieces.append(GesturePiece(windows[j][0], windows[j][1], j, motions[j], g.start_s, g.duration_s))
+    return Timeline(tuple(pieces), rest)
+
+
+def _sample(timeline: Timeline, plan: Plan, joint_names: Sequence[str], rate_hz: float) -> Trajectory:
+    """The timeline at ``k / rate_hz`` [s] from 0 until the later of its end and the
+    last word's end (at least two samples)."""
+    t_end_words = max((w.end_s for w in plan.words), default=0.0)
+    t_end = max(timeline.end_s, t_end_words, 1.0 / rate_hz)
+    n_samples = int(math.ceil(t_end * rate_hz - 1e-9)) + 1
+    t = np.arange(n_samples) / rate_hz
+    q, qd, qdd = timeline.evaluate(t)
+    return Trajectory(t=t, q=q, qd=qd, qdd=qdd, joint_names=tuple(joint_names), rate_hz=float(rate_hz))
+
+
+# --------------------------------------------------------------------------- composer
 
 def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLimits,
             params: ComposeParams | None = None,
@@ -531,244 +951,30 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
     """
     p = ComposeParams() if params is None else params
     gs = plan.gestures
-
-    def clear(found) -> bool:
-        if clearance is None:
-            return True
-        T, c = found
-        u = np.linspace(0.0, 1.0, max(3, int(math.ceil(T * BLEND_COLLISION_RATE_HZ)) + 1))
-        return clearance(_quintic_eval(c, u, T)[0]) >= 0.0
-
     if len(motions) != len(gs):
         raise InputError("compose", "motions", f"expected {len(gs)} motions (one per gesture), got {len(motions)}")
     n = len(limits.joint_names)
-    rest = (limits.rest, np.zeros(n), np.zeros(n))
+    ctx = _Context(tuple(gs), tuple(motions), limits, p, clearance, (limits.rest, np.zeros(n), np.zeros(n)))
 
-    # ---- gestures actually played, with their (unshifted) windows
-    played = [j for j, g in enumerate(gs)
-              if motions[j] is not None and g.crossover_out_s - g.crossover_in_s >= MIN_WINDOW_S]
-    for j, g in enumerate(gs):
-        if motions[j] is not None and j not in played:
-            logger.warning("gesture %d (%s) has an empty playing window (%s): not played", j, g.label,
-                           plan.params.mode)
-    w0 = {j: gs[j].crossover_in_s for j in played}
-    w1 = {j: gs[j].crossover_out_s for j in played}
-
-    # ---- how far each window may be trimmed: its edges may move towards the stroke
-    # by at most max_trim_fraction of the edge -> stroke time (the stroke is never cut)
-    w1_floor = {j: w1[j] - p.max_trim_fraction * max(0.0, w1[j] - max(gs[j].peak_s, w0[j])) for j in played}
-    w0_ceil = {j: w0[j] + p.max_trim_fraction * max(0.0, min(gs[j].peak_s, w1[j]) - w0[j]) for j in played}
-
-    # ---- trims at hand-overs (shorter gaps than min_blend_s), before any delay
-    for a, b in zip(played[:-1], played[1:]):
-        gap = w0[b] - w1[a]
-        need = p.min_blend_s - gap
-        if need <= 0:
-            continue
-        room_a = w1[a] - w1_floor[a]
-        room_b = w0_ceil[b] - w0[b]
-        ta = min(room_a, 0.5 * need)
-        tb = min(room_b, need - ta)
-        ta = min(room_a, need - tb)
-        w1[a] -= ta
-        w0[b] += tb
-
-    # ---- every played window must itself be within the limits at its scheduled duration
-    for j in played:
-        g = gs[j]
-        k = max(2, int(math.ceil((w1[j] - w0[j]) * GESTURE_CHECK_RATE_HZ)) + 1)
-        q, qd, qdd = motions[j].sample(np.linspace(w0[j], w1[j], k) - g.start_s, g.duration_s)
-        rv = float(np.max(np.abs(qd) / limits.velocity))
-        ra = float(np.max(np.abs(qdd) / limits.acceleration))
-        outside = bool(np.any(q < limits.lower - POSITION_TOL_RAD) or np.any(q > limits.upper + POSITION_TOL_RAD))
-        if rv > 1.0 or ra > 1.0 or outside:
-            raise InfeasibleGesture(g.label, f"scheduled at {g.duration_s:.3f} s (tau {g.tau:.3f}): velocity ratio "
-                                             f"{rv:.3f}, acceleration ratio {ra:.3f}"
-                                             + (", outside the position limits" if outside else ""))
-
-    def state(j: int, t_abs: float, shift: float):
-        g = gs[j]
-        t_loc = np.array([t_abs - (g.start_s + shift)])
-        q, qd, qdd = motions[j].sample(t_loc, g.duration_s)
-        return q[0], qd[0], qdd[0]
-
-    # ---- blends left to right; a handover that needs more time delays b and later
-    shift = {j: 0.0 for j in range(len(gs))}     # cumulative composer delay per gesture
-    own_delay = [0.0] * len(gs)
-    blends: list[Blend] = []
-    acc = 0.0
-
-    if played:
-        j0 = played[0]
-        t_speech = min((w.start_s for w in plan.words), default=0.0)
-
-        def start_blend(e0: float):
-            sb = state(j0, e0, 0.0)
-            return _bridge(rest, sb, max(p.min_blend_s, _rest_to_rest_time(sb[0] - rest[0], limits,
-                                                                            p.limit_fraction)),
-                           limits, p, f"rest -> {gs[j0].label}")
-
-        T, c = start_blend(w0[j0])
-        if w0[j0] - T < min(0.0, t_speech) or not clear((T, c)):
-            # The motion would start before the speech and need a silent lead-in: take
-            # that time from the first gesture's preparation where the limits (and the
-            # clearance) allow.
-            e0_0, best = w0[j0], (w0[j0] - T if clear((T, c)) else -math.inf)
-            for lam in TRIM_STEPS:
-                e0 = e0_0 + lam * (w0_ceil[j0] - e0_0)
-                try:
-                    T2, c2 = start_blend(e0)
-                except InfeasibleBlend:     # too fast a state to reach from rest: trim less
-                    continue
-                if clear((T2, c2)) and e0 - T2 > best:
-                    w0[j0], T, c, best = e0, T2, c2, e0 - T2
-                    if best >= min(0.0, t_speech):
-                        break
-        blends.append(Blend(w0[j0] - T, T, c, "start", None, j0))
-        for a, b in zip(played[:-1], played[1:]):
-            for j in range(a + 1, b + 1):
-                shift[j] = acc
-            label = f"{gs[a].label} -> {gs[b].label}"
-            kind = "handover"
-            ta, tb = w1[a] + shift[a], w0[b] + acc
-            sa, sb = state(a, ta, shift[a]), state(b, tb, acc)
-            length0 = tb - ta
-            found = _shortest_quintic(sa, sb, length0, limits, p, p.max_blend_s)
-            base_clear = found is not None and clear(found)
-            if found is not None and (found[0] > length0 + _TIME_TOL_S or not base_clear):
-                # A longer blend than the gap (or one that brushes the body): take the
-                # time from the windows (a's retraction, b's preparation) before
-                # delaying b and everything after it; blends that collide are refused.
-                best = found[0] - length0 if base_clear else math.inf
-                e1_0, e0_0 = w1[a], w0[b]
-                for lam in TRIM_STEPS:
-                    e1 = e1_0 - lam * (e1_0 - w1_floor[a])
-                    e0 = e0_0 + lam * (w0_ceil[b] - e0_0)
-                    ta2, tb2 = e1 + shift[a], e0 + acc
-                    sa2, sb2 = state(a, ta2, shift[a]), state(b, tb2, acc)
-                    alt = _shortest_quintic(sa2, sb2, tb2 - ta2, limits, p, p.max_blend_s)
-                    if alt is None or not clear(alt):
-                        continue
-                    if alt[0] - (tb2 - ta2) < best - _TIME_TOL_S:
-                        best = alt[0] - (tb2 - ta2)
-                        w1[a], w0[b] = e1, e0
-                        ta, tb, sa, sb, length0, found = ta2, tb2, sa2, sb2, tb2 - ta2, alt
-                    if best <= _TIME_TOL_S:
-                        break
-                if not math.isfinite(best):     # every direct blend brushes the body
-                    logger.info("blend %s: every direct candidate comes closer than the clearance", label)
-                    found = None
-            if found is None:
-                # Via-rest fallback: no single quintic joins the two states within the
-                # limits (e.g. a long gap: a long quintic lets the boundary
-                # accelerations build up velocity), or every one brushes the body. Return to the rest pose, hold it,
-                # and start the next gesture from rest, as at the start and the end of
-                # the dialogue; only the time the two blends need beyond the gap is a delay.
-                for own_ends in (False, True):
-                    if own_ends:  # from a's own end, to b's own start: slow, near rest
-                        w1[a], w0[b] = gs[a].end_s, gs[b].start_s
-                        ta, tb = w1[a] + shift[a], w0[b] + acc
-                        sa, sb = state(a, ta, shift[a]), state(b, tb, acc)
-                        length0 = tb - ta
-                    try:
-                        out_T, out_c = _bridge(sa, rest, max(p.min_blend_s, _rest_to_rest_time(
-                            rest[0] - sa[0], limits, p.limit_fraction)), limits, p, f"{label} (to rest)")
-                        in_T, in_c = _bridge(rest, sb, max(p.min_blend_s, _rest_to_rest_time(
-                            sb[0] - rest[0], limits, p.limit_fraction)), limits, p, f"{label} (from rest)")
-                        break
-                    except InfeasibleBlend:
-                        if own_ends:
-                            raise
-                if not (clear((out_T, out_c)) and clear((in_T, in_c))):
-                    logger.warning("blend %s: the way through the rest pose comes closer than the clearance", label)
-                extra = _round_up(out_T + in_T - length0, p.audio_rate_hz) \
-                    if out_T + in_T > length0 + _TIME_TOL_S else 0.0
-                if extra > 0:
-                    acc += extra
-                    own_delay[b] += extra
-                    for j in range(b, len(gs)):
-                        shift[j] = acc
-                blends.append(Blend(ta, out_T, out_c, "via_rest", a, None, 0.0))
-                blends.append(Blend(w0[b] + acc - in_T, in_T, in_c, "via_rest", None, b, extra))
-                logger.info("blend %s: no direct hand-over within the limits; through the rest pose", label)
-                continue
-            T, c = found
-            extra = _round_up(T - length0, p.audio_rate_hz) if T > length0 + _TIME_TOL_S else 0.0
-            if extra > 0:
-                T = length0 + extra
-                c = quintic_blend(*sa, *sb, T)
-                acc += extra
-                own_delay[b] += extra
-                for j in range(b, len(gs)):
-                    shift[j] = acc
-                logger.debug("blend %s lengthened by %.1f ms", label, 1e3 * extra)
-            blends.append(Blend(ta, T, c, kind, a, b, extra))
-        for j in range(played[-1] + 1, len(gs)):
-            shift[j] = acc
-        jl = played[-1]
-        sa = state(jl, w1[jl] + shift[jl], shift[jl])
-        T, c = _bridge(sa, rest, max(p.min_blend_s, _rest_to_rest_time(sa[0] - rest[0], limits, p.limit_fraction)),
-                       limits, p, f"{gs[jl].label} -> rest")
-        blends.append(Blend(w1[jl] + shift[jl], T, c, "end", jl, None))
-
-    # ---- lead-in: the motion starts at t >= 0 together with the audio
-    t_first = blends[0].t0_s if blends else 0.0
-    t_first = min(t_first, min((w.start_s for w in plan.words), default=0.0))
-    lead = _round_up(max(0.0, -t_first), p.audio_rate_hz)
-    if lead > 0:
-        blends = [replace(bl, t0_s=bl.t0_s + lead) for bl in blends]
+    played = _played(plan, motions)
+    win = _windows(gs, played, p)
+    _trim_short_gaps(played, win, p)
+    _check_windows(ctx, played, win)
+    delays = _Delays.none(len(gs))
+    blends = _blends(ctx, plan, played, win, delays)
+    blends, lead = _lead_in(blends, plan, p)
+    shift, own_delay = delays.shift, delays.own
 
     new_plan = _shift_plan(plan, shift, own_delay, lead)
-    windows = tuple((w0[j] + shift[j] + lead, w1[j] + shift[j] + lead) if j in w0 else None
+    windows = tuple((win.start[j] + shift[j] + lead, win.end[j] + shift[j] + lead) if j in win.start else None
                     for j in range(len(gs)))
-
-    # ---- pieces and sampling
-    pieces: list[tuple[float, float, object]] = []
-    for bl in blends:
-        pieces.append((bl.t0_s, bl.t1_s, bl))
-        if bl.after is not None:
-            j = bl.after
-            pieces.append((windows[j][0], windows[j][1], ("gesture", j)))
-    t_end_motion = blends[-1].t1_s if blends else 0.0
-    t_end_words = max((w.end_s for w in new_plan.words), default=0.0)
-    t_end = max(t_end_motion, t_end_words, 1.0 / p.rate_hz)
-    n_samples = int(math.ceil(t_end * p.rate_hz - 1e-9)) + 1
-    t = np.arange(n_samples) / p.rate_hz
-
-    starts = np.array([pc[0] for pc in pieces]) if pieces else np.zeros(0)
-
-    def evaluate(ts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        ts = np.atleast_1d(ts)
-        q = np.broadcast_to(limits.rest, (len(ts), n)).copy()
-        qd = np.zeros((len(ts), n))
-        qdd = np.zeros((len(ts), n))
-        if not pieces:
-            return q, qd, qdd
-        idx = np.searchsorted(starts, ts, side="right") - 1
-        last = pieces[-1][1]
-        for k, (a, b, what) in enumerate(pieces):
-            sel = np.flatnonzero((idx == k) & (ts <= b + _TIME_TOL_S) if k < len(pieces) - 1
-                                 else (idx == k) & (ts <= last + _TIME_TOL_S))
-            if sel.size == 0:
-                continue
-            if isinstance(what, Blend):
-                r = what.evaluate(ts[sel])
-            else:
-                j = what[1]
-                g = new_plan.gestures[j]
-                r = motions[j].sample(ts[sel] - g.start_s, g.duration_s)
-            q[sel], qd[sel], qdd[sel] = r
-        return q, qd, qdd
-
-    q, qd, qdd = evaluate(t)
-    traj = Trajectory(t=t, q=q, qd=qd, qdd=qdd, joint_names=tuple(limits.joint_names), rate_hz=float(p.rate_hz))
+    timeline = _timeline(blends, windows, new_plan, motions, limits.rest)
+    traj = _sample(timeline, new_plan, limits.joint_names, p.rate_hz)
     report = check_limits(traj.t, traj.q, limits.lower, limits.upper, limits.velocity, limits.acceleration,
                           limits.joint_names)
     if not report.ok:
         raise InfeasibleTrajectory(report)
-    comp = Composition(traj, new_plan, tuple(blends), windows, lead, report)
-    object.__setattr__(comp, "_evaluate", evaluate)
-    return comp
+    return Composition(traj, new_plan, tuple(blends), windows, lead, report, timeline)
 
 
 def _shift_plan(plan: Plan, shift: dict[int, float], own_delay: list[float], lead: float) -> Plan:
