@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 from wavesync_motion.compose import (
+    Blend,
     ComposeParams,
     DMPMotion,
+    GesturePiece,
     InfeasibleBlend,
     InfeasibleTrajectory,
     JointLimits,
@@ -128,8 +130,6 @@ def test_quintic_matches_boundary_states_and_is_min_jerk_rest_to_rest():
     q0, v0, a0, q1, v1, a1 = rng.normal(size=(6, 5))
     T = 0.37
     c = quintic_blend(q0, v0, a0, q1, v1, a1, T)
-    from wavesync_motion.compose import Blend
-
     b = Blend(2.0, T, c, "handover", 0, 1)
     q, qd, qdd = b.evaluate(np.array([2.0, 2.0 + T]))
     np.testing.assert_allclose(q, [q0, q1], atol=1e-12)
@@ -179,6 +179,27 @@ def test_c2_at_every_blend_boundary(seed):
     # the analytic derivatives agree with finite differences of q
     np.testing.assert_allclose(np.diff(tr.q, axis=0) / dt, 0.5 * (tr.qd[1:] + tr.qd[:-1]), atol=2e-3)
     np.testing.assert_allclose(acc, tr.qdd[1:-1], atol=5e-2)
+
+
+def test_timeline_is_what_the_trajectory_samples():
+    """The composition's Timeline (blends and played windows, in time order) evaluates to
+    the sampled trajectory at the sample times, and to the rest pose outside its pieces."""
+    rng = np.random.default_rng(3)
+    lim = _limits()
+    motions = _motions(3, 4, rng)
+    comp = compose(_plan(motions, lim, gap_s=0.0), motions, lim)
+    tl, tr = comp.timeline, comp.trajectory
+    assert [pc for pc in tl.pieces if isinstance(pc, Blend)] == list(comp.blends)
+    gestures = [pc for pc in tl.pieces if isinstance(pc, GesturePiece)]
+    assert [(pc.t0_s, pc.t1_s) for pc in gestures] == [w for w in comp.windows if w is not None]
+    starts = [pc.t0_s for pc in tl.pieces]
+    assert starts == sorted(starts) and tl.end_s == comp.blends[-1].t1_s
+    for got, sampled in zip(tl.evaluate(tr.t), (tr.q, tr.qd, tr.qdd)):
+        np.testing.assert_array_equal(got, sampled)
+    q, qd, qdd = comp.state_at(tl.end_s + 1.0)                              # a scalar time, after the motion
+    assert q.shape == (1, 4)
+    np.testing.assert_array_equal(q[0], lim.rest)
+    assert not qd.any() and not qdd.any()
 
 
 # --------------------------------------------------------------------------- limits
