@@ -624,7 +624,7 @@ class _Gap(NamedTuple):
 
     @property
     def length_s(self) -> float:
-        """``t1_s - t0_s`` [s] (0 at a crossover hand-over; negative where windows overlap)."""
+        """``t1_s - t0_s`` [s] (0 at a hand-over at the crossover)."""
         return self.t1_s - self.t0_s
 
 
