@@ -118,7 +118,7 @@ def test_ablations_write_feasible_trajectories(mode, g1, g1_library, speeches):
 
 
 def test_failed_write_leaves_nothing(tmp_path, monkeypatch, g1, g1_library, speeches):
-    import wavesync_motion.wavefront as wf
+    import wavesync_motion.plots as plots
 
     script, sp = speeches["s5_thinking"]
     res = plan_dialogue(script, sp.timings, g1, g1_library)
@@ -126,7 +126,7 @@ def test_failed_write_leaves_nothing(tmp_path, monkeypatch, g1, g1_library, spee
     def boom(*a, **k):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(wf, "plot_pulses", boom)
+    monkeypatch.setattr(plots, "plot_pulses", boom)
     with pytest.raises(RuntimeError):
         res.write(tmp_path / "out")
     assert not (tmp_path / "out").exists()          # the folder it created is gone again

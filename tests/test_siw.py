@@ -6,7 +6,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from wavesync_motion import InputError
-from wavesync_motion.siw import DEFAULT_SIGMA_S, SIW, peaks, plot_siw, segment_contribution, siw, wave_scale, word_centers
+from wavesync_motion.plots import plot_siw
+from wavesync_motion.siw import DEFAULT_SIGMA_S, SIW, peaks, segment_contribution, siw, wave_scale, word_centers
 
 
 def brute(t, c, w, sigma):

@@ -12,6 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from wavesync_motion._errors import InputError
+from wavesync_motion.plots import plot_pulses
 from wavesync_motion.wavefront import (
     GestureRequest,
     Plan,
@@ -21,7 +22,6 @@ from wavesync_motion.wavefront import (
     crossover_time,
     min_peak_gap,
     overlap_objective,
-    plot_pulses,
     pulse,
     schedule,
 )

@@ -101,9 +101,10 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
     from . import speech as speech_mod
     from ._io import write_json_atomic
     from .pipeline import load_library, plan_dialogue
+    from .plots import plot_siw
     from .robot import Robot
     from .script import Script
-    from .siw import SIW, plot_siw
+    from .siw import SIW
 
     if (text is None) == (script is None):
         raise InputError("say", "text", "give exactly one of a text and a script")

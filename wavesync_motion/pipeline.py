@@ -459,7 +459,7 @@ class DialogueResult:
         """
         from ._io import staged_outputs, write_json_atomic, write_npz_atomic, write_text_atomic
         from .speech import write_wav
-        from .wavefront import plot_pulses
+        from .plots import plot_pulses
 
         out = Path(out_dir)
         with staged_outputs(out) as tmp:

@@ -11,7 +11,6 @@ grid: Gaussian mean-shift from every word centre climbs to the local maxima
 """
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -19,7 +18,7 @@ import numpy as np
 
 from ._errors import InputError
 
-__all__ = ["DEFAULT_SIGMA_S", "Peak", "SIW", "peaks", "plot_siw", "segment_contribution", "siw", "wave_scale",
+__all__ = ["DEFAULT_SIGMA_S", "Peak", "SIW", "peaks", "segment_contribution", "siw", "wave_scale",
            "word_centers"]
 
 #: Default Gaussian width sigma [s]. Two equal Gaussians a distance d apart form two
@@ -260,45 +259,3 @@ class SIW:
             return None
         best = max(ps, key=lambda p: p.value)
         return Peak(best.time_s, best.value, int(idx[best.word_index]))
-
-
-def plot_siw(path: str | os.PathLike, wave: SIW, words: Sequence[str], emphasized: Sequence[int] = (),
-             t_max_s: float | None = None, title: str | None = None, dpi: int = 120) -> None:
-    """Write a PNG of the wave (``siw.png``): s(t), each s_j(t) dashed, the words on
-    the time axis at their centres, emphasized words' peaks marked.
-
-    Args:
-        path: output PNG (written atomically).
-        wave: the :class:`SIW`.
-        words: word labels, shape (n_words,), in the order of ``wave.centers_s``.
-        emphasized: indices of emphasized words.
-        t_max_s: end of the time axis [s]; default last centre + 3 sigma.
-    """
-    from matplotlib.backends.backend_agg import FigureCanvasAgg  # lazy: matplotlib is heavy
-    from matplotlib.figure import Figure
-
-    from ._io import atomic_path
-
-    c = wave.centers_s
-    if len(words) != len(c):
-        raise InputError("plot_siw", "words", f"expected {len(c)} words, got {len(words)}")
-    t_end = t_max_s if t_max_s is not None else (float(c.max()) + 3 * wave.sigma_s if len(c) else 1.0)
-    t = np.linspace(0.0, t_end, max(200, int(t_end * 200)))
-    fig = Figure(figsize=(max(6.0, min(40.0, 0.9 * t_end + 2)), 3.2))
-    FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
-    for j in np.unique(wave.segment_of_word):
-        ax.plot(t, wave.segment(int(j), t), lw=0.8, ls="--", alpha=0.7)
-    ax.plot(t, wave(t), color="k", lw=1.6, label="s(t)")
-    for k in emphasized:
-        v = float(wave(np.array([c[k]]))[0])
-        ax.plot([c[k]], [v], marker="v", color="crimson", ms=8)
-    ax.set_xticks(c)
-    ax.set_xticklabels(words, rotation=60, fontsize=7)
-    ax.set_ylim(0, 1.08)
-    ax.set_xlim(0, t_end)
-    ax.set_ylabel("importance")
-    ax.set_title(title or f"Semantic Importance Wave (sigma = {wave.sigma_s:g} s)", fontsize=9)
-    fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=dpi, format="png")

@@ -51,7 +51,6 @@ __all__ = [
     "crossover_time",
     "min_peak_gap",
     "overlap_objective",
-    "plot_pulses",
     "pulse",
     "schedule",
     "segment_siw",
@@ -665,69 +664,3 @@ def schedule(words: Sequence[Word], gestures: Sequence[GestureRequest],
     if total > 0:
         logger.debug("wavefront: %d pause(s), %.3f s in total", len(pauses), total)
     return Plan(gestures=sched, words=swords, pauses=pauses, total_delay_s=total, params=p)
-
-
-# --------------------------------------------------------------------------- figure
-
-def plot_pulses(plan: Plan, path: Any, siw_t_s: np.ndarray | None = None, siw_s: np.ndarray | None = None,
-                dt_s: float = 0.005, title: str | None = None) -> None:
-    """Write ``pulses.png``: the SIW, the pulses, crossovers, compressions and delays.
-
-    Args:
-        plan: the schedule.
-        path: output image path (written atomically).
-        siw_t_s, siw_s: an SIW to draw, shape (T,) each; default: the plan's own
-            normalized s(t) on a ``dt_s`` grid.
-        dt_s: grid step in [s] of the drawn curves.
-        title: figure title.
-
-    Drawn: s(t) (grey), each scheduled pulse (solid), its nominal uncompressed
-    pulse around the same peak (dashed, only where compressed), targets (dotted
-    verticals), the playing windows crossover_in..crossover_out (thick bar at the
-    bottom), crossover points (dots) and inserted pauses (shaded).
-    """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from ._io import atomic_path
-
-    g = plan.gestures
-    t_lo = min([w.start_s for w in plan.words] + [x.start_s for x in g]) - 0.2
-    t_hi = max([w.end_s for w in plan.words] + [x.end_s for x in g]) + 0.2
-    t = np.arange(t_lo, t_hi, dt_s)
-    if siw_t_s is None or siw_s is None:
-        siw_t_s, siw_s = t, plan.siw(t)
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * (t_hi - t_lo)), 3.6))
-    ax.fill_between(siw_t_s, siw_s, color="0.85", label="SIW s(t)")
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for pz in plan.pauses:
-        w0 = plan.words[pz.word_index].start_s
-        ax.axvspan(w0 - pz.delay_s, w0, color="tab:red", alpha=0.12, lw=0)
-        ax.text(w0 - pz.delay_s / 2, 1.08, f"+{pz.delay_s * 1e3:.0f} ms", ha="center", fontsize=7, color="tab:red")
-    for x in g:
-        c = colors[x.index % len(colors)]
-        ax.plot(t, pulse(t, x.peak_s, x.duration_s, x.stroke_phase), color=c, lw=1.5,
-                label=f"{x.index}:{x.label} tau={x.tau:.2f}")
-        if x.duration_s < x.nominal_duration_s - 1e-6:
-            ax.plot(t, pulse(t, x.peak_s, x.nominal_duration_s, x.stroke_phase), color=c, lw=0.8, ls="--")
-        ax.axvline(x.target_s, color=c, lw=0.8, ls=":")
-        ax.plot([x.crossover_in_s, x.crossover_out_s], [-0.06, -0.06], color=c, lw=4, solid_capstyle="butt")
-    for a, b in zip(g[:-1], g[1:]):
-        if a.end_s > b.start_s:
-            tx = crossover_time(a.peak_s, a.fall_s, b.peak_s, b.rise_s)
-            ax.plot([tx], [float(pulse(np.array([tx]), b.peak_s, b.duration_s, b.stroke_phase)[0])], "k.", ms=5)
-    ax.axhline(plan.params.rho_C, color="0.4", lw=0.6, ls="-.")
-    for w in plan.words:
-        ax.axvline(w.start_s, color="0.7", lw=0.3)
-    ax.set_xlim(t_lo, t_hi)
-    ax.set_ylim(-0.12, 1.18)
-    ax.set_xlabel("time [s]")
-    ax.set_title(title or f"wavefront ({plan.params.mode}, {plan.params.alignment}), "
-                          f"total delay {plan.total_delay_s * 1e3:.0f} ms", fontsize=9)
-    ax.legend(fontsize=6, loc="upper right", ncol=2)
-    fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
-    plt.close(fig)
