@@ -45,13 +45,13 @@ def test_paper_scenes_schedule_with_an_ok_audit(name, g1, g1_library, speeches):
     assert rep.ok
     assert np.min(self_collision_distances(g1, tr.q)) >= 0.0
     # one clock: trajectory and audio start together at 0; the motion covers the speech
-    assert tr.t[0] == 0.0 and tr.t[-1] >= res.timings.words[-1].end - 1e-9
+    assert tr.t[0] == 0.0 and tr.t[-1] >= res.timings.words[-1].end_s - 1e-9
     # the new timings carry every pause; the audio grew by exactly their samples
     added = len(res.audio) - len(sp.audio)
     assert added == sum(round(p.delay_s * sp.sample_rate) for p in res.plan.pauses)
     # (the audio shifts by whole samples: at most half a sample per pause of drift)
     for w_plan, w_t in zip(res.plan.words, res.timings.words):
-        assert w_t.start == pytest.approx(w_plan.start_s, abs=0.5 * len(res.plan.pauses) / sp.sample_rate + 1e-9)
+        assert w_t.start_s == pytest.approx(w_plan.start_s, abs=0.5 * len(res.plan.pauses) / sp.sample_rate + 1e-9)
     # strokes on their (shifted) targets, gestures in segment order
     for g in res.plan.gestures:
         assert g.peak_s == pytest.approx(g.target_s, abs=1e-9)

@@ -12,7 +12,7 @@ from wavesync_motion import InputError
 from wavesync_motion.cli import main
 from wavesync_motion.script import Script
 from wavesync_motion.scripter import script_from_text
-from wavesync_motion.speech import (Timings, WordTiming, align, energy_stress, insert_pauses, load_timings,
+from wavesync_motion.speech import (Timings, Word, align, energy_stress, insert_pauses, load_timings,
                                     read_wav, synthesize, write_wav)
 
 SENTENCE = "It leaves significant consequences."
@@ -25,12 +25,12 @@ def speech():
 
 def test_words_are_timed_in_order(speech):
     tw = speech.timings.words
-    assert [w.word for w in tw] == ["It", "leaves", "significant", "consequences"]
+    assert [w.text for w in tw] == ["It", "leaves", "significant", "consequences"]
     assert speech.sample_rate == 22050 and speech.audio.dtype == np.int16 and speech.audio.ndim == 1
     for a, b in zip(tw, tw[1:]):
-        assert a.start <= a.end <= b.start + 1e-9
-    assert tw[-1].end <= speech.duration_s
-    assert all(w.start <= w.stress_s <= w.end for w in tw)
+        assert a.start_s <= a.end_s <= b.start_s + 1e-9
+    assert tw[-1].end_s <= speech.duration_s
+    assert all(w.start_s <= w.stress_s <= w.end_s for w in tw)
     assert speech.timings.stress_source == "espeak-phonemes"
 
 
@@ -38,20 +38,20 @@ def test_word_ends_at_last_loud_sample(speech):
     a = np.abs(speech.audio.astype(int))
     sr = speech.sample_rate
     last = speech.timings.words[-1]
-    tail = a[int(round(last.end * sr)) + 1:]
+    tail = a[int(round(last.end_s * sr)) + 1:]
     assert tail.size == 0 or tail.max() <= 0.01 * a.max() + 1  # silence after the last word
-    assert a[int(round(last.end * sr)) - 1] > 0.01 * a.max()
+    assert a[int(round(last.end_s * sr)) - 1] > 0.01 * a.max()
 
 
 def test_stress_is_on_the_accented_syllable(speech):
     sig = speech.timings.words[2]  # sig-NI-fi-cant: stress in the first half, after the start
-    assert sig.start + 0.15 < sig.stress_s < sig.center
+    assert sig.start_s + 0.15 < sig.stress_s < sig.centre_s
 
 
 def test_deterministic_within_2ms():
     a, b = synthesize(SENTENCE).timings, synthesize(SENTENCE).timings
     for x, y in zip(a.words, b.words):
-        assert abs(x.start - y.start) <= 0.002 and abs(x.end - y.end) <= 0.002
+        assert abs(x.start_s - y.start_s) <= 0.002 and abs(x.end_s - y.end_s) <= 0.002
 
 
 def test_rate_and_voice():
@@ -68,7 +68,7 @@ def test_rate_and_voice():
 def test_script_words_get_one_timing_each():
     script = script_from_text("Hello everyone, welcome to our research space.")
     sp = synthesize(script)
-    assert [w.word for w in sp.timings.words] == list(script.words)
+    assert [w.text for w in sp.timings.words] == list(script.words)
 
 
 def test_chunked_long_text_keeps_every_word():
@@ -78,14 +78,14 @@ def test_chunked_long_text_keeps_every_word():
     assert len(sp.timings.words) == n_words
     starts = sp.timings.starts
     assert np.all(np.diff(starts) > 0)
-    assert sp.timings.words[-1].end <= sp.duration_s + 1e-9
+    assert sp.timings.words[-1].end_s <= sp.duration_s + 1e-9
 
 
 def test_emoji_dropped_with_warning_and_non_latin_spoken(caplog):
     with caplog.at_level(logging.WARNING, logger="wavesync_motion.speech"):
         sp = synthesize("Hello 😀 world. Привет мир, 東京!")
     assert "unspeakable" in caplog.text
-    assert [w.word for w in sp.timings.words] == ["Hello", "world", "Привет", "мир", "東京"]
+    assert [w.text for w in sp.timings.words] == ["Hello", "world", "Привет", "мир", "東京"]
     assert np.all(np.diff(sp.timings.starts) > 0)
     for bad in ["", "😀 🎉", "...", 3]:
         with pytest.raises(InputError):
@@ -101,17 +101,17 @@ def test_whisper_json_and_plain_formats(tmp_path):
     p = tmp_path / "w.json"
     p.write_text(json.dumps(whisper))
     t = load_timings(p)
-    assert [w.word for w in t.words] == ["Hello", "everyone"]
-    assert t.words[1].start == 0.55 and t.stress_source == "center" and t.words[0].stress_s == pytest.approx(0.3)
+    assert [w.text for w in t.words] == ["Hello", "everyone"]
+    assert t.words[1].start_s == 0.55 and t.stress_source == "center" and t.words[0].stress_s == pytest.approx(0.3)
     # whisper-timestamped uses "text"
     wt = {"segments": [{"words": [{"text": "Hi", "start": 0.0, "end": 0.3, "confidence": 0.9}]}]}
     p.write_text(json.dumps(wt))
-    assert load_timings(p).words[0].word == "Hi"
+    assert load_timings(p).words[0].text == "Hi"
     p.write_text(json.dumps([{"word": "a", "start": 0, "end": 0.2}, {"word": "b", "start": 0.2, "end": 0.4}]))
     assert len(load_timings(p).words) == 2
     c = tmp_path / "t.csv"
     c.write_text("word,start,end\nhello,0.0,0.4\nthere,0.45,0.9\n")
-    assert load_timings(c).words[1] == WordTiming("there", 0.45, 0.9, 0.675)
+    assert load_timings(c).words[1] == Word(0.45, 0.9, stress_s=0.675, text="there")
 
 
 @pytest.mark.parametrize("content, field", [
@@ -136,14 +136,14 @@ def test_timings_json_round_trip(tmp_path, speech):
     back = load_timings(p)
     assert back.stress_source == "espeak-phonemes" and back.sample_rate == 22050
     for a, b in zip(back.words, speech.timings.words):
-        assert a.word == b.word and abs(a.start - b.start) < 1e-6 and abs(a.stress_s - b.stress_s) < 1e-6
+        assert a.text == b.text and abs(a.start_s - b.start_s) < 1e-6 and abs(a.stress_s - b.stress_s) < 1e-6
 
 
 def test_energy_stress_finds_the_loud_part():
     sr = 16000
     audio = np.zeros(sr, dtype=np.int16)
     audio[12000:12800] = (8000 * np.sin(np.arange(800) * 0.3)).astype(np.int16)
-    words = [WordTiming("x", 0.5, 0.95, 0.7)]
+    words = [Word(0.5, 0.95, stress_s=0.7, text="x")]
     (w,) = energy_stress(words, audio, sr)
     assert 0.75 <= w.stress_s <= 0.8
 
@@ -156,7 +156,7 @@ def test_wav_round_trip(tmp_path, speech):
 
 # ---------------------------------------------------------------- alignment
 def _timed(words, dur=0.3, gap=0.05):
-    return Timings(tuple(WordTiming(w, i * (dur + gap), i * (dur + gap) + dur, i * (dur + gap) + dur / 2)
+    return Timings(tuple(Word(i * (dur + gap), i * (dur + gap) + dur, stress_s=i * (dur + gap) + dur / 2, text=w)
                          for i, w in enumerate(words)))
 
 
@@ -164,12 +164,12 @@ def test_align_normalizes_and_interpolates():
     script = ["Hello", "everyone", "we", "don't", "have", "1,800", "CAFÉS", "today"]
     timed = _timed(["hello", "Everyone,", "we", "do", "not", "have", "1800", "cafés", "today."])
     out = align(script, timed)
-    assert [w.word for w in out.words] == script
+    assert [w.text for w in out.words] == script
     d = out.words[3]  # don't <- "do" + "not"
-    assert d.start == pytest.approx(timed.words[3].start) and d.end == pytest.approx(timed.words[4].end)
+    assert d.start_s == pytest.approx(timed.words[3].start_s) and d.end_s == pytest.approx(timed.words[4].end_s)
     # an unmatched word in the middle is interpolated between its neighbours
     out = align(["one", "two", "zzz", "four", "five", "six"], _timed(["one", "two", "three", "four", "five", "six"]))
-    assert out.words[1].end <= out.words[2].start <= out.words[2].end <= out.words[3].start
+    assert out.words[1].end_s <= out.words[2].start_s <= out.words[2].end_s <= out.words[3].start_s
 
 
 def test_align_refuses_below_80_percent():
@@ -181,8 +181,8 @@ def test_align_tts_to_whisper_like_timings():
     script = Script.from_json({"sequence": [{"text": "Hello everyone, welcome to our research space.",
                                              "emphasized_word": None, "word_importance": {}}]})
     tts = synthesize(script).timings
-    jittered = Timings(tuple(WordTiming(w.word.lower() + ",", w.start + 0.01, w.end + 0.01, w.center + 0.01)
-                             for w in tts.words))
+    jittered = Timings(tuple(Word(w.start_s + 0.01, w.end_s + 0.01, stress_s=w.centre_s + 0.01,
+                                  text=w.text.lower() + ",") for w in tts.words))
     out = align(script, jittered)
     np.testing.assert_allclose(out.starts, tts.starts + 0.01, atol=1e-9)
 
@@ -217,8 +217,8 @@ def test_pause_insertion_round_trip(speech, delays):
     assert np.array_equal(new_audio[keep], audio)
     # every word's own samples moved with it
     for w0, w1 in zip(t.words, new_t.words):
-        a0, a1 = round(w0.start * sr), round(w1.start * sr)
-        n = round((w0.end - w0.start) * sr)
+        a0, a1 = round(w0.start_s * sr), round(w1.start_s * sr)
+        n = round((w0.end_s - w0.start_s) * sr)
         assert np.array_equal(audio[a0:a0 + n], new_audio[a1:a1 + n])
 
 
@@ -228,7 +228,7 @@ def test_pause_input_validation(speech):
         with pytest.raises(InputError):
             insert_pauses(t, speech.audio, speech.sample_rate, bad)
     new_t, none = insert_pauses(t, None, None, {2: 0.25})
-    assert none is None and new_t.words[2].start == pytest.approx(t.words[2].start + 0.25)
+    assert none is None and new_t.words[2].start_s == pytest.approx(t.words[2].start_s + 0.25)
     assert new_t.words[1] == t.words[1]
 
 
@@ -301,7 +301,7 @@ def test_loading_with_audio_keeps_phoneme_stress_and_checks_the_fit(tmp_path):
     assert [w.stress_s for w in again.words] == pytest.approx([w.stress_s for w in sp.timings.words], abs=1e-6)
     # a Whisper-like import (no stress) takes the energy peak from the audio
     plain = tmp_path / "plain.json"
-    plain.write_text(json.dumps([{"word": w.word, "start": w.start, "end": w.end} for w in sp.timings.words]))
+    plain.write_text(json.dumps([{"word": w.text, "start": w.start_s, "end": w.end_s} for w in sp.timings.words]))
     assert load_timings(plain, sp.audio, sp.sample_rate).stress_source == "energy"
     # timings that run past the audio do not belong to it
     with pytest.raises(InputError, match="timings.json: words: the last word ends"):
@@ -309,9 +309,29 @@ def test_loading_with_audio_keeps_phoneme_stress_and_checks_the_fit(tmp_path):
 
 
 def test_alignment_matches_numbers_written_either_way():
-    from wavesync_motion.speech import Timings, WordTiming, align
+    from wavesync_motion.speech import Timings, Word, align
 
-    timed = Timings(tuple(WordTiming(w, 0.5 * i, 0.5 * i + 0.4, 0.5 * i + 0.1) for i, w in
+    timed = Timings(tuple(Word(0.5 * i, 0.5 * i + 0.4, stress_s=0.5 * i + 0.1, text=w) for i, w in
                           enumerate(["it", "took", "forty-two", "days", "the", "second", "time"])))
     out = align(["It", "took", "42", "days", "the", "2nd", "time"], timed)
-    assert [w.start for w in out.words] == [w.start for w in timed.words]   # all matched, none interpolated
+    assert [w.start_s for w in out.words] == [w.start_s for w in timed.words]   # all matched, none interpolated
+
+
+def test_one_word_type_with_the_timing_aliases():
+    import wavesync_motion as ws
+    from wavesync_motion import wavefront, words
+
+    assert ws.Word is ws.WordTiming is words.Word is wavefront.Word
+    w = Word(0.2, 0.6, stress_s=0.3, text="hello")
+    assert (w.word, w.start, w.end, w.center) == ("hello", 0.2, 0.6, w.centre_s) and w.centre_s == pytest.approx(0.4)
+    assert Word(0.2, 0.6).stress_or_centre_s == w.centre_s
+    assert Timings((Word(0.2, 0.6, text="a"),)).to_json()["words"][0]["stress_s"] == 0.4
+
+
+def test_no_exported_name_is_shadowed_by_a_submodule():
+    import pkgutil
+
+    import wavesync_motion.speech as speech_pkg
+
+    modules = {m.name for m in pkgutil.iter_modules(speech_pkg.__path__)} if hasattr(speech_pkg, "__path__") else set()
+    assert not modules & set(speech_pkg.__all__)

@@ -58,7 +58,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     from wavesync_motion.wavefront import GestureRequest, SchedulerParams, Word, schedule
 
     timings = align(script, speech.timings)
-    words = [Word(w.start, w.end, a, s, w.stress_s)
+    words = [Word(w.start_s, w.end_s, a, s, w.stress_s)
              for w, a, s in zip(timings.words, script.weights, script.segment_of_word)]
     reqs = [GestureRequest(g.segment, g.nominal_duration_s, g.stroke_phase, g.lower_bound_s,
                            script.emphasis_spans[g.segment], g.label) for g in res.gestures]

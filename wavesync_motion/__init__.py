@@ -29,12 +29,12 @@ _LAZY = {
     # speech and semantics
     "Script": "script", "Segment": "script", "script_from_text": "scripter",
     "LLMConfig": "llm", "LLMError": "llm",
-    "Speech": "speech", "Timings": "speech", "WordTiming": "speech", "align": "speech",
+    "Speech": "speech", "Timings": "speech", "Word": "words", "WordTiming": "words", "align": "speech",
     "insert_pauses": "speech", "load_timings": "speech", "synthesize": "speech",
     "DEFAULT_SIGMA_S": "siw", "SIW": "siw",
     # scheduling and feasibility
     "GestureRequest": "wavefront", "Plan": "wavefront", "ScheduledGesture": "wavefront",
-    "SchedulerParams": "wavefront", "Word": "wavefront", "schedule": "wavefront",
+    "SchedulerParams": "wavefront", "schedule": "wavefront",
     "LimitReport": "feasibility", "ToppraError": "feasibility", "check_limits": "feasibility",
     "self_collision_distances": "feasibility", "topp_min_duration": "feasibility",
     # gesture library

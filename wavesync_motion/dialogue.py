@@ -150,7 +150,7 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
             stage("siw")
             wave = SIW.from_script(script, dialogue.timings)
             emphasized = [i for span in script.emphasis_spans if span is not None for i in range(span[0], span[1] + 1)]
-            plot_siw(staging / "siw.png", wave, [w.word for w in dialogue.timings.words], emphasized,
+            plot_siw(staging / "siw.png", wave, [w.text for w in dialogue.timings.words], emphasized,
                      title=f"Semantic Importance Wave (sigma = {wave.sigma_s:g} s), final timeline")
             stage("write")
             write_json_atomic(staging / "script.json", script.to_json())

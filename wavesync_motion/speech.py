@@ -30,7 +30,7 @@ import tempfile
 import threading
 import unicodedata
 import wave
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
@@ -39,11 +39,13 @@ import numpy as np
 from ._errors import InputError, WavesyncError
 from ._io import write_bytes_atomic
 from .script import Script, normalize_word, tokenize
+from .words import Word, WordTiming
 
 __all__ = [
     "DEFAULT_RATE_WPM",
     "Speech",
     "Timings",
+    "Word",
     "WordTiming",
     "align",
     "energy_stress",
@@ -88,29 +90,6 @@ _STRESS_SOURCES = (STRESS_PHONEMES, STRESS_ENERGY, STRESS_CENTER, "aligned")
 
 # --------------------------------------------------------------------------- data
 @dataclass(frozen=True)
-class WordTiming:
-    """One timed word.
-
-    Attributes:
-        word: the word (punctuation stripped).
-        start: start time [s].
-        end: end time [s], ``end >= start``.
-        stress_s: time of the word's primary-stressed vowel [s], in ``[start, end]``
-            (the scheduler's default gesture-stroke target).
-    """
-
-    word: str
-    start: float
-    end: float
-    stress_s: float
-
-    @property
-    def center(self) -> float:
-        """Temporal centre (Eq. 2) [s]."""
-        return 0.5 * (self.start + self.end)
-
-
-@dataclass(frozen=True)
 class Timings:
     """Timed words of an utterance.
 
@@ -122,19 +101,19 @@ class Timings:
         sample_rate: sample rate of the matching audio [Hz], or None without audio.
     """
 
-    words: tuple[WordTiming, ...]
+    words: tuple[Word, ...]
     stress_source: str = STRESS_CENTER
     sample_rate: int | None = None
 
     @property
     def starts(self) -> np.ndarray:
         """Word start times [s], shape (n_words,)."""
-        return np.array([w.start for w in self.words], dtype=float)
+        return np.array([w.start_s for w in self.words], dtype=float)
 
     @property
     def ends(self) -> np.ndarray:
         """Word end times [s], shape (n_words,)."""
-        return np.array([w.end for w in self.words], dtype=float)
+        return np.array([w.end_s for w in self.words], dtype=float)
 
     @property
     def centers(self) -> np.ndarray:
@@ -144,14 +123,14 @@ class Timings:
     @property
     def stresses(self) -> np.ndarray:
         """Stressed-vowel times [s], shape (n_words,)."""
-        return np.array([w.stress_s for w in self.words], dtype=float)
+        return np.array([w.stress_or_centre_s for w in self.words], dtype=float)
 
     def to_json(self) -> dict:
         """``{"words": [{"word", "start", "end", "stress_s"}], "stress_source", "sample_rate"}``
         (times rounded to 1 µs)."""
         return {
-            "words": [{"word": w.word, "start": round(w.start, 6), "end": round(w.end, 6),
-                       "stress_s": round(w.stress_s, 6)} for w in self.words],
+            "words": [{"word": w.text, "start": round(w.start_s, 6), "end": round(w.end_s, 6),
+                       "stress_s": round(w.stress_or_centre_s, 6)} for w in self.words],
             "stress_source": self.stress_source,
             "sample_rate": self.sample_rate,
         }
@@ -463,8 +442,8 @@ def synthesize(text_or_script: str | Script, voice: str = "en", rate_wpm: int = 
 
 
 def _word_timings(words: list[str], audio: np.ndarray, sr: int, start_smp: np.ndarray, stress_smp: np.ndarray,
-                  chunk_end_smp: np.ndarray) -> tuple[WordTiming, ...]:
-    """Turn per-token event samples into WordTimings (ends from the audio's silences)."""
+                  chunk_end_smp: np.ndarray) -> tuple[Word, ...]:
+    """Turn per-token event samples into timed words (ends from the audio's silences)."""
     n = len(words)
     known = np.flatnonzero(start_smp >= 0)
     starts = start_smp.astype(float)
@@ -485,7 +464,7 @@ def _word_timings(words: list[str], audio: np.ndarray, sr: int, start_smp: np.nd
     for i in range(n):
         s, e = starts[i] / sr, ends[i] / sr
         st = stress_smp[i] / sr if stress_smp[i] >= 0 else 0.5 * (s + e)
-        out.append(WordTiming(words[i], float(s), float(e), float(min(max(st, s), e))))
+        out.append(Word(float(s), float(e), stress_s=float(min(max(st, s), e)), text=words[i]))
     return tuple(out)
 
 
@@ -512,15 +491,15 @@ def energy_envelope(audio: np.ndarray, sample_rate: int) -> tuple[np.ndarray, np
     return centers / sample_rate, rms
 
 
-def energy_stress(words: Sequence[WordTiming], audio: np.ndarray, sample_rate: int) -> tuple[WordTiming, ...]:
+def energy_stress(words: Sequence[Word], audio: np.ndarray, sample_rate: int) -> tuple[Word, ...]:
     """Set each word's ``stress_s`` to the peak of the short-time energy inside it
     (the word centre when no frame falls inside)."""
     t, rms = energy_envelope(audio, sample_rate)
     out = []
     for w in words:
-        lo, hi = np.searchsorted(t, [w.start, w.end], side="left")
-        stress = float(t[lo + int(np.argmax(rms[lo:hi]))]) if hi > lo else w.center
-        out.append(WordTiming(w.word, w.start, w.end, min(max(stress, w.start), w.end)))
+        lo, hi = np.searchsorted(t, [w.start_s, w.end_s], side="left")
+        stress = float(t[lo + int(np.argmax(rms[lo:hi]))]) if hi > lo else w.centre_s
+        out.append(replace(w, stress_s=min(max(stress, w.start_s), w.end_s)))
     return tuple(out)
 
 
@@ -565,7 +544,7 @@ def load_timings(path: str | os.PathLike, audio: np.ndarray | None = None,
         if not sample_rate:
             raise InputError("sample_rate", "", "required together with audio")
         duration = len(audio) / float(sample_rate)
-        last = max((w.end for w in timings.words), default=0.0)
+        last = max((w.end_s for w in timings.words), default=0.0)
         if last > duration + AUDIO_END_TOLERANCE_S:
             raise InputError(source, "words", f"the last word ends at {last:.3f} s but the audio lasts "
                                               f"{duration:.3f} s: timings and audio do not belong together")
@@ -606,7 +585,7 @@ def _timings_from_obj(obj: Any, source: str) -> Timings:
     else:
         raise InputError(source, "", "expected Whisper JSON (segments[].words[]) or a list of "
                                      "{word, start, end}")
-    words: list[WordTiming] = []
+    words: list[Word] = []
     for where, e in entries:
         if not isinstance(e, Mapping):
             raise InputError(source, where, f"expected an object, got {type(e).__name__}")
@@ -620,15 +599,15 @@ def _timings_from_obj(obj: Any, source: str) -> Timings:
         word = _strip_word(word)
         if not word:  # punctuation-only token ("...")
             continue
-        if words and start < words[-1].start:
-            if words[-1].start - start > START_JITTER_S:
+        if words and start < words[-1].start_s:
+            if words[-1].start_s - start > START_JITTER_S:
                 raise InputError(source, f"{where}.start",
-                                 f"{start} s is before the previous word's start {words[-1].start} s")
-            start = words[-1].start
+                                 f"{start} s is before the previous word's start {words[-1].start_s} s")
+            start = words[-1].start_s
             end = max(end, start)
         stress = e.get("stress_s") if own else None
         stress = _seconds(stress, source, f"{where}.stress_s") if stress is not None else 0.5 * (start + end)
-        words.append(WordTiming(word, start, end, min(max(stress, start), end)))
+        words.append(Word(start, end, stress_s=min(max(stress, start), end), text=word))
     if not words:
         raise InputError(source, "", "no timed words")
     stress_source = obj.get("stress_source", STRESS_CENTER) if own else STRESS_CENTER
@@ -786,11 +765,11 @@ def align(script: Script | Sequence[str], timings: Timings) -> Timings:
             a_owner.append(i)
     b_sub, b_span = [], []
     for tw in timings.words:
-        subs = _subtokens(tw.word)
-        d = (tw.end - tw.start) / len(subs)
+        subs = _subtokens(tw.text)
+        d = (tw.end_s - tw.start_s) / len(subs)
         for r, s in enumerate(subs):
             b_sub.append(s)
-            b_span.append((tw.start + r * d, tw.start + (r + 1) * d, tw))
+            b_span.append((tw.start_s + r * d, tw.start_s + (r + 1) * d, tw.stress_or_centre_s))
     pairs: list[tuple[int, int]] = []
     sm = difflib.SequenceMatcher(None, a_sub, b_sub, autojunk=False)
     for op, i1, i2, j1, j2 in sm.get_opcodes():
@@ -805,11 +784,11 @@ def align(script: Script | Sequence[str], timings: Timings) -> Timings:
     stress = np.full(n, np.nan)
     for ia, jb in pairs:
         i = a_owner[ia]
-        s, e, tw = b_span[jb]
+        s, e, tw_stress = b_span[jb]
         start[i] = s if np.isnan(start[i]) else min(start[i], s)
         end[i] = e if np.isnan(end[i]) else max(end[i], e)
-        if s <= tw.stress_s <= e or np.isnan(stress[i]):
-            stress[i] = tw.stress_s
+        if s <= tw_stress <= e or np.isnan(stress[i]):
+            stress[i] = tw_stress
     matched = ~np.isnan(start)
     n_matched = int(matched.sum())
     if n_matched < MIN_ALIGNED_FRACTION * n:
@@ -823,7 +802,7 @@ def align(script: Script | Sequence[str], timings: Timings) -> Timings:
     for i in range(n):
         s, e = float(start[i]), float(max(end[i], start[i]))
         st = float(stress[i]) if matched[i] and s <= stress[i] <= e else 0.5 * (s + e)
-        out.append(WordTiming(words[i], s, e, st))
+        out.append(Word(s, e, stress_s=st, text=words[i]))
     if n_matched < n:
         log.info("align: %d of %d words interpolated", n - n_matched, n)
     return Timings(tuple(out), timings.stress_source, timings.sample_rate)
@@ -904,7 +883,8 @@ def insert_pauses(timings: Timings, audio: np.ndarray | None, sample_rate: int |
         n_ins = None
         shift_per_word = per_word
     shift = np.cumsum(shift_per_word)
-    new_words = tuple(WordTiming(w.word, w.start + s, w.end + s, w.stress_s + s)
+    new_words = tuple(replace(w, start_s=w.start_s + s, end_s=w.end_s + s,
+                              stress_s=None if w.stress_s is None else w.stress_s + s)
                       for w, s in zip(timings.words, shift))
     new_timings = Timings(new_words, timings.stress_source,
                           timings.sample_rate if timings.sample_rate is not None else sample_rate)

@@ -11,7 +11,7 @@ Entry point::
 
     plan = schedule(words, gestures, SchedulerParams())
 
-with ``words`` a sequence of :class:`Word` (timings in the original, undelayed
+with ``words`` a sequence of :class:`~.words.Word` (timings in the original, undelayed
 timeline, per-word importance and segment membership) and ``gestures`` a
 sequence of :class:`GestureRequest` (segment, nominal duration, stroke phase,
 TOPP-RA lower bound, target word span).  The closed forms and their derivations
@@ -31,6 +31,10 @@ from typing import Any, Literal, NamedTuple, Sequence
 import numpy as np
 
 from ._errors import InputError
+# The SIW Gaussian width sigma of Eq. 3 [s] is the SIW module's (see docs/speech.md for
+# why 0.1 s): the scheduler and the plotted wave must use one value.
+from .siw import DEFAULT_SIGMA_S
+from .words import Word
 
 logger = logging.getLogger(__name__)
 
@@ -62,10 +66,6 @@ DEFAULT_RHO_D = 2.0 / 3.0
 DEFAULT_RHO_C = 2.0 / 3.0
 """Maximum crossover level rho_C of Eq. 8 (paper: 2/3)."""
 
-# The SIW Gaussian width sigma of Eq. 3 [s] is the SIW module's (see docs/speech.md
-# for why 0.1 s): the scheduler and the plotted wave must use one value.
-from .siw import DEFAULT_SIGMA_S  # noqa: E402
-
 ALIGNMENTS = ("stroke", "overlap")
 """Peak-alignment modes: ``stroke`` (default) and ``overlap`` (Eq. 6 literally)."""
 
@@ -90,32 +90,6 @@ _ARGMAX_TOL_S = 1e-8
 
 
 # --------------------------------------------------------------------------- inputs
-
-@dataclass(frozen=True)
-class Word:
-    """One spoken word in the original (undelayed) timeline.
-
-    Args:
-        start_s: start time in [s].
-        end_s: end time in [s], ``>= start_s``.
-        alpha: semantic importance weight (Eq. 3), ``>= 0`` (the paper uses [0, 1]).
-        segment: index of the prosodic segment the word belongs to; words are
-            given in time order and their segments never decrease.
-        stress_s: time in [s] of the primary-stressed syllable, inside
-            ``[start_s, end_s]``; ``None`` means the word's centre (the paper's t_c).
-    """
-
-    start_s: float
-    end_s: float
-    alpha: float
-    segment: int
-    stress_s: float | None = None
-
-    @property
-    def centre_s(self) -> float:
-        """Temporal centre t_c of the word in [s] (where its SIW Gaussian sits)."""
-        return 0.5 * (self.start_s + self.end_s)
-
 
 @dataclass(frozen=True)
 class GestureRequest:
