@@ -33,7 +33,8 @@ import numpy as np
 from ._errors import InfeasibleGesture, InputError, WavesyncError
 from .dmp import DMP, Modulation
 from .feasibility import POSITION_TOL_RAD, LimitReport, check_limits
-from .wavefront import Pause, Plan, ScheduledWord
+from .timeline import Pause, merge_pauses, word_shifts
+from .wavefront import Plan, ScheduledWord
 
 logger = logging.getLogger(__name__)
 
@@ -799,7 +800,12 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
 
 
 def _shift_plan(plan: Plan, shift: dict[int, float], own_delay: list[float], lead: float) -> Plan:
-    """The plan with the composer's delays and the lead-in applied (a new Plan)."""
+    """The plan with the composer's delays and the lead-in applied (a new Plan).
+
+    Gesture j moves by ``shift[j] + lead`` [s] and its ``delay_s`` grows by
+    ``own_delay[j]``; the lead-in is a pause before the first word, gesture j's own
+    delay a pause before the first word of its segment.
+    """
     gs = plan.gestures
     new_g = []
     for j, g in enumerate(gs):
@@ -807,28 +813,12 @@ def _shift_plan(plan: Plan, shift: dict[int, float], own_delay: list[float], lea
         new_g.append(replace(g, target_s=g.target_s + s, peak_s=g.peak_s + s, start_s=g.start_s + s,
                              end_s=g.end_s + s, crossover_in_s=g.crossover_in_s + s,
                              crossover_out_s=g.crossover_out_s + s, delay_s=g.delay_s + own_delay[j]))
-    # word shifts: the pause for gesture j goes before the first word of its segment
     words = plan.words
-    per_word = np.zeros(len(words))
-    if words:
-        per_word[0] += lead
-    extra_pauses = []
     seg = np.array([w.segment for w in words], dtype=np.int64)
-    for j, d in enumerate(own_delay):
-        if d > 0:
-            k = int(np.searchsorted(seg, gs[j].segment, side="left"))
-            per_word[k] += d
-            extra_pauses.append((k, d))
-    cum = np.cumsum(per_word)
+    lead_in = [Pause(0, lead)] if lead > 0 and words else []
+    own = [Pause(int(np.searchsorted(seg, gs[j].segment, side="left")), d) for j, d in enumerate(own_delay) if d > 0]
+    cum = word_shifts(len(words), lead_in + own)
     new_w = tuple(ScheduledWord(w.index, w.segment, w.start_s + cum[i], w.end_s + cum[i], w.stress_s + cum[i],
                                 w.alpha) for i, w in enumerate(words))
-    merged: dict[int, float] = {}
-    if lead > 0 and words:
-        merged[0] = lead
-    for pz in plan.pauses:
-        merged[pz.word_index] = merged.get(pz.word_index, 0.0) + pz.delay_s
-    for k, d in extra_pauses:
-        merged[k] = merged.get(k, 0.0) + d
-    pauses = tuple(Pause(k, merged[k]) for k in sorted(merged))
-    total = float(sum(merged.values()))
+    pauses, total = merge_pauses(lead_in, plan.pauses, own)
     return Plan(gestures=tuple(new_g), words=new_w, pauses=pauses, total_delay_s=total, params=plan.params)

@@ -39,6 +39,7 @@ import numpy as np
 from ._errors import InputError, WavesyncError
 from ._io import write_bytes_atomic
 from .script import Script, normalize_word, tokenize
+from .timeline import Pause, pause_samples, word_shifts
 from .words import Word, WordTiming
 
 __all__ = [
@@ -863,7 +864,7 @@ def insert_pauses(timings: Timings, audio: np.ndarray | None, sample_rate: int |
     """
     items = list(boundary_delays.items()) if isinstance(boundary_delays, Mapping) else list(boundary_delays)
     n = len(timings.words)
-    per_word = np.zeros(n)
+    pauses = []
     for pos, item in enumerate(items):
         try:
             k, d = item
@@ -873,16 +874,10 @@ def insert_pauses(timings: Timings, audio: np.ndarray | None, sample_rate: int |
             raise InputError("boundary_delays", f"[{pos}]", f"word index must be an integer in 0..{n - 1}, got {k!r}")
         if isinstance(d, bool) or not isinstance(d, (int, float, np.floating)) or not math.isfinite(d) or d < 0:
             raise InputError("boundary_delays", f"[{pos}]", f"delay must be a finite number of seconds >= 0, got {d!r}")
-        per_word[k] += float(d)
+        pauses.append(Pause(int(k), float(d)))
     if audio is not None and not sample_rate:
         raise InputError("sample_rate", "", "required together with audio")
-    if sample_rate:
-        n_ins = np.round(per_word * sample_rate).astype(np.int64)
-        shift_per_word = n_ins / float(sample_rate)
-    else:
-        n_ins = None
-        shift_per_word = per_word
-    shift = np.cumsum(shift_per_word)
+    shift = word_shifts(n, pauses, sample_rate)
     new_words = tuple(replace(w, start_s=w.start_s + s, end_s=w.end_s + s,
                               stress_s=None if w.stress_s is None else w.stress_s + s)
                       for w, s in zip(timings.words, shift))
@@ -894,6 +889,7 @@ def insert_pauses(timings: Timings, audio: np.ndarray | None, sample_rate: int |
     if audio.ndim != 1:
         raise InputError("audio", "", f"expected shape (n_samples,), got {audio.shape}")
     positions = pause_positions(timings, len(audio), sample_rate)
+    n_ins = pause_samples(n, pauses, sample_rate)
     pieces, prev = [], 0
     for k in np.flatnonzero(n_ins):
         p = int(positions[k])

@@ -26,7 +26,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal, NamedTuple, Sequence
+from typing import Any, Literal, Sequence
 
 import numpy as np
 
@@ -34,6 +34,7 @@ from ._errors import InputError
 # The SIW Gaussian width sigma of Eq. 3 [s] is the SIW module's (see docs/speech.md for
 # why 0.1 s): the scheduler and the plotted wave must use one value.
 from .siw import DEFAULT_SIGMA_S
+from .timeline import Pause, word_shifts
 from .words import Word
 
 logger = logging.getLogger(__name__)
@@ -211,13 +212,6 @@ class ScheduledWord:
     def centre_s(self) -> float:
         """Temporal centre t_c in [s]."""
         return 0.5 * (self.start_s + self.end_s)
-
-
-class Pause(NamedTuple):
-    """Insert ``delay_s`` seconds of silence before word ``word_index``."""
-
-    word_index: int
-    delay_s: float
 
 
 @dataclass(frozen=True)
@@ -603,9 +597,8 @@ def schedule(words: Sequence[Word], gestures: Sequence[GestureRequest],
 
     # ---- word shifts: pause delay_j before the first word of gesture j's segment
     pause_mask = delay_a > 0
-    shift = np.zeros(n_w)
-    np.add.at(shift, first[pause_mask], delay_a[pause_mask])
-    shift = np.cumsum(shift)
+    pauses = tuple(Pause(int(first[j]), float(delay_a[j])) for j in np.flatnonzero(pause_mask))
+    shift = word_shifts(n_w, pauses)
     gshift = shift[first] if n_g else np.zeros(0)
     target_f = target + gshift
 
@@ -633,7 +626,6 @@ def schedule(words: Sequence[Word], gestures: Sequence[GestureRequest],
     s_start, s_end, s_stress = (start + shift).tolist(), (end + shift).tolist(), (stress + shift).tolist()
     al, sg = alpha.tolist(), wseg.tolist()
     swords = tuple(ScheduledWord(i, sg[i], s_start[i], s_end[i], s_stress[i], al[i]) for i in range(n_w))
-    pauses = tuple(Pause(int(first[j]), float(delay_a[j])) for j in np.flatnonzero(pause_mask))
     total = float(delay_a.sum())
     if total > 0:
         logger.debug("wavefront: %d pause(s), %.3f s in total", len(pauses), total)
