@@ -385,3 +385,10 @@ def test_inputs_are_validated_with_named_fields():
 def test_empty_inputs():
     plan = schedule([], [])
     assert plan.gestures == () and plan.words == () and plan.total_delay_s == 0
+
+
+def test_values_that_are_not_numbers_are_input_errors():
+    with pytest.raises(InputError, match=r"words\[1\]\.start_s"):
+        schedule([Word(0.0, 0.5, 1.0, 0), Word("soon", 1.0, 1.0, 0)], [])
+    with pytest.raises(InputError, match=r"gestures\[0\]\.segment"):
+        schedule([Word(0.0, 0.5, 1.0, 0)], [GestureRequest("first", 1.0)])

@@ -26,7 +26,7 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
-from typing import Any, Literal, Sequence
+from typing import Any, Literal, NamedTuple, Sequence
 
 import numpy as np
 
@@ -431,18 +431,69 @@ def _siw_argmax(centres: np.ndarray, alphas: np.ndarray, sigma: float) -> np.nda
     return x[np.arange(x.shape[0]), np.argmax(val, axis=1)]
 
 
-# --------------------------------------------------------------------------- validation
+# --------------------------------------------------------------------------- inputs as arrays
 
 _SRC = "scheduler input"
 
 
-def _word_arrays(words: Sequence[Word]) -> tuple[np.ndarray, ...]:
+class _Words(NamedTuple):
+    """The words as arrays in the original timeline, each of shape (n_words,)."""
+
+    start: np.ndarray      # start times [s]
+    end: np.ndarray        # end times [s]
+    alpha: np.ndarray      # importance weights
+    segment: np.ndarray    # segment indices, int64, non-decreasing
+    stress: np.ndarray     # stressed-syllable times [s] (the centre where unknown)
+    centre: np.ndarray     # centres t_c [s]
+
+
+class _Gestures(NamedTuple):
+    """The gesture requests as arrays, each of shape (n_gestures,)."""
+
+    segment: np.ndarray    # segment indices, int64, increasing
+    d0: np.ndarray         # nominal durations D0 [s]
+    phi: np.ndarray        # stroke phases in (0, 1)
+    dtopp: np.ndarray      # TOPP-RA minimum durations [s]
+    first: np.ndarray      # index of the first word of the gesture's segment
+    count: np.ndarray      # number of words of the gesture's segment
+
+
+def _column(items: Sequence[Any], attr: str, dtype: type, what: str) -> np.ndarray:
+    """Attribute ``attr`` of every item as an array of ``dtype``, shape (len(items),)
+    (``None`` becomes NaN in a float column).
+
+    Raises:
+        InputError: a value that is not a number, naming ``<what>[i].<attr>``.
+    """
+    try:
+        return np.fromiter((getattr(x, attr) for x in items), dtype, len(items))
+    except (TypeError, ValueError):
+        i = next((i for i, x in enumerate(items) if not _is_number(getattr(x, attr), dtype)), 0)
+        raise InputError(_SRC, f"{what}[{i}].{attr}", f"expected a number, got {items[i]}") from None
+
+
+def _is_number(value: Any, dtype: type) -> bool:
+    try:
+        np.fromiter((value,), dtype, 1)
+    except (TypeError, ValueError):
+        return False
+    return True
+
+
+def _word_arrays(words: Sequence[Word]) -> _Words:
+    """Validate the words and turn them into arrays.
+
+    Raises:
+        InputError: a non-finite time or weight, ``end_s < start_s``, a stress time
+            outside the word, a negative weight or segment, words out of time order
+            or decreasing segments; naming ``words[i].<field>``.
+    """
     n = len(words)
-    start = np.fromiter((w.start_s for w in words), float, n)
-    end = np.fromiter((w.end_s for w in words), float, n)
-    alpha = np.fromiter((w.alpha for w in words), float, n)
-    seg = np.fromiter((w.segment for w in words), np.int64, n)
-    stress = np.fromiter((np.nan if w.stress_s is None else w.stress_s for w in words), float, n)
+    start = _column(words, "start_s", float, "words")
+    end = _column(words, "end_s", float, "words")
+    alpha = _column(words, "alpha", float, "words")
+    seg = _column(words, "segment", np.int64, "words")
+    stress = _column(words, "stress_s", float, "words")            # None -> NaN -> the centre
     stress = np.where(np.isnan(stress), 0.5 * (start + end), stress)
 
     def bad(mask: np.ndarray, fld: str, what: str) -> None:
@@ -459,39 +510,22 @@ def _word_arrays(words: Sequence[Word]) -> tuple[np.ndarray, ...]:
     if n > 1:
         bad(np.r_[False, np.diff(start) < 0], "start_s", "words must be in time order; got {w} after an earlier start")
         bad(np.r_[False, np.diff(seg) < 0], "segment", "segment indices must not decrease along the words; got {w}")
-    return start, end, alpha, seg, stress
+    return _Words(start, end, alpha, seg, stress, 0.5 * (start + end))
 
 
-# --------------------------------------------------------------------------- scheduler
-
-def schedule(words: Sequence[Word], gestures: Sequence[GestureRequest],
-             params: SchedulerParams | None = None) -> Plan:
-    """Schedule gestures against speech (WaveSync Eq. 4, 6-10).
-
-    Args:
-        words: the spoken words in time order, original timeline (see :class:`Word`).
-        gestures: at most one gesture per segment, in increasing segment order;
-            segments without a gesture carry speech only.
-        params: scheduler parameters; defaults to :class:`SchedulerParams()`.
-
-    Returns:
-        The :class:`Plan`, every time in the final (delayed) timeline.
+def _gesture_arrays(gestures: Sequence[GestureRequest], w: _Words) -> _Gestures:
+    """Validate the gesture requests, turn them into arrays and find each one's words.
 
     Raises:
-        InputError: naming the offending word/gesture field.
-
-    Cost: O(n_words + n_gestures * m) numpy work (m = words of the largest
-    segment) and one O(n_gestures) pass of float arithmetic for the resolution.
+        InputError: a non-positive duration, a phase outside (0, 1), a negative
+            TOPP-RA duration, segments not increasing, or a segment without words;
+            naming ``gestures[j].<field>``.
     """
-    p = SchedulerParams() if params is None else params
-    start, end, alpha, wseg, stress = _word_arrays(words)
-    centre = 0.5 * (start + end)
-    n_w, n_g = len(words), len(gestures)
-
-    gseg = np.fromiter((g.segment for g in gestures), np.int64, n_g)
-    d0 = np.fromiter((g.nominal_duration_s for g in gestures), float, n_g)
-    phi = np.fromiter((g.stroke_phase for g in gestures), float, n_g)
-    dtopp = np.fromiter((g.topp_min_duration_s for g in gestures), float, n_g)
+    n_g = len(gestures)
+    gseg = _column(gestures, "segment", np.int64, "gestures")
+    d0 = _column(gestures, "nominal_duration_s", float, "gestures")
+    phi = _column(gestures, "stroke_phase", float, "gestures")
+    dtopp = _column(gestures, "topp_min_duration_s", float, "gestures")
 
     def gbad(mask: np.ndarray, fld: str, what: str) -> None:
         if mask.any():
@@ -504,59 +538,106 @@ def schedule(words: Sequence[Word], gestures: Sequence[GestureRequest],
     if n_g > 1:
         gbad(np.r_[False, np.diff(gseg) <= 0], "segment",
              "expected at most one gesture per segment, in increasing segment order; got {g}")
-    first = np.searchsorted(wseg, gseg, side="left")      # first word of each gesture's segment
-    count = np.searchsorted(wseg, gseg, side="right") - first
+    first = np.searchsorted(w.segment, gseg, side="left")
+    count = np.searchsorted(w.segment, gseg, side="right") - first
     gbad(count == 0, "segment", "the gesture's segment has no words: {g}")
+    return _Gestures(gseg, d0, phi, dtopp, first, count)
 
-    # ---- targets (original timeline)
+
+# --------------------------------------------------------------------------- scheduler steps
+
+def _targets(gestures: Sequence[GestureRequest], w: _Words, g: _Gestures, sigma_s: float) -> np.ndarray:
+    """Target time [s] of every gesture in the original timeline, shape (n_gestures,).
+
+    One target word: its stress time; a phrase: the centre of its span; none: the
+    global maximum of the segment's own SIW contribution s_j (vectorized over the
+    gestures; the centre of the segment's words when all its weights are 0).
+
+    Raises:
+        InputError: a target span that is not an ordered span inside its segment.
+    """
+    n_g = len(gestures)
     target = np.empty(n_g)
     need_max = []
-    for j, g in enumerate(gestures):
-        tw = g.target_words
+    for j, gr in enumerate(gestures):
+        tw = gr.target_words
         if tw is None:
             need_max.append(j)
             continue
         a, b = int(tw[0]), int(tw[1])
-        if not (first[j] <= a <= b < first[j] + count[j]):
+        if not (g.first[j] <= a <= b < g.first[j] + g.count[j]):
             raise InputError(_SRC, f"gestures[{j}].target_words",
-                             f"expected an ordered word span inside segment {g.segment} "
-                             f"(words {int(first[j])}..{int(first[j] + count[j] - 1)}), got {tw!r}")
-        target[j] = stress[a] if a == b else 0.5 * (start[a] + end[b])
+                             f"expected an ordered word span inside segment {gr.segment} "
+                             f"(words {int(g.first[j])}..{int(g.first[j] + g.count[j] - 1)}), got {tw!r}")
+        target[j] = w.stress[a] if a == b else 0.5 * (w.start[a] + w.end[b])
     if need_max:
         idx = np.asarray(need_max)
-        m = int(count[idx].max())
-        cols = np.arange(m)
-        valid = cols[None, :] < count[idx, None]
-        wi = np.where(valid, first[idx, None] + cols[None, :], first[idx, None])
-        a_pad = np.where(valid, alpha[wi], 0.0)
-        tmax = _siw_argmax(centre[wi], a_pad, p.sigma_s)
+        first, count = g.first[idx], g.count[idx]
+        cols = np.arange(int(count.max()))
+        valid = cols[None, :] < count[:, None]
+        wi = np.where(valid, first[:, None] + cols[None, :], first[:, None])
+        a_pad = np.where(valid, w.alpha[wi], 0.0)
+        tmax = _siw_argmax(w.centre[wi], a_pad, sigma_s)
         flat = a_pad.sum(1) <= 0                          # all weights zero: no maximum exists
-        mid = 0.5 * (start[first[idx]] + end[first[idx] + count[idx] - 1])
+        mid = 0.5 * (w.start[first] + w.end[first + count - 1])
         target[idx] = np.where(flat, mid, tmax)
+    return target
 
-    # ---- durations and bounds
-    if p.mode == "no_dmp":                                # raw keyframes: no time scaling at all
-        upper = d0.copy()
-        lower = d0.copy()
-    else:                                                 # a clip faster than TOPP-RA allows is slowed
-        upper = np.maximum(d0, dtopp)
-        lower = np.maximum(p.rho_D * d0, dtopp)
 
-    # ---- aligned peaks (original timeline)
+def _bounds(g: _Gestures, p: SchedulerParams) -> tuple[np.ndarray, np.ndarray]:
+    """Duration bounds ``(upper, lower)`` [s] of every gesture (Eq. 7), shape (n_gestures,) each.
+
+    U_j = max(D0_j, D_TOPP,j) (a clip faster than TOPP-RA allows is slowed) and
+    L_j = max(rho_D * D0_j, D_TOPP,j); ``no_dmp`` plays raw keyframes: U_j = L_j = D0_j.
+    """
+    if p.mode == "no_dmp":
+        return g.d0.copy(), g.d0.copy()
+    return np.maximum(g.d0, g.dtopp), np.maximum(p.rho_D * g.d0, g.dtopp)
+
+
+def _aligned_peaks(w: _Words, g: _Gestures, target: np.ndarray, upper: np.ndarray,
+                   p: SchedulerParams) -> np.ndarray:
+    """Stroke peak [s] of every gesture before conflicts are resolved, original
+    timeline, shape (n_gestures,).
+
+    ``no_siw``: phi * U_j after the segment's first word starts; ``stroke``: the target
+    minus ``stroke_lead_s``; ``overlap``: the maximizer of Eq. 6 with the uncompressed
+    duration U_j (the target when the segment has no weight).
+    """
     if p.mode == "no_siw":
-        peak0 = start[first] + phi * upper
-    elif p.alignment == "stroke":
-        peak0 = target - p.stroke_lead_s
-    else:
-        peak0 = np.empty(n_g)
-        for j in range(n_g):
-            sl = slice(int(first[j]), int(first[j] + count[j]))
-            if alpha[sl].sum() <= 0:
-                peak0[j] = target[j]
-            else:
-                peak0[j] = _overlap_peak(float(upper[j]), float(phi[j]), centre[sl], alpha[sl], p.sigma_s)
+        return w.start[g.first] + g.phi * upper
+    if p.alignment == "stroke":
+        return target - p.stroke_lead_s
+    peak0 = np.empty(len(target))
+    for j in range(len(target)):
+        sl = slice(int(g.first[j]), int(g.first[j] + g.count[j]))
+        if w.alpha[sl].sum() <= 0:
+            peak0[j] = target[j]
+        else:
+            peak0[j] = _overlap_peak(float(upper[j]), float(g.phi[j]), w.centre[sl], w.alpha[sl], p.sigma_s)
+    return peak0
 
-    # ---- resolution in time order (Eq. 7, 9, 10): sequential, O(n), plain floats
+
+def _resolve(peak0: np.ndarray, phi: np.ndarray, upper: np.ndarray, lower: np.ndarray,
+             p: SchedulerParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Resolve conflicts in time order (Eq. 7, 9, 10): one O(n) pass of plain floats.
+
+    Each gesture keeps its upper bound if its crossover with the previous one is
+    valid; else it is compressed around its peak, down to its lower bound; if that
+    is not enough it is delayed by the minimal Delta_j (Eq. 9), which also moves
+    every later gesture. ``no_wavefront`` resolves nothing.
+
+    Args:
+        peak0: aligned peaks [s], original timeline, shape (n_gestures,).
+        phi: stroke phases, shape (n_gestures,).
+        upper, lower: duration bounds [s], shape (n_gestures,) each.
+        p: the parameters (rho_C, mode).
+
+    Returns:
+        ``(duration, peak, delay)`` [s], shape (n_gestures,) each: final durations,
+        peaks in the final timeline, and each gesture's own delay Delta_j.
+    """
+    n_g = len(peak0)
     k = math.sqrt(1.0 - p.rho_C)
     resolve = p.mode != "no_wavefront"
     pk0, ph, up, lo = peak0.tolist(), phi.tolist(), upper.tolist(), lower.tolist()
@@ -586,47 +667,86 @@ def schedule(words: Sequence[Word], gestures: Sequence[GestureRequest],
         dur[j] = dj
         peak[j] = pj
         prev_peak, prev_fall = pj, (1.0 - ph[j]) * dj
+    return np.asarray(dur), np.asarray(peak), np.asarray(delay)
 
-    dur_a = np.asarray(dur)
-    peak_a = np.asarray(peak)
-    delay_a = np.asarray(delay)
-    rise = phi * dur_a
-    fall = dur_a - rise
-    g_start = peak_a - rise
-    g_end = peak_a + fall
 
-    # ---- word shifts: pause delay_j before the first word of gesture j's segment
-    pause_mask = delay_a > 0
-    pauses = tuple(Pause(int(first[j]), float(delay_a[j])) for j in np.flatnonzero(pause_mask))
-    shift = word_shifts(n_w, pauses)
-    gshift = shift[first] if n_g else np.zeros(0)
-    target_f = target + gshift
+def _windows(peak: np.ndarray, rise: np.ndarray, fall: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Playing windows ``(crossover_in, crossover_out)`` [s], shape (n_gestures,) each.
 
-    # ---- crossover windows: raw = clamp to own support, then a running maximum
-    if n_g > 1:
-        x = (peak_a[:-1] * rise[1:] + peak_a[1:] * fall[:-1]) / (fall[:-1] + rise[1:])
+    Each window is the pulse's support clamped at the crossovers with its
+    neighbours, then made ordered by a running maximum over in_0, out_0, in_1, ...
+    (``docs/scheduler.md``).
+
+    Args:
+        peak: peaks [s]; rise, fall: half-widths wL, wR [s]; shape (n_gestures,) each.
+    """
+    if len(peak) == 0:
+        return np.zeros(0), np.zeros(0)
+    g_start, g_end = peak - rise, peak + fall
+    if len(peak) > 1:
+        x = (peak[:-1] * rise[1:] + peak[1:] * fall[:-1]) / (fall[:-1] + rise[1:])
         raw_in = np.r_[g_start[0], np.maximum(g_start[1:], x)]
         raw_out = np.r_[np.minimum(g_end[:-1], x), g_end[-1]]
     else:
         raw_in, raw_out = g_start.copy(), g_end.copy()
-    win = np.maximum.accumulate(np.column_stack([raw_in, raw_out]).ravel()) if n_g else np.zeros(0)
-    x_in, x_out = win[0::2], win[1::2]
+    win = np.maximum.accumulate(np.column_stack([raw_in, raw_out]).ravel())
+    return win[0::2], win[1::2]
+
+
+def schedule(words: Sequence[Word], gestures: Sequence[GestureRequest],
+             params: SchedulerParams | None = None) -> Plan:
+    """Schedule gestures against speech (WaveSync Eq. 4, 6-10).
+
+    Args:
+        words: the spoken words in time order, original timeline (see :class:`~.words.Word`).
+        gestures: at most one gesture per segment, in increasing segment order;
+            segments without a gesture carry speech only.
+        params: scheduler parameters; defaults to :class:`SchedulerParams()`.
+
+    Returns:
+        The :class:`Plan`, every time in the final (delayed) timeline.
+
+    Raises:
+        InputError: naming the offending word/gesture field.
+
+    Steps: targets, duration bounds, aligned peaks (original timeline), resolution
+    in time order, then the pauses shift the words (Eq. 10) and the crossover
+    windows are computed. Cost: O(n_words + n_gestures * m) numpy work (m = words of
+    the largest segment) and one O(n_gestures) pass of float arithmetic for the
+    resolution.
+    """
+    p = SchedulerParams() if params is None else params
+    w = _word_arrays(words)
+    g = _gesture_arrays(gestures, w)
+    target = _targets(gestures, w, g, p.sigma_s)
+    upper, lower = _bounds(g, p)
+    peak0 = _aligned_peaks(w, g, target, upper, p)
+    dur, peak, delay = _resolve(peak0, g.phi, upper, lower, p)
+    rise = g.phi * dur
+    fall = dur - rise
+    g_start, g_end = peak - rise, peak + fall
+    x_in, x_out = _windows(peak, rise, fall)
+
+    # the pause Delta_j goes before the first word of gesture j's segment
+    pauses = tuple(Pause(int(g.first[j]), float(delay[j])) for j in np.flatnonzero(delay > 0))
+    shift = word_shifts(len(words), pauses)
+    target_f = target + (shift[g.first] if len(gestures) else np.zeros(0))
 
     sched = tuple(
         ScheduledGesture(
-            index=j, segment=int(gseg[j]), label=gestures[j].label,
-            target_s=float(target_f[j]), peak_s=float(peak_a[j]),
-            start_s=float(g_start[j]), end_s=float(g_end[j]), stroke_phase=float(phi[j]),
-            nominal_duration_s=float(d0[j]), duration_s=float(dur_a[j]), lower_bound_s=float(lower[j]),
-            topp_min_duration_s=float(dtopp[j]), tau=float(dur_a[j] / d0[j]),
-            crossover_in_s=float(x_in[j]), crossover_out_s=float(x_out[j]), delay_s=float(delay_a[j]),
+            index=j, segment=int(g.segment[j]), label=gestures[j].label,
+            target_s=float(target_f[j]), peak_s=float(peak[j]),
+            start_s=float(g_start[j]), end_s=float(g_end[j]), stroke_phase=float(g.phi[j]),
+            nominal_duration_s=float(g.d0[j]), duration_s=float(dur[j]), lower_bound_s=float(lower[j]),
+            topp_min_duration_s=float(g.dtopp[j]), tau=float(dur[j] / g.d0[j]),
+            crossover_in_s=float(x_in[j]), crossover_out_s=float(x_out[j]), delay_s=float(delay[j]),
         )
-        for j in range(n_g)
+        for j in range(len(gestures))
     )
-    s_start, s_end, s_stress = (start + shift).tolist(), (end + shift).tolist(), (stress + shift).tolist()
-    al, sg = alpha.tolist(), wseg.tolist()
-    swords = tuple(ScheduledWord(i, sg[i], s_start[i], s_end[i], s_stress[i], al[i]) for i in range(n_w))
-    total = float(delay_a.sum())
+    s_start, s_end, s_stress = (w.start + shift).tolist(), (w.end + shift).tolist(), (w.stress + shift).tolist()
+    al, sg = w.alpha.tolist(), w.segment.tolist()
+    swords = tuple(ScheduledWord(i, sg[i], s_start[i], s_end[i], s_stress[i], al[i]) for i in range(len(words)))
+    total = float(delay.sum())
     if total > 0:
         logger.debug("wavefront: %d pause(s), %.3f s in total", len(pauses), total)
     return Plan(gestures=sched, words=swords, pauses=pauses, total_delay_s=total, params=p)
