@@ -329,9 +329,10 @@ def test_one_word_type_with_the_timing_aliases():
 
 
 def test_no_exported_name_is_shadowed_by_a_submodule():
+    """``import wavesync_motion.speech.<module>`` sets a package attribute of that name."""
     import pkgutil
 
     import wavesync_motion.speech as speech_pkg
 
-    modules = {m.name for m in pkgutil.iter_modules(speech_pkg.__path__)} if hasattr(speech_pkg, "__path__") else set()
-    assert not modules & set(speech_pkg.__all__)
+    modules = {m.name for m in pkgutil.iter_modules(speech_pkg.__path__)}
+    assert modules and not modules & set(speech_pkg.__all__)
