@@ -45,13 +45,13 @@ def test_paper_scenes_schedule_with_an_ok_audit(name, g1, g1_library, speeches):
     assert rep.ok
     assert np.min(self_collision_distances(g1, tr.q)) >= 0.0
     # one clock: trajectory and audio start together at 0; the motion covers the speech
-    assert tr.t[0] == 0.0 and tr.t[-1] >= res.timings.words[-1].end - 1e-9
+    assert tr.t[0] == 0.0 and tr.t[-1] >= res.timings.words[-1].end_s - 1e-9
     # the new timings carry every pause; the audio grew by exactly their samples
     added = len(res.audio) - len(sp.audio)
     assert added == sum(round(p.delay_s * sp.sample_rate) for p in res.plan.pauses)
     # (the audio shifts by whole samples: at most half a sample per pause of drift)
     for w_plan, w_t in zip(res.plan.words, res.timings.words):
-        assert w_t.start == pytest.approx(w_plan.start_s, abs=0.5 * len(res.plan.pauses) / sp.sample_rate + 1e-9)
+        assert w_t.start_s == pytest.approx(w_plan.start_s, abs=0.5 * len(res.plan.pauses) / sp.sample_rate + 1e-9)
     # strokes on their (shifted) targets, gestures in segment order
     for g in res.plan.gestures:
         assert g.peak_s == pytest.approx(g.target_s, abs=1e-9)
@@ -118,7 +118,7 @@ def test_ablations_write_feasible_trajectories(mode, g1, g1_library, speeches):
 
 
 def test_failed_write_leaves_nothing(tmp_path, monkeypatch, g1, g1_library, speeches):
-    import wavesync_motion.wavefront as wf
+    import wavesync_motion.plots as plots
 
     script, sp = speeches["s5_thinking"]
     res = plan_dialogue(script, sp.timings, g1, g1_library)
@@ -126,7 +126,7 @@ def test_failed_write_leaves_nothing(tmp_path, monkeypatch, g1, g1_library, spee
     def boom(*a, **k):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(wf, "plot_pulses", boom)
+    monkeypatch.setattr(plots, "plot_pulses", boom)
     with pytest.raises(RuntimeError):
         res.write(tmp_path / "out")
     assert not (tmp_path / "out").exists()          # the folder it created is gone again

@@ -31,25 +31,30 @@ if TYPE_CHECKING:
     from .scripter import script_from_text as script_from_text
     from .llm import LLMConfig as LLMConfig, LLMError as LLMError
     from .speech import (
-        Speech as Speech, Timings as Timings, WordTiming as WordTiming, align as align, insert_pauses as insert_pauses,
+        Speech as Speech, Timings as Timings, align as align, insert_pauses as insert_pauses,
         load_timings as load_timings, synthesize as synthesize,
     )
+    from .words import Word as Word, WordTiming as WordTiming
     from .siw import DEFAULT_SIGMA_S as DEFAULT_SIGMA_S, SIW as SIW
     from .wavefront import (
         GestureRequest as GestureRequest, Plan as Plan, ScheduledGesture as ScheduledGesture,
-        SchedulerParams as SchedulerParams, Word as Word, schedule as schedule,
+        SchedulerParams as SchedulerParams, schedule as schedule,
     )
     from .feasibility import (
-        LimitReport as LimitReport, ToppraError as ToppraError, check_limits as check_limits,
+        LimitReport as LimitReport, ToppraError as ToppraError, ToppraFailure as ToppraFailure,
+        check_limits as check_limits, position_report as position_report,
         self_collision_distances as self_collision_distances, topp_min_duration as topp_min_duration,
     )
     from .library import (
-        Clip as Clip, DemoRejected as DemoRejected, GestureLibrary as GestureLibrary, UnknownGesture as UnknownGesture,
+        Clip as Clip, DemoRejected as DemoRejected, GestureLibrary as GestureLibrary,
+        UnknownGesture as UnknownGesture,
     )
+    from .gesture import PreparedGesture as PreparedGesture, prepare as prepare
     from .compose import (
-        Composition as Composition, InfeasibleBlend as InfeasibleBlend, InfeasibleTrajectory as InfeasibleTrajectory,
-        JointLimits as JointLimits, Trajectory as Trajectory,
+        Composition as Composition, InfeasibleBlend as InfeasibleBlend,
+        InfeasibleTrajectory as InfeasibleTrajectory, JointLimits as JointLimits,
     )
+    from .trajectory import Trajectory as Trajectory, load_trajectory as load_trajectory
     from .pipeline import Audit as Audit, DialogueResult as DialogueResult, plan_dialogue as plan_dialogue
     from .dialogue import SayResult as SayResult, say as say
     from .metrics import (
@@ -76,16 +81,18 @@ _LAZY = {
     # speech and semantics
     "Script": "script", "Segment": "script", "script_from_text": "scripter",
     "LLMConfig": "llm", "LLMError": "llm",
-    "Speech": "speech", "Timings": "speech", "WordTiming": "speech", "align": "speech",
+    "Speech": "speech", "Timings": "speech", "Word": "words", "WordTiming": "words", "align": "speech",
     "insert_pauses": "speech", "load_timings": "speech", "synthesize": "speech",
     "DEFAULT_SIGMA_S": "siw", "SIW": "siw",
     # scheduling and feasibility
     "GestureRequest": "wavefront", "Plan": "wavefront", "ScheduledGesture": "wavefront",
-    "SchedulerParams": "wavefront", "Word": "wavefront", "schedule": "wavefront",
-    "LimitReport": "feasibility", "ToppraError": "feasibility", "ToppraFailure": "feasibility", "check_limits": "feasibility",
+    "SchedulerParams": "wavefront", "schedule": "wavefront",
+    "LimitReport": "feasibility", "ToppraError": "feasibility", "ToppraFailure": "feasibility",
+    "check_limits": "feasibility", "position_report": "feasibility",
     "self_collision_distances": "feasibility", "topp_min_duration": "feasibility",
     # gesture library
     "Clip": "library", "DemoRejected": "library", "GestureLibrary": "library", "UnknownGesture": "library",
+    "PreparedGesture": "gesture", "prepare": "gesture",
     # composition and the whole pipeline
     "Composition": "compose", "InfeasibleBlend": "compose", "InfeasibleTrajectory": "compose",
     "JointLimits": "compose", "Trajectory": "trajectory", "load_trajectory": "trajectory",

@@ -101,9 +101,10 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
     from . import speech as speech_mod
     from ._io import write_json_atomic
     from .pipeline import load_library, plan_dialogue
+    from .plots import plot_siw
     from .robot import Robot
     from .script import Script
-    from .siw import SIW, plot_siw
+    from .siw import SIW
 
     if (text is None) == (script is None):
         raise InputError("say", "text", "give exactly one of a text and a script")
@@ -149,7 +150,7 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
             stage("siw")
             wave = SIW.from_script(script, dialogue.timings)
             emphasized = [i for span in script.emphasis_spans if span is not None for i in range(span[0], span[1] + 1)]
-            plot_siw(staging / "siw.png", wave, [w.word for w in dialogue.timings.words], emphasized,
+            plot_siw(staging / "siw.png", wave, [w.text for w in dialogue.timings.words], emphasized,
                      title=f"Semantic Importance Wave (sigma = {wave.sigma_s:g} s), final timeline")
             stage("write")
             write_json_atomic(staging / "script.json", script.to_json())
