@@ -1,11 +1,13 @@
-"""Audit a gesture library: joint limits, TOPP-RA bound and self-collision of every clip.
+"""Audit a gesture library: joint limits, TOPP-RA bounds and self-collision of every clip.
 
-    python examples/audit_library.py [OUT_DIR] [--library DIR] [--robot g1]
+    python examples/audit_library.py [OUT_DIR] [--library DIR] [--robot g1] [--all-emotions]
 
-Each clip's DMP rollout at its nominal duration, as demonstrated (no style), must stay
-within the joint limits without self-collision, and the duration must be no shorter
-than the path's TOPP-RA minimum, which must match the library's stored value (else the
-library is stale). Writes ``OUT_DIR/audit.json`` (default: a temporary folder).
+Every clip is checked as the scheduler would play it: prepared with the same function
+as the pipeline (``wavesync_motion.gesture.prepare``), at the identity style and at
+the largest amplitude (``--all-emotions``: also at the corners of every emotion's
+ranges), at its nominal duration and at the shortest duration the scheduler may give
+it. Writes ``OUT_DIR/audit.json`` (default: a temporary folder); exit code 1 when any
+check is violated. ``wavesync audit library/g1`` is the same from the command line.
 """
 from __future__ import annotations
 
@@ -15,30 +17,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
-import wavesync_motion as ws
-
-STALE_REL_TOL = 0.02   # stored vs recomputed TOPP-RA minimum, relative
-
-
-def audit_clip(clip: ws.Clip) -> dict:
-    robot, n_keyframes = clip.robot, len(clip.keyframes)
-    roll = clip.rollout(rate_hz=100.0)   # identity style, nominal duration; t_s (T,) [s], q (T, n) [rad]
-    limits = ws.check_limits(roll.t_s, roll.q, robot.lower, robot.upper,
-                             robot.velocity_limit, robot.acceleration_limit)
-    # Shortest traversal of the same path, at rest at both ends, within the vel/acc limits [s]
-    # (the path sampled at as many points as the clip has keyframes, as the library does).
-    path = clip.rollout(t_s=np.linspace(0.0, clip.nominal_duration_s, n_keyframes)).q
-    topp_s = ws.topp_min_duration(path, robot.velocity_limit, robot.acceleration_limit, label=clip.label)
-    # Signed distance between the links' convex hulls, every 5th frame [m]; < 0 is a penetration.
-    distance_m = float(np.min(ws.self_collision_distances(robot, roll.q, stride=5)))
-    checks = {"limits": limits.ok, "self_collision": distance_m >= 0.0,
-              "topp_bound": clip.nominal_duration_s >= topp_s,
-              "topp_stored": abs(clip.topp_min_duration_s - topp_s) <= STALE_REL_TOL * topp_s}
-    return {"label": clip.label, "ok": all(checks.values()), "checks": checks,
-            "duration_s": roll.duration_s, "topp_min_s": topp_s, "velocity_ratio": limits.max_velocity_ratio,
-            "acceleration_ratio": limits.max_acceleration_ratio, "min_self_distance_m": distance_m}
+from wavesync_motion import _paths, audit
 
 
 def main(argv: list[str]) -> int:
@@ -46,21 +25,27 @@ def main(argv: list[str]) -> int:
     parser.add_argument("out", nargs="?", type=Path, help="output folder (default: a temporary one)")
     parser.add_argument("--library", type=Path, help="library folder (default: the robot's shipped one)")
     parser.add_argument("--robot", default="g1", help="robot name or profile .toml (default: g1)")
+    parser.add_argument("--all-emotions", action="store_true", help="also every emotion's style corners")
     args = parser.parse_args(argv)
-    robot = ws.Robot.load(args.robot)
-    library = ws.GestureLibrary.load(args.library, robot) if args.library else ws.GestureLibrary.default(robot.name)
-    rows = [audit_clip(clip) for clip in library]
-    for r in rows:
-        failed = ", ".join(name for name, ok in r["checks"].items() if not ok)
-        print(f"{r['label']:<12} {'ok' if r['ok'] else 'FAIL (' + failed + ')':<6} D {r['duration_s']:.2f} s "
-              f"(TOPP-RA {r['topp_min_s']:.2f} s), velocity {r['velocity_ratio']:.2f}, "
-              f"acceleration {r['acceleration_ratio']:.2f}, min distance {1e3 * r['min_self_distance_m']:.0f} mm")
+    folder = args.library or _paths.data_dir("library") / args.robot
+
+    # One finding per checked quantity: subject (clip), case (style), check, value, limit, status.
+    result = audit.audit(folder, args.robot, emotions=args.all_emotions, collisions=True)
+    worst: dict[str, str] = {}
+    for f in result["findings"]:
+        if f.violated:
+            worst[f.subject] = f"{f.check} = {f.value:.4g} (limit {f.limit:.4g}, {f.case}, {f.where})"
+        else:
+            worst.setdefault(f.subject, "ok")
+    for label, status in sorted(worst.items()):
+        print(f"{label:<12} {status}")
+
     out = args.out or Path(tempfile.mkdtemp(prefix="wavesync-audit-"))
     out.mkdir(parents=True, exist_ok=True)
-    (out / "audit.json").write_text(json.dumps(rows, indent=1) + "\n", encoding="utf-8")
-    n_failed = sum(not r["ok"] for r in rows)
-    print(f"{robot.name}: {len(rows)} clips audited, {n_failed} failed; wrote {out / 'audit.json'}")
-    return 0 if n_failed == 0 else 1   # 1: some clip fails a check
+    (out / "audit.json").write_text(json.dumps(audit.to_json(result), indent=1) + "\n", encoding="utf-8")
+    print(f"{result['robot'].name}: {len(worst)} clips audited, {result['violations']} violation(s); "
+          f"wrote {out / 'audit.json'}")
+    return 1 if result["violations"] else 0
 
 
 if __name__ == "__main__":

@@ -171,3 +171,17 @@ def test_plots_are_written(tmp_path, g1):
 
 def test_bad_target_exit_code_2(tmp_path):
     assert audit.main([str(tmp_path / "nothing.txt")]) == 2
+
+
+def test_wavesync_audit_and_evaluate_commands(tmp_path, capsys):
+    from wavesync_motion import _paths, cli
+
+    clip_file = _paths.data_dir("library") / "g1" / "beat.json"
+    assert cli.main(["audit", str(clip_file), "--robot", "g1", "--no-emotions", "--no-collisions"]) == 0
+    assert "0 violation(s)" in capsys.readouterr().out
+    assert cli.main(["audit", str(tmp_path / "missing")]) == 2
+    assert "wavesync audit: error:" in capsys.readouterr().err
+    assert cli.main(["evaluate", "--scenarios", str(tmp_path), "--out", str(tmp_path / "eval")]) == 2
+    err = capsys.readouterr().err
+    assert "wavesync evaluate: error:" in err and "no scenario files" in err
+    assert not (tmp_path / "eval").exists()

@@ -6,6 +6,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
+from wavesync_motion._errors import InfeasibleGesture
 from wavesync_motion.compose import (
     Blend,
     ComposeParams,
@@ -18,7 +19,6 @@ from wavesync_motion.compose import (
     compose,
     quintic_blend,
 )
-from wavesync_motion._errors import InfeasibleGesture
 from wavesync_motion.dmp import DMP, Modulation, max_amplitude
 from wavesync_motion.feasibility import check_limits, uniform_scaling_min_duration
 from wavesync_motion.wavefront import GestureRequest, SchedulerParams, Word, schedule

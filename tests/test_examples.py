@@ -46,6 +46,7 @@ def test_schedule_dialogue(tmp_path):
 
 def test_audit_library(tmp_path):
     proc = run_example("audit_library.py", str(tmp_path / "audit"), "--library", str(ROOT / "library" / "g1"))
-    rows = json.loads((tmp_path / "audit" / "audit.json").read_text())
-    assert len(rows) == len(json.loads((ROOT / "library" / "g1" / "manifest.json").read_text())["clips"])
-    assert all(r["ok"] for r in rows) and "0 failed" in proc.stdout
+    report = json.loads((tmp_path / "audit" / "audit.json").read_text())
+    clips = json.loads((ROOT / "library" / "g1" / "manifest.json").read_text())["clips"]
+    assert {f["subject"] for f in report["findings"]} == set(clips)
+    assert report["ok"] is True and "21 clips audited, 0 violation(s)" in proc.stdout

@@ -9,9 +9,19 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wavesync_motion import InputError
-from wavesync_motion.metrics import (ScenarioScores, consensus, energy_prominence, event_weighted, hbs, jerk,
-                                     jerk_summary, pam, scenario_average, scenario_scores, to_final_timeline)
-
+from wavesync_motion.metrics import (
+    ScenarioScores,
+    consensus,
+    energy_prominence,
+    event_weighted,
+    hbs,
+    jerk,
+    jerk_summary,
+    pam,
+    scenario_average,
+    scenario_scores,
+    to_final_timeline,
+)
 
 # ----------------------------------------------------------------- consensus
 

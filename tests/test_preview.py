@@ -19,8 +19,15 @@ import pytest
 
 from wavesync_motion import InputError
 from wavesync_motion.cli import main
-from wavesync_motion.preview import (DEFAULT_MAX_FACES, Trajectory, _quat_xyzw, _read_stl, export_html,
-                                     load_trajectory, preview_visuals)
+from wavesync_motion.preview import (
+    DEFAULT_MAX_FACES,
+    Trajectory,
+    _quat_xyzw,
+    _read_stl,
+    export_html,
+    load_trajectory,
+    preview_visuals,
+)
 
 RATE_HZ = 100.0
 WAVE_S = 2.0

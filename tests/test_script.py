@@ -6,7 +6,8 @@ import os
 from pathlib import Path
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from wavesync_motion import InputError
 from wavesync_motion.script import DEFAULT_WEIGHT, Script, Segment, normalize_word, tokenize

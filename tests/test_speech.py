@@ -6,14 +6,24 @@ import logging
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from wavesync_motion import InputError
 from wavesync_motion.cli import main
 from wavesync_motion.script import Script
 from wavesync_motion.scripter import script_from_text
-from wavesync_motion.speech import (Timings, Word, align, energy_stress, insert_pauses, load_timings,
-                                    read_wav, synthesize, write_wav)
+from wavesync_motion.speech import (
+    Timings,
+    Word,
+    align,
+    energy_stress,
+    insert_pauses,
+    load_timings,
+    read_wav,
+    synthesize,
+    write_wav,
+)
 
 SENTENCE = "It leaves significant consequences."
 

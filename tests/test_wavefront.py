@@ -7,9 +7,9 @@ import math
 
 import numpy as np
 import pytest
-from scipy.integrate import trapezoid
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from scipy.integrate import trapezoid
 
 from wavesync_motion._errors import InputError
 from wavesync_motion.plots import plot_pulses

@@ -37,8 +37,8 @@ import dataclasses
 import math
 import sys
 import tempfile
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -121,6 +121,7 @@ class GestureSource:
 
     @property
     def duration_s(self) -> float:
+        """Duration of the keyframed demonstration [s] (its last key's time)."""
         return self.keyframes[-1].t_s
 
 
@@ -303,6 +304,7 @@ def _quintic_hermite(times: np.ndarray, values: np.ndarray, vel: np.ndarray, t: 
         values: key values, shape (n_keys, ...).
         vel: key velocities, shape (n_keys, ...) [1/s].
         t: sample times, shape (n,) [s], within ``[times[0], times[-1]]``.
+
     Returns:
         samples, shape (n, ...).
     """

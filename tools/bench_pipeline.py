@@ -11,8 +11,9 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 from bench_timing import median_seconds
 
@@ -55,10 +56,10 @@ def run(quick: bool = False) -> dict[str, Any]:
     from dataclasses import replace
 
     from wavesync_motion.speech import align
-    from wavesync_motion.wavefront import GestureRequest, SchedulerParams, Word, schedule
+    from wavesync_motion.wavefront import GestureRequest, SchedulerParams, schedule
 
     timings = align(script, speech.timings)
-    words = [Word(w.start_s, w.end_s, a, s, w.stress_s)
+    words = [replace(w, alpha=a, segment=s)
              for w, a, s in zip(timings.words, script.weights, script.segment_of_word)]
     reqs = [GestureRequest(g.segment, g.nominal_duration_s, g.stroke_phase, g.lower_bound_s,
                            script.emphasis_spans[g.segment], g.label) for g in res.gestures]

@@ -29,8 +29,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
 from bench_timing import median_seconds
+
 from wavesync_motion.feasibility import topp_min_duration
 from wavesync_motion.wavefront import GestureRequest, SchedulerParams, Word, schedule
 
@@ -85,7 +85,7 @@ def bench_scheduler(quick: bool = False, params: SchedulerParams | None = None) 
     for n in SIZES:
         words, gestures = random_dialogue(n, seed=n)
         reps = (5 if quick else 30) if n <= 1000 else (2 if quick else 7)
-        out["median_s"].append(_median_time(lambda: schedule(words, gestures, params), reps))
+        out["median_s"].append(_median_time(lambda w=words, g=gestures: schedule(w, g, params), reps))
         out["repeats"].append(reps)
     n = np.array(SIZES, dtype=float)
     t = np.array(out["median_s"])
@@ -187,8 +187,8 @@ def simulate_scenes(scenarios_dir: str | os.PathLike) -> dict[str, Any]:
             row[al] = {"miss_ms": [round(1e3 * x, 1) for x in d], "total_delay_s": plan.total_delay_s,
                        "rho_C_violations_no_wavefront": _pair_violations(nw),
                        "rho_C_violations_full": _pair_violations(plan),
-                       "schedule_s": _median_time(lambda: schedule(words, gestures, SchedulerParams(alignment=al)),
-                                                  20)}
+                       "schedule_s": _median_time(
+                           lambda w=words, g=gestures, a=al: schedule(w, g, SchedulerParams(alignment=a)), 20)}
             if al == "stroke":
                 pairs += max(0, len(gestures) - 1)
                 viol_nw += row[al]["rho_C_violations_no_wavefront"]

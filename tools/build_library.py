@@ -31,9 +31,16 @@ import sys
 from pathlib import Path
 
 from wavesync_motion import _paths
-from wavesync_motion._io import write_text_atomic
 from wavesync_motion._errors import WavesyncError
-from wavesync_motion.library import BuildResult, GestureLibrary, build_library, compare_libraries, library_staleness, stale_message
+from wavesync_motion._io import write_text_atomic
+from wavesync_motion.library import (
+    BuildResult,
+    GestureLibrary,
+    build_library,
+    compare_libraries,
+    library_staleness,
+    stale_message,
+)
 
 
 def table(result: BuildResult) -> list[str]:

@@ -9,59 +9,85 @@ import importlib
 import logging
 from typing import TYPE_CHECKING, Any
 
-from ._errors import InfeasibleGesture, InputError, ProfileError, WavesyncError
+from ._errors import InfeasibleGesture as InfeasibleGesture
+from ._errors import InputError as InputError
+from ._errors import ProfileError as ProfileError
+from ._errors import WavesyncError as WavesyncError
 
 # The names of ``_LAZY`` below, imported for type checkers only (at run time they
 # resolve lazily in ``__getattr__``); tests/test_api.py checks that both lists agree.
 if TYPE_CHECKING:
-    from .robot import Robot as Robot, RobotProfile as RobotProfile
-    from .smpl import (
-        HumanMotion as HumanMotion, Skeleton as Skeleton, default_skeleton as default_skeleton,
-        forward_kinematics as forward_kinematics, load_amass as load_amass,
-    )
-    from .retargeting import (
-        RetargetOptions as RetargetOptions, RetargetReport as RetargetReport, Retargeter as Retargeter,
-        RobotMotion as RobotMotion, load_robot_motion as load_robot_motion,
-    )
-    from .dmp import DMP as DMP, Modulation as Modulation, Rollout as Rollout
-    from .style import (
-        Style as Style, cap_style_to_limits as cap_style_to_limits, style_for_emotion as style_for_emotion,
-    )
-    from .script import Script as Script, Segment as Segment
+    from .compose import Composition as Composition
+    from .compose import InfeasibleBlend as InfeasibleBlend
+    from .compose import InfeasibleTrajectory as InfeasibleTrajectory
+    from .compose import JointLimits as JointLimits
+    from .dialogue import SayResult as SayResult
+    from .dialogue import say as say
+    from .dmp import DMP as DMP
+    from .dmp import Modulation as Modulation
+    from .dmp import Rollout as Rollout
+    from .feasibility import LimitReport as LimitReport
+    from .feasibility import ToppraError as ToppraError
+    from .feasibility import ToppraFailure as ToppraFailure
+    from .feasibility import check_limits as check_limits
+    from .feasibility import position_report as position_report
+    from .feasibility import self_collision_distances as self_collision_distances
+    from .feasibility import topp_min_duration as topp_min_duration
+    from .gesture import PreparedGesture as PreparedGesture
+    from .gesture import prepare as prepare
+    from .library import Clip as Clip
+    from .library import DemoRejected as DemoRejected
+    from .library import GestureLibrary as GestureLibrary
+    from .library import UnknownGesture as UnknownGesture
+    from .llm import LLMConfig as LLMConfig
+    from .llm import LLMError as LLMError
+    from .metrics import consensus as consensus
+    from .metrics import event_weighted as event_weighted
+    from .metrics import hbs as hbs
+    from .metrics import jerk as jerk
+    from .metrics import pam as pam
+    from .metrics import scenario_average as scenario_average
+    from .metrics import scenario_scores as scenario_scores
+    from .pipeline import Audit as Audit
+    from .pipeline import DialogueResult as DialogueResult
+    from .pipeline import plan_dialogue as plan_dialogue
+    from .preview import export_html as export_html
+    from .preview import serve as serve
+    from .retargeting import Retargeter as Retargeter
+    from .retargeting import RetargetOptions as RetargetOptions
+    from .retargeting import RetargetReport as RetargetReport
+    from .retargeting import RobotMotion as RobotMotion
+    from .retargeting import load_robot_motion as load_robot_motion
+    from .robot import Robot as Robot
+    from .robot import RobotProfile as RobotProfile
+    from .script import Script as Script
+    from .script import Segment as Segment
     from .scripter import script_from_text as script_from_text
-    from .llm import LLMConfig as LLMConfig, LLMError as LLMError
-    from .speech import (
-        Speech as Speech, Timings as Timings, align as align, insert_pauses as insert_pauses,
-        load_timings as load_timings, synthesize as synthesize,
-    )
-    from .words import Word as Word, WordTiming as WordTiming
-    from .siw import DEFAULT_SIGMA_S as DEFAULT_SIGMA_S, SIW as SIW
-    from .wavefront import (
-        GestureRequest as GestureRequest, Plan as Plan, ScheduledGesture as ScheduledGesture,
-        SchedulerParams as SchedulerParams, schedule as schedule,
-    )
-    from .feasibility import (
-        LimitReport as LimitReport, ToppraError as ToppraError, ToppraFailure as ToppraFailure,
-        check_limits as check_limits, position_report as position_report,
-        self_collision_distances as self_collision_distances, topp_min_duration as topp_min_duration,
-    )
-    from .library import (
-        Clip as Clip, DemoRejected as DemoRejected, GestureLibrary as GestureLibrary,
-        UnknownGesture as UnknownGesture,
-    )
-    from .gesture import PreparedGesture as PreparedGesture, prepare as prepare
-    from .compose import (
-        Composition as Composition, InfeasibleBlend as InfeasibleBlend,
-        InfeasibleTrajectory as InfeasibleTrajectory, JointLimits as JointLimits,
-    )
-    from .trajectory import Trajectory as Trajectory, load_trajectory as load_trajectory
-    from .pipeline import Audit as Audit, DialogueResult as DialogueResult, plan_dialogue as plan_dialogue
-    from .dialogue import SayResult as SayResult, say as say
-    from .metrics import (
-        consensus as consensus, event_weighted as event_weighted, hbs as hbs, jerk as jerk, pam as pam,
-        scenario_average as scenario_average, scenario_scores as scenario_scores,
-    )
-    from .preview import export_html as export_html, serve as serve
+    from .siw import DEFAULT_SIGMA_S as DEFAULT_SIGMA_S
+    from .siw import SIW as SIW
+    from .smpl import HumanMotion as HumanMotion
+    from .smpl import Skeleton as Skeleton
+    from .smpl import default_skeleton as default_skeleton
+    from .smpl import forward_kinematics as forward_kinematics
+    from .smpl import load_amass as load_amass
+    from .speech import Speech as Speech
+    from .speech import Timings as Timings
+    from .speech import align as align
+    from .speech import insert_pauses as insert_pauses
+    from .speech import load_timings as load_timings
+    from .speech import synthesize as synthesize
+    from .style import Style as Style
+    from .style import cap_style_to_limits as cap_style_to_limits
+    from .style import style_for_emotion as style_for_emotion
+    from .trajectory import Trajectory as Trajectory
+    from .trajectory import load_trajectory as load_trajectory
+    from .wavefront import GestureRequest as GestureRequest
+    from .wavefront import Plan as Plan
+    from .wavefront import ScheduledGesture as ScheduledGesture
+    from .wavefront import SchedulerParams as SchedulerParams
+    from .wavefront import schedule as schedule
+    from .words import Word as Word
+    from .words import WordTiming as WordTiming
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 

@@ -5,6 +5,8 @@ those into a one-line message and exit code 2, never a traceback.
 """
 from __future__ import annotations
 
+import os
+
 
 class WavesyncError(Exception):
     """Base class of every user-facing error (bad input, bad profile, ...)."""
@@ -19,7 +21,7 @@ class InputError(WavesyncError, ValueError):
         message: what is wrong, with what was received.
     """
 
-    def __init__(self, source: str, field: str, message: str):
+    def __init__(self, source: str | os.PathLike[str], field: str, message: str):
         self.source = str(source)
         self.field = field
         self.message = message

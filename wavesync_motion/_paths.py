@@ -24,7 +24,7 @@ from ._errors import InputError
 PROJECT_NAME = "wavesync-motion"
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def project_root() -> Path | None:
     """The checkout holding this package, or None for a non-editable install."""
     here = Path(__file__).resolve().parent
@@ -49,7 +49,7 @@ def data_dir(name: str) -> Path:
                                "install with `pip install -e .` from a checkout or set WAVESYNC_DATA)")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def cmeel_share() -> Path:
     """``<site-packages>/cmeel.prefix/share``: where example-robot-data's files live."""
     candidates = [Path(sysconfig.get_paths()["purelib"]), Path(sysconfig.get_paths()["platlib"])]

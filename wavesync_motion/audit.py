@@ -40,16 +40,17 @@ import dataclasses
 import json
 import logging
 import math
-import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
-from ._errors import InfeasibleGesture, InputError, WavesyncError
+from ._errors import InfeasibleGesture, InputError
 from ._io import write_text_atomic
 from .feasibility import _differences, check_limits, self_collision_distances
 from .gesture import IDENTITY_STYLE, PreparedGesture, prepare
+from .plots import plot_joints
 from .style import EMOTION_RANGES, Style
 from .wavefront import DEFAULT_RHO_D, crossover_height, crossover_time
 
@@ -105,6 +106,7 @@ class Finding:
 
     @property
     def violated(self) -> bool:
+        """True when the finding is a violation (not ok, binding or an ablation)."""
         return self.status == VIOLATION
 
 
@@ -307,9 +309,10 @@ def audit_schedule_json(sched: dict[str, Any], subject: str = "schedule") -> lis
 
 def load_trajectory(path: Path, robot) -> tuple[np.ndarray, np.ndarray]:
     """``(t, q)`` of a ``trajectory.npz`` with its columns in the robot's joint order."""
-    with np.load(path, allow_pickle=False) as z:
-        t, q, names = np.asarray(z["t"], float), np.asarray(z["q"], float), [str(n) for n in z["joint_names"]]
-    return t, robot.complete(names, q, source=str(path))
+    from .trajectory import load_trajectory as read
+
+    tr = read(path)
+    return np.asarray(tr.t), robot.complete(tr.joint_names, tr.q, source=str(path))
 
 
 def audit_output(out_dir: Path, robot, collisions: bool = True) -> tuple[list[Finding], dict[str, Any]]:
@@ -350,7 +353,7 @@ class Excursion:
 
 
 def _runs(mask: np.ndarray, value: np.ndarray, joint: str, kind: str, offset: int = 0) -> list[Excursion]:
-    out = []
+    out: list[Excursion] = []
     idx = np.flatnonzero(mask)
     if idx.size == 0:
         return out
@@ -378,6 +381,7 @@ def excursions(robot, t: np.ndarray, q: np.ndarray) -> list[Excursion]:
 
 
 def audit_robot_clip(path: Path, robot, collisions: bool = True) -> tuple[list[Finding], list[Excursion], dict]:
+    """Every limit excursion and the self-collision distances of a robot-space clip ``.npz``."""
     from .retargeting import load_robot_motion
 
     motion, _ = load_robot_motion(path, robot)
@@ -445,45 +449,6 @@ def excursion_table(exc: Sequence[Excursion]) -> str:
     return "\n".join(lines)
 
 
-def plot_joints(robot, traces: dict[str, dict[str, Any]], out_dir: Path) -> list[Path]:
-    """One PNG per subject: every joint's q(t) with its limits (violations in red)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
-    n = robot.n_joints
-    cols = 4
-    rows = math.ceil(n / cols)
-    for subject, tr in traces.items():
-        if not tr or "t" not in tr:
-            continue
-        t, q = tr["t"], tr["q"]
-        fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 2.2 * rows), sharex=True, squeeze=False)
-        for j in range(rows * cols):
-            ax = axes[j // cols][j % cols]
-            if j >= n:
-                ax.axis("off")
-                continue
-            ax.plot(t, q[:, j], lw=1.0)
-            ax.axhline(robot.lower[j], color="k", ls="--", lw=0.6)
-            ax.axhline(robot.upper[j], color="k", ls="--", lw=0.6)
-            bad = (q[:, j] < robot.lower[j]) | (q[:, j] > robot.upper[j])
-            if bad.any():
-                ax.plot(t[bad], q[bad, j], "r.", ms=3)
-            ax.set_title(robot.joint_names[j], fontsize=7)
-            ax.tick_params(labelsize=6)
-        fig.suptitle(f"{subject}: {tr.get('case', '')} [rad] vs t [s]", fontsize=9)
-        fig.tight_layout()
-        path = out_dir / f"{subject}.png"
-        fig.savefig(path, dpi=80)
-        plt.close(fig)
-        written.append(path)
-    return written
-
-
 # --------------------------------------------------------------------------- main
 
 def audit(target: str | Path, robot_name: str | None = None, *, rho_D: float = DEFAULT_RHO_D,
@@ -526,6 +491,7 @@ def audit(target: str | Path, robot_name: str | None = None, *, rho_D: float = D
 
 
 def to_json(res: dict[str, Any]) -> dict[str, Any]:
+    """The audit as a JSON-ready dict (``--json``): target, kind, robot, ok, findings, excursions."""
     def clean(x):
         return x if isinstance(x, (str, int)) or (isinstance(x, float) and math.isfinite(x)) else \
             (None if isinstance(x, float) else x)
@@ -573,12 +539,6 @@ def run(a: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python tools/audit_feasibility.py``: the same as ``wavesync audit``."""
-    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
-    add_arguments(ap)
-    a = ap.parse_args(argv)
-    logging.basicConfig(level=logging.ERROR, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        return run(a)
-    except WavesyncError as exc:
-        print(f"audit: error: {exc}", file=sys.stderr)
-        return 2
+    from .commands import script_main
+
+    return script_main("audit", __doc__, add_arguments, run, argv)

@@ -25,8 +25,9 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Callable, NamedTuple, Protocol, Sequence, runtime_checkable
+from typing import NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -161,9 +162,20 @@ class GestureMotion(Protocol):
         stroke_phase: phase phi in (0, 1) of the stroke within the clip.
     """
 
-    label: str
-    nominal_duration_s: float
-    stroke_phase: float
+    @property
+    def label(self) -> str:
+        """The gesture's label (for messages)."""
+        ...
+
+    @property
+    def nominal_duration_s(self) -> float:
+        """D0 in [s], the styled clip's own duration."""
+        ...
+
+    @property
+    def stroke_phase(self) -> float:
+        """Phase phi in (0, 1) of the stroke within the clip."""
+        ...
 
     def sample(self, t_local_s: np.ndarray, duration_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Positions [rad], velocities [rad/s], accelerations [rad/s^2], each (K, n_joints).
@@ -197,6 +209,8 @@ class DMPMotion:
         """See :meth:`GestureMotion.sample`; ``tau = duration_s / T`` (exact time scaling)."""
         t = np.clip(np.asarray(t_local_s, dtype=float), 0.0, duration_s)
         r = self.dmp.rollout(t, tau=self.dmp.tau_for_duration(duration_s), modulation=self.modulation)
+        if r.qd is None or r.qdd is None:  # derivatives=True (the default) always fills them
+            raise RuntimeError("DMP.rollout returned no derivatives")
         return r.q, r.qd, r.qdd
 
 
@@ -269,7 +283,7 @@ class JointLimits:
             raise InputError("joint limits", "rest", "the rest pose is outside the position limits")
 
     @classmethod
-    def from_robot(cls, robot) -> "JointLimits":
+    def from_robot(cls, robot) -> JointLimits:
         """From a :class:`~.robot.Robot` (effective limits, neutral pose)."""
         return cls(robot.lower, robot.upper, robot.velocity_limit, robot.acceleration_limit, robot.neutral,
                    tuple(robot.joint_names))
@@ -303,7 +317,8 @@ class ComposeParams:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise InputError("compose parameters", name, f"expected a positive number, got {v!r}")
         if not 0.0 <= self.max_trim_fraction < 1.0:
-            raise InputError("compose parameters", "max_trim_fraction", f"expected in [0, 1), got {self.max_trim_fraction!r}")
+            raise InputError("compose parameters", "max_trim_fraction",
+                             f"expected in [0, 1), got {self.max_trim_fraction!r}")
         if not 0.0 < self.limit_fraction <= 1.0:
             raise InputError("compose parameters", "limit_fraction", f"expected in (0, 1], got {self.limit_fraction!r}")
         if self.max_blend_s < self.min_blend_s:
@@ -348,7 +363,7 @@ class Blend:
         return self.t0_s + self.duration_s
 
     def evaluate(self, t_s: np.ndarray) -> State:
-        """q [rad], qd [rad/s], qdd [rad/s^2] at absolute times ``t_s`` [s] (shape (K,)), each (K, n_joints)."""
+        """Q [rad], qd [rad/s], qdd [rad/s^2] at absolute times ``t_s`` [s] (shape (K,)), each (K, n_joints)."""
         u = (np.asarray(t_s, dtype=float) - self.t0_s) / self.duration_s
         x = quintic.evaluate(self.coeffs, u, self.duration_s)
         return x[:, 0], x[:, 1], x[:, 2]
@@ -467,7 +482,7 @@ class GesturePiece:
     duration_s: float
 
     def evaluate(self, t_s: np.ndarray) -> State:
-        """q [rad], qd [rad/s], qdd [rad/s^2] at absolute times ``t_s`` [s] (shape (K,)), each (K, n_joints)."""
+        """Q [rad], qd [rad/s], qdd [rad/s^2] at absolute times ``t_s`` [s] (shape (K,)), each (K, n_joints)."""
         return self.motion.sample(np.asarray(t_s, dtype=float) - self.start_s, self.duration_s)
 
 
@@ -497,7 +512,7 @@ class Timeline:
         return self.pieces[-1].t1_s if self.pieces else 0.0
 
     def evaluate(self, t_s: float | np.ndarray) -> State:
-        """q [rad], qd [rad/s], qdd [rad/s^2] at times ``t_s`` [s] (scalar or shape (K,)), each (K, n_joints).
+        """Q [rad], qd [rad/s], qdd [rad/s^2] at times ``t_s`` [s] (scalar or shape (K,)), each (K, n_joints).
 
         A time belongs to the last piece that starts at or before it when it is
         not past that piece's end (by more than 1e-9 s), else to the rest pose.
@@ -580,10 +595,17 @@ class _Context:
     clearance: Callable[[np.ndarray], float] | None
     rest: State
 
+    def motion(self, j: int) -> GestureMotion:
+        """Gesture ``j``'s motion; only played gestures (which have one) are asked for it."""
+        motion = self.motions[j]
+        if motion is None:
+            raise RuntimeError(f"gesture {j} is not played and has no motion")
+        return motion
+
     def state(self, j: int, t_s: float, shift_s: float) -> State:
         """Gesture ``j``'s state at time ``t_s`` [s] of a timeline that delays it by ``shift_s`` [s]."""
         g = self.gestures[j]
-        q, qd, qdd = self.motions[j].sample(np.array([t_s - (g.start_s + shift_s)]), g.duration_s)
+        q, qd, qdd = self.motion(j).sample(np.array([t_s - (g.start_s + shift_s)]), g.duration_s)
         return q[0], qd[0], qdd[0]
 
     def gap(self, a: int, b: int, end_a: float, start_b: float, delays: _Delays) -> _Gap:
@@ -723,7 +745,7 @@ def _check_windows(ctx: _Context, played: Sequence[int], win: _Windows) -> None:
     for j in played:
         g = ctx.gestures[j]
         k = max(2, int(math.ceil((win.end[j] - win.start[j]) * GESTURE_CHECK_RATE_HZ)) + 1)
-        q, qd, qdd = ctx.motions[j].sample(np.linspace(win.start[j], win.end[j], k) - g.start_s, g.duration_s)
+        q, qd, qdd = ctx.motion(j).sample(np.linspace(win.start[j], win.end[j], k) - g.start_s, g.duration_s)
         rv = float(np.max(np.abs(qd) / lim.velocity))
         ra = float(np.max(np.abs(qdd) / lim.acceleration))
         outside = bool(np.any(q < lim.lower - POSITION_TOL_RAD) or np.any(q > lim.upper + POSITION_TOL_RAD))
@@ -905,7 +927,10 @@ def _timeline(blends: Sequence[Blend], windows: Sequence[tuple[float, float] | N
         if bl.after is not None:
             j = bl.after
             g = plan.gestures[j]
-            pieces.append(GesturePiece(windows[j][0], windows[j][1], j, motions[j], g.start_s, g.duration_s))
+            window, motion = windows[j], motions[j]
+            if window is None or motion is None:  # a blend only leads into a played gesture
+                raise RuntimeError(f"gesture {j} follows a blend but is not played")
+            pieces.append(GesturePiece(window[0], window[1], j, motion, g.start_s, g.duration_s))
     return Timeline(tuple(pieces), rest)
 
 

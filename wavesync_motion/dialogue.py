@@ -18,8 +18,9 @@ import logging
 import os
 import re
 import time
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
 from ._errors import InputError
 from ._io import staged_outputs
@@ -100,7 +101,7 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
     """
     from . import speech as speech_mod
     from ._io import write_json_atomic
-    from .pipeline import load_library, plan_dialogue
+    from .pipeline import DEFAULT_RATE_HZ, load_library, plan_dialogue
     from .plots import plot_siw
     from .robot import Robot
     from .script import Script
@@ -131,6 +132,8 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
         stage("script")
         if script is not None:
             script = script if isinstance(script, Script) else Script.from_json(script)
+        elif text is None:  # not reached: exactly one of text and script is given (checked above)
+            raise InputError("say", "text", "give exactly one of a text and a script")
         elif llm is not None:
             from .llm import script_from_llm
 
@@ -143,9 +146,9 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
         kwargs = {} if rate_wpm is None else {"rate_wpm": rate_wpm}
         spoken = speech_mod.synthesize(script, voice=voice, **kwargs)
         stage("schedule")
-        extra = {} if rate_hz is None else {"rate_hz": rate_hz}
         dialogue = plan_dialogue(script, spoken.timings, robot, library, mode=mode, alignment=alignment,
-                                 seed=seed, audio=spoken.audio, sample_rate=spoken.sample_rate, **extra)
+                                 seed=seed, rate_hz=DEFAULT_RATE_HZ if rate_hz is None else rate_hz,
+                                 audio=spoken.audio, sample_rate=spoken.sample_rate)
         if staging is not None:
             stage("siw")
             wave = SIW.from_script(script, dialogue.timings)

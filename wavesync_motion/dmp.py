@@ -22,8 +22,9 @@ Conventions (see ``docs/dmp.md`` for the reasons):
   ``t / tau`` (to rounding), and velocities / accelerations scale by
   ``1 / tau`` and ``1 / tau^2``.
 * :meth:`DMP.fit` solves for the weights by ridge least squares of the rollout on
-  the demonstration (default; Jacobi-scaled, so the solve is well-conditioned), or by Ijspeert's locally weighted regression of the
-  forcing target (``method="lwr"``, which needs ~3x the bases for 1 % error).
+  the demonstration (default; Jacobi-scaled, so the solve is well-conditioned), or
+  by Ijspeert's locally weighted regression of the forcing target (``method="lwr"``,
+  which needs ~3x the bases for 1 % error).
 * The path is affine in the forcing weights, so style operations (amplitude,
   weight noise) are exact and the largest amplitude within position limits has a
   closed form (:func:`max_amplitude`).
@@ -35,8 +36,9 @@ from __future__ import annotations
 import functools
 import logging
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -475,7 +477,7 @@ class DMP:
     @classmethod
     def fit(cls, Y: np.ndarray, dt_s: float, *, n_basis: int = DEFAULT_N_BASIS,
             method: str = "lstsq", alpha_y: float = DEFAULT_ALPHA_Y, final_z: float = DEFAULT_FINAL_Z,
-            overlap: float = DEFAULT_OVERLAP, ridge: float = DEFAULT_RIDGE, source: str = _SOURCE) -> "DMP":
+            overlap: float = DEFAULT_OVERLAP, ridge: float = DEFAULT_RIDGE, source: str = _SOURCE) -> DMP:
         """Fit a DMP to a demonstration; vectorized over frames, joints and bases.
 
         Start ``x0 = Y[0]``, goal ``g = Y[-1]``, start velocity from a second-order
@@ -547,7 +549,7 @@ class DMP:
     def fit_smoothest(cls, Y: np.ndarray, dt_s: float, max_relative_rms: float, *,
                       n_basis: int = SMOOTH_FIT_N_BASIS, ridge_range: tuple[float, float] = SMOOTH_FIT_RIDGE_RANGE,
                       alpha_y: float = DEFAULT_ALPHA_Y, final_z: float = DEFAULT_FINAL_Z,
-                      overlap: float = DEFAULT_OVERLAP, source: str = _SOURCE) -> tuple["DMP", float]:
+                      overlap: float = DEFAULT_OVERLAP, source: str = _SOURCE) -> tuple[DMP, float]:
         """The smoothest least-squares DMP that reproduces ``Y`` within a tolerance.
 
         Fits with ``n_basis`` bases and the *largest* ridge in ``ridge_range`` whose
@@ -715,6 +717,8 @@ class DMP:
             ends = np.array([phi - w, phi])
             Pb = self._baseline(ends, 0)[0]
             Qb = self._forcing(ends, W, False)[0]
+            if Pb is None or Qb is None:  # order 0 always returns the value itself
+                raise RuntimeError("the DMP baseline or forcing response has no value term")
             dP = -mod.anticipation * (Pb[1] - Pb[0])
             dQ = -mod.anticipation * (Qb[1] - Qb[0])
             bump = _bump(s, phi - w, w)
@@ -723,10 +727,13 @@ class DMP:
                     P[k] = P[k] + bump[k][:, None] * dP
                     Q[k] = Q[k] + bump[k][:, None] * dQ
         if mod.offset != 0.0:
+            direction = mod.direction
+            if direction is None:  # Modulation already enforces this
+                raise InputError(_SOURCE, "direction", "a spatial offset needs a posture direction")
             ramp = _offset_ramp(s)
             for k in range(3):
                 if P[k] is not None and Q[k] is not None:
-                    P[k] = P[k] + (mod.offset * ramp[k])[:, None] * mod.direction
+                    P[k] = P[k] + (mod.offset * ramp[k])[:, None] * direction
         return P, Q
 
     def rollout(self, t_s: np.ndarray | None = None, *, tau: float = 1.0, rate_hz: float | None = None,
@@ -786,7 +793,7 @@ class DMP:
         }
 
     @classmethod
-    def from_dict(cls, d: Mapping[str, Any], source: str = _SOURCE) -> "DMP":
+    def from_dict(cls, d: Mapping[str, Any], source: str = _SOURCE) -> DMP:
         """Inverse of :meth:`to_dict`; raises :class:`InputError` naming the bad field."""
         if not isinstance(d, Mapping):
             raise InputError(source, "", f"expected a mapping, got {type(d).__name__}")

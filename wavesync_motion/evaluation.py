@@ -39,18 +39,29 @@ import argparse
 import json
 import logging
 import platform
-import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 
-from ._errors import InputError, WavesyncError
-from ._io import atomic_path, write_text_atomic
+from ._errors import InputError
+from ._io import write_text_atomic
 from ._paths import data_dir
-from .metrics import (DEFAULT_TRIM, HBS_TOLERANCE_S, consensus, energy_prominence, event_weighted, jerk,
-                      jerk_summary, scenario_average, scenario_scores, to_final_timeline)
+from .metrics import (
+    DEFAULT_TRIM,
+    HBS_TOLERANCE_S,
+    consensus,
+    energy_prominence,
+    event_weighted,
+    jerk,
+    jerk_summary,
+    scenario_average,
+    scenario_scores,
+    to_final_timeline,
+)
+from .plots import plot_jerk
 from .wavefront import MODES
 
 logger = logging.getLogger(__name__)
@@ -77,7 +88,7 @@ def load_scenarios(folder: Path, only: Sequence[str] | None = None) -> list[tupl
             continue
         out.append((sid, Script.from_json(f), f))
     if not out:
-        raise FileNotFoundError(f"no scenario files s*.json in {folder}")
+        raise InputError(str(folder), "", "no scenario files s*.json")
     return out
 
 
@@ -99,7 +110,7 @@ def load_annotations(path: Path) -> tuple[dict[str, list[list[float]]], str, flo
 
 def _span_times(timings, span: tuple[int, int]) -> tuple[float, float]:
     w = timings.words
-    return float(w[span[0]].start), float(w[span[1]].end)
+    return float(w[span[0]].start_s), float(w[span[1]].end_s)
 
 
 def run_one(script, speech, robot, library, mode: str, alignment: str, seed: int) -> dict[str, Any]:
@@ -111,6 +122,9 @@ def run_one(script, speech, robot, library, mode: str, alignment: str, seed: int
                         audio=speech.audio, sample_rate=speech.sample_rate)
     elapsed = time.perf_counter() - t0
     spans = script.emphasis_spans
+    audio, sample_rate = res.audio, res.sample_rate
+    if audio is not None and sample_rate is None:
+        raise InputError("plan_dialogue", "sample_rate", "the result has audio but no sample rate")
     events = []
     for g in res.plan.gestures:
         span = spans[g.segment]
@@ -119,8 +133,8 @@ def run_one(script, speech, robot, library, mode: str, alignment: str, seed: int
         start, end = _span_times(res.timings, span)
         events.append({"segment": g.segment, "label": g.label, "peak_s": g.peak_s,
                        "t_c": 0.5 * (start + end),
-                       "prominence": energy_prominence(res.audio, res.sample_rate, start, end)
-                       if res.audio is not None else 0.5 * (start + end),
+                       "prominence": energy_prominence(audio, sample_rate, start, end)
+                       if audio is not None and sample_rate is not None else 0.5 * (start + end),
                        "span_s": [start, end]})
     tr = res.trajectory
     js = jerk_summary(tr.t, tr.q)
@@ -146,6 +160,7 @@ def score_mode(runs: dict[str, dict[str, Any]], reference: str, annotations=None
         if "error" in r:
             continue
         pred = [e["peak_s"] for e in r["events"]]
+        ref: np.ndarray | list[float]
         if reference == "human":
             events = annotations.get(sid)
             if events is None:
@@ -196,33 +211,6 @@ def format_table(title: str, table: dict[str, Any], kin: dict[str, Any], errors:
     return "\n".join(lines)
 
 
-def plot_jerk(runs_full: dict[str, Any] | None, runs_nodmp: dict[str, Any] | None, path: Path,
-              scenario: str = "S1") -> Path:
-    """Fig. 4: J(t) of ``full`` and ``no_dmp`` for one scenario."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7, 3))
-    for runs, name, color in ((runs_full, "WaveSync (full)", "C0"), (runs_nodmp, "w/o DMP (no_dmp)", "C3")):
-        r = (runs or {}).get(scenario)
-        if r is None or "error" in r:
-            ax.plot([], [], color=color, label=f"{name}: {'not run' if r is None else 'failed'}")
-            continue
-        t, q = r["trajectory"]
-        ax.plot(t, jerk(t, q), color=color, lw=1.0, label=f"{name} (RMS {r['jerk_rms']:.1f})")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("J(t) [rad/s$^3$]")
-    ax.set_title(f"Joint jerk magnitude, scenario {scenario}")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    with atomic_path(path) as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
-    plt.close(fig)
-    return path
-
-
 def clip_jerk(library, rate_hz: float = 100.0) -> dict[str, Any]:
     """Jerk (Eq. 14) of every clip at equal timing: its DMP rollout against its raw
     keyframes played the way ``no_dmp`` plays them (``KeyframeMotion``: a clamped C2
@@ -233,7 +221,6 @@ def clip_jerk(library, rate_hz: float = 100.0) -> dict[str, Any]:
     the DMP encoding itself does to smoothness.
     """
     from .compose import KeyframeMotion
-    from .metrics import jerk
 
     rows = {}
     for clip in library:
@@ -350,12 +337,6 @@ def run(a: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python tools/evaluate.py``: the same as ``wavesync evaluate``."""
-    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
-    add_arguments(ap)
-    a = ap.parse_args(argv)
-    logging.basicConfig(level=logging.ERROR, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        return run(a)
-    except WavesyncError as exc:
-        print(f"evaluate: error: {exc}", file=sys.stderr)
-        return 2
+    from .commands import script_main
+
+    return script_main("evaluate", __doc__, add_arguments, run, argv)

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import Iterator, Sequence
 
 import numpy as np
 
@@ -115,6 +115,7 @@ def hold_free_parameter(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     Args:
         q: waypoints, shape (n_points, n_joints) [rad], uniformly spaced in time.
+
     Returns:
         ``(q_kept, s)``: shapes (k, n_joints) and (k,), k >= 3.
     """
@@ -444,7 +445,7 @@ def check_limits(t: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndar
     iv, ia, ip = rv.argmax(0), ra.argmax(0), excess.argmax(0)
     cols = np.arange(n)
     joints = tuple(
-        JointWorst(joint=i, name=names[i],
+        JointWorst(joint=int(i), name=names[i],
                    velocity_ratio=float(rv[iv[i], i]), velocity_frame=int(iv[i]),
                    acceleration_ratio=float(ra[ia[i], i]), acceleration_frame=int(ia[i]) + 1 if len(a) else 0,
                    position_excess_rad=float(excess[ip[i], i]), position_frame=int(ip[i]))
@@ -460,7 +461,7 @@ def check_limits(t: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndar
 _COLLISION_CACHE: dict[tuple, tuple] = {}
 
 
-def _collision_setup(robot, pairs):
+def _collision_setup(robot, pairs: Sequence[Sequence[str]]) -> tuple:
     """(geometry model with the pairs' geometry pairs, geometry data, model data), cached
     per (profile hash, pairs): building the convex hulls takes ~1 s, adding the pairs
     ~1 ms, and neither depends on the configuration."""

@@ -31,8 +31,13 @@ import numpy as np
 
 from ._errors import InputError
 from .compose import DMPMotion, GestureMotion, JointLimits, KeyframeMotion
-from .feasibility import (UNIFORM_BOUND_MARGIN, ToppraFailure, self_collision_distances, topp_min_duration,
-                          uniform_scaling_min_duration)
+from .feasibility import (
+    UNIFORM_BOUND_MARGIN,
+    ToppraFailure,
+    self_collision_distances,
+    topp_min_duration,
+    uniform_scaling_min_duration,
+)
 from .style import Style, cap_style_to_limits, style_for_emotion
 
 if TYPE_CHECKING:

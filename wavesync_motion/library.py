@@ -39,8 +39,9 @@ import os
 import re
 import sys
 import time
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -49,8 +50,8 @@ from ._errors import InfeasibleGesture, InputError, WavesyncError
 from ._io import write_text_atomic
 from .compose import DMPMotion, JointLimits
 from .dmp import DMP, SMOOTH_FIT_N_BASIS, SMOOTH_FIT_RIDGE_RANGE, Modulation
-from .gesture import POSITION_MARGIN_RAD, PreparedGesture, cap_style, path_bounds, prepare, resolve_style
 from .feasibility import DEFAULT_LIMIT_MARGIN, position_report
+from .gesture import POSITION_MARGIN_RAD, PreparedGesture, cap_style, path_bounds, prepare, resolve_style
 from .style import Style
 
 if sys.version_info >= (3, 11):
@@ -233,8 +234,9 @@ def _project_relative(path: str | os.PathLike) -> str | None:
     """``path`` relative to ``$WAVESYNC_DATA`` or the project checkout (POSIX), or None."""
     resolved = Path(path).resolve()
     roots = [Path(os.environ["WAVESYNC_DATA"])] if os.environ.get("WAVESYNC_DATA") else []
-    if _paths.project_root() is not None:
-        roots.append(_paths.project_root())
+    project = _paths.project_root()
+    if project is not None:
+        roots.append(project)
     for root in roots:
         try:
             return resolved.relative_to(root.resolve()).as_posix()
@@ -315,6 +317,7 @@ class Sidecar:
 
     @classmethod
     def from_file(cls, path: str | os.PathLike) -> Sidecar:
+        """Read and validate a sidecar ``.toml``; a bad one is :class:`DemoRejected` (``sidecar``)."""
         path = Path(path)
         try:
             raw = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -368,7 +371,8 @@ class Sidecar:
                    synonyms=words["synonyms"], stroke_s=stroke)
 
     def to_dict(self) -> dict[str, Any]:
-        d = {"label": self.label, "type": self.type, "hands": self.hands, "tags": list(self.tags),
+        """The sidecar's fields as written into a clip file (``stroke_s`` only when given)."""
+        d: dict[str, Any] = {"label": self.label, "type": self.type, "hands": self.hands, "tags": list(self.tags),
              "synonyms": list(self.synonyms)}
         if self.stroke_s is not None:
             d["stroke_s"] = self.stroke_s
@@ -552,6 +556,8 @@ class Clip:
         tau = D / self.dmp.duration_s
         mod = capped.modulation(self.dmp, self.robot.posture_direction, self.stroke_phase)
         r = self.dmp.rollout(t_s, tau=tau, rate_hz=rate_hz, modulation=mod, derivatives=True)
+        if r.qd is None or r.qdd is None:  # derivatives=True always fills them
+            raise RuntimeError("DMP.rollout(derivatives=True) returned no derivatives")
         vr = float(np.max(np.abs(r.qd) / self.robot.velocity_limit, initial=0.0))
         ar = float(np.max(np.abs(r.qdd) / self.robot.acceleration_limit, initial=0.0))
         out = ClipRollout(r.t_s, r.q, r.qd, r.qdd, D, tau, self.stroke_phase * D, capped, vr, ar)
@@ -720,6 +726,8 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
             source["kind"] = "smpl"
         else:
             if motion is None:
+                if demo is None:
+                    raise DemoRejected(src, "demo", "a demonstration file or a robot motion is needed", "load")
                 motion, info = load_robot_motion(demo, robot)
             else:
                 info = {"missing_joints": [n for n in robot.joint_names if n not in motion.joint_names]}
@@ -1243,7 +1251,7 @@ def build_library(robot: str | os.PathLike, demos: str | os.PathLike | Sequence[
         data, rej, tim = results[demo]
         if rej is not None:
             rejections.append(rej)
-        else:
+        elif data is not None:  # a job returns either its clip data or a rejection
             built.append((data["label"], data, tim, demo))
     for label, data, tim, demo in sorted(built):
         library.add(Clip(data, robot_obj, source=demo))

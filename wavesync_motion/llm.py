@@ -21,8 +21,9 @@ import re
 import time
 import urllib.error
 import urllib.request
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 from ._errors import InputError, WavesyncError
 from .script import Script, normalize_word, tokenize
@@ -103,7 +104,7 @@ class LLMConfig:
 
     @classmethod
     def from_env(cls, base_url: str | None = None, model: str | None = None, api_key: str | None = None,
-                 **kwargs: Any) -> "LLMConfig":
+                 **kwargs: Any) -> LLMConfig:
         """Arguments first, then ``WAVESYNC_LLM_URL``/``OPENAI_BASE_URL``, ``WAVESYNC_LLM_MODEL``,
         ``WAVESYNC_LLM_API_KEY``/``OPENAI_API_KEY``."""
         env = os.environ

@@ -21,10 +21,11 @@ All times are in [s]; the scores are dimensionless.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from ._errors import InputError
 
@@ -168,14 +169,17 @@ class ScenarioScores:
 
     @property
     def n_events(self) -> int:
+        """Number of gesture events scored."""
         return int(self.pam_s.size)
 
     @property
     def mean_pam_s(self) -> float:
+        """Mean PAM [s] over the events (NaN without events)."""
         return float(np.mean(self.pam_s)) if self.n_events else math.nan
 
     @property
     def median_pam_s(self) -> float:
+        """Median PAM [s] over the events (NaN without events)."""
         return float(np.median(self.pam_s)) if self.n_events else math.nan
 
     @property
@@ -184,12 +188,13 @@ class ScenarioScores:
         return float(np.mean(self.hbs_events)) if self.n_events else math.nan
 
     def to_json(self) -> dict:
+        """The scores as a JSON-ready dict (PAM in [ms])."""
         return {"scenario": self.name, "events": self.n_events, "mean_pam_ms": 1e3 * self.mean_pam_s,
                 "median_pam_ms": 1e3 * self.median_pam_s, "hbs": self.hbs,
                 "pam_ms": [1e3 * float(x) for x in self.pam_s]}
 
 
-def scenario_scores(name: str, predicted_s: Sequence[float], reference_s: Sequence[float],
+def scenario_scores(name: str, predicted_s: npt.ArrayLike, reference_s: npt.ArrayLike,
                     tau_s: float = HBS_TOLERANCE_S) -> ScenarioScores:
     """PAM and HbS of every event of one scenario.
 

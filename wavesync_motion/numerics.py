@@ -13,7 +13,8 @@ comparison of their own (a DMP is compared by its rollout, not by its weights).
 from __future__ import annotations
 
 import math
-from typing import Any, Callable, Mapping
+from collections.abc import Callable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -78,6 +79,8 @@ def compare_records(a: Any, b: Any, path: str = "", *, special: Mapping[str, Com
         if a and all(_is_number(x) for x in a) and all(_is_number(x) for x in b):
             return _compare_arrays(np.asarray(a, dtype=float), np.asarray(b, dtype=float), key, atol, rtol)
         if a and all(isinstance(x, (list, tuple)) for x in a):
+            fa: np.ndarray | None
+            fb: np.ndarray | None
             try:
                 fa, fb = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
             except (TypeError, ValueError):

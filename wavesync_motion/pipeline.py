@@ -39,7 +39,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 import numpy as np
 
@@ -55,7 +55,17 @@ from .compose import (
 )
 from .dmp import DMP
 from .gesture import STYLE_CLEARANCE_M, PreparedGesture, prepare
-from .wavefront import MODES, GestureRequest, Plan, SchedulerParams, Word, crossover_height, schedule
+from .wavefront import (
+    ALIGNMENTS,
+    MODES,
+    Alignment,
+    GestureRequest,
+    Mode,
+    Plan,
+    SchedulerParams,
+    crossover_height,
+    schedule,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -317,8 +327,8 @@ class DialogueResult:
         new file (earlier outputs of the same names stay as they were).
         """
         from ._io import staged_outputs, write_json_atomic, write_npz_atomic, write_text_atomic
-        from .speech import write_wav
         from .plots import plot_pulses
+        from .speech import write_wav
 
         out = Path(out_dir)
         with staged_outputs(out) as tmp:
@@ -398,6 +408,8 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "full", alignm
 
     if mode not in MODES:
         raise InputError("plan_dialogue", "mode", f"expected one of {MODES}, got {mode!r}")
+    if alignment not in ALIGNMENTS:
+        raise InputError("plan_dialogue", "alignment", f"expected one of {ALIGNMENTS}, got {alignment!r}")
     if int(seed) != seed or seed < 0:
         raise InputError("plan_dialogue", "seed", f"expected a non-negative integer, got {seed!r}")
     if not isinstance(script, Script):
@@ -434,8 +446,8 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "full", alignm
 
     # ---- words and schedule
     seg_of = script.segment_of_word
-    words = [Word(w.start, w.end, a, s, w.stress_s) for w, a, s in zip(timings.words, script.weights, seg_of)]
-    params = replace(scheduler or SchedulerParams(), mode=mode, alignment=alignment)
+    words = [replace(w, alpha=a, segment=s) for w, a, s in zip(timings.words, script.weights, seg_of)]
+    params = replace(scheduler or SchedulerParams(), mode=cast(Mode, mode), alignment=cast(Alignment, alignment))
     plan = schedule(words, requests, params)
 
     # ---- compose

@@ -1,5 +1,6 @@
-"""Figures of the algorithms' results: ``pulses.png`` (the schedule) and ``siw.png``
-(the Semantic Importance Wave).
+"""Figures of the algorithms' results: ``pulses.png`` (the schedule), ``siw.png``
+(the Semantic Importance Wave), the audit's per-joint plots and the evaluation's
+jerk figure (the paper's Fig. 4).
 
 The algorithms (:mod:`~.wavefront`, :mod:`~.siw`) compute numbers only; this module
 draws them. matplotlib is imported inside each function (it is heavy and only needed
@@ -7,8 +8,11 @@ when a figure is written). Images are written atomically.
 """
 from __future__ import annotations
 
+import math
 import os
-from typing import Sequence
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -17,7 +21,7 @@ from ._io import atomic_path
 from .siw import SIW
 from .wavefront import Plan, crossover_time, pulse
 
-__all__ = ["plot_pulses", "plot_siw"]
+__all__ = ["plot_joints", "plot_jerk", "plot_pulses", "plot_siw"]
 
 
 def plot_pulses(plan: Plan, path: str | os.PathLike, siw_t_s: np.ndarray | None = None,
@@ -125,3 +129,71 @@ def plot_siw(path: str | os.PathLike, wave: SIW, words: Sequence[str], emphasize
     fig.tight_layout()
     with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, dpi=dpi, format="png")
+
+
+def plot_joints(robot, traces: dict[str, dict[str, Any]], out_dir: Path) -> list[Path]:
+    """One PNG per subject: every joint's q(t) with its limits (violations in red)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    n = robot.n_joints
+    cols = 4
+    rows = math.ceil(n / cols)
+    for subject, tr in traces.items():
+        if not tr or "t" not in tr:
+            continue
+        t, q = tr["t"], tr["q"]
+        fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 2.2 * rows), sharex=True, squeeze=False)
+        for j in range(rows * cols):
+            ax = axes[j // cols][j % cols]
+            if j >= n:
+                ax.axis("off")
+                continue
+            ax.plot(t, q[:, j], lw=1.0)
+            ax.axhline(robot.lower[j], color="k", ls="--", lw=0.6)
+            ax.axhline(robot.upper[j], color="k", ls="--", lw=0.6)
+            bad = (q[:, j] < robot.lower[j]) | (q[:, j] > robot.upper[j])
+            if bad.any():
+                ax.plot(t[bad], q[bad, j], "r.", ms=3)
+            ax.set_title(robot.joint_names[j], fontsize=7)
+            ax.tick_params(labelsize=6)
+        fig.suptitle(f"{subject}: {tr.get('case', '')} [rad] vs t [s]", fontsize=9)
+        fig.tight_layout()
+        path = out_dir / f"{subject}.png"
+        fig.savefig(path, dpi=80)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+def plot_jerk(runs_full: dict[str, Any] | None, runs_nodmp: dict[str, Any] | None, path: Path,
+              scenario: str = "S1") -> Path:
+    """Fig. 4: J(t) of ``full`` and ``no_dmp`` for one scenario."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .metrics import jerk
+
+    fig, ax = plt.subplots(figsize=(7, 3))
+    for runs, name, color in ((runs_full, "WaveSync (full)", "C0"), (runs_nodmp, "w/o DMP (no_dmp)", "C3")):
+        r = (runs or {}).get(scenario)
+        if r is None or "error" in r:
+            ax.plot([], [], color=color, label=f"{name}: {'not run' if r is None else 'failed'}")
+            continue
+        t, q = r["trajectory"]
+        ax.plot(t, jerk(t, q), color=color, lw=1.0, label=f"{name} (RMS {r['jerk_rms']:.1f})")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("J(t) [rad/s$^3$]")
+    ax.set_title(f"Joint jerk magnitude, scenario {scenario}")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
+    return path

@@ -32,8 +32,9 @@ import subprocess
 import threading
 import time
 import uuid
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -85,7 +86,10 @@ def _columns(traj: Trajectory, robot: Robot) -> np.ndarray:
 
 def _resample(traj: Trajectory, fps: float) -> tuple[np.ndarray, np.ndarray]:
     """Keyframe times (k,) [s] from 0 and joint angles (k, n) at ``fps`` (never above the data's rate)."""
-    if len(traj.t) == 1 or fps >= traj.rate_hz:
+    rate_hz = traj.rate_hz
+    if rate_hz is None:  # a Trajectory sets its rate on construction
+        raise InputError(traj.source, "rate_hz", "the trajectory has no sample rate")
+    if len(traj.t) == 1 or fps >= rate_hz:
         return traj.t - traj.t[0], np.array(traj.q)
     n = max(2, int(math.floor(traj.duration_s * fps + 1e-9)) + 1)
     times = np.linspace(0.0, traj.duration_s, n) if traj.duration_s > 0 else np.zeros(1)
@@ -123,11 +127,14 @@ class Visual:
 
     @property
     def n_faces(self) -> int:
+        """Number of triangles (0 for a primitive shape)."""
         return 0 if self.faces is None else len(self.faces)
 
     def local_corners(self) -> np.ndarray:
         """Corners of the geometry's bounding box in its own frame, shape (8, 3) [m]."""
         if self.kind == "mesh":
+            if self.vertices is None:
+                raise InputError(self.name, "vertices", "a mesh visual has no vertices")
             lo, hi = self.vertices.min(axis=0), self.vertices.max(axis=0)
         elif self.kind == "box":
             hi = np.asarray(self.size) / 2
@@ -189,7 +196,7 @@ def preview_visuals(robot: Robot, max_faces: int = DEFAULT_MAX_FACES,
             where = f"link {name}: visual[{k}]"
             T_joint_geom = np.asarray(frame.placement.homogeneous) @ _origin(visual.find("origin"), urdf, where)
             material = visual.find("material")
-            rgba = _DEFAULT_RGBA
+            rgba: tuple[float, ...] = _DEFAULT_RGBA
             if material is not None:
                 rgba = _rgba(material, urdf) if material.find("color") is not None \
                     else colors.get(material.get("name"), _DEFAULT_RGBA)
@@ -268,8 +275,8 @@ def _preview_mesh(path: Path, scale: Sequence[float], max_faces: int, mesh_cache
         data = path.read_bytes()
     except OSError as exc:
         raise InputError(str(path), "", f"cannot read the mesh of {where} ({exc})") from None
-    scale = np.asarray(scale, dtype=float)
-    settings = json.dumps([_CACHE_VERSION, max_faces, scale.round(9).tolist()]).encode()
+    scale_xyz = np.asarray(scale, dtype=float)
+    settings = json.dumps([_CACHE_VERSION, max_faces, scale_xyz.round(9).tolist()]).encode()
     key = hashlib.sha256(data + settings).hexdigest()[:32]
     cached = mesh_cache / f"{key}.npz"
     if cached.is_file():
@@ -280,9 +287,9 @@ def _preview_mesh(path: Path, scale: Sequence[float], max_faces: int, mesh_cache
             logger.warning("ignoring unreadable preview mesh cache %s", cached)
     if path.suffix.lower() == ".stl":
         vertices, faces = _read_stl(data, path)
-        vertices = (vertices * scale).astype(np.float32)
+        vertices = (vertices * scale_xyz).astype(np.float32)
     else:  # OBJ, DAE, ...: let coal (assimp, as Pinocchio does) read it, with the scale applied
-        vertices, faces = _read_with_coal(path, scale)
+        vertices, faces = _read_with_coal(path, scale_xyz)
     vertices, faces = _decimate(vertices, faces, max_faces)
     with contextlib.suppress(OSError):
         write_npz_atomic(cached, vertices=vertices, faces=faces)
@@ -422,6 +429,8 @@ def _build_scene(traj: Trajectory, robot: Robot, fps: float, max_faces: int,
     ids = np.array([slot[model.getJointId(v.joint) if v.joint != "universe" else 0] for v in visuals])
     T_world_geom = T_world_joint[:, ids] @ T_local[None]            # (k, n_visuals, 4, 4)
 
+    if T_world_base is None:  # _resample returns at least one keyframe
+        raise InputError(traj.source, "t", "no frames to preview")
     look_at, cam_world = _camera(visuals, robot, T_world_geom, T_world_base)
     shift = np.eye(4)
     shift[:3, 3] = -look_at
@@ -530,7 +539,10 @@ def _u32(a: np.ndarray):
 
 def _set_object(path: str, v: Visual) -> dict[str, Any]:
     geom_uuid, mat_uuid, obj_uuid = (_uuid(v.name, part) for part in ("geometry", "material", "object"))
+    geometry: dict[str, Any]
     if v.kind == "mesh":
+        if v.vertices is None or v.faces is None:
+            raise InputError(v.name, "vertices", "a mesh visual has no vertices or faces")
         geometry = {"uuid": geom_uuid, "type": "BufferGeometry",
                     "data": {"attributes": {"position": {"itemSize": 3, "type": "Float32Array",
                                                          "array": _f32(v.vertices.ravel()), "normalized": False}},
@@ -727,8 +739,10 @@ def export_html(trajectory: str | os.PathLike | Mapping[str, Any] | Trajectory, 
         max_faces: triangle budget of each preview mesh.
         repetitions: how many times the animation loops.
         cache_dir: the preview mesh cache (default ``$XDG_CACHE_HOME/wavesync-motion/preview``).
+
     Returns:
         ``path`` as a :class:`Path`.
+
     Raises:
         InputError: a missing or malformed trajectory or audio, or joint names the
             robot does not control (naming the file and the field).
@@ -787,6 +801,7 @@ def serve(trajectory: str | os.PathLike | Mapping[str, Any] | Trajectory, robot:
         zmq_url: an already running Meshcat server (``tcp://127.0.0.1:6000``).
         on_url: called with the viewer's URL once the scene is loaded.
         stop: an event that ends playback when set.
+
     Returns:
         The viewer's URL.
     """

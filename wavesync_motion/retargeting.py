@@ -29,8 +29,9 @@ import logging
 import os
 import tempfile
 import time
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -106,6 +107,7 @@ class RobotMotion:
 
     @property
     def duration_s(self) -> float:
+        """Duration of the motion [s]: (n_frames - 1) / fps."""
         return (self.q.shape[0] - 1) / self.fps
 
     def save(self, path: str | os.PathLike) -> None:
@@ -135,6 +137,7 @@ class RetargetReport:
     robot: str = ""
 
     def to_json(self) -> dict[str, Any]:
+        """The report as a JSON-ready dict."""
         return dataclasses.asdict(self)
 
 
@@ -224,7 +227,7 @@ def compute_targets(positions: np.ndarray, rotations: np.ndarray, skeleton: Skel
         if kp.robot in out_pos:
             return out_pos[kp.robot]
         if kp.anchor is None:
-            if torso_rot is None:
+            if torso_rot is None or torso_frame is None:
                 p = np.broadcast_to(pos_of[kp.robot], rel[:, 0].shape).copy()
             else:
                 pivot = pos_of[torso_frame]
@@ -235,7 +238,7 @@ def compute_targets(positions: np.ndarray, rotations: np.ndarray, skeleton: Skel
             anchor = by_human[kp.anchor]
             h_seg = skeleton.joints[JOINT_INDEX[kp.human]] - skeleton.joints[JOINT_INDEX[kp.anchor]]
             r_seg = pos_of[kp.robot] - pos_of[anchor.robot]
-            scale = np.linalg.norm(r_seg) / max(np.linalg.norm(h_seg), 1e-9)
+            scale = np.linalg.norm(r_seg) / max(float(np.linalg.norm(h_seg)), 1e-9)
             p = target(anchor) + scale * (rel[:, JOINT_INDEX[kp.human]] - rel[:, JOINT_INDEX[kp.anchor]])
         out_pos[kp.robot] = p
         return p
@@ -244,7 +247,7 @@ def compute_targets(positions: np.ndarray, rotations: np.ndarray, skeleton: Skel
         target(kp)
         if kp.orientation_weight > 0:
             out_rot[kp.robot] = q_orient[:, JOINT_INDEX[kp.human]] @ rot_of[kp.robot]
-    torso = torso_rot @ rot_of[torso_frame] if torso_rot is not None else None
+    torso = torso_rot @ rot_of[torso_frame] if torso_rot is not None and torso_frame is not None else None
     return Targets(out_pos, out_rot, torso)
 
 
@@ -389,6 +392,7 @@ class Retargeter:
         Args:
             targets: per-frame keypoint targets (see :func:`compute_targets`).
             fps: their frame rate [Hz] (sets the per-frame velocity budget).
+
         Returns:
             ``(q, reached, targets_world, seconds)``: joint angles (n_frames, n) [rad],
             the reached position of each task frame (n_frames, 3) [m] and its target,
@@ -400,6 +404,9 @@ class Retargeter:
         pos_world = {k: v @ R_wb.T + p_wb for k, v in targets.positions.items()}
         rot_world = {k: np.einsum("ij,tjk->tik", R_wb, v) for k, v in targets.rotations.items()}
         torso_world = np.einsum("ij,tjk->tik", R_wb, targets.torso) if targets.torso is not None else None
+        if self.torso_task is not None and torso_world is None:
+            raise InputError("targets", "torso",
+                             "the robot profile has a torso task but the targets have no torso rotation")
         self._reset_state()
         q_out = np.empty((n, robot.n_joints))
         reached = {k: np.empty((n, 3)) for k in self.tasks}
@@ -415,7 +422,7 @@ class Retargeter:
                     task.T_world_frame = T
                 else:
                     task.target_world = pos_world[name][t]
-            if self.torso_task is not None:
+            if self.torso_task is not None and torso_world is not None:
                 self.torso_task.R_world_frame = torso_world[t]
             first = t == 0
             solver.enable_velocity_limits(not first)
@@ -479,6 +486,7 @@ def self_distances(robot: Robot, q: np.ndarray, pairs=None) -> np.ndarray:
     Args:
         q: controlled joint angles, shape (n_frames, n) [rad].
         pairs: link pairs (default: ``robot.collision_pairs``).
+
     Returns:
         shape (n_frames,) [m]; negative values are penetrations (convex hulls).
         See :func:`~.feasibility.self_collision_distances`, which this calls.

@@ -16,8 +16,9 @@ import itertools
 import logging
 import os
 import sys
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -68,6 +69,8 @@ class Keypoint:
 
 @dataclasses.dataclass(frozen=True)
 class TorsoMapping:
+    """The profile's torso orientation task: which SMPL joint drives which robot frame."""
+
     human: str
     robot: str
     orientation_weight: float
@@ -126,6 +129,7 @@ class RobotProfile:
 
     @classmethod
     def from_file(cls, path: str | os.PathLike) -> RobotProfile:
+        """Read and validate a profile ``.toml``; errors name the file and the field."""
         path = Path(path)
         try:
             raw = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -137,6 +141,7 @@ class RobotProfile:
 
     @classmethod
     def from_dict(cls, raw: Mapping[str, Any], path: Path) -> RobotProfile:
+        """Validate a parsed profile (``path`` names it in errors and anchors relative paths)."""
         r = _Reader(raw, path)
         urdf = r.table("urdf")
         package = r.get(urdf, "urdf.package", str, None)
@@ -243,7 +248,7 @@ class _Reader:
 
     _MISSING = object()
 
-    def get(self, parent: Mapping[str, Any], field: str, kind: type, default: Any = _MISSING) -> Any:
+    def get(self, parent: Mapping[str, Any], field: str, kind: type | tuple[type, ...], default: Any = _MISSING) -> Any:
         key = field.rsplit(".", 1)[-1]
         if key not in parent:
             if default is self._MISSING:
@@ -372,7 +377,8 @@ class Robot:
         for i, kp in enumerate(profile.keypoints):
             for field, joint in ((f"keypoints[{i}].human", kp.human), (f"keypoints[{i}].anchor", kp.anchor)):
                 if joint is not None and joint not in SMPL_JOINT_INDEX:
-                    raise ProfileError(path, field, f"unknown SMPL joint {joint!r}; valid: {', '.join(SMPL_JOINT_INDEX)}")
+                    raise ProfileError(path, field,
+                                       f"unknown SMPL joint {joint!r}; valid: {', '.join(SMPL_JOINT_INDEX)}")
             if kp.anchor is not None and kp.anchor not in humans:
                 raise ProfileError(path, f"keypoints[{i}].anchor", f"anchor {kp.anchor!r} is not itself a keypoint")
         anchor_of = {kp.human: kp.anchor for kp in profile.keypoints}
@@ -450,10 +456,12 @@ class Robot:
 
     @property
     def n_joints(self) -> int:
+        """Number of controlled joints."""
         return len(self.joint_names)
 
     @property
     def urdf_path(self) -> Path:
+        """The URDF the profile names."""
         return self.profile.urdf_path
 
     def full_configuration(self, q: np.ndarray) -> np.ndarray:
@@ -468,9 +476,11 @@ class Robot:
         Args:
             q: controlled joint angles, shape (n,) or (n_frames, n) [rad].
             frames: frame names.
+
         Returns:
             ``(positions, rotations)`` of shapes (n_frames, len(frames), 3) [m] and
             (n_frames, len(frames), 3, 3); the leading axis is dropped for 1-D ``q``.
+
         Raises:
             InputError: ``q`` does not have one column per controlled joint.
             ProfileError: an unknown frame name.
@@ -498,6 +508,7 @@ class Robot:
         return (pos[0], rot[0]) if single else (pos, rot)
 
     def frame_id(self, frame: str) -> int:
+        """Pinocchio frame index of ``frame``; an unknown frame lists the valid ones."""
         if not self.model.existFrame(frame):
             names = [self.model.frames[i].name for i in range(len(self.model.frames))]
             raise ProfileError(self.profile.path, "frame", f"unknown frame {frame!r}; valid frames: {', '.join(names)}")
@@ -671,12 +682,12 @@ def curate_collision_pairs(robot: Robot) -> list[tuple[str, str]]:
         links.setdefault(_link_of(model, obj), []).append(gi)
     link_joint = {name: model.frames[geom.geometryObjects[g[0]].parentFrame].parentJoint for name, g in links.items()}
     excluded = {frozenset(p) for p in settings.exclude}
-    for pair in excluded:
-        for link in pair:
+    for excluded_pair in excluded:
+        for link in excluded_pair:
             if link not in links and not model.existFrame(link):
-                raise ProfileError(robot.profile.path, "collisions.exclude", f"unknown link {link!r}; links with "
-                                                                               f"collision geometry: {', '.join(links)}")
-    candidates = []
+                raise ProfileError(robot.profile.path, "collisions.exclude",
+                                   f"unknown link {link!r}; links with collision geometry: {', '.join(links)}")
+    candidates: list[tuple[str, str]] = []
     for a, b in itertools.combinations(sorted(links), 2):
         if frozenset((a, b)) in excluded:
             continue
@@ -691,13 +702,13 @@ def curate_collision_pairs(robot: Robot) -> list[tuple[str, str]]:
         candidates.append((a, b))
     # Geometry pairs of the candidates, evaluated in C++ by pin.computeDistances.
     geom.removeAllCollisionPairs()
-    owners = []
+    owner_list: list[int] = []
     for k, (a, b) in enumerate(candidates):
         for i in links[a]:
             for j in links[b]:
                 geom.addCollisionPair(pin.CollisionPair(i, j))
-                owners.append(k)
-    owners = np.array(owners)
+                owner_list.append(k)
+    owners = np.array(owner_list)
     data = model.createData()
     gdata = pin.GeometryData(geom)
 

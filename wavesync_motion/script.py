@@ -30,9 +30,10 @@ import math
 import os
 import re
 import unicodedata
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 from ._errors import InputError
 
@@ -128,7 +129,7 @@ class Segment:
         return " ".join(self.words[a:b + 1])
 
     @classmethod
-    def from_json(cls, obj: Any, source: str = "<script>", where: str = "sequence[0]") -> "Segment":
+    def from_json(cls, obj: Any, source: str = "<script>", where: str = "sequence[0]") -> Segment:
         """Validate one scene-file entry; errors name ``source`` and ``where.field``."""
         if not isinstance(obj, Mapping):
             raise InputError(source, where, f"expected an object, got {type(obj).__name__}")
@@ -229,7 +230,7 @@ class Script:
 
     # ---- I/O ----
     @classmethod
-    def from_json(cls, obj_or_path: Any, source: str | None = None) -> "Script":
+    def from_json(cls, obj_or_path: Any, source: str | None = None) -> Script:
         """Load and validate a script.
 
         Args:
@@ -316,13 +317,13 @@ def _weights_from_json(wi: Any, words: tuple[str, ...], source: str, where: str)
     seen: dict[str, int] = {}
     out = []
     for k in keys:
-        values = given.get(k)
-        if not values:
+        occurrences = given.get(k)
+        if not occurrences:
             out.append(DEFAULT_WEIGHT)
             continue
         i = seen.get(k, 0)
         seen[k] = i + 1
-        out.append(values[min(i, len(values) - 1)])
+        out.append(occurrences[min(i, len(occurrences) - 1)])
     return tuple(out)
 
 

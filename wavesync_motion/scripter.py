@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import functools
 import re
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Iterable, Mapping, Sequence
 
 from ._errors import InputError
 from .script import DEFAULT_EMOTION, Script, Segment, normalize_word, tokenize
@@ -339,7 +339,8 @@ def word_scores(words: Sequence[str], sentence_initial: Sequence[bool] | None = 
             s += ALL_CAPS_BOOST
         elif w[:1].isupper() and not initial[i] and k != "i":
             s += PROPER_NOUN_BOOST
-        if hits[i] is not None and hits[i][0] != FALLBACK_LABEL and not demonstrative_det:
+        hit = hits[i]
+        if hit is not None and hit[0] != FALLBACK_LABEL and not demonstrative_det:
             s += GESTURE_WORD_BOOST
         lex.append(s)
     if exclamation:
@@ -454,12 +455,13 @@ def script_from_text(text: str, vocabulary: Mapping[str, Iterable[str]] | None =
         emphasis: tuple[int, int] | None = None
         if has_gesture_word or max(lex) >= MIN_GESTURE_SCORE:
             emphasis = _widen(best, keys, hits)
-            label_of_emphasis = hits[best][0] if hits[best] is not None else None
+            best_hit = hits[best]
+            label_of_emphasis = best_hit[0] if best_hit is not None else None
             if label_of_emphasis is not None and label_of_emphasis != FALLBACK_LABEL:
                 action = label_of_emphasis
             elif has_gesture_word:
-                cand = [i for i, h in enumerate(hits) if h is not None and h[0] != FALLBACK_LABEL]
-                action = hits[max(cand, key=lambda i: (full[i], i))][0]
+                cand = [(i, h[0]) for i, h in enumerate(hits) if h is not None and h[0] != FALLBACK_LABEL]
+                action = max(cand, key=lambda c: (full[c[0]], c[0]))[1]
             else:
                 action = FALLBACK_LABEL
             top = full[best]

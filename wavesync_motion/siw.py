@@ -12,9 +12,9 @@ grid: Gaussian mean-shift from every word centre climbs to the local maxima
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
+import numpy.typing as npt
 
 from ._errors import InputError
 
@@ -122,7 +122,7 @@ def _modes(c: np.ndarray, w: np.ndarray, sigma: float) -> np.ndarray:
     return np.array(merged)
 
 
-def word_centers(starts_s: Sequence[float], ends_s: Sequence[float]) -> np.ndarray:
+def word_centers(starts_s: npt.ArrayLike, ends_s: npt.ArrayLike) -> np.ndarray:
     """Temporal centres t_c = (start + end) / 2 (Eq. 2) [s], shape (n_words,)."""
     s, e = np.asarray(starts_s, dtype=float), np.asarray(ends_s, dtype=float)
     if s.shape != e.shape:
@@ -130,14 +130,14 @@ def word_centers(starts_s: Sequence[float], ends_s: Sequence[float]) -> np.ndarr
     return 0.5 * (s + e)
 
 
-def wave_scale(centers: Sequence[float], weights: Sequence[float], sigma: float = DEFAULT_SIGMA_S) -> float:
+def wave_scale(centers: npt.ArrayLike, weights: npt.ArrayLike, sigma: float = DEFAULT_SIGMA_S) -> float:
     """Maximum over all t of the unnormalized sum (the normalization constant); 0 if all weights are 0."""
     c, w, sigma = _arrays(centers, weights, sigma)
     m = _modes(c, w, sigma)
     return float(_raw(m, c, w, sigma).max()) if len(m) else 0.0
 
 
-def siw(t: np.ndarray, centers: Sequence[float], weights: Sequence[float], sigma: float = DEFAULT_SIGMA_S,
+def siw(t: np.ndarray, centers: npt.ArrayLike, weights: npt.ArrayLike, sigma: float = DEFAULT_SIGMA_S,
         scale: float | None = None) -> np.ndarray:
     """The normalized Semantic Importance Wave (Eq. 3).
 
@@ -157,8 +157,8 @@ def siw(t: np.ndarray, centers: Sequence[float], weights: Sequence[float], sigma
     return raw / scale if scale > 0 else raw
 
 
-def segment_contribution(t: np.ndarray, centers: Sequence[float], weights: Sequence[float],
-                         segment_of_word: Sequence[int], segment: int, sigma: float = DEFAULT_SIGMA_S,
+def segment_contribution(t: np.ndarray, centers: npt.ArrayLike, weights: npt.ArrayLike,
+                         segment_of_word: npt.ArrayLike, segment: int, sigma: float = DEFAULT_SIGMA_S,
                          scale: float | None = None) -> np.ndarray:
     """s_j(t): the words of segment ``segment`` only, normalized like the full wave
     (so sum_j s_j(t) = s(t)); what gesture j aligns to.
@@ -181,7 +181,7 @@ def segment_contribution(t: np.ndarray, centers: Sequence[float], weights: Seque
     return siw(t, c[mask], np.asarray(weights, dtype=float).ravel()[mask], sigma, scale=scale)
 
 
-def peaks(centers: Sequence[float], weights: Sequence[float], sigma: float = DEFAULT_SIGMA_S,
+def peaks(centers: npt.ArrayLike, weights: npt.ArrayLike, sigma: float = DEFAULT_SIGMA_S,
           scale: float | None = None) -> tuple[Peak, ...]:
     """All local maxima of the wave, in time order, values normalized by ``scale``
     (default the wave's own maximum, so the highest peak has value 1)."""
@@ -217,7 +217,7 @@ class SIW:
     scale: float
 
     @classmethod
-    def build(cls, centers_s, weights, segment_of_word=None, sigma_s: float = DEFAULT_SIGMA_S) -> "SIW":
+    def build(cls, centers_s, weights, segment_of_word=None, sigma_s: float = DEFAULT_SIGMA_S) -> SIW:
         """Validate, copy (read-only) and compute the normalization."""
         c = np.array(centers_s, dtype=float).ravel()
         w = np.array(weights, dtype=float).ravel()
@@ -230,7 +230,7 @@ class SIW:
         return cls(c, w, seg, float(sigma_s), scale)
 
     @classmethod
-    def from_script(cls, script, timings, sigma_s: float = DEFAULT_SIGMA_S) -> "SIW":
+    def from_script(cls, script, timings, sigma_s: float = DEFAULT_SIGMA_S) -> SIW:
         """From a :class:`~wavesync_motion.script.Script` and timings with one entry per script word."""
         if len(timings.words) != len(script.words):
             raise InputError("timings", "words", f"expected {len(script.words)} timed words (one per script word), "

@@ -21,9 +21,10 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import os
 import zipfile
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Mapping
 
 import numpy as np
 
@@ -194,6 +195,7 @@ class HumanMotion:
 
     @property
     def n_frames(self) -> int:
+        """Number of frames."""
         return int(self.poses.shape[0])
 
     @property
@@ -226,6 +228,7 @@ def rotation_matrices(axis_angle: np.ndarray) -> np.ndarray:
 
     Args:
         axis_angle: shape (..., 3) [rad].
+
     Returns:
         rotation matrices, shape (..., 3, 3).
     """
@@ -262,6 +265,7 @@ def forward_kinematics(poses: np.ndarray, trans: np.ndarray, skeleton: Skeleton)
         poses: axis-angle, shape (n_frames, 22, 3) [rad].
         trans: root translation, shape (n_frames, 3) [m].
         skeleton: rest joints.
+
     Returns:
         ``(positions, rotations)``: shapes (n_frames, 22, 3) [m] and
         (n_frames, 22, 3, 3), in the motion's world frame.
@@ -300,6 +304,7 @@ def read_frames(data, path: Path, key: str, widths: tuple[int, ...] | None = Non
         data: the opened archive.
         key: the field (``"poses"``, ``"q"``, ...).
         widths: accepted widths (None: any).
+
     Raises:
         InputError: naming ``path`` and ``key``.
     """
@@ -365,13 +370,13 @@ def read_rate(data, path: Path, key: str) -> float:
     return rate
 
 
-def is_robot_motion_file(path: str | Path) -> bool:
+def is_robot_motion_file(path: str | os.PathLike) -> bool:
     """True if ``path`` is a robot-space clip (has ``joint_names`` and ``q``), not SMPL."""
     data = _open_npz(Path(path))
     return "q" in data and "joint_names" in data
 
 
-def load_amass(path: str | Path, up: str = "z") -> HumanMotion:
+def load_amass(path: str | os.PathLike, up: str = "z") -> HumanMotion:
     """Load an AMASS ``.npz`` demonstration.
 
     Reads ``poses`` (T×72, T×156 or T×165 axis-angle; only the 22 body joints are

@@ -12,7 +12,8 @@ All times are in seconds; word indices count from 0 in speaking order.
 """
 from __future__ import annotations
 
-from typing import Iterable, NamedTuple
+from collections.abc import Iterable
+from typing import NamedTuple
 
 import numpy as np
 

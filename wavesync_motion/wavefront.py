@@ -25,12 +25,14 @@ from __future__ import annotations
 
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Literal, NamedTuple, Sequence
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
 from ._errors import InputError
+
 # The SIW Gaussian width sigma of Eq. 3 [s] is the SIW module's (see docs/speech.md for
 # why 0.1 s): the scheduler and the plotted wave must use one value.
 from .siw import DEFAULT_SIGMA_S
@@ -67,10 +69,16 @@ DEFAULT_RHO_D = 2.0 / 3.0
 DEFAULT_RHO_C = 2.0 / 3.0
 """Maximum crossover level rho_C of Eq. 8 (paper: 2/3)."""
 
-ALIGNMENTS = ("stroke", "overlap")
+Alignment = Literal["stroke", "overlap"]
+"""The type of :attr:`SchedulerParams.alignment` (one of :data:`ALIGNMENTS`)."""
+
+Mode = Literal["full", "no_siw", "no_dmp", "no_wavefront"]
+"""The type of :attr:`SchedulerParams.mode` (one of :data:`MODES`)."""
+
+ALIGNMENTS: tuple[Alignment, ...] = ("stroke", "overlap")
 """Peak-alignment modes: ``stroke`` (default) and ``overlap`` (Eq. 6 literally)."""
 
-MODES = ("full", "no_siw", "no_dmp", "no_wavefront")
+MODES: tuple[Mode, ...] = ("full", "no_siw", "no_dmp", "no_wavefront")
 """``full`` WaveSync and the three ablations of the paper's Section 3.1."""
 
 SAFETY_MARGIN_S = 1e-9
@@ -137,9 +145,9 @@ class SchedulerParams:
     rho_D: float = DEFAULT_RHO_D
     rho_C: float = DEFAULT_RHO_C
     sigma_s: float = DEFAULT_SIGMA_S
-    alignment: Literal["stroke", "overlap"] = "stroke"
+    alignment: Alignment = "stroke"
     stroke_lead_s: float = 0.0
-    mode: Literal["full", "no_siw", "no_dmp", "no_wavefront"] = "full"
+    mode: Mode = "full"
 
     def __post_init__(self) -> None:
         src = "scheduler parameters"
@@ -380,7 +388,7 @@ def overlap_objective(peak_s: np.ndarray, duration_s: float, stroke_phase: float
 
 def _overlap_peak(duration_s: float, stroke_phase: float, centres_s: np.ndarray, alphas: np.ndarray,
                   sigma_s: float) -> float:
-    """argmax over the peak of :func:`overlap_objective` (Eq. 6), to well below 1 ms."""
+    """Argmax over the peak of :func:`overlap_objective` (Eq. 6), to well below 1 ms."""
     lo = float(centres_s.min()) - duration_s
     hi = float(centres_s.max()) + duration_s
     grid = np.arange(lo, hi + OVERLAP_COARSE_STEP_S, OVERLAP_COARSE_STEP_S)
@@ -455,7 +463,7 @@ class _Gestures(NamedTuple):
     phi: np.ndarray        # stroke phases in (0, 1)
     dtopp: np.ndarray      # TOPP-RA minimum durations [s]
     first: np.ndarray      # index of the first word of the gesture's segment
-    count: np.ndarray      # number of words of the gesture's segment
+    n_words: np.ndarray    # number of words of the gesture's segment
 
 
 def _column(items: Sequence[Any], attr: str, dtype: type, what: str) -> np.ndarray:
@@ -565,14 +573,14 @@ def _targets(gestures: Sequence[GestureRequest], w: _Words, g: _Gestures, sigma_
             need_max.append(j)
             continue
         a, b = int(tw[0]), int(tw[1])
-        if not (g.first[j] <= a <= b < g.first[j] + g.count[j]):
+        if not (g.first[j] <= a <= b < g.first[j] + g.n_words[j]):
             raise InputError(_SRC, f"gestures[{j}].target_words",
                              f"expected an ordered word span inside segment {gr.segment} "
-                             f"(words {int(g.first[j])}..{int(g.first[j] + g.count[j] - 1)}), got {tw!r}")
+                             f"(words {int(g.first[j])}..{int(g.first[j] + g.n_words[j] - 1)}), got {tw!r}")
         target[j] = w.stress[a] if a == b else 0.5 * (w.start[a] + w.end[b])
     if need_max:
         idx = np.asarray(need_max)
-        first, count = g.first[idx], g.count[idx]
+        first, count = g.first[idx], g.n_words[idx]
         cols = np.arange(int(count.max()))
         valid = cols[None, :] < count[:, None]
         wi = np.where(valid, first[:, None] + cols[None, :], first[:, None])
@@ -610,7 +618,7 @@ def _aligned_peaks(w: _Words, g: _Gestures, target: np.ndarray, upper: np.ndarra
         return target - p.stroke_lead_s
     peak0 = np.empty(len(target))
     for j in range(len(target)):
-        sl = slice(int(g.first[j]), int(g.first[j] + g.count[j]))
+        sl = slice(int(g.first[j]), int(g.first[j] + g.n_words[j]))
         if w.alpha[sl].sum() <= 0:
             peak0[j] = target[j]
         else:

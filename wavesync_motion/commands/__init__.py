@@ -7,8 +7,10 @@ option spelling working, hidden from ``--help``, with a warning on stderr.
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
-from typing import Any, Callable
+from collections.abc import Callable, Sequence
+from typing import Any
 
 
 class _DeprecatedAlias(argparse.Action):
@@ -34,3 +36,30 @@ def add_deprecated_alias(parser: argparse.ArgumentParser, old: str, new: str, de
     """
     parser.add_argument(old, dest=dest, type=type, action=_DeprecatedAlias, replacement=new,
                         default=argparse.SUPPRESS, help=argparse.SUPPRESS)
+
+
+def script_main(name: str, doc: str | None, add_arguments: Callable[[argparse.ArgumentParser], None],
+                run: Callable[[argparse.Namespace], int], argv: Sequence[str] | None = None) -> int:
+    """The ``main`` of a script in ``tools/`` that does what a ``wavesync`` subcommand does.
+
+    Args:
+        name: the name in error messages (``"audit"``).
+        doc: the module docstring (its first line is the description).
+        add_arguments: adds the subcommand's options to a parser.
+        run: runs the parsed arguments; returns the exit code.
+        argv: the arguments (default ``sys.argv[1:]``).
+
+    Returns:
+        the exit code: ``run``'s, or 2 for a user error (one line on stderr).
+    """
+    from .._errors import WavesyncError
+
+    ap = argparse.ArgumentParser(description=(doc or "").splitlines()[0] if doc else None)
+    add_arguments(ap)
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.ERROR, format="%(levelname)s %(name)s: %(message)s")
+    try:
+        return run(args)
+    except WavesyncError as exc:
+        print(f"{name}: error: {exc}", file=sys.stderr)
+        return 2

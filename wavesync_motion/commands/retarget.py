@@ -33,7 +33,8 @@ def run(args: argparse.Namespace) -> int:
     report = retarget_file(args.demo, robot, out, report_path, options)
     hand = report.hand_position_error_mm
     coll = ("off" if report.min_self_distance_m is None
-            else f"min distance {report.min_self_distance_m * 1000:.1f} mm, {report.self_collision_frames} frames in contact")
+            else (f"min distance {report.min_self_distance_m * 1000:.1f} mm, "
+                  f"{report.self_collision_frames} frames in contact"))
     print(f"retargeted {args.demo} onto {robot.name}: {report.frames} frames at {report.solve_fps:.0f} frames/s")
     print(f"  hand error mm: median {hand['median']:.1f}, p95 {hand['p95']:.1f}, max {hand['max']:.1f}")
     print(f"  joint-limit violations {report.joint_limit_violations}, velocity ratio {report.max_velocity_ratio:.2f}, "

@@ -11,7 +11,7 @@ import difflib
 import logging
 import re
 import unicodedata
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -132,15 +132,15 @@ def align(script: Script | Sequence[str], timings: Timings) -> Timings:
         raise InputError("timings", "", "no timed words")
     a_sub, a_owner = [], []
     for i, w in enumerate(words):
-        for s in _subtokens(w):
-            a_sub.append(s)
+        for sub in _subtokens(w):
+            a_sub.append(sub)
             a_owner.append(i)
     b_sub, b_span = [], []
     for tw in timings.words:
         subs = _subtokens(tw.text)
         d = (tw.end_s - tw.start_s) / len(subs)
-        for r, s in enumerate(subs):
-            b_sub.append(s)
+        for r, sub in enumerate(subs):
+            b_sub.append(sub)
             b_span.append((tw.start_s + r * d, tw.start_s + (r + 1) * d, tw.stress_or_centre_s))
     pairs: list[tuple[int, int]] = []
     sm = difflib.SequenceMatcher(None, a_sub, b_sub, autojunk=False)

@@ -5,8 +5,8 @@ Used for imported timings, which have no phoneme events. Audio has shape
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import replace
-from typing import Sequence
 
 import numpy as np
 

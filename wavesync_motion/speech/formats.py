@@ -11,8 +11,9 @@ import json
 import math
 import os
 import re
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -159,7 +160,7 @@ def _timings_from_csv(raw: str, source: str) -> Timings:
         rows = rows[1:]
     else:
         cols = {"word": 0, "start": 1, "end": 2}
-    entries = []
+    entries: list[dict[str, Any]] = []
     for i, r in enumerate(rows):
         if len(r) <= max(cols.values()):
             raise InputError(source, f"row {i + 1}", f"expected columns word,start,end, got {r!r}")

@@ -7,8 +7,8 @@ gap before each delayed word. Audio has shape (n_samples,); times are in seconds
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import replace
-from typing import Mapping, Sequence
 
 import numpy as np
 
@@ -66,6 +66,8 @@ def insert_pauses(timings: Timings, audio: np.ndarray | None, sample_rate: int |
                           timings.sample_rate if timings.sample_rate is not None else sample_rate)
     if audio is None:
         return new_timings, None
+    if not sample_rate:  # checked above; narrows the type
+        raise InputError("sample_rate", "", "required together with audio")
     audio = np.asarray(audio)
     if audio.ndim != 1:
         raise InputError("audio", "", f"expected shape (n_samples,), got {audio.shape}")

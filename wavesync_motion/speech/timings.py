@@ -68,7 +68,7 @@ class Timings:
         }
 
     @classmethod
-    def from_json(cls, obj: Any, source: str = "<timings>") -> "Timings":
+    def from_json(cls, obj: Any, source: str = "<timings>") -> Timings:
         """Inverse of :meth:`to_json`; also accepts any format :func:`~.formats.load_timings` reads."""
         from .formats import timings_from_obj  # formats imports this module
 

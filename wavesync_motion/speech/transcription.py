@@ -29,7 +29,7 @@ def transcribe(audio_path: str | os.PathLike, model: str = "base", language: str
     """
     audio_path = str(audio_path)
     try:
-        from faster_whisper import WhisperModel  # type: ignore[import-not-found]
+        from faster_whisper import WhisperModel
     except ImportError:
         WhisperModel = None
     if WhisperModel is not None:
@@ -43,7 +43,7 @@ def transcribe(audio_path: str | os.PathLike, model: str = "base", language: str
                             for s in segments]}
     else:
         try:
-            import whisper  # type: ignore[import-not-found]
+            import whisper
         except ImportError:
             raise WavesyncError("local transcription needs a Whisper package: "
                                 "pip install 'wavesync-motion[whisper]'") from None
