@@ -37,7 +37,7 @@ author = _load_tool()
 ALL_LABELS = sorted(p.stem for p in DEMOS_DIR.glob("*.npz"))
 LABELS = sorted(p.stem for p in SOURCES_DIR.glob("*.toml") if not p.name.startswith("_"))
 
-#: Actions of the paper's scenarios (S1–S5) plus the issue's extra vocabulary.
+#: Actions of the paper's scenarios (S1–S5) plus the everyday vocabulary the library covers.
 REQUIRED_LABELS = {
     "hello", "welcome", "our", "point", "small", "bypass", "big", "tall", "wide", "attention", "no",
     "safety_line", "wait", "beat", "present", "think", "that", "stop",

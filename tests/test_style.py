@@ -22,7 +22,7 @@ from wavesync_motion.style import (
     style_for_emotion,
 )
 
-#: Every ``emotion`` value of the paper's scene files (scenarios s1-s5) and the issue's list.
+#: Every ``emotion`` value of the paper's scene files (scenarios s1-s5) and the common emotion names.
 SCENE_EMOTIONS = ["confident", "friendly", "happy", "neutral", "serious", "surprised", "thinking"]
 ISSUE_EMOTIONS = ["neutral", "serious", "friendly", "happy", "confident", "surprised", "excited", "sad",
                   "calm", "concerned", "warning", "stern", "thoughtful"]

@@ -52,7 +52,7 @@ SECTIONS = ("retarget", "dmp", "scheduler", "speech", "library", "pipeline", "sa
 SENTENCE_10 = "Hello everyone, welcome to our research space and the big screen."
 """The 10-word sentence of the ``wavesync say`` / warm API targets."""
 
-#: Targets of the issues: (section, description, path into the results, comparison, value).
+#: Speed targets: (section, description, path into the results, comparison, value).
 TARGETS: tuple[tuple[str, str, tuple, str, float], ...] = (
     ("retarget", "retargeting with self-collision [frames/s]", ("retarget", "self_collision_on", "frames_per_s"),
      ">=", 1000.0),
@@ -101,15 +101,6 @@ def _median_time(fn: Callable[[], Any], repeats: int) -> float:
     return median_seconds(fn, repeats)
 
 
-def _module(name: str):
-    try:
-        return importlib.import_module(name)
-    except ModuleNotFoundError as exc:
-        if exc.name == name:
-            return None
-        raise
-
-
 # --------------------------------------------------------------------------- sections
 
 def bench_scheduler_section(quick: bool) -> dict[str, Any]:
@@ -139,9 +130,7 @@ def bench_pipeline_section(quick: bool) -> dict[str, Any]:
 
     repeats = 3 if quick else 15
     out: dict[str, Any] = {"repeats": repeats}
-    extra = _module("bench_pipeline")
-    if extra is not None and hasattr(extra, "run"):
-        out["bench_pipeline"] = extra.run(quick)
+    out["bench_pipeline"] = importlib.import_module("bench_pipeline").run(quick)
 
     stages: dict[str, float] = {}
     t0 = time.perf_counter()

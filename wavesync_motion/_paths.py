@@ -1,7 +1,7 @@
 """Where the project's top-level data folders (`robots/`, `library/`, `retarget/`) live.
 
-The folders are part of the project, not of the Python package (DESIGN.md fixes the
-layout). They are found, in order:
+The folders are part of the project, not of the Python package (they are data users
+edit and rebuild, not code). They are found, in order:
 
 1. under ``$WAVESYNC_DATA`` if that environment variable is set;
 2. in the project checkout that holds the package (an editable install, the
