@@ -16,8 +16,7 @@ Sections (each a median of repeated runs; the machine is recorded):
 * ``pipeline``  -- ``tools/bench_pipeline.py`` when present, and in any case the
   S2 scene's schedule + compose + audit (warm) and the warm API text -> trajectory
   of a 10-word sentence, with the stage breakdown of what ``wavesync say`` does;
-* ``say``       -- a cold ``wavesync say`` of 10 words as a subprocess (when the
-  ``say`` command exists; skipped with a note otherwise).
+* ``say``       -- a cold ``wavesync say`` of 10 words as a subprocess.
 
 ``--markdown FILE`` writes the table as Markdown (the body of ``docs/benchmarks.md``).
 Exit code 0 (targets missed are reported, not failed).
@@ -179,14 +178,13 @@ def bench_pipeline_section(quick: bool) -> dict[str, Any]:
         for name, fn in (("script_s", st_script), ("tts_s", st_tts), ("schedule_compose_audit_s", st_plan),
                          ("write_outputs_s", st_write)):
             stages[name] = _median_time(fn, repeats)
-        preview = _module("wavesync_motion.preview")
-        export = getattr(preview, "export_html", None) if preview is not None else None
-        if export is not None:
-            wav = tmp / "out" / "speech.wav"
-            export(tmp / "out", robot, tmp / "preview.html", audio=wav if wav.is_file() else None)  # mesh cache
-            stages["preview_html_s"] = _median_time(
-                lambda: export(tmp / "out", robot, tmp / "preview.html", audio=wav if wav.is_file() else None),
-                max(1, repeats // 3))
+        from wavesync_motion.preview import export_html
+
+        wav = tmp / "out" / "speech.wav"
+        export_html(tmp / "out", robot, tmp / "preview.html", audio=wav if wav.is_file() else None)  # mesh cache
+        stages["preview_html_s"] = _median_time(
+            lambda: export_html(tmp / "out", robot, tmp / "preview.html", audio=wav if wav.is_file() else None),
+            max(1, repeats // 3))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     out["say_stages"] = stages
@@ -196,10 +194,6 @@ def bench_pipeline_section(quick: bool) -> dict[str, Any]:
 
 def bench_say_section(quick: bool) -> dict[str, Any]:
     """Cold ``wavesync say`` (a fresh interpreter: imports, robot, library, everything)."""
-    import wavesync_motion.commands as commands
-
-    if not (Path(commands.__file__).parent / "say.py").is_file():
-        return {"skipped": "the `say` command does not exist yet (wavesync_motion/commands/say.py)"}
     exe = shutil.which("wavesync", path=str(Path(sys.executable).parent)) or shutil.which("wavesync")
     cmd = [exe] if exe else [sys.executable, "-m", "wavesync_motion.cli"]
     times, rc, err = [], 0, ""
@@ -232,8 +226,7 @@ def run(quick: bool = False, skip: Sequence[str] = ()) -> dict[str, Any]:
         "scheduler": lambda: bench_scheduler_section(quick),
         "speech": lambda: bench_speech_section(quick),
         "library": lambda: ({"skipped": "--quick (a full build takes tens of seconds)"} if quick else
-                            (_module("bench_library").run(False) if _module("bench_library") else
-                             {"skipped": "tools/bench_library.py not present"})),
+                            importlib.import_module("bench_library").run(False)),
         "pipeline": lambda: bench_pipeline_section(quick),
         "say": lambda: bench_say_section(quick),
     }

@@ -10,6 +10,7 @@ import json
 import os
 import shutil
 import tempfile
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -87,8 +88,6 @@ def open_npz(path: str | os.PathLike):
     A missing file, a file that is not a zip archive (a text file, a single ``.npy``
     array) or a truncated archive is an :class:`InputError` naming the file.
     """
-    import zipfile
-
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "", "file not found")
@@ -128,8 +127,6 @@ def write_npz_atomic(path: str | os.PathLike, **arrays: Any) -> None:
     ``np.savez`` stamps zip entries with the current time; we write through an
     in-memory buffer and fix the timestamps so the same arrays give the same file.
     """
-    import zipfile
-
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
         for name in sorted(arrays):

@@ -48,10 +48,15 @@ import numpy as np
 
 from ._errors import InfeasibleGesture, InputError
 from ._io import write_text_atomic
+from .commands import script_main
 from .feasibility import _differences, check_limits, self_collision_distances
 from .gesture import IDENTITY_STYLE, PreparedGesture, prepare
+from .library import Clip, GestureLibrary
 from .plots import plot_joints
+from .retargeting import load_robot_motion
+from .robot import Robot
 from .style import EMOTION_RANGES, Style
+from .trajectory import load_trajectory as read_trajectory
 from .wavefront import DEFAULT_RHO_D, crossover_height, crossover_time
 
 logger = logging.getLogger(__name__)
@@ -248,9 +253,6 @@ def audit_clip(clip, rho_D: float = DEFAULT_RHO_D, emotions: bool = True,
 
 def load_clips(path: Path, robot_name: str | None):
     """The clips of a library folder or of one clip ``.json`` file."""
-    from .library import Clip, GestureLibrary
-    from .robot import Robot
-
     if path.is_dir() or path.name == "manifest.json":
         return list(GestureLibrary.load(path, robot=robot_name))
     data = json.loads(path.read_text(encoding="utf-8"))
@@ -309,9 +311,7 @@ def audit_schedule_json(sched: dict[str, Any], subject: str = "schedule") -> lis
 
 def load_trajectory(path: Path, robot) -> tuple[np.ndarray, np.ndarray]:
     """``(t, q)`` of a ``trajectory.npz`` with its columns in the robot's joint order."""
-    from .trajectory import load_trajectory as read
-
-    tr = read(path)
+    tr = read_trajectory(path)
     return np.asarray(tr.t), robot.complete(tr.joint_names, tr.q, source=str(path))
 
 
@@ -382,8 +382,6 @@ def excursions(robot, t: np.ndarray, q: np.ndarray) -> list[Excursion]:
 
 def audit_robot_clip(path: Path, robot, collisions: bool = True) -> tuple[list[Finding], list[Excursion], dict]:
     """Every limit excursion and the self-collision distances of a robot-space clip ``.npz``."""
-    from .retargeting import load_robot_motion
-
     motion, _ = load_robot_motion(path, robot)
     q = np.asarray(motion.q)
     t = np.arange(q.shape[0]) / motion.fps
@@ -458,8 +456,6 @@ def audit(target: str | Path, robot_name: str | None = None, *, rho_D: float = D
     Returns ``{"kind", "target", "findings": [Finding], "excursions": [Excursion],
     "traces": {subject: {"t", "q", "case"}}, "robot"}``.
     """
-    from .robot import Robot
-
     p = Path(target)
     res: dict[str, Any] = {"target": str(p), "findings": [], "excursions": [], "traces": {}}
     if (p.is_dir() and (p / "schedule.json").is_file()) or p.name == "schedule.json":
@@ -539,6 +535,4 @@ def run(a: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python tools/audit_feasibility.py``: the same as ``wavesync audit``."""
-    from .commands import script_main
-
     return script_main("audit", __doc__, add_arguments, run, argv)

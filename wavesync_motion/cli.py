@@ -13,6 +13,7 @@ import logging
 import sys
 from collections.abc import Sequence
 
+from . import __version__
 from ._errors import WavesyncError
 
 #: Subcommand modules under ``wavesync_motion.commands``, in ``--help`` order.
@@ -23,8 +24,6 @@ EXIT_USER_ERROR = 2
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``wavesync`` parser with one subparser per module of :data:`COMMANDS`."""
-    from . import __version__
-
     parser = argparse.ArgumentParser(
         prog="wavesync",
         description="Humanoid robots that gesture in time with their speech (WaveSync): speak a text with "

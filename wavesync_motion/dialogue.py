@@ -22,8 +22,17 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from . import speech as speech_mod
 from ._errors import InputError
-from ._io import staged_outputs
+from ._io import staged_outputs, write_json_atomic
+from .llm import script_from_llm
+from .pipeline import DEFAULT_RATE_HZ, load_library, plan_dialogue
+from .plots import plot_siw
+from .preview import export_html
+from .robot import Robot
+from .script import Script
+from .scripter import script_from_text
+from .siw import SIW
 
 logger = logging.getLogger(__name__)
 
@@ -99,14 +108,6 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
         InputError: bad text/script, unknown robot, unwritable output folder, ...
         InfeasibleGesture: a gesture cannot be made feasible (nothing is written).
     """
-    from . import speech as speech_mod
-    from ._io import write_json_atomic
-    from .pipeline import DEFAULT_RATE_HZ, load_library, plan_dialogue
-    from .plots import plot_siw
-    from .robot import Robot
-    from .script import Script
-    from .siw import SIW
-
     if (text is None) == (script is None):
         raise InputError("say", "text", "give exactly one of a text and a script")
     if text is not None and (not isinstance(text, str) or not text.strip()):
@@ -135,12 +136,8 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
         elif text is None:  # not reached: exactly one of text and script is given (checked above)
             raise InputError("say", "text", "give exactly one of a text and a script")
         elif llm is not None:
-            from .llm import script_from_llm
-
             script = script_from_llm(text, llm, library.vocabulary(), fallback=llm_fallback)
         else:
-            from .scripter import script_from_text
-
             script = script_from_text(text, library.vocabulary())
         stage("speech")
         kwargs = {} if rate_wpm is None else {"rate_wpm": rate_wpm}
@@ -160,8 +157,6 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
             dialogue.write(staging)
             if preview:
                 stage("preview")
-                from .preview import export_html
-
                 export_html(staging, robot, staging / "preview.html", audio=staging / "speech.wav")
             names = sorted(f.name for f in staging.iterdir() if f.is_file())
         stage(None)

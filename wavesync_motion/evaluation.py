@@ -49,6 +49,9 @@ import numpy as np
 from ._errors import InputError
 from ._io import write_text_atomic
 from ._paths import data_dir
+from .commands import script_main
+from .compose import KeyframeMotion
+from .library import GestureLibrary
 from .metrics import (
     DEFAULT_TRIM,
     HBS_TOLERANCE_S,
@@ -61,7 +64,11 @@ from .metrics import (
     scenario_scores,
     to_final_timeline,
 )
+from .pipeline import plan_dialogue
 from .plots import plot_jerk
+from .robot import Robot
+from .script import Script
+from .speech import synthesize
 from .wavefront import MODES
 
 logger = logging.getLogger(__name__)
@@ -79,8 +86,6 @@ QUICK_SCENARIOS = ("S1", "S5")
 
 def load_scenarios(folder: Path, only: Sequence[str] | None = None) -> list[tuple[str, Any, Path]]:
     """(scenario id, Script, file) of ``folder/s*.json`` in file order."""
-    from .script import Script
-
     out = []
     for f in sorted(Path(folder).glob("s*.json")):
         sid = json.loads(f.read_text(encoding="utf-8")).get("scenario", f.stem.split("_")[0].upper())
@@ -115,8 +120,6 @@ def _span_times(timings, span: tuple[int, int]) -> tuple[float, float]:
 
 def run_one(script, speech, robot, library, mode: str, alignment: str, seed: int) -> dict[str, Any]:
     """One scenario in one mode: the pipeline result reduced to what the tables need."""
-    from .pipeline import plan_dialogue
-
     t0 = time.perf_counter()
     res = plan_dialogue(script, speech.timings, robot, library, mode=mode, alignment=alignment, seed=seed,
                         audio=speech.audio, sample_rate=speech.sample_rate)
@@ -220,8 +223,6 @@ def clip_jerk(library, rate_hz: float = 100.0) -> dict[str, Any]:
     compresses, ``no_dmp`` never does: jerk scales with 1/tau^3); this isolates what
     the DMP encoding itself does to smoothness.
     """
-    from .compose import KeyframeMotion
-
     rows = {}
     for clip in library:
         d = float(clip.nominal_duration_s)
@@ -241,10 +242,6 @@ def evaluate(out_dir: Path, annotations: Path | None = None, *, robot_name: str 
              modes: Sequence[str] = MODES, alignments: Sequence[str] = ALIGNMENTS,
              library_dir: Path | None = None) -> dict[str, Any]:
     """Run everything; returns the ``results.json`` object (also written with ``jerk.png``)."""
-    from .library import GestureLibrary
-    from .robot import Robot
-    from .speech import synthesize
-
     robot = Robot.load(robot_name)
     library = GestureLibrary.load(library_dir, robot) if library_dir else GestureLibrary.default(robot.name)
     scen = load_scenarios(scenarios_dir or data_dir("scenarios"), QUICK_SCENARIOS if quick else None)
@@ -337,6 +334,4 @@ def run(a: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python tools/evaluate.py``: the same as ``wavesync evaluate``."""
-    from .commands import script_main
-
     return script_main("evaluate", __doc__, add_arguments, run, argv)

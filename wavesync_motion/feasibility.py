@@ -467,7 +467,7 @@ def _collision_setup(robot, pairs: Sequence[Sequence[str]]) -> tuple:
     ~1 ms, and neither depends on the configuration."""
     import pinocchio as pin
 
-    from .robot import build_collision_model
+    from .robot import build_collision_model  # robot imports this module
 
     key = (robot.profile_hash, tuple(tuple(p) for p in pairs))
     hit = _COLLISION_CACHE.get(key)

@@ -47,11 +47,15 @@ import numpy as np
 
 from . import _paths
 from ._errors import InfeasibleGesture, InputError, WavesyncError
-from ._io import write_text_atomic
+from ._io import staged_outputs, write_text_atomic
 from .compose import DMPMotion, JointLimits
 from .dmp import DMP, SMOOTH_FIT_N_BASIS, SMOOTH_FIT_RIDGE_RANGE, Modulation
 from .feasibility import DEFAULT_LIMIT_MARGIN, position_report
 from .gesture import POSITION_MARGIN_RAD, PreparedGesture, cap_style, path_bounds, prepare, resolve_style
+from .numerics import ATOL, ROLLOUT_ATOL_RAD, close, compare_records
+from .retargeting import Retargeter, RetargetOptions, RobotMotion, load_robot_motion, motion_limits
+from .robot import Robot
+from .smpl import is_robot_motion_file, load_amass
 from .style import Style
 
 if sys.version_info >= (3, 11):
@@ -650,8 +654,6 @@ def fit_clip_dmp(q: np.ndarray, fps: float, source: str) -> tuple[DMP, Any, floa
 
 def build_settings(robot, retarget_options=None) -> dict[str, Any]:
     """The settings a build depends on (recorded in the manifest)."""
-    from .retargeting import RetargetOptions
-
     opts = retarget_options or RetargetOptions()
     arm = _arm_length(robot)
     return {
@@ -671,8 +673,6 @@ def build_settings(robot, retarget_options=None) -> dict[str, Any]:
 
 
 def _motion_report(robot, q: np.ndarray, fps: float) -> dict[str, Any]:
-    from .retargeting import motion_limits
-
     ratios = motion_limits(q, fps, robot)
     return {"frames": int(q.shape[0]), "joint_limit_violations": ratios.position_violations,
             "max_velocity_ratio": ratios.max_velocity_ratio,
@@ -699,9 +699,6 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
     Raises:
         DemoRejected: with ``kind`` and a one-line reason naming the file and field.
     """
-    from .retargeting import Retargeter, load_robot_motion
-    from .smpl import is_robot_motion_file, load_amass
-
     t0 = time.perf_counter()
     src = _display_path(demo) if demo is not None else (getattr(motion, "source", "") or "<motion>")
     if sidecar is None:
@@ -788,7 +785,7 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
     # the profile's margin, but the DMP reproduces them only to ~1% and can cut a
     # corner into the torso; every style is reduced towards this motion, so it must be
     # clear itself.
-    from .feasibility import self_collision_distances
+    from .feasibility import self_collision_distances  # looked up per call (tests patch it)
 
     clearance = float(np.min(self_collision_distances(
         robot, dmp.rollout(np.linspace(0.0, nominal, max(8, int(np.ceil(nominal * CLEARANCE_RATE_HZ)) + 1)),
@@ -825,8 +822,6 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
 
 def _complete_motion(motion, robot, src: str):
     """A RobotMotion in the robot's joint order (missing joints at neutral), validated."""
-    from .retargeting import RobotMotion
-
     if not (math.isfinite(motion.fps) and motion.fps > 0):
         raise InputError(src, "fps", f"expected a positive frame rate, got {motion.fps}")
     full = robot.complete(motion.joint_names, motion.q, source=src)
@@ -920,8 +915,6 @@ class GestureLibrary:
             sidecar = Sidecar.from_dict(sidecar, "sidecar")
         if isinstance(motion, (str, os.PathLike)):
             self._check_new(sidecar, str(motion))
-            from .smpl import is_robot_motion_file
-
             try:
                 robot_space = is_robot_motion_file(motion)
             except InputError as exc:
@@ -1037,8 +1030,6 @@ class GestureLibrary:
         naming a missing clip. Clip files of labels no longer in the library are removed.
         Same library → byte-identical files.
         """
-        from ._io import staged_outputs
-
         folder = Path(path)
         manifest = self.manifest()
         # Every file is written in full before any is replaced (a failure leaves the
@@ -1071,8 +1062,6 @@ class GestureLibrary:
         ``robot``, loaded from the manifest's name when None; a different profile
         hash is a warning: the library may be stale) and each clip file's sha256.
         """
-        from .robot import Robot
-
         path = Path(path)
         folder = path.parent if path.is_file() else path
         mpath = folder / MANIFEST
@@ -1140,9 +1129,6 @@ _WORKER: dict[str, Any] = {}
 
 
 def _init_worker(robot_spec: str, options) -> None:
-    from .retargeting import Retargeter
-    from .robot import Robot
-
     logging.getLogger("wavesync_motion").setLevel(logging.ERROR)
     robot = Robot.load(robot_spec)
     _WORKER["robot"] = robot
@@ -1197,9 +1183,6 @@ def build_library(robot: str | os.PathLike, demos: str | os.PathLike | Sequence[
         options: :class:`~.retargeting.RetargetOptions`.
         progress: called with each finished demonstration's file name.
     """
-    from .retargeting import Retargeter, RetargetOptions
-    from .robot import Robot
-
     t0 = time.perf_counter()
     options = options or RetargetOptions()
     robot_obj = Robot.load(robot)
@@ -1311,8 +1294,6 @@ def library_staleness(folder: str | os.PathLike, robot=None,
     Returns:
         one line per reason; empty when the library is current.
     """
-    from .robot import Robot
-
     folder = Path(folder)
     try:
         manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
@@ -1355,8 +1336,6 @@ def stale_message(folder: str | os.PathLike, robot: str, reasons: Sequence[str])
 def _compare_dmps(a: Mapping[str, Any], b: Mapping[str, Any], path: str) -> list[str]:
     """Two stored DMPs are equal when their rollouts are (weights of a well-conditioned
     fit still differ in digits that do not move the rollout; docs/determinism.md)."""
-    from .numerics import ATOL, ROLLOUT_ATOL_RAD, close
-
     try:
         da, db = DMP.from_dict(a, path), DMP.from_dict(b, path)
     except InputError as exc:
@@ -1382,8 +1361,6 @@ def compare_libraries(a: GestureLibrary, b: GestureLibrary) -> list[str]:
     Returns:
         one line per difference (``"<label>.json: keyframes[3][2]: ..."``); empty when equal.
     """
-    from .numerics import compare_records
-
     out = []
     ignore = frozenset(f"clips.{label}.sha256" for label in set(a.labels) | set(b.labels))
     out += [f"{MANIFEST}: {d}" for d in compare_records(a.manifest(), b.manifest(), ignore=ignore)]

@@ -27,6 +27,7 @@ from typing import Any
 
 from ._errors import InputError, WavesyncError
 from .script import Script, normalize_word, tokenize
+from .scripter import DEFAULT_VOCABULARY, script_from_text
 
 __all__ = ["LLMConfig", "LLMError", "SCRIPT_SCHEMA", "script_from_llm"]
 
@@ -143,8 +144,6 @@ def script_from_llm(text: str, config: LLMConfig, vocabulary: Mapping[str, Itera
         LLMError: unreachable server or no valid script after one repair (unless ``fallback``).
         InputError: ``text`` has no words.
     """
-    from .scripter import DEFAULT_VOCABULARY, script_from_text
-
     if not isinstance(text, str) or not tokenize(text):
         raise InputError("text", "", f"no words in {str(text)[:60]!r}")
     vocabulary = DEFAULT_VOCABULARY if vocabulary is None else vocabulary

@@ -28,6 +28,7 @@ import numpy as np
 import numpy.typing as npt
 
 from ._errors import InputError
+from .speech import energy_envelope
 
 __all__ = [
     "DEFAULT_TRIM",
@@ -331,8 +332,6 @@ def energy_prominence(audio: np.ndarray, sample_rate: int, start_s: float, end_s
         sample_rate: [Hz].
         start_s, end_s: the word (or phrase) span in [s], ``start_s <= end_s``.
     """
-    from .speech import energy_envelope
-
     if not (math.isfinite(start_s) and math.isfinite(end_s) and start_s <= end_s):
         raise InputError(_SRC, "start_s/end_s", f"expected start <= end, got [{start_s}, {end_s}]")
     if not (isinstance(sample_rate, (int, np.integer)) and sample_rate > 0):

@@ -34,16 +34,18 @@ raw ``keyframes`` (n_frames, n_joints) at ``fps`` (see :class:`ClipLike`).
 """
 from __future__ import annotations
 
+import io
 import logging
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol, cast
 
 import numpy as np
 
 from ._errors import InputError
+from ._io import staged_outputs, write_json_atomic, write_npz_atomic, write_text_atomic
 from .compose import (
     DEFAULT_RATE_HZ,
     ComposeParams,
@@ -54,7 +56,12 @@ from .compose import (
     compose,
 )
 from .dmp import DMP
+from .feasibility import self_collision_distances
 from .gesture import STYLE_CLEARANCE_M, PreparedGesture, prepare
+from .library import GestureLibrary
+from .robot import Robot
+from .script import Script
+from .speech import Timings, align, insert_pauses, load_timings, write_wav
 from .wavefront import (
     ALIGNMENTS,
     MODES,
@@ -116,8 +123,6 @@ def load_library(robot, path: str | os.PathLike | None = None):
     Raises:
         InputError: no library there.
     """
-    from .library import GestureLibrary
-
     if path is None:
         return GestureLibrary.default(robot.name)
     return GestureLibrary.load(path, robot)
@@ -247,8 +252,6 @@ def audit_composition(comp: Composition, robot=None, *, stride: int = COLLISION_
     the plan's crossover (Eq. 8) and compression (Eq. 7) rules over played gestures."""
     rep = comp.report
     if robot is not None:
-        from .feasibility import self_collision_distances
-
         dmin = float(np.min(self_collision_distances(robot, comp.trajectory.q, stride=stride)))
     else:
         dmin = math.inf
@@ -326,9 +329,7 @@ class DialogueResult:
         renamed into place only when all of them succeeded: a failure leaves no
         new file (earlier outputs of the same names stay as they were).
         """
-        from ._io import staged_outputs, write_json_atomic, write_npz_atomic, write_text_atomic
-        from .plots import plot_pulses
-        from .speech import write_wav
+        from .plots import plot_pulses  # looked up per call (tests patch it)
 
         out = Path(out_dir)
         with staged_outputs(out) as tmp:
@@ -352,8 +353,6 @@ class DialogueResult:
 
 def trajectory_csv(tr: Trajectory) -> str:
     """CSV text: header ``t,<joint names>``, one row per sample, 9 significant digits."""
-    import io
-
     buf = io.StringIO()
     buf.write(",".join(("t",) + tuple(tr.joint_names)) + "\n")
     np.savetxt(buf, np.column_stack([tr.t, tr.q]), delimiter=",", fmt="%.9g")
@@ -400,12 +399,6 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "full", alignm
     robot's limits are not part of the ablation.  The audit then reports the
     crossover violations and ``ok`` is False.
     """
-    from dataclasses import replace
-
-    from .robot import Robot
-    from .script import Script
-    from .speech import Timings, align, insert_pauses, load_timings
-
     if mode not in MODES:
         raise InputError("plan_dialogue", "mode", f"expected one of {MODES}, got {mode!r}")
     if alignment not in ALIGNMENTS:
@@ -454,7 +447,6 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "full", alignm
     cp = compose_params or ComposeParams()
     cp = replace(cp, rate_hz=float(rate_hz), audio_rate_hz=int(sample_rate) if audio is not None and sample_rate
                  else cp.audio_rate_hz)
-    from .feasibility import self_collision_distances
 
     def clearance(q: np.ndarray) -> float:   # blends keep the same clearance as styled gestures
         return float(np.min(self_collision_distances(robot, q))) - STYLE_CLEARANCE_M

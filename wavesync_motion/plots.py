@@ -18,6 +18,7 @@ import numpy as np
 
 from ._errors import InputError
 from ._io import atomic_path
+from .metrics import jerk
 from .siw import SIW
 from .wavefront import Plan, crossover_time, pulse
 
@@ -177,8 +178,6 @@ def plot_jerk(runs_full: dict[str, Any] | None, runs_nodmp: dict[str, Any] | Non
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from .metrics import jerk
 
     fig, ax = plt.subplots(figsize=(7, 3))
     for runs, name, color in ((runs_full, "WaveSync (full)", "C0"), (runs_nodmp, "w/o DMP (no_dmp)", "C3")):

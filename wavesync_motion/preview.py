@@ -22,6 +22,7 @@ import base64
 import contextlib
 import dataclasses
 import hashlib
+import importlib.util
 import io
 import json
 import logging
@@ -32,14 +33,18 @@ import subprocess
 import threading
 import time
 import uuid
+import xml.etree.ElementTree as ET
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import fast_simplification
 import numpy as np
+import umsgpack
 
 from ._errors import InputError
 from ._io import write_npz_atomic, write_text_atomic
+from .robot import _package_dirs
 from .trajectory import Trajectory, load_trajectory
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -168,11 +173,8 @@ def preview_visuals(robot: Robot, max_faces: int = DEFAULT_MAX_FACES,
     """
     if max_faces < 4:
         raise InputError("max_faces", "", f"expected at least 4 triangles per mesh, got {max_faces}")
-    import xml.etree.ElementTree as ET
 
     import pinocchio as pin
-
-    from .robot import _package_dirs
 
     root = Path(cache_dir) if cache_dir is not None else _cache_root()
     urdf = Path(robot.urdf_path)
@@ -349,8 +351,6 @@ def _decimate(vertices: np.ndarray, faces: np.ndarray, max_faces: int) -> tuple[
     vertices = np.ascontiguousarray(vertices, dtype=np.float32)
     faces = np.ascontiguousarray(faces, dtype=np.uint32)
     if len(faces) > max_faces:
-        import fast_simplification
-
         v, f = fast_simplification.simplify(vertices, faces.astype(np.int32),
                                             target_reduction=1.0 - max_faces / len(faces))
         if len(f) > 0:
@@ -526,14 +526,10 @@ def _set_transform(path: str, T: np.ndarray) -> dict[str, Any]:
 
 def _f32(a: np.ndarray):
     """A float32 typed array as Meshcat's msgpack extension (0x17 → Float32Array)."""
-    import umsgpack
-
     return umsgpack.Ext(0x17, np.ascontiguousarray(a, dtype="<f4").tobytes())
 
 
 def _u32(a: np.ndarray):
-    import umsgpack
-
     return umsgpack.Ext(0x16, np.ascontiguousarray(a, dtype="<u4").tobytes())
 
 
@@ -618,8 +614,6 @@ def _continuous(quats: np.ndarray) -> np.ndarray:
 
 
 def _pack(cmd: Mapping[str, Any]) -> bytes:
-    import umsgpack
-
     return umsgpack.packb(cmd, force_float_precision="single")
 
 
@@ -690,8 +684,6 @@ _AUDIO = """<audio id="wavesync-audio" preload="auto" src="data:audio/wav;base64
 
 def _meshcat_js() -> str:
     """Meshcat's viewer bundle, found without importing ``meshcat`` (which loads zmq and tornado)."""
-    import importlib.util
-
     spec = importlib.util.find_spec("meshcat")
     folders = list(spec.submodule_search_locations or []) if spec is not None else []
     for folder in folders:

@@ -27,6 +27,7 @@ import dataclasses
 import json
 import logging
 import os
+import sys
 import tempfile
 import time
 from collections.abc import Mapping
@@ -38,14 +39,18 @@ import numpy as np
 from . import _paths
 from ._errors import InputError
 from ._io import atomic_path, write_json_atomic, write_npz_atomic
+from .feasibility import check_limits
 from .robot import Robot, use_convex_hulls
 from .smpl import (
     JOINT_INDEX,
     HumanMotion,
     Skeleton,
+    _open_npz,
     default_skeleton,
     forward_kinematics,
     load_amass,
+    read_frames,
+    read_rate,
     skeleton_from_model,
 )
 
@@ -262,8 +267,6 @@ def _ensure_package_path() -> None:
 @contextlib.contextmanager
 def _quiet_native_output():
     """Silence what C++ code writes to stdout/stderr (file descriptors 1 and 2)."""
-    import sys
-
     for stream in (sys.stdout, sys.stderr):
         stream.flush()
     saved = [os.dup(1), os.dup(2)]
@@ -472,8 +475,6 @@ class Retargeter:
 def motion_limits(q: np.ndarray, fps: float, robot: Robot):
     """:func:`~.feasibility.check_limits` of a motion sampled at ``fps`` [Hz] against the
     robot's effective limits (positions, finite-difference velocity/acceleration ratios)."""
-    from .feasibility import check_limits
-
     q = np.asarray(q, dtype=float)
     t = np.arange(q.shape[0]) / float(fps)
     return check_limits(t, q, robot.lower, robot.upper, robot.velocity_limit, robot.acceleration_limit,
@@ -491,7 +492,7 @@ def self_distances(robot: Robot, q: np.ndarray, pairs=None) -> np.ndarray:
         shape (n_frames,) [m]; negative values are penetrations (convex hulls).
         See :func:`~.feasibility.self_collision_distances`, which this calls.
     """
-    from .feasibility import self_collision_distances
+    from .feasibility import self_collision_distances  # looked up per call (tests patch it)
 
     return self_collision_distances(robot, q, pairs)
 
@@ -504,8 +505,6 @@ def load_robot_motion(path: str | os.PathLike, robot: Robot) -> tuple[RobotMotio
     the neutral pose; frames outside the effective position limits are *reported*
     in the returned dict (never silently clamped).
     """
-    from .smpl import _open_npz, read_frames, read_rate
-
     path = Path(path)
     data = _open_npz(path)
     for key in ("joint_names", "q", "fps"):

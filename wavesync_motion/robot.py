@@ -13,6 +13,7 @@ import dataclasses
 import functools
 import hashlib
 import itertools
+import json
 import logging
 import os
 import sys
@@ -20,10 +21,13 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import fast_simplification
 import numpy as np
 
 from . import _paths
 from ._errors import InputError, ProfileError
+from ._io import write_json_atomic
+from .feasibility import position_report
 from .smpl import JOINT_INDEX as SMPL_JOINT_INDEX
 
 if sys.version_info >= (3, 11):
@@ -520,8 +524,6 @@ class Robot:
         :func:`~.feasibility.position_report` against the effective limits; values
         within ``tolerance`` [rad] of a limit (a solver sitting on it) are not excursions.
         """
-        from .feasibility import position_report
-
         return position_report(q, self.lower, self.upper, tolerance=tolerance, joint_names=self.joint_names,
                                source=self.name)
 
@@ -564,10 +566,6 @@ class Robot:
         ``tools/curate_collision_pairs.py``), by a key of the profile, URDF and
         curation settings; a curation is cached in the former.
         """
-        import json
-
-        from ._io import write_json_atomic
-
         name = self.collision_pairs_file_name
         for folder in (_cache_dir(), self.profile.path.parent / SHIPPED_PAIRS_FOLDER):
             try:
@@ -585,8 +583,6 @@ class Robot:
     def collision_pairs_file_name(self) -> str:
         """``collision_pairs_<robot>_<key>.json``: the key hashes the profile, the URDF
         and the curation settings, so a stale file is never used."""
-        import json
-
         settings = dataclasses.asdict(self.profile.collisions)
         key = hashlib.sha256(json.dumps([self.profile_hash, settings], sort_keys=True).encode()).hexdigest()[:20]
         return f"collision_pairs_{self.name}_{key}.json"
@@ -622,8 +618,6 @@ def convex_hull(geometry, max_faces: int = HULL_FACES):
     hull = ConvexHull(vertices)
     points = vertices[hull.vertices]
     if len(hull.simplices) > max_faces:
-        import fast_simplification
-
         reduced, _ = fast_simplification.simplify(vertices, hull.simplices, target_count=max_faces)
         points = reduced[ConvexHull(reduced).vertices]
     std_points = coal.StdVec_Vec3s()
