@@ -167,7 +167,7 @@ def _ridge_solve(A: np.ndarray, Y: np.ndarray, ridge: float) -> np.ndarray:
     ``D = diag(|A_i|)`` scales each basis to unit norm, so ``ridge`` has the same
     meaning for every basis (late bases, damped by the canonical variable, are not
     penalized harder) and the normal matrix ``An^T An + ridge I`` has eigenvalues in
-    ``[ridge, n_basis + ridge]``: Cholesky on it is backward stable.
+    ``[ridge, n_basis + ridge]``: a direct solve of it is backward stable.
 
     Args:
         A: design, shape (n_steps, n_basis).
@@ -177,14 +177,15 @@ def _ridge_solve(A: np.ndarray, Y: np.ndarray, ridge: float) -> np.ndarray:
     Returns:
         weights, shape (n_basis, n_dims).
     """
-    import scipy.linalg
-
     d = np.sqrt(np.einsum("ki,ki->i", A, A))
     d[d == 0.0] = 1.0
     An = A / d
     G = An.T @ An
     G[np.diag_indices_from(G)] += ridge
-    W = scipy.linalg.cho_solve(scipy.linalg.cho_factor(G), An.T @ Y)
+    # symmetric positive definite with eigenvalues in [ridge, n_basis + ridge]: LU with
+    # partial pivoting is backward stable here and, at 40-200 bases, faster than
+    # scipy's Cholesky wrappers
+    W = np.linalg.solve(G, An.T @ Y)
     return W / d[:, None]
 
 
