@@ -161,6 +161,48 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _check_fit_args(Y: Any, dt_s: float, n_basis: int, final_z: float, overlap: float, source: str) -> np.ndarray:
+    """Validate the arguments shared by :meth:`DMP.fit` and :meth:`DMP.fit_smoothest`; returns ``Y`` as floats."""
+    Y = np.asarray(Y, dtype=float)
+    if Y.ndim != 2 or Y.shape[0] < 4 or Y.shape[1] < 1:
+        raise InputError(source, "Y", f"expected shape (n_steps>=4, n_dims>=1), got {Y.shape}")
+    if not np.all(np.isfinite(Y)):
+        raise InputError(source, "Y", "contains non-finite values")
+    if not (np.isfinite(dt_s) and dt_s > 0):
+        raise InputError(source, "dt_s", f"expected > 0, got {dt_s!r}")
+    if int(n_basis) != n_basis or n_basis < 2:
+        raise InputError(source, "n_basis", f"expected an integer >= 2, got {n_basis!r}")
+    if not 0.0 < final_z < 1.0:
+        raise InputError(source, "final_z", f"expected in (0, 1), got {final_z!r}")
+    if not 0.0 < overlap < 1.0:
+        raise InputError(source, "overlap", f"expected in (0, 1), got {overlap!r}")
+    return Y
+
+
+def _phase_and_start_velocity(Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Phases ``s`` of the frames, shape (n_steps,), and the start velocity d/ds
+    (second-order one-sided difference), shape (n_dims,), of a demonstration."""
+    h = 1.0 / (Y.shape[0] - 1)
+    s = np.arange(Y.shape[0]) * h
+    return s, (-3.0 * Y[0] + 4.0 * Y[1] - Y[2]) / (2.0 * h)
+
+
+def _lstsq_design(Y: np.ndarray, basis: _Basis, alpha_y: float) -> tuple[np.ndarray, np.ndarray]:
+    """The least-squares fit's design ``A`` (basis responses at the frames), shape
+    (n_steps, n_basis), and target (the demonstration less the unforced response),
+    shape (n_steps, n_dims): the rollout at the frames is ``baseline + A @ W.T``."""
+    s, v0 = _phase_and_start_velocity(Y)
+    A = basis.evaluate(s, 0)[:, 0]
+    return A, Y - _baseline(Y[0], v0, Y[-1], alpha_y, s, 0)[0]
+
+
+def _unit_columns(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``A`` with each column scaled to unit norm, and the norms (zero columns kept at 1)."""
+    d = np.sqrt(np.einsum("ki,ki->i", A, A))
+    d[d == 0.0] = 1.0
+    return A / d, d
+
+
 def _ridge_solve(A: np.ndarray, Y: np.ndarray, ridge: float) -> np.ndarray:
     """Tikhonov least squares ``argmin_W |A W - Y|^2 + ridge |D W|^2`` on unit columns.
 
@@ -177,9 +219,7 @@ def _ridge_solve(A: np.ndarray, Y: np.ndarray, ridge: float) -> np.ndarray:
     Returns:
         weights, shape (n_basis, n_dims).
     """
-    d = np.sqrt(np.einsum("ki,ki->i", A, A))
-    d[d == 0.0] = 1.0
-    An = A / d
+    An, d = _unit_columns(A)
     G = An.T @ An
     G[np.diag_indices_from(G)] += ridge
     # symmetric positive definite with eigenvalues in [ridge, n_basis + ridge]: LU with
@@ -505,35 +545,19 @@ class DMP:
                 (dimensionless, > 0; it keeps the solve well-conditioned).
             source: name used in error messages (e.g. the clip's file).
         """
-        Y = np.asarray(Y, dtype=float)
-        if Y.ndim != 2 or Y.shape[0] < 4 or Y.shape[1] < 1:
-            raise InputError(source, "Y", f"expected shape (n_steps>=4, n_dims>=1), got {Y.shape}")
-        if not np.all(np.isfinite(Y)):
-            raise InputError(source, "Y", "contains non-finite values")
-        if not (np.isfinite(dt_s) and dt_s > 0):
-            raise InputError(source, "dt_s", f"expected > 0, got {dt_s!r}")
-        if int(n_basis) != n_basis or n_basis < 2:
-            raise InputError(source, "n_basis", f"expected an integer >= 2, got {n_basis!r}")
-        if not 0.0 < final_z < 1.0:
-            raise InputError(source, "final_z", f"expected in (0, 1), got {final_z!r}")
-        if not 0.0 < overlap < 1.0:
-            raise InputError(source, "overlap", f"expected in (0, 1), got {overlap!r}")
+        Y = _check_fit_args(Y, dt_s, n_basis, final_z, overlap, source)
         if not (np.isfinite(ridge) and ridge > 0):
             raise InputError(source, "ridge", f"expected > 0, got {ridge!r}")
         if method not in ("lstsq", "lwr"):
             raise InputError(source, "method", f"expected 'lstsq' or 'lwr', got {method!r}")
         n_steps = Y.shape[0]
         T = (n_steps - 1) * dt_s
-        h = 1.0 / (n_steps - 1)
-        s = np.arange(n_steps) * h
         alpha_z = -math.log(final_z)
         x0, g = Y[0], Y[-1]
-        # start velocity d/ds, second-order one-sided difference
-        v0 = (-3.0 * Y[0] + 4.0 * Y[1] - Y[2]) / (2.0 * h)
+        s, v0 = _phase_and_start_velocity(Y)
         basis = _basis(int(n_basis), float(alpha_y), alpha_z, float(overlap))
         if method == "lstsq":
-            A = basis.evaluate(s, 0)[:, 0]  # (n_steps, n_basis)
-            target = Y - _baseline(x0, v0, g, alpha_y, s, 0)[0]  # (n_steps, n_dims)
+            A, target = _lstsq_design(Y, basis, alpha_y)
             W = _ridge_solve(A, target, ridge).T
         else:
             Yd = np.gradient(Y, s, axis=0, edge_order=2)
@@ -582,17 +606,10 @@ class DMP:
         lo, hi = (float(r) for r in ridge_range)
         if not (0 < lo < hi and np.isfinite(hi)):
             raise InputError(source, "ridge_range", f"expected 0 < lowest < highest, got {ridge_range!r}")
-        probe = cls.fit(Y, dt_s, n_basis=n_basis, alpha_y=alpha_y, final_z=final_z, overlap=overlap, ridge=hi,
-                        source=source)  # validates the arguments
-        Y = np.asarray(Y, dtype=float)
-        n_steps = Y.shape[0]
-        s = np.arange(n_steps) / (n_steps - 1)
-        v0 = (-3.0 * Y[0] + 4.0 * Y[1] - Y[2]) * ((n_steps - 1) / 2.0)
-        A = probe._basis.evaluate(s, 0)[:, 0]
-        target = Y - _baseline(Y[0], v0, Y[-1], probe.alpha_y, s, 0)[0]
-        d = np.sqrt(np.einsum("ki,ki->i", A, A))
-        d[d == 0.0] = 1.0
-        An = A / d
+        Y = _check_fit_args(Y, dt_s, n_basis, final_z, overlap, source)
+        basis = _basis(int(n_basis), float(alpha_y), -math.log(final_z), float(overlap))
+        A, target = _lstsq_design(Y, basis, alpha_y)  # the design and target DMP.fit solves
+        An, _ = _unit_columns(A)
         eig, V = np.linalg.eigh(An.T @ An)
         b = V.T @ (An.T @ target)  # (n_basis, n_dims)
         scale = np.maximum(Y.max(axis=0) - Y.min(axis=0), MIN_RANGE_OF_MOTION)

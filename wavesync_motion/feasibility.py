@@ -363,8 +363,8 @@ def position_report(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, *, tole
         raise InputError(source, "lower/upper", "a lower limit exceeds its upper limit")
     names = tuple(joint_names) if joint_names is not None else tuple(f"joint{i}" for i in range(n))
     bad = (q < lo - tolerance) | (q > hi + tolerance)
-    below = np.maximum(lo - q.min(axis=0, initial=np.inf), 0.0) if len(q) else np.zeros(n)
-    above = np.maximum(q.max(axis=0, initial=-np.inf) - hi, 0.0) if len(q) else np.zeros(n)
+    below = np.maximum(lo - q.min(axis=0, initial=np.inf), 0.0)   # 0 for no frames
+    above = np.maximum(q.max(axis=0, initial=-np.inf) - hi, 0.0)
     frames = tuple(int(f) for f in np.flatnonzero(bad.any(axis=1)))
     joints = tuple(names[j] for j in np.flatnonzero(bad.any(axis=0)))
     return PositionReport(not bad.any(), below, above, int(bad.sum()), frames, joints)
