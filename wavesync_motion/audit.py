@@ -49,6 +49,7 @@ import numpy as np
 from ._errors import InfeasibleGesture, InputError
 from ._io import write_text_atomic
 from .commands import script_main
+from .commands.audit import add_arguments
 from .feasibility import _differences, check_limits, self_collision_distances
 from .gesture import IDENTITY_STYLE, PreparedGesture, prepare
 from .library import Clip, GestureLibrary
@@ -496,18 +497,6 @@ def to_json(res: dict[str, Any]) -> dict[str, Any]:
             "violations": res["violations"], "ok": res["violations"] == 0,
             "findings": [{k: clean(v) for k, v in dataclasses.asdict(f).items()} for f in res["findings"]],
             "excursions": [dataclasses.asdict(e) for e in res["excursions"]]}
-
-
-def add_arguments(ap: argparse.ArgumentParser) -> None:
-    """The audit's command-line options (shared by ``wavesync audit`` and the tool)."""
-    ap.add_argument("target", help="LIBRARY_DIR, OUT_DIR (schedule.json + trajectory.npz), CLIP.json or CLIP.npz")
-    ap.add_argument("--robot", default=None, help="robot profile (default: the one the target names, else g1)")
-    ap.add_argument("--json", dest="json_path", default=None, help="write every finding to this JSON file")
-    ap.add_argument("--plots", default=None, help="write per-joint plots (PNG) into this folder")
-    ap.add_argument("--rho-d", type=float, default=DEFAULT_RHO_D, help="maximum compression ratio rho_D (Eq. 7)")
-    ap.add_argument("--no-emotions", action="store_true", help="library: identity and max amplitude only")
-    ap.add_argument("--no-collisions", action="store_true", help="skip the self-collision distances")
-    ap.add_argument("--all", action="store_true", help="library: print every case, not the worst per check")
 
 
 def run(a: argparse.Namespace) -> int:

@@ -50,6 +50,7 @@ from ._errors import InputError
 from ._io import write_text_atomic
 from ._paths import data_dir
 from .commands import script_main
+from .commands.evaluate import add_arguments
 from .compose import KeyframeMotion
 from .library import GestureLibrary
 from .metrics import (
@@ -306,18 +307,6 @@ def _json_default(x):
     if isinstance(x, (np.floating, np.integer)):
         return x.item()
     raise TypeError(type(x).__name__)
-
-
-def add_arguments(ap: argparse.ArgumentParser) -> None:
-    """The evaluation's command-line options (shared by ``wavesync evaluate`` and the tool)."""
-    ap.add_argument("--annotations", type=Path, default=None, help="human press times (JSON, see above)")
-    ap.add_argument("--out", type=Path, default=Path("out/evaluation"), help="output folder")
-    ap.add_argument("--robot", default="g1")
-    ap.add_argument("--library", type=Path, default=None, help="library folder (default: the shipped one)")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--scenarios", type=Path, default=None, help="folder with s*.json (default: scenarios/)")
-    ap.add_argument("--trim", type=float, default=None, help=f"consensus trim fraction (default {DEFAULT_TRIM})")
-    ap.add_argument("--quick", action="store_true", help="S1 and S5, stroke alignment only (smoke test)")
 
 
 def run(a: argparse.Namespace) -> int:
