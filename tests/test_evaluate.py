@@ -19,7 +19,7 @@ def test_quick_run_writes_results_and_fig4(quick):
     assert (out / "jerk.png").stat().st_size > 1000
     data = json.loads((out / "results.json").read_text())
     assert data["scenarios"] == ["S1", "S5"]
-    assert set(data["tables"]) == {f"{m}/stroke" for m in ("full", "no_siw", "no_dmp", "no_wavefront")}
+    assert set(data["tables"]) == {f"{m}/stroke" for m in ("fluent", "full", "no_siw", "no_dmp", "no_wavefront")}
     assert data["references"] == ["t_c", "prominence"]
     assert "proxy t_c" in res["text"] and "proxy prominence" in res["text"]
 

@@ -33,16 +33,20 @@ def speeches():
     return out
 
 
+@pytest.mark.parametrize("mode", ["fluent", "full"])
 @pytest.mark.parametrize("name", SCENES)
-def test_paper_scenes_schedule_with_an_ok_audit(name, g1, g1_library, speeches):
+def test_paper_scenes_schedule_with_an_ok_audit(name, mode, g1, g1_library, speeches):
     script, sp = speeches[name]
-    res = plan_dialogue(script, sp.timings, g1, g1_library, audio=sp.audio, sample_rate=sp.sample_rate, seed=0)
+    res = plan_dialogue(script, sp.timings, g1, g1_library, audio=sp.audio, sample_rate=sp.sample_rate, seed=0,
+                        mode=mode)
     a = res.audit
     assert a.crossover_violations == 0 and a.compression_violations == 0
     assert a.ok, a
     tr = res.trajectory
-    rep = check_limits(tr.t, tr.q, g1.lower, g1.upper, g1.velocity_limit, g1.acceleration_limit)
+    rep = check_limits(tr.t, tr.q, g1.lower, g1.upper, g1.velocity_limit, g1.acceleration_limit,
+                       jerk=g1.jerk_limit if mode == "fluent" else None)
     assert rep.ok
+    assert a.jerk_limited == (mode == "fluent") and (mode != "fluent" or a.max_jerk_ratio <= 1.0)
     assert np.min(self_collision_distances(g1, tr.q)) >= 0.0
     # one clock: trajectory and audio start together at 0; the motion covers the speech
     assert tr.t[0] == 0.0 and tr.t[-1] >= res.timings.words[-1].end_s - 1e-9
@@ -52,9 +56,10 @@ def test_paper_scenes_schedule_with_an_ok_audit(name, g1, g1_library, speeches):
     # (the audio shifts by whole samples: at most half a sample per pause of drift)
     for w_plan, w_t in zip(res.plan.words, res.timings.words):
         assert w_t.start_s == pytest.approx(w_plan.start_s, abs=0.5 * len(res.plan.pauses) / sp.sample_rate + 1e-9)
-    # strokes on their (shifted) targets, gestures in segment order
+    # strokes on their (shifted) targets (fluent: at most max_stroke_lag_s late), gestures in segment order
+    lag = res.plan.params.max_stroke_lag_s if mode == "fluent" else 0.0
     for g in res.plan.gestures:
-        assert g.peak_s == pytest.approx(g.target_s, abs=1e-9)
+        assert g.target_s - 1e-9 <= g.peak_s <= g.target_s + lag + 1e-9
         assert g.crossover_in_s <= g.peak_s <= g.crossover_out_s
 
 
@@ -74,8 +79,9 @@ def test_files_are_complete_and_consistent(tmp_path, g1, g1_library, speeches):
                 "crossover_in_s", "crossover_out_s", "delay_s"):
         assert key in g0
     assert g0["emphasized_word"] == "issue" and sched["robot"] == "g1"
-    for g in sched["gestures"]:
-        assert g["lower_bound_s"] >= max(g["topp_min_duration_s"], g["uniform_min_duration_s"]) - 1e-12
+    for g in sched["gestures"]:     # fluent: the retimed path's bound, which uniform scaling never beats
+        assert g["lower_bound_s"] >= g["retimed_min_duration_s"] - 1e-12
+        assert g["retimed_min_duration_s"] <= g["uniform_min_duration_s"] + 1e-12
     npz = np.load(tmp_path / "trajectory.npz")
     assert set(npz.files) == {"t", "q", "joint_names", "rate"}
     assert tuple(npz["joint_names"]) == g1.joint_names and float(npz["rate"]) == 100.0

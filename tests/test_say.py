@@ -28,8 +28,10 @@ def test_say_writes_every_output(hello, capsys):
     assert audit["ok"] is True and audit["crossover_violations"] == 0 and audit["compression_violations"] == 0
     labels = [g["label"] for g in schedule["gestures"]]
     assert "hello" in labels and "welcome" in labels
-    for g in schedule["gestures"]:           # stroke alignment: each stroke on its target
-        assert g["peak_s"] == pytest.approx(g["target_s"], abs=1e-6)
+    lag = schedule["max_stroke_lag_s"]      # fluent: a stroke may land a little after its target
+    assert schedule["mode"] == "fluent" and 0 < lag <= 0.08
+    for g in schedule["gestures"]:
+        assert g["target_s"] - 1e-6 <= g["peak_s"] <= g["target_s"] + lag + 1e-6
     traj = np.load(hello / "trajectory.npz")
     assert traj["q"].shape[1] == 17 and float(traj["rate"]) == 100.0
     timings = json.loads((hello / "timings.json").read_text())

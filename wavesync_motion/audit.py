@@ -276,8 +276,12 @@ def audit_schedule_json(sched: dict[str, Any], subject: str = "schedule") -> lis
         name = f"#{g['index']} {g['label']}"
         d, d0, lb = float(g["duration_s"]), float(g["nominal_duration_s"]), float(g["lower_bound_s"])
         topp = float(g["topp_min_duration_s"])
-        # the pipeline bounds uniform DMP time scaling too (schedule.json: uniform_min_duration_s)
-        bound = max(topp, float(g.get("uniform_min_duration_s") or 0.0))
+        # the pipeline bounds uniform DMP time scaling too (schedule.json: uniform_min_duration_s);
+        # fluent gestures are retimed, and their bound is the retiming's (retimed_min_duration_s)
+        if g.get("retimed_min_duration_s") is not None:
+            bound = float(g["retimed_min_duration_s"])
+        else:
+            bound = max(topp, float(g.get("uniform_min_duration_s") or 0.0))
         floor = d0 if mode == "no_dmp" else max(rho_D * d0, bound)
         ceil = max(d0, bound)
         compressed += d < d0 - TIME_TOL_S
@@ -285,7 +289,7 @@ def audit_schedule_json(sched: dict[str, Any], subject: str = "schedule") -> lis
                       floor - TIME_TOL_S <= d <= ceil + TIME_TOL_S and lb >= floor - TIME_TOL_S
                       and d >= lb - TIME_TOL_S, f"D = {d:.3f} s, L = {lb:.3f} s, D0 = {d0:.3f} s"))
         out.append(_f(subject, name, "topp_min_vs_duration_s", bound, d, bound <= d + TIME_TOL_S,
-                      f"D_TOPP {topp:.3f} s" + (f", D_uniform {bound:.3f} s" if bound > topp else "")))
+                      f"D_TOPP {topp:.3f} s" + (f", bound {bound:.3f} s" if bound > topp else "")))
         out.append(_f(subject, name, "tau_consistency", float(g["tau"]), d / d0,
                       abs(float(g["tau"]) - d / d0) <= 1e-6 * max(1.0, d / d0)))
         w_in, w_out, p = float(g["crossover_in_s"]), float(g["crossover_out_s"]), float(g["peak_s"])
@@ -298,8 +302,16 @@ def audit_schedule_json(sched: dict[str, Any], subject: str = "schedule") -> lis
         h = crossover_height(pa, fall, pb, rise)
         tx = crossover_time(pa, fall, pb, rise) if pb >= pa else math.nan
         ok = h <= rho_C + RATIO_TOL and pa <= pb
-        out.append(_f(subject, f"#{a['index']}->#{b['index']}", "crossover_height", h, rho_C, ok,
-                      f"t_x = {tx:.3f} s between peaks {pa:.3f} and {pb:.3f} s", soft=soft))
+        note = f"t_x = {tx:.3f} s between peaks {pa:.3f} and {pb:.3f} s"
+        wa, wb = a.get("played_s"), b.get("played_s")
+        if mode == "fluent" and not ok and pb > pa and wa and wb:
+            # co-articulated: the transition between the played windows may take at most
+            # (1 - k) / k of the peak gap (the crossover rule on the played windows)
+            k = math.sqrt(1.0 - rho_C)
+            share = (float(wb[0]) - float(wa[1])) / (pb - pa)
+            ok = k == 0.0 or share <= (1.0 - k) / k + RATIO_TOL
+            note = f"co-articulated: the transition takes {100 * share:.0f} % of the {pb - pa:.3f} s peak gap"
+        out.append(_f(subject, f"#{a['index']}->#{b['index']}", "crossover_height", h, rho_C, ok, note, soft=soft))
         out.append(_f(subject, f"#{a['index']}->#{b['index']}", "windows_ordered",
                       float(b["crossover_in_s"]) - float(a["crossover_out_s"]), 0.0,
                       float(b["crossover_in_s"]) >= float(a["crossover_out_s"]) - TIME_TOL_S))

@@ -27,7 +27,7 @@ import logging
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import NamedTuple, Protocol, runtime_checkable
+from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -35,6 +35,7 @@ from . import quintic
 from ._errors import InfeasibleGesture, InputError, WavesyncError
 from .dmp import DMP, Modulation
 from .feasibility import POSITION_TOL_RAD, LimitReport, check_limits
+from .jerkmove import JerkLimitedMove, jerk_limited_move
 from .timeline import Pause, merge_pauses, word_shifts
 from .trajectory import Trajectory
 from .wavefront import Plan, ScheduledGesture, ScheduledWord
@@ -46,6 +47,7 @@ __all__ = [
     "BLEND_LIMIT_FRACTION",
     "DEFAULT_MIN_BLEND_S",
     "DEFAULT_RATE_HZ",
+    "FINE_TRIM_STEPS",
     "MAX_BLEND_S",
     "MAX_TRIM_FRACTION",
     "Blend",
@@ -62,6 +64,7 @@ __all__ = [
     "Trajectory",
     "compose",
     "quintic_blend",
+    "rest_to_rest_time",
 ]
 
 DEFAULT_RATE_HZ = 100.0
@@ -84,6 +87,9 @@ TRIM_STEPS = (0.25, 0.5, 0.75, 1.0)
 """Fractions of a window's trimmable edge tried, in order, when a hand-over blend
 needs more time than the gap between the windows: the first that needs no delay
 wins, else the one that needs the least (the rest becomes a delay)."""
+
+FINE_TRIM_STEPS = tuple(float(x) for x in np.round(np.linspace(0.0625, 1.0, 16), 6))
+"""A finer trim search (16 steps) for the ``fluent`` mode."""
 
 BLEND_COLLISION_RATE_HZ = 50.0
 """Rate [Hz] at which candidate blends are sampled for the ``clearance`` check."""
@@ -260,6 +266,8 @@ class JointLimits:
         rest: rest (neutral) pose in [rad], shape (n_joints,), held before the
             first and after the last gesture.
         joint_names: names, length n_joints.
+        jerk: [rad/s^3], shape (n_joints,), or None: no jerk limit (the paper's
+            modes; the ``fluent`` mode sets it).
     """
 
     lower: np.ndarray
@@ -268,6 +276,7 @@ class JointLimits:
     acceleration: np.ndarray
     rest: np.ndarray
     joint_names: tuple[str, ...]
+    jerk: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.joint_names)
@@ -279,14 +288,20 @@ class JointLimits:
             object.__setattr__(self, name, a)
         if np.any(self.velocity <= 0) or np.any(self.acceleration <= 0):
             raise InputError("joint limits", "velocity/acceleration", "expected positive limits")
+        if self.jerk is not None:
+            j = np.array(self.jerk, dtype=float)
+            if j.shape != (n,) or not np.all(np.isfinite(j)) or np.any(j <= 0):
+                raise InputError("joint limits", "jerk", f"expected {n} finite positive values, got {j}")
+            j.setflags(write=False)
+            object.__setattr__(self, "jerk", j)
         if np.any(self.rest < self.lower) or np.any(self.rest > self.upper):
             raise InputError("joint limits", "rest", "the rest pose is outside the position limits")
 
     @classmethod
-    def from_robot(cls, robot) -> JointLimits:
-        """From a :class:`~.robot.Robot` (effective limits, neutral pose)."""
+    def from_robot(cls, robot, *, jerk: bool = False) -> JointLimits:
+        """From a :class:`~.robot.Robot` (effective limits, neutral pose; its jerk limits with ``jerk``)."""
         return cls(robot.lower, robot.upper, robot.velocity_limit, robot.acceleration_limit, robot.neutral,
-                   tuple(robot.joint_names))
+                   tuple(robot.joint_names), robot.jerk_limit if jerk else None)
 
 
 @dataclass(frozen=True)
@@ -302,6 +317,15 @@ class ComposeParams:
         audio_rate_hz: when given, every delay the composer adds is rounded *up* to
             whole audio samples, so the motion shifts exactly as much as
             :func:`~.speech.insert_pauses` shifts the audio.
+        transitions: ``"quintic"`` (the paper's minimum-jerk-shaped blends, length
+            searched within the limits) or ``"jerk_limited"`` (Ruckig's time-optimal
+            jerk-limited moves, :mod:`.jerkmove`; needs jerk limits; ``fluent``).
+        max_start_trim_fraction: the share of the first gesture's preparation the
+            blend from rest may take (None: ``max_trim_fraction``); rest has no pulse
+            to cross, so ``fluent`` lets the hands approach the first stroke directly.
+        trim_steps: the fractions of a window's trimmable edge tried, increasing
+            (default :data:`TRIM_STEPS`; ``fluent``, whose jerk-limited moves cost
+            0.1 ms each, tries :data:`FINE_TRIM_STEPS`).
     """
 
     rate_hz: float = DEFAULT_RATE_HZ
@@ -310,6 +334,9 @@ class ComposeParams:
     limit_fraction: float = BLEND_LIMIT_FRACTION
     max_blend_s: float = MAX_BLEND_S
     audio_rate_hz: int | None = None
+    transitions: Literal["quintic", "jerk_limited"] = "quintic"
+    max_start_trim_fraction: float | None = None
+    trim_steps: tuple[float, ...] = TRIM_STEPS
 
     def __post_init__(self) -> None:
         for name in ("rate_hz", "min_blend_s", "max_blend_s"):
@@ -319,10 +346,20 @@ class ComposeParams:
         if not 0.0 <= self.max_trim_fraction < 1.0:
             raise InputError("compose parameters", "max_trim_fraction",
                              f"expected in [0, 1), got {self.max_trim_fraction!r}")
+        steps = tuple(self.trim_steps)
+        if not steps or any(not 0.0 < x <= 1.0 for x in steps) or list(steps) != sorted(steps):
+            raise InputError("compose parameters", "trim_steps",
+                             f"expected increasing fractions in (0, 1], got {steps}")
+        if self.max_start_trim_fraction is not None and not 0.0 <= self.max_start_trim_fraction <= 1.0:
+            raise InputError("compose parameters", "max_start_trim_fraction",
+                             f"expected in [0, 1], got {self.max_start_trim_fraction!r}")
         if not 0.0 < self.limit_fraction <= 1.0:
             raise InputError("compose parameters", "limit_fraction", f"expected in (0, 1], got {self.limit_fraction!r}")
         if self.max_blend_s < self.min_blend_s:
             raise InputError("compose parameters", "max_blend_s", "must be >= min_blend_s")
+        if self.transitions not in ("quintic", "jerk_limited"):
+            raise InputError("compose parameters", "transitions",
+                             f"expected 'quintic' or 'jerk_limited', got {self.transitions!r}")
 
 
 # --------------------------------------------------------------------------- blends
@@ -333,13 +370,14 @@ State = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 @dataclass(frozen=True, eq=False)
 class Blend:
-    """A quintic from state A at ``t0_s`` to state B at ``t0_s + duration_s``.
+    """A transition from state A at ``t0_s`` to state B at ``t0_s + duration_s``.
 
     Attributes:
         t0_s: start time in [s] (final timeline).
         duration_s: length T in [s] (> 0).
-        coeffs: coefficients of x(u) = sum_k c_k u^k in the blend phase
-            u = (t - t0)/T, shape (6, n_joints) (:func:`.quintic.coefficients`).
+        coeffs: a quintic's coefficients of x(u) = sum_k c_k u^k in the blend phase
+            u = (t - t0)/T, shape (6, n_joints) (:func:`.quintic.coefficients`), or a
+            :class:`~.jerkmove.JerkLimitedMove` (``transitions="jerk_limited"``).
         kind: ``"start"`` (rest -> gesture), ``"handover"`` (gesture -> gesture at
             their crossover windows), ``"via_rest"`` (one of a pair: gesture -> rest
             pose, then rest pose -> next gesture, with the rest pose held between,
@@ -351,7 +389,7 @@ class Blend:
 
     t0_s: float
     duration_s: float
-    coeffs: np.ndarray
+    coeffs: np.ndarray | JerkLimitedMove
     kind: str
     before: int | None
     after: int | None
@@ -364,9 +402,16 @@ class Blend:
 
     def evaluate(self, t_s: np.ndarray) -> State:
         """Q [rad], qd [rad/s], qdd [rad/s^2] at absolute times ``t_s`` [s] (shape (K,)), each (K, n_joints)."""
-        u = (np.asarray(t_s, dtype=float) - self.t0_s) / self.duration_s
-        x = quintic.evaluate(self.coeffs, u, self.duration_s)
+        x = _evaluate_blend(self.coeffs, np.asarray(t_s, dtype=float) - self.t0_s, self.duration_s)
         return x[:, 0], x[:, 1], x[:, 2]
+
+
+def _evaluate_blend(c: np.ndarray | JerkLimitedMove, t_local_s: np.ndarray, duration_s: float,
+                    order: int = 2) -> np.ndarray:
+    """A blend (quintic coefficients or a jerk-limited move) at local times [s]: shape (K, order + 1, n)."""
+    if isinstance(c, JerkLimitedMove):
+        return c.evaluate(t_local_s, order)
+    return quintic.evaluate(c, np.asarray(t_local_s) / duration_s, duration_s, order=order)
 
 
 def quintic_blend(q0: np.ndarray, v0: np.ndarray, a0: np.ndarray, q1: np.ndarray, v1: np.ndarray,
@@ -380,16 +425,18 @@ def quintic_blend(q0: np.ndarray, v0: np.ndarray, a0: np.ndarray, q1: np.ndarray
     return quintic.coefficients(q0, v0, a0, q1, v1, a1, float(duration_s))
 
 
-def _rest_to_rest_time(h: np.ndarray, lim: JointLimits, frac: float) -> float:
+def rest_to_rest_time(h: np.ndarray, lim: JointLimits, frac: float = BLEND_LIMIT_FRACTION) -> float:
     """Shortest minimum-jerk rest-to-rest time for the displacement ``h`` [s]:
-    max |v| = 1.875 |h| / T and max |a| = 5.7735 |h| / T^2 (a first guess)."""
+    max |v| = 1.875 |h| / T, max |a| = 5.7735 |h| / T^2 and max |j| = 60 |h| / T^3."""
     ah = np.abs(h)
-    return float(max(np.max(1.875 * ah / (frac * lim.velocity)),
-                     np.sqrt(np.max(5.7735 * ah / (frac * lim.acceleration)))))
+    T = max(np.max(1.875 * ah / (frac * lim.velocity)), np.sqrt(np.max(5.7735 * ah / (frac * lim.acceleration))))
+    if lim.jerk is not None:
+        T = max(T, np.cbrt(np.max(60.0 * ah / (frac * lim.jerk))))
+    return float(T)
 
 
-_GRID_BASIS = quintic.power_basis(np.linspace(0.0, 1.0, BLEND_GRID_POINTS), 2, 1.0)
-"""Powers of the blend phase and their phase derivatives on the check grid, shape (G, 3, 6)."""
+_GRID_BASIS = quintic.power_basis(np.linspace(0.0, 1.0, BLEND_GRID_POINTS), 3, 1.0)
+"""Powers of the blend phase and their phase derivatives on the check grid, shape (G, 4, 6)."""
 
 
 def _feasible_mask(c: np.ndarray, Ts: np.ndarray, lim: JointLimits, frac: float) -> np.ndarray:
@@ -401,12 +448,15 @@ def _feasible_mask(c: np.ndarray, Ts: np.ndarray, lim: JointLimits, frac: float)
         lim: the limits (velocity and acceleration at ``frac`` of them).
         frac: fraction of the velocity and acceleration limits allowed.
     """
-    x = np.einsum("grm,kmn->rkgn", _GRID_BASIS, c)                      # (3, K, G, n), phase derivatives
+    basis = _GRID_BASIS if lim.jerk is not None else _GRID_BASIS[:, :3]
+    x = np.einsum("grm,kmn->rkgn", basis, c)                            # (3 or 4, K, G, n), phase derivatives
     q = x[0]
     qd = x[1] / Ts[:, None, None]
     qdd = x[2] / (Ts * Ts)[:, None, None]
     ok = (np.abs(qd) <= frac * lim.velocity).all(axis=(1, 2))
     ok &= (np.abs(qdd) <= frac * lim.acceleration).all(axis=(1, 2))
+    if lim.jerk is not None:       # a quintic's jerk is quadratic in u: the grid sees its peak
+        ok &= (np.abs(x[3] / (Ts ** 3)[:, None, None]) <= frac * lim.jerk).all(axis=(1, 2))
     # between grid points a position can exceed its grid maximum by at most
     # h^2/8 * max|qdd| (h = grid step in [s]); keep that much from the limits
     slack = ((Ts / (BLEND_GRID_POINTS - 1)) ** 2 / 8.0)[:, None, None] * lim.acceleration
@@ -447,6 +497,32 @@ def _shortest_quintic(state_a: State, state_b: State, length0: float, lim: Joint
         else:
             lo = mid
     return hi, coeffs(np.array([hi]))[0]
+
+
+def _shortest_move(state_a: State, state_b: State, length0: float, lim: JointLimits,
+                   p: ComposeParams) -> tuple[float, JerkLimitedMove] | None:
+    """Ruckig's time-optimal jerk-limited move from A to B, lasting at least ``length0`` [s]
+    (and at most ``max_blend_s``), as ``(T [s], move)``; None when there is none."""
+    if lim.jerk is None:
+        raise InputError("compose parameters", "transitions", "jerk-limited transitions need jerk limits")
+    fastest = jerk_limited_move(state_a, state_b, lim.velocity, lim.acceleration, lim.jerk, lower=lim.lower,
+                                upper=lim.upper)
+    if fastest is None or fastest.duration_s > p.max_blend_s:
+        return None
+    T = max(length0, fastest.duration_s, _TIME_TOL_S)
+    # the smoothest transition of that length is the quintic (minimum jerk for its end
+    # states); Ruckig's profile rides on the jerk limit, so it is used only where no
+    # quintic of the length fits the limits
+    c = quintic.coefficients(*state_a, *state_b, np.array([T]))
+    if _feasible_mask(c, np.array([T]), lim, p.limit_fraction)[0]:
+        return T, c[0]
+    if T > fastest.duration_s + _TIME_TOL_S:
+        move = jerk_limited_move(state_a, state_b, lim.velocity, lim.acceleration, lim.jerk, lower=lim.lower,
+                                 upper=lim.upper, minimum_duration_s=T)
+        if move is None:
+            return None
+        return move.duration_s, move
+    return fastest.duration_s, fastest
 
 
 def _bridge(state_a: State, state_b: State, length0: float, lim: JointLimits, p: ComposeParams,
@@ -614,26 +690,43 @@ class _Context:
         ta, tb = end_a + delays.shift[a], start_b + delays.total
         return _Gap(ta, tb, self.state(a, ta, delays.shift[a]), self.state(b, tb, delays.total))
 
-    def clear(self, blend: tuple[float, np.ndarray]) -> bool:
+    def clear(self, blend: tuple[float, Any]) -> bool:
         """Whether the blend ``(T [s], coefficients (6, n_joints))`` keeps the clearance
         >= 0 at :data:`BLEND_COLLISION_RATE_HZ` (always True without a clearance)."""
         if self.clearance is None:
             return True
         T, c = blend
         u = np.linspace(0.0, 1.0, max(3, int(math.ceil(T * BLEND_COLLISION_RATE_HZ)) + 1))
-        return self.clearance(quintic.evaluate(c, u, T, order=0)[:, 0]) >= 0.0
+        return self.clearance(_evaluate_blend(c, u * T, T, order=0)[:, 0]) >= 0.0
 
-    def shortest(self, gap: _Gap) -> tuple[float, np.ndarray] | None:
-        """The shortest quintic over at least ``gap`` within the limits (see :func:`_shortest_quintic`)."""
+    def shortest(self, gap: _Gap) -> tuple[float, Any] | None:
+        """The shortest blend over at least ``gap`` within the limits (see :func:`_shortest_quintic`
+        and :func:`_shortest_move`)."""
+        if self.params.transitions == "jerk_limited":
+            return _shortest_move(gap.state0, gap.state1, gap.length_s, self.limits, self.params)
         return _shortest_quintic(gap.state0, gap.state1, gap.length_s, self.limits, self.params,
                                  self.params.max_blend_s)
 
-    def bridge_rest(self, state_a: State, state_b: State, label: str) -> tuple[float, np.ndarray]:
+    def exactly(self, state_a: State, state_b: State, duration_s: float) -> Any:
+        """The blend from A to B lasting exactly ``duration_s`` [s] (longer than the shortest)."""
+        if self.params.transitions == "jerk_limited":
+            found = _shortest_move(state_a, state_b, duration_s, self.limits, self.params)
+            if found is None:
+                raise InfeasibleBlend("blend", "no jerk-limited move", duration_s)
+            return found[1]
+        return quintic_blend(*state_a, *state_b, duration_s)
+
+    def bridge_rest(self, state_a: State, state_b: State, label: str) -> tuple[float, Any]:
         """The shortest blend ``(T [s], coefficients)`` between a gesture state and the rest
         pose (either way), at least ``min_blend_s`` and the minimum-jerk rest-to-rest time
         of the displacement; :class:`InfeasibleBlend` when none exists."""
         p = self.params
-        length0 = max(p.min_blend_s, _rest_to_rest_time(state_b[0] - state_a[0], self.limits, p.limit_fraction))
+        if p.transitions == "jerk_limited":
+            found = _shortest_move(state_a, state_b, p.min_blend_s, self.limits, p)
+            if found is None:
+                raise InfeasibleBlend(label, "no jerk-limited move respects the limits", p.max_blend_s)
+            return found
+        length0 = max(p.min_blend_s, rest_to_rest_time(state_b[0] - state_a[0], self.limits, p.limit_fraction))
         return _bridge(state_a, state_b, length0, self.limits, p, label)
 
 
@@ -748,10 +841,15 @@ def _check_windows(ctx: _Context, played: Sequence[int], win: _Windows) -> None:
         q, qd, qdd = ctx.motion(j).sample(np.linspace(win.start[j], win.end[j], k) - g.start_s, g.duration_s)
         rv = float(np.max(np.abs(qd) / lim.velocity))
         ra = float(np.max(np.abs(qdd) / lim.acceleration))
+        rj = 0.0
+        if lim.jerk is not None and k > 2:    # finite differences of the analytic acceleration
+            dt = (win.end[j] - win.start[j]) / (k - 1)
+            rj = float(np.max(np.abs(np.diff(qdd, axis=0)) / dt / lim.jerk))
         outside = bool(np.any(q < lim.lower - POSITION_TOL_RAD) or np.any(q > lim.upper + POSITION_TOL_RAD))
-        if rv > 1.0 or ra > 1.0 or outside:
+        if rv > 1.0 or ra > 1.0 or rj > 1.0 or outside:
             raise InfeasibleGesture(g.label, f"scheduled at {g.duration_s:.3f} s (tau {g.tau:.3f}): velocity ratio "
                                              f"{rv:.3f}, acceleration ratio {ra:.3f}"
+                                             + (f", jerk ratio {rj:.3f}" if lim.jerk is not None else "")
                                              + (", outside the position limits" if outside else ""))
 
 
@@ -765,8 +863,12 @@ def _start_blend(ctx: _Context, plan: Plan, j0: int, win: _Windows) -> Blend:
     """
     t_needed = min(0.0, min((w.start_s for w in plan.words), default=0.0))
     label = f"rest -> {ctx.gestures[j0].label}"
+    if ctx.params.transitions == "jerk_limited":
+        smooth = _smoothest_start(ctx, j0, win, t_needed, label)
+        if smooth is not None:
+            return smooth
 
-    def from_rest(e0: float) -> tuple[float, np.ndarray]:
+    def from_rest(e0: float) -> tuple[float, Any]:
         return ctx.bridge_rest(ctx.rest, ctx.state(j0, e0, 0.0), label)
 
     T, c = from_rest(win.start[j0])
@@ -774,8 +876,12 @@ def _start_blend(ctx: _Context, plan: Plan, j0: int, win: _Windows) -> Blend:
     if win.start[j0] - T < t_needed or not base_clear:
         e0_0 = win.start[j0]
         best = e0_0 - T if base_clear else -math.inf
-        for lam in TRIM_STEPS:
-            e0 = e0_0 + lam * (win.start_max[j0] - e0_0)
+        g = ctx.gestures[j0]
+        room = win.start_max[j0] - e0_0
+        if ctx.params.max_start_trim_fraction is not None:    # from rest: a share of its own
+            room = ctx.params.max_start_trim_fraction * max(0.0, min(g.peak_s, win.end[j0]) - e0_0)
+        for lam in ctx.params.trim_steps:
+            e0 = e0_0 + lam * room
             try:
                 T2, c2 = from_rest(e0)
             except InfeasibleBlend:     # too fast a state to reach from rest: trim less
@@ -787,8 +893,31 @@ def _start_blend(ctx: _Context, plan: Plan, j0: int, win: _Windows) -> Blend:
     return Blend(win.start[j0] - T, T, c, "start", None, j0)
 
 
+def _smoothest_start(ctx: _Context, j0: int, win: _Windows, t_needed: float, label: str) -> Blend | None:
+    """``jerk_limited``: the blend from rest that trims the least of the first gesture's
+    preparation and still starts with the speech, a quintic (the shortest within the
+    limits, jerk included) where one fits, else a jerk-limited move; None when no trim
+    gives one (the caller then minimizes the lead-in). ``win`` is updated."""
+    g = ctx.gestures[j0]
+    e0_0 = win.start[j0]
+    room = win.start_max[j0] - e0_0
+    if ctx.params.max_start_trim_fraction is not None:
+        room = ctx.params.max_start_trim_fraction * max(0.0, min(g.peak_s, win.end[j0]) - e0_0)
+    lims, p = ctx.limits, ctx.params
+    for lam in (0.0, *p.trim_steps):
+        e0 = e0_0 + lam * room
+        state = ctx.state(j0, e0, 0.0)
+        length0 = max(p.min_blend_s, rest_to_rest_time(state[0] - ctx.rest[0], lims, p.limit_fraction))
+        for found in (_shortest_quintic(ctx.rest, state, length0, lims, p, p.max_blend_s),
+                      _shortest_move(ctx.rest, state, p.min_blend_s, lims, p)):
+            if found is not None and e0 - found[0] >= t_needed - _TIME_TOL_S and ctx.clear(found):
+                win.start[j0] = e0
+                return Blend(e0 - found[0], found[0], found[1], "start", None, j0)
+    return None
+
+
 def _direct_handover(ctx: _Context, a: int, b: int, win: _Windows,
-                     delays: _Delays) -> tuple[tuple[float, np.ndarray] | None, _Gap]:
+                     delays: _Delays) -> tuple[tuple[float, Any] | None, _Gap]:
     """The shortest clear quintic from gesture ``a``'s window end to ``b``'s window start.
 
     When it needs more time than the gap, or comes closer than the clearance, the
@@ -810,7 +939,11 @@ def _direct_handover(ctx: _Context, a: int, b: int, win: _Windows,
         return found, gap
     best = found[0] - gap.length_s if base_clear else math.inf
     e1_0, e0_0 = win.end[a], win.start[b]
-    for lam in TRIM_STEPS:
+    if ctx.params.transitions == "jerk_limited":
+        smooth = _smoothest_handover(ctx, a, b, win, delays)
+        if smooth is not None:
+            return smooth
+    for lam in ctx.params.trim_steps:
         e1 = e1_0 - lam * (e1_0 - win.end_min[a])
         e0 = e0_0 + lam * (win.start_max[b] - e0_0)
         trimmed = ctx.gap(a, b, e1, e0, delays)
@@ -828,6 +961,33 @@ def _direct_handover(ctx: _Context, a: int, b: int, win: _Windows,
                     ctx.gestures[a].label, ctx.gestures[b].label)
         return None, gap
     return found, gap
+
+
+def _smoothest_handover(ctx: _Context, a: int, b: int, win: _Windows,
+                        delays: _Delays) -> tuple[tuple[float, Any], _Gap] | None:
+    """``jerk_limited`` hand-overs: the longest trim whose gap a clear quintic bridges
+    within the limits (a longer quintic has less jerk: its jerk scales as 1/T^3), or
+    else the least trim that a clear jerk-limited move bridges without a delay;
+    None when neither exists (the caller then looks for the least delay). ``win`` is
+    updated with the chosen trim."""
+    e1_0, e0_0 = win.end[a], win.start[b]
+    fallback = None
+    for lam in reversed(ctx.params.trim_steps):
+        e1 = e1_0 - lam * (e1_0 - win.end_min[a])
+        e0 = e0_0 + lam * (win.start_max[b] - e0_0)
+        trimmed = ctx.gap(a, b, e1, e0, delays)
+        alt = ctx.shortest(trimmed)
+        if alt is None or alt[0] > trimmed.length_s + _TIME_TOL_S or not ctx.clear(alt):
+            continue
+        if not isinstance(alt[1], JerkLimitedMove):
+            win.end[a], win.start[b] = e1, e0
+            return alt, trimmed
+        fallback = (alt, trimmed, e1, e0)            # keep the least trim among the moves
+    if fallback is None:
+        return None
+    alt, trimmed, e1, e0 = fallback
+    win.end[a], win.start[b] = e1, e0
+    return alt, trimmed
 
 
 def _via_rest(ctx: _Context, a: int, b: int, gap: _Gap, win: _Windows, delays: _Delays) -> list[Blend]:
@@ -878,7 +1038,7 @@ def _handover(ctx: _Context, a: int, b: int, win: _Windows, delays: _Delays) -> 
     extra = _round_up(T - gap.length_s, ctx.params.audio_rate_hz) if T > gap.length_s + _TIME_TOL_S else 0.0
     if extra > 0:
         T = gap.length_s + extra
-        c = quintic_blend(*gap.state0, *gap.state1, T)
+        c = ctx.exactly(gap.state0, gap.state1, T)
         delays.add(b, extra)
         logger.debug("blend %s -> %s lengthened by %.1f ms", ctx.gestures[a].label, ctx.gestures[b].label,
                      1e3 * extra)
@@ -888,7 +1048,15 @@ def _handover(ctx: _Context, a: int, b: int, win: _Windows, delays: _Delays) -> 
 def _end_blend(ctx: _Context, jl: int, win: _Windows, delays: _Delays) -> Blend:
     """The blend from the last played gesture ``jl``, where its window ends, back to rest."""
     t0 = win.end[jl] + delays.shift[jl]
-    T, c = ctx.bridge_rest(ctx.state(jl, t0, delays.shift[jl]), ctx.rest, f"{ctx.gestures[jl].label} -> rest")
+    state = ctx.state(jl, t0, delays.shift[jl])
+    label = f"{ctx.gestures[jl].label} -> rest"
+    if ctx.params.transitions == "jerk_limited":      # after the speech: the smoothest, a quintic
+        p = ctx.params
+        length0 = max(p.min_blend_s, rest_to_rest_time(ctx.rest[0] - state[0], ctx.limits, p.limit_fraction))
+        found = _shortest_quintic(state, ctx.rest, length0, ctx.limits, p, p.max_blend_s)
+        if found is not None:
+            return Blend(t0, found[0], found[1], "end", jl, None)
+    T, c = ctx.bridge_rest(state, ctx.rest, label)
     return Blend(t0, T, c, "end", jl, None)
 
 
@@ -997,7 +1165,7 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
     timeline = _timeline(blends, windows, new_plan, motions, limits.rest)
     traj = _sample(timeline, new_plan, limits.joint_names, p.rate_hz)
     report = check_limits(traj.t, traj.q, limits.lower, limits.upper, limits.velocity, limits.acceleration,
-                          limits.joint_names)
+                          limits.joint_names, jerk=limits.jerk)
     if not report.ok:
         raise InfeasibleTrajectory(report)
     return Composition(traj, new_plan, tuple(blends), windows, lead, report, timeline)
@@ -1025,4 +1193,5 @@ def _shift_plan(plan: Plan, shift: dict[int, float], own_delay: list[float], lea
     new_w = tuple(ScheduledWord(w.index, w.segment, w.start_s + cum[i], w.end_s + cum[i], w.stress_s + cum[i],
                                 w.alpha) for i, w in enumerate(words))
     pauses, total = merge_pauses(lead_in, plan.pauses, own)
-    return Plan(gestures=tuple(new_g), words=new_w, pauses=pauses, total_delay_s=total, params=plan.params)
+    return Plan(gestures=tuple(new_g), words=new_w, pauses=pauses, total_delay_s=total, params=plan.params,
+                dropped=plan.dropped)

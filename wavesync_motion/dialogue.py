@@ -81,7 +81,7 @@ class SayResult:
 
 
 def say(text: str | None = None, *, script=None, robot="g1", library=None, out_dir: str | os.PathLike | None = None,
-        mode: str = "full", alignment: str = "stroke", seed: int = 0, voice: str = "en", rate_wpm: int | None = None,
+        mode: str = "fluent", alignment: str = "stroke", seed: int = 0, voice: str = "en", rate_wpm: int | None = None,
         llm=None, llm_fallback: bool = False, preview: bool = True, rate_hz: float | None = None,
         progress: Callable[[str], None] | None = None) -> SayResult:
     """Speak ``text`` (or a ``script``) with synchronized gestures.

@@ -25,11 +25,21 @@ final plan, final timeline). References T*_i:
   trimmed mean (``--trim``, default 0.1 from each end).
 * without annotations, two proxies, both reported and named in the table titles:
   ``t_c``, the emphasized word's (phrase's) centre in the final timeline (the
-  paper's Eq. 2), and ``prominence``, the short-time energy peak inside the word,
-  computed from the final audio.
+  paper's Eq. 2), and ``prominence``, Praat's intensity peak inside the word
+  (:mod:`~.speech.prosody`), computed from the final audio.
 
-Writes ``results.json`` and ``jerk.png`` (J(t) of ``full`` against ``no_dmp`` for
-S1, the paper's Fig. 4) into ``--out`` (default ``out/evaluation``). A mode that
+Then the fluency comparison, ``fluent`` against ``full`` (:data:`FLUENCY_MODES`), on
+the five scenarios and on the sentences and dialogues of ``scenarios/texts.json``
+(scripted by the offline scripter): inserted silence (lead-in included) as a share
+of the final audio, requested gestures performed as requested / replaced by a beat /
+dropped, sync (|stroke peak - intensity peak of the emphasized word|: median, p90,
+max), the peak per-joint jerk (third differences at the control rate) against the
+robot's jerk limits, the audits and the run time. The paper's Fig. 4 claim is
+checked per scenario: each mode's RMS jerk against ``no_dmp``'s.
+
+Writes ``results.json``, ``jerk.png`` (J(t) of ``fluent``, ``full`` and ``no_dmp`` for
+S1, the paper's Fig. 4) and ``timelines.png`` (both modes' timelines of S1) into
+``--out`` (default ``out/evaluation``). A mode that
 fails on a scenario (e.g. an infeasible gesture) is reported with its error and
 left out of that mode's scores.
 """
@@ -52,12 +62,12 @@ from ._paths import data_dir
 from .commands import script_main
 from .commands.evaluate import add_arguments
 from .compose import KeyframeMotion
+from .feasibility import jerk_ratio
 from .library import GestureLibrary
 from .metrics import (
     DEFAULT_TRIM,
     HBS_TOLERANCE_S,
     consensus,
-    energy_prominence,
     event_weighted,
     jerk,
     jerk_summary,
@@ -66,10 +76,12 @@ from .metrics import (
     to_final_timeline,
 )
 from .pipeline import plan_dialogue
-from .plots import plot_jerk
+from .plots import plot_jerk, plot_timelines
 from .robot import Robot
 from .script import Script
+from .scripter import script_from_text
 from .speech import synthesize
+from .speech.prosody import intensity
 from .wavefront import MODES
 
 logger = logging.getLogger(__name__)
@@ -83,6 +95,12 @@ COMPRESSION_TOL_S = 1e-6
 """A gesture counts as compressed when its scheduled duration is this much [s]
 below its nominal duration."""
 QUICK_SCENARIOS = ("S1", "S5")
+FLUENCY_MODES = ("fluent", "full")
+"""The modes the fluency comparison puts side by side."""
+TEXTS_FILE = "texts.json"
+"""Sentences and dialogues of the fluency comparison, in the scenarios folder."""
+QUICK_TEXTS = 3
+"""Sentences of ``texts.json`` the ``--quick`` fluency comparison runs."""
 
 
 def load_scenarios(folder: Path, only: Sequence[str] | None = None) -> list[tuple[str, Any, Path]]:
@@ -130,6 +148,7 @@ def run_one(script, speech, robot, library, mode: str, alignment: str, seed: int
     if audio is not None and sample_rate is None:
         raise InputError("plan_dialogue", "sample_rate", "the result has audio but no sample rate")
     events = []
+    contour = intensity(audio, sample_rate) if audio is not None and sample_rate is not None else None
     for g in res.plan.gestures:
         span = spans[g.segment]
         if span is None:
@@ -137,13 +156,20 @@ def run_one(script, speech, robot, library, mode: str, alignment: str, seed: int
         start, end = _span_times(res.timings, span)
         events.append({"segment": g.segment, "label": g.label, "peak_s": g.peak_s,
                        "t_c": 0.5 * (start + end),
-                       "prominence": energy_prominence(audio, sample_rate, start, end)
-                       if audio is not None and sample_rate is not None else 0.5 * (start + end),
+                       "prominence": contour.peak(start, end) if contour is not None else 0.5 * (start + end),
                        "span_s": [start, end]})
     tr = res.trajectory
     js = jerk_summary(tr.t, tr.q)
+    requested = sum(1 for seg in script.segments if seg.action is not None)
+    audio_s = len(audio) / sample_rate if audio is not None and sample_rate else float(tr.t[-1])
     return {
         "events": events,
+        "requested": requested,
+        "replaced": sum(d.action == "replaced" for d in res.plan.dropped),
+        "dropped": sum(d.action == "dropped" for d in res.plan.dropped),
+        "audio_s": audio_s,
+        "max_joint_jerk_ratio": jerk_ratio(np.asarray(tr.t), np.asarray(tr.q), robot.jerk_limit),
+        "max_joint_jerk": _peak_joint_jerk(np.asarray(tr.t), np.asarray(tr.q)),
         "total_pause_s": float(sum(p.delay_s for p in res.plan.pauses)),
         "total_delay_s": float(res.plan.total_delay_s),
         "compressions": int(sum(g.duration_s < g.nominal_duration_s - COMPRESSION_TOL_S for g in res.plan.gestures)),
@@ -281,13 +307,22 @@ def evaluate(out_dir: Path, annotations: Path | None = None, *, robot_name: str 
                 results["tables"][key][ref] = table
                 title = (f"== mode {mode}, alignment {alignment}; reference: "
                          + {"t_c": "proxy t_c (emphasized word centre, final timeline)",
-                            "prominence": "proxy prominence (short-time energy peak in the word, final audio)",
+                            "prominence": "proxy prominence (Praat intensity peak in the word, final audio)",
                             "human": f"human consensus (trimmed mean, trim {trim:g})"}[ref]
                          + f"; tau = {HBS_TOLERANCE_S:g} s ==")
                 text.append(format_table(title, table, kin, errors))
     out_dir.mkdir(parents=True, exist_ok=True)
-    jerk_png = plot_jerk(all_runs.get(f"full/{alignments[0]}"), all_runs.get(f"no_dmp/{alignments[0]}"),
-                         out_dir / "jerk.png", scen[0][0] if quick else "S1")
+    first = scen[0][0] if quick else "S1"
+    jerk_png = plot_jerk([(name, all_runs.get(f"{m}/{alignments[0]}")) for name, m in
+                          (("WaveSync fluent", "fluent"), ("WaveSync (full)", "full"), ("w/o DMP (no_dmp)", "no_dmp"))],
+                         out_dir / "jerk.png", first)
+    results["fig4"] = fig4_check(all_runs, alignments[0])
+    text.append(format_fig4(results["fig4"]))
+    flu = fluency(robot, library, scen, speeches, seed, quick=quick)
+    results["fluency"] = {k: v for k, v in flu.items() if k != "s1_results"}
+    text.append(format_fluency(results["fluency"]))
+    timeline_png = plot_timelines([(m, r) for m, r in flu["s1_results"].items()], out_dir / "timelines.png",
+                                  f"{first}: the same speech and gestures, fluent against full")
     cj = clip_jerk(library)
     results["clip_jerk"] = cj
     text.append(f"== jerk of the clips at equal timing (nominal duration, unstyled, 100 Hz) ==\n"
@@ -297,8 +332,125 @@ def evaluate(out_dir: Path, annotations: Path | None = None, *, robot_name: str 
                           "platform": platform.platform()}
     results["text"] = "\n\n".join(text)
     write_text_atomic(out_dir / "results.json", json.dumps(results, indent=1, default=_json_default) + "\n")
-    results["files"] = [str(out_dir / "results.json"), str(jerk_png)]
+    results["files"] = [str(out_dir / "results.json"), str(jerk_png), str(timeline_png)]
     return results
+
+
+def _peak_joint_jerk(t: np.ndarray, q: np.ndarray) -> float:
+    """Largest |third difference| [rad/s^3] over joints and samples (uniform ``t``)."""
+    if len(t) < 4:
+        return 0.0
+    h = (float(t[-1]) - float(t[0])) / (len(t) - 1)
+    return float(np.max(np.abs(np.diff(q, 3, axis=0)))) / h ** 3
+
+
+def fig4_check(all_runs: dict[str, dict[str, dict[str, Any]]], alignment: str) -> dict[str, Any]:
+    """The paper's Fig. 4 claim per scenario: each mode's RMS jerk against ``no_dmp``'s."""
+    ref = all_runs.get(f"no_dmp/{alignment}", {})
+    out: dict[str, Any] = {}
+    for mode in ("fluent", "full"):
+        runs = all_runs.get(f"{mode}/{alignment}", {})
+        rows = {sid: {"rms": r["jerk_rms"], "no_dmp_rms": ref[sid]["jerk_rms"],
+                      "lower": bool(r["jerk_rms"] < ref[sid]["jerk_rms"])}
+                for sid, r in runs.items() if "error" not in r and sid in ref and "error" not in ref[sid]}
+        every = bool(rows) and all(x["lower"] for x in rows.values())
+        out[mode] = {"scenarios": rows, "lower_on_every_scenario": every}
+    return out
+
+
+def format_fig4(fig4: dict[str, Any]) -> str:
+    lines = ["== Fig. 4: RMS jerk J(t) against no_dmp, per scenario (rad/s^3) =="]
+    for mode, res in fig4.items():
+        cells = ", ".join(f"{sid} {x['rms']:.0f} vs {x['no_dmp_rms']:.0f}" for sid, x in res["scenarios"].items())
+        verdict = "yes" if res["lower_on_every_scenario"] else "NO"
+        lines.append(f"{mode:<7} lower on every scenario: {verdict} ({cells})")
+    return "\n".join(lines)
+
+
+def fluency_items(scenarios: Sequence[tuple[str, Any, Path]], quick: bool = False,
+                  texts: Path | None = None) -> list[tuple[str, Any]]:
+    """(name, Script) of the fluency comparison: the scenarios, then ``texts.json``'s
+    sentences (``T01``...) and dialogues (``D1``...) through the offline scripter."""
+    items: list[tuple[str, Any]] = [(sid, script) for sid, script, _ in scenarios]
+    path = texts or data_dir("scenarios") / TEXTS_FILE
+    if path.is_file():
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        sentences = list(doc.get("sentences", []))
+        dialogues = list(doc.get("dialogues", []))
+        if quick:
+            sentences, dialogues = sentences[:QUICK_TEXTS], []
+        items += [(f"T{i + 1:02d}", script_from_text(t)) for i, t in enumerate(sentences)]
+        items += [(f"D{i + 1}", script_from_text(t)) for i, t in enumerate(dialogues)]
+    return items
+
+
+def fluency(robot, library, scenarios, speeches: dict[str, Any], seed: int, *, quick: bool = False,
+            modes: Sequence[str] = FLUENCY_MODES) -> dict[str, Any]:
+    """The fluency comparison (module doc): per mode, the totals over every item and
+    the per-item rows; ``s1_results`` holds each mode's first-scenario result (for
+    the timelines figure)."""
+    items = fluency_items(scenarios, quick)
+    speech = dict(speeches)
+    out: dict[str, Any] = {"items": [name for name, _ in items], "modes": {}, "s1_results": {}}
+    for mode in modes:
+        rows: dict[str, dict[str, Any]] = {}
+        for k, (name, script) in enumerate(items):
+            sp = speech.get(name) or speech.setdefault(name, synthesize(script))
+            try:
+                r = run_one(script, sp, robot, library, mode, "stroke", seed)
+            except Exception as exc:  # reported, like a failing mode in the tables
+                rows[name] = {"error": f"{type(exc).__name__}: {exc}"}
+                continue
+            if k == 0:
+                out["s1_results"][mode] = plan_dialogue(script, sp.timings, robot, library, mode=mode, seed=seed,
+                                                        audio=sp.audio, sample_rate=sp.sample_rate)
+            offs = [abs(e["peak_s"] - e["prominence"]) for e in r["events"]]
+            played = r["gestures"]
+            rows[name] = {"audio_s": r["audio_s"], "silence_s": r["total_pause_s"],
+                          "silence_pct": 100.0 * r["total_pause_s"] / r["audio_s"],
+                          "requested": r["requested"], "performed": played - r["replaced"],
+                          "replaced": r["replaced"], "dropped": r["dropped"], "sync_s": offs,
+                          "max_joint_jerk": r["max_joint_jerk"], "max_joint_jerk_ratio": r["max_joint_jerk_ratio"],
+                          "jerk_rms": r["jerk_rms"], "audit_ok": bool(r["audit"]["ok"]), "seconds": r["seconds"]}
+        ok = [x for x in rows.values() if "error" not in x]
+        sync = np.array([o for x in ok for o in x["sync_s"]], dtype=float)
+        silence_pct = [x["silence_pct"] for x in ok]
+        req = sum(x["requested"] for x in ok)
+        out["modes"][mode] = {
+            "rows": {k: {kk: vv for kk, vv in v.items() if kk != "sync_s"} for k, v in rows.items()},
+            "silence_pct_total": 100.0 * sum(x["silence_s"] for x in ok) / max(1e-9, sum(x["audio_s"] for x in ok)),
+            "silence_pct_max": max(silence_pct, default=0.0),
+            "requested": req, "performed": sum(x["performed"] for x in ok),
+            "replaced": sum(x["replaced"] for x in ok), "dropped": sum(x["dropped"] for x in ok),
+            "performed_pct": 100.0 * sum(x["performed"] for x in ok) / max(1, req),
+            "sync_median_ms": 1e3 * float(np.median(sync)) if sync.size else None,
+            "sync_p90_ms": 1e3 * float(np.percentile(sync, 90)) if sync.size else None,
+            "sync_max_ms": 1e3 * float(sync.max()) if sync.size else None,
+            "max_joint_jerk": max((x["max_joint_jerk"] for x in ok), default=0.0),
+            "max_joint_jerk_ratio": max((x["max_joint_jerk_ratio"] for x in ok), default=0.0),
+            "audit_ok": sum(x["audit_ok"] for x in ok), "runs": len(ok),
+            "errors": {k: v["error"] for k, v in rows.items() if "error" in v},
+            "seconds": sum(x["seconds"] for x in ok)}
+    return out
+
+
+def format_fluency(flu: dict[str, Any]) -> str:
+    lines = [f"== fluency: {len(flu['items'])} items (the scenarios, sentences and dialogues), stroke alignment ==",
+             f"{'mode':<8}{'silence':>9}{'max item':>10}{'performed':>15}{'repl.':>6}{'drop.':>6}"
+             f"{'sync med/p90/max':>22}{'peak jerk':>11}{'/limit':>8}{'audit':>8}{'time':>8}"]
+    for mode, m in flu["modes"].items():
+        sync = ("     n/a" if m["sync_median_ms"] is None else
+                f"{m['sync_median_ms']:.0f}/{m['sync_p90_ms']:.0f}/{m['sync_max_ms']:.0f} ms")
+        lines.append(f"{mode:<8}{m['silence_pct_total']:>8.2f}%{m['silence_pct_max']:>9.2f}%"
+                     f"{m['performed']:>6}/{m['requested']:<3} {m['performed_pct']:>3.0f}%{m['replaced']:>6}"
+                     f"{m['dropped']:>6}{sync:>22}{m['max_joint_jerk']:>11.0f}{m['max_joint_jerk_ratio']:>8.2f}"
+                     f"{m['audit_ok']:>5}/{m['runs']:<2}{m['seconds']:>7.1f}s")
+        for k, err in m["errors"].items():
+            lines.append(f"  {k}: failed: {err}")
+    lines.append("silence: inserted pauses incl. lead-in / final audio; performed: as requested (not replaced, "
+                 "not dropped); sync: |stroke peak - intensity peak of the emphasized word|; peak jerk: "
+                 "per joint, third differences at the control rate [rad/s^3]")
+    return "\n".join(lines)
 
 
 def _json_default(x):

@@ -35,6 +35,7 @@ __all__ = [
     "ToppraError",
     "ToppraFailure",
     "check_limits",
+    "jerk_ratio",
     "position_report",
     "self_collision_distances",
     "topp_min_duration",
@@ -378,12 +379,13 @@ class LimitReport:
     max_acceleration_ratio: float
     position_violations: int
     joints: tuple[JointWorst, ...]
+    max_jerk_ratio: float | None = None
 
     @property
     def ok(self) -> bool:
-        """True when every ratio is <= 1 and no position leaves its limits."""
+        """True when every ratio is <= 1 and no position leaves its limits (jerk: when checked)."""
         return self.max_velocity_ratio <= 1.0 and self.max_acceleration_ratio <= 1.0 \
-            and self.position_violations == 0
+            and self.position_violations == 0 and (self.max_jerk_ratio is None or self.max_jerk_ratio <= 1.0)
 
     def worst_joint(self) -> JointWorst:
         """The joint with the largest velocity or acceleration ratio."""
@@ -404,9 +406,29 @@ def _check_tq(t, q, src: str) -> tuple[np.ndarray, np.ndarray]:
     return t, q
 
 
+def jerk_ratio(t: np.ndarray, q: np.ndarray, jerk: np.ndarray) -> float:
+    """Largest |third difference| / jerk limit over joints and samples.
+
+    The third difference ``Δ³q / h³`` of uniformly spaced samples (what a checker
+    computes from ``trajectory.npz``) is a weighted mean of the true jerk over three
+    steps (a B-spline kernel), so it never exceeds the true peak jerk.
+
+    Args:
+        t: sample times [s], shape (T,), uniformly spaced (the mean step is used).
+        q: positions [rad], shape (T, n_joints).
+        jerk: jerk limits [rad/s^3], shape (n_joints,).
+    """
+    if len(t) < 4:
+        return 0.0
+    h = (float(t[-1]) - float(t[0])) / (len(t) - 1)
+    d3 = np.diff(np.asarray(q, dtype=float), 3, axis=0) / h ** 3
+    return float(np.max(np.abs(d3) / np.asarray(jerk, dtype=float)))
+
+
 def check_limits(t: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                 vel: np.ndarray, acc: np.ndarray, joint_names: tuple[str, ...] | None = None) -> LimitReport:
-    """Position, velocity and acceleration ratios of a sampled joint trajectory.
+                 vel: np.ndarray, acc: np.ndarray, joint_names: tuple[str, ...] | None = None,
+                 jerk: np.ndarray | None = None) -> LimitReport:
+    """Position, velocity, acceleration (and jerk) ratios of a sampled joint trajectory.
 
     Args:
         t: sample times in [s], shape (T,), strictly increasing (any spacing).
@@ -415,6 +437,8 @@ def check_limits(t: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndar
         vel: velocity limits in [rad/s], shape (n_joints,).
         acc: acceleration limits in [rad/s^2], shape (n_joints,).
         joint_names: optional names, length n_joints.
+        jerk: jerk limits in [rad/s^3], shape (n_joints,), or None (not checked);
+            third differences on uniformly spaced samples (:func:`jerk_ratio`).
 
     Returns:
         A :class:`LimitReport`: maximum |v|/v_lim and |a|/a_lim over all joints
@@ -450,8 +474,9 @@ def check_limits(t: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndar
                    acceleration_ratio=float(ra[ia[i], i]), acceleration_frame=int(ia[i]) + 1 if len(a) else 0,
                    position_excess_rad=float(excess[ip[i], i]), position_frame=int(ip[i]))
         for i in cols)
+    rj = None if jerk is None else jerk_ratio(t, q, _limits("jerk", jerk, n, src))
     return LimitReport(max_velocity_ratio=float(rv.max()), max_acceleration_ratio=float(ra.max()),
-                       position_violations=viol, joints=joints)
+                       position_violations=viol, joints=joints, max_jerk_ratio=rj)
 
 
 # --------------------------------------------------------------------------- self-collision

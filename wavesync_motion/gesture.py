@@ -18,6 +18,11 @@ are cached on the clip, keyed by style, robot and options.
 
 Raw keyframes (the ``no_dmp`` ablation) are prepared by the same function
 (``raw=True``): no style, the keyframes played as a clamped cubic spline.
+
+With ``retime=True`` (the ``fluent`` mode) the styled path is played along a
+TOPP-RA-shaped phase (:mod:`.retiming`) and its lower bound is that retiming's
+shortest duration within the velocity, acceleration *and jerk* limits, instead of
+uniform scaling's; the stroke's time fraction changes with the shape.
 """
 from __future__ import annotations
 
@@ -29,6 +34,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from . import retiming
 from ._errors import InputError
 from .compose import DMPMotion, GestureMotion, JointLimits, KeyframeMotion
 from .feasibility import (
@@ -96,7 +102,11 @@ class PreparedGesture:
             to the lower bound where the robot's limits demand.
         stroke_phase: φ in (0, 1).
         topp_min_duration_s: TOPP-RA minimum time of the styled path [s].
-        uniform_min_duration_s: uniform time-scaling minimum [s] (the exact bound for tau).
+        uniform_min_duration_s: uniform time-scaling minimum [s] (the exact bound for tau;
+            with ``retime``, jerk limits included).
+        retimed_min_duration_s: with ``retime``, the retimed path's minimum [s]
+            (velocity, acceleration and jerk limits), else None.
+        stroke_pose: the configuration at the stroke [rad], shape (n_joints,).
     """
 
     label: str
@@ -106,6 +116,8 @@ class PreparedGesture:
     stroke_phase: float
     topp_min_duration_s: float
     uniform_min_duration_s: float
+    retimed_min_duration_s: float | None = None
+    stroke_pose: np.ndarray | None = None
 
     @property
     def emotion(self) -> str | None:
@@ -114,7 +126,10 @@ class PreparedGesture:
 
     @property
     def lower_bound_s(self) -> float:
-        """max(D_TOPP, D_uniform) [s]: the scheduler's bound before rho_D * D0."""
+        """The scheduler's bound before rho_D * D0 [s]: max(D_TOPP, D_uniform), or the
+        retimed minimum when the gesture is retimed."""
+        if self.retimed_min_duration_s is not None:
+            return self.retimed_min_duration_s
         return max(self.topp_min_duration_s, self.uniform_min_duration_s)
 
 
@@ -232,7 +247,29 @@ def _prepare_raw(clip: Any, limits: JointLimits) -> PreparedGesture:
     d0 = max(d_raw, d_uni)
     if d0 > d_raw:
         logger.info("%s: raw keyframes slowed from %.2f s to %.2f s to respect the limits", label, d_raw, d0)
-    return PreparedGesture(label, None, motion, d0, phi, d_topp, d_uni)
+    return PreparedGesture(label, None, motion, d0, phi, d_topp, d_uni, None, _stroke_pose(motion))
+
+
+def _stroke_pose(motion: GestureMotion) -> np.ndarray:
+    d = motion.nominal_duration_s
+    q = motion.sample(np.array([motion.stroke_phase * d]), d)[0][0]
+    q.setflags(write=False)
+    return q
+
+
+def _prepare_retimed(clip: Any, style: Style, robot: Robot, collisions: bool) -> PreparedGesture:
+    label, phi, dmp = str(clip.label), float(clip.stroke_phase), clip.dmp
+    capped = cap_style(clip, style, robot, collisions=collisions)
+    mod = capped.modulation(dmp, _direction(robot), phi)
+    rt = retiming.retime(dmp, mod, robot.velocity_limit, robot.acceleration_limit, robot.jerk_limit, label=label)
+    d_topp = rt.topp_min_duration_s
+    if not math.isfinite(d_topp):
+        d_topp = 0.0
+    # the tempo's duration, slowed only where the limits demand (as for uniform scaling)
+    d0 = max(capped.nominal_duration(dmp), rt.min_duration_s)
+    motion = retiming.RetimedMotion.build(dmp, mod, rt.shape, d0, phi, label)
+    return PreparedGesture(label, capped, motion, d0, motion.stroke_phase, d_topp, rt.uniform_min_duration_s,
+                           rt.min_duration_s, _stroke_pose(motion))
 
 
 def _prepare_styled(clip: Any, style: Style, robot: Robot, limits: JointLimits, collisions: bool) -> PreparedGesture:
@@ -248,11 +285,11 @@ def _prepare_styled(clip: Any, style: Style, robot: Robot, limits: JointLimits, 
     if max(d_topp, d_uni) > d0:
         d0 = max(d_topp, d_uni)
         motion = DMPMotion(dmp, mod, d0, phi, label)
-    return PreparedGesture(label, capped, motion, d0, phi, d_topp, d_uni)
+    return PreparedGesture(label, capped, motion, d0, phi, d_topp, d_uni, None, _stroke_pose(motion))
 
 
 def prepare(clip: Any, style: Style | str | None, robot: Robot, *, seed: int = 0, raw: bool = False,
-            collisions: bool = True) -> PreparedGesture:
+            collisions: bool = True, retime: bool = False) -> PreparedGesture:
     """Style a clip for ``robot`` and compute its nominal duration and lower bounds.
 
     Args:
@@ -265,6 +302,9 @@ def prepare(clip: Any, style: Style | str | None, robot: Robot, *, seed: int = 0
         raw: prepare the raw keyframes (the ``no_dmp`` ablation) instead of the DMP.
         collisions: also reduce the style until the path keeps
             :data:`STYLE_CLEARANCE_M` of self-collision clearance.
+        retime: play the styled path along a TOPP-RA-shaped phase, bounded by the
+            velocity, acceleration and jerk limits (:mod:`.retiming`; the ``fluent``
+            mode). Ignored with ``raw``.
 
     Returns:
         the :class:`PreparedGesture`, cached on the clip (same arguments, same object).
@@ -274,7 +314,8 @@ def prepare(clip: Any, style: Style | str | None, robot: Robot, *, seed: int = 0
     """
     label = str(getattr(clip, "label", "gesture"))
     resolved = None if raw else resolve_style(style, seed, label)
-    key = (resolved, bool(raw), bool(collisions) and not raw, robot.profile_hash)
+    retimed = bool(retime) and not raw
+    key = (resolved, bool(raw), bool(collisions) and not raw, retimed, robot.profile_hash)
     cache = _clip_cache(clip)
     hit = cache.get(key) if cache is not None else None
     if hit is not None:
@@ -282,6 +323,9 @@ def prepare(clip: Any, style: Style | str | None, robot: Robot, *, seed: int = 0
     limits = JointLimits.from_robot(robot)
     if raw:
         prepared = _prepare_raw(clip, limits)
+    elif retimed:
+        assert resolved is not None
+        prepared = _prepare_retimed(clip, resolved, robot, collisions)
     else:
         assert resolved is not None
         prepared = _prepare_styled(clip, resolved, robot, limits, collisions)

@@ -2,7 +2,7 @@
 
 ::
 
-    result = plan_dialogue(script, timings, robot, library, mode="full", seed=0)
+    result = plan_dialogue(script, timings, robot, library, mode="fluent", seed=0)
     result.plan, result.trajectory, result.timings, result.audio, result.audit
     result.write("out/")      # schedule.json, trajectory.npz/.csv, timings.json,
                               # speech.wav (with audio), audit.json, pulses.png
@@ -48,24 +48,30 @@ from ._errors import InputError
 from ._io import staged_outputs, write_json_atomic, write_npz_atomic, write_text_atomic
 from .compose import (
     DEFAULT_RATE_HZ,
+    FINE_TRIM_STEPS,
     ComposeParams,
     Composition,
     GestureMotion,
     JointLimits,
     Trajectory,
     compose,
+    rest_to_rest_time,
 )
 from .dmp import DMP
-from .feasibility import self_collision_distances
+from .feasibility import jerk_ratio, self_collision_distances
 from .gesture import STYLE_CLEARANCE_M, PreparedGesture, prepare
+from .jerkmove import jerk_limited_move
 from .library import GestureLibrary
 from .robot import Robot
 from .script import Script
 from .speech import Timings, align, insert_pauses, load_timings, write_wav
+from .speech.prosody import intensity
 from .wavefront import (
     ALIGNMENTS,
+    FLUENT_START_SHARE,
     MODES,
     Alignment,
+    DroppedGesture,
     GestureRequest,
     Mode,
     Plan,
@@ -83,6 +89,7 @@ __all__ = [
     "DialogueResult",
     "SegmentGesture",
     "audit_composition",
+    "crossover_violations",
     "load_library",
     "plan_dialogue",
 ]
@@ -100,6 +107,13 @@ CROSSOVER_TOL = 1e-6
 
 COMPRESSION_TOL_S = 1e-9
 """Slack [s] on the lower bound when counting compression violations."""
+
+FALLBACK_LABEL = "beat"
+"""``fluent``: the library clip tried in place of a gesture that does not fit the pause
+budget, before it is dropped (a beat is short and needs little preparation)."""
+
+MAX_COARTICULATION_TRIM = 0.95
+"""``fluent``: cap on the composer's trim fraction (rho_C near 1 would allow all of it)."""
 
 _SEED_STREAM = 7
 """SeedSequence key of the per-segment style seeds (independent of other streams)."""
@@ -209,6 +223,10 @@ class Audit:
             exceeds rho_C (Eq. 8).
         compression_violations: gestures shorter than their lower bound L_j (Eq. 7).
         self_distance_stride: every how many samples the distance was evaluated.
+        max_jerk_ratio: max |third difference| / the robot's jerk limit, per joint and
+            sample (NaN without a robot); reported in every mode.
+        jerk_limited: the mode plans within the jerk limits (``fluent``); only then
+            does ``max_jerk_ratio`` enter ``ok`` (the paper's modes know no jerk limit).
         ok: all limits respected, no penetration, no crossover or compression violation.
     """
 
@@ -219,12 +237,14 @@ class Audit:
     crossover_violations: int
     compression_violations: int
     self_distance_stride: int = 1
+    max_jerk_ratio: float = math.nan
+    jerk_limited: bool = False
 
     @property
     def limits_ok(self) -> bool:
-        """Velocity, acceleration and position limits respected."""
+        """Velocity, acceleration and position limits (and jerk, when jerk-limited) respected."""
         return self.max_velocity_ratio <= 1.0 and self.max_acceleration_ratio <= 1.0 \
-            and self.position_limit_violations == 0
+            and self.position_limit_violations == 0 and not (self.jerk_limited and not self.max_jerk_ratio <= 1.0)
 
     @property
     def ok(self) -> bool:
@@ -243,26 +263,53 @@ class Audit:
             "crossover_violations": self.crossover_violations,
             "compression_violations": self.compression_violations,
             "self_distance_stride": self.self_distance_stride,
+            "max_jerk_ratio": self.max_jerk_ratio if math.isfinite(self.max_jerk_ratio) else None,
+            "jerk_limited": self.jerk_limited,
             "ok": self.ok,
         }
+
+
+def crossover_violations(comp: Composition) -> list[int]:
+    """Played gestures (plan indices) whose crossover with the previous played one breaks
+    rho_C (Eq. 8).
+
+    ``fluent``: a co-articulated pair may overlap beyond rho_C; the rule then holds on
+    the played windows, where both pulses reach over the shared transition: the time
+    between the windows may take at most
+    :attr:`~.wavefront.SchedulerParams.coarticulation_fraction` of the peak gap.
+    """
+    plan = comp.plan
+    played = [(j, w) for j, w in enumerate(comp.windows) if w is not None]
+    rho_c = plan.params.rho_C
+    out = []
+    for (ia, wa), (ib, wb) in zip(played[:-1], played[1:]):
+        a, b = plan.gestures[ia], plan.gestures[ib]
+        if crossover_height(a.peak_s, a.fall_s, b.peak_s, b.rise_s) <= rho_c + CROSSOVER_TOL:
+            continue
+        gap = b.peak_s - a.peak_s
+        if plan.params.mode == "fluent" and gap > 0 and \
+                wb[0] - wa[1] <= plan.params.coarticulation_fraction * gap + CROSSOVER_TOL:
+            continue
+        out.append(ib)
+    return out
 
 
 def audit_composition(comp: Composition, robot=None, *, stride: int = COLLISION_STRIDE) -> Audit:
     """Audit a composition: its limit report, self-distances (with ``robot``) and
     the plan's crossover (Eq. 8) and compression (Eq. 7) rules over played gestures."""
     rep = comp.report
+    tr = comp.trajectory
     if robot is not None:
-        dmin = float(np.min(self_collision_distances(robot, comp.trajectory.q, stride=stride)))
+        dmin = float(np.min(self_collision_distances(robot, tr.q, stride=stride)))
+        rj = jerk_ratio(np.asarray(tr.t), np.asarray(tr.q), robot.jerk_limit)
     else:
         dmin = math.inf
+        rj = rep.max_jerk_ratio if rep.max_jerk_ratio is not None else math.nan
     plan = comp.plan
-    played = [g for g, w in zip(plan.gestures, comp.windows) if w is not None]
-    rho_c = plan.params.rho_C
-    xv = sum(1 for a, b in zip(played[:-1], played[1:])
-             if crossover_height(a.peak_s, a.fall_s, b.peak_s, b.rise_s) > rho_c + CROSSOVER_TOL)
+    xv = len(crossover_violations(comp))
     cv = sum(1 for g in plan.gestures if g.duration_s < g.lower_bound_s - COMPRESSION_TOL_S)
     return Audit(rep.max_velocity_ratio, rep.max_acceleration_ratio, rep.position_violations, dmin, xv, cv,
-                 int(stride))
+                 int(stride), rj, rep.max_jerk_ratio is not None)
 
 
 # --------------------------------------------------------------------------- result
@@ -306,6 +353,8 @@ class DialogueResult:
         for g, pg, w in zip(doc["gestures"], self.gestures, self.composition.windows):
             g["topp_min_duration_s"] = pg.topp_min_duration_s
             g["uniform_min_duration_s"] = pg.uniform_min_duration_s
+            if pg.prepared.retimed_min_duration_s is not None:
+                g["retimed_min_duration_s"] = pg.prepared.retimed_min_duration_s
             g["emotion"] = pg.emotion
             g["requested_action"] = pg.requested
             g["played_s"] = None if w is None else [w[0], w[1]]
@@ -361,7 +410,7 @@ def trajectory_csv(tr: Trajectory) -> str:
 
 # --------------------------------------------------------------------------- the pipeline
 
-def plan_dialogue(script, timings, robot, library, *, mode: str = "full", alignment: str = "stroke",
+def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alignment: str = "stroke",
                   seed: int = 0, rate_hz: float = DEFAULT_RATE_HZ, audio: np.ndarray | None = None,
                   sample_rate: int | None = None, scheduler: SchedulerParams | None = None,
                   compose_params: ComposeParams | None = None,
@@ -414,12 +463,22 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "full", alignm
     if library is None:
         library = load_library(robot)
     timings = align(script, timings)
-    limits = JointLimits.from_robot(robot)
+    fluent = mode == "fluent"
+    limits = JointLimits.from_robot(robot, jerk=fluent)
+    params = replace(scheduler or SchedulerParams(), mode=cast(Mode, mode), alignment=cast(Alignment, alignment))
+    cp = compose_params or ComposeParams()
+    if fluent:     # co-articulated hand-overs may take the share of the gap that rho_C allows
+        cp = replace(cp, max_trim_fraction=min(MAX_COARTICULATION_TRIM, params.coarticulation_fraction),
+                     transitions="jerk_limited", max_start_trim_fraction=FLUENT_START_SHARE,
+                     trim_steps=FINE_TRIM_STEPS)
+    cp = replace(cp, rate_hz=float(rate_hz), audio_rate_hz=int(sample_rate) if audio is not None and sample_rate
+                 else cp.audio_rate_hz)
 
-    # ---- gestures
-    prepared: list[SegmentGesture] = []
+    # ---- gestures (fluent: retimed, with a beat to fall back on, strokes on the intensity peak)
+    contour = intensity(audio, int(sample_rate)) if fluent and audio is not None and sample_rate else None
+    beat = _fallback_clip(library) if fluent else None
+    chosen: dict[int, tuple[SegmentGesture, SegmentGesture | None]] = {}
     requests: list[GestureRequest] = []
-    emphasized: list[str | None] = []
     spans = script.emphasis_spans
     for j, seg in enumerate(script.segments):
         if seg.action is None:
@@ -430,28 +489,47 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "full", alignm
             raise InputError("library", seg.action, f"no clip for the action of segment {j}")
         seg_seed = _segment_seed(seed, j)
         pg = SegmentGesture(j, seg.action, str(how), seg_seed,
-                            prepare(clip, seg.emotion, robot, seed=seg_seed, raw=mode == "no_dmp"))
-        prepared.append(pg)
-        emphasized.append(seg.emphasized_word)
-        requests.append(GestureRequest(segment=j, nominal_duration_s=pg.nominal_duration_s,
-                                       stroke_phase=pg.stroke_phase, topp_min_duration_s=pg.lower_bound_s,
-                                       target_words=spans[j], label=pg.label))
+                            prepare(clip, seg.emotion, robot, seed=seg_seed, raw=mode == "no_dmp", retime=fluent))
+        fb = None
+        if beat is not None and beat.label != pg.label:
+            fb = SegmentGesture(j, seg.action, "fallback", seg_seed,
+                                prepare(beat, seg.emotion, robot, seed=seg_seed, retime=True))
+        chosen[j] = (pg, fb)
+        target_s = None
+        if contour is not None and spans[j] is not None:
+            a, b = spans[j]
+            target_s = contour.peak(timings.words[a].start_s, timings.words[b].end_s)
+        requests.append(_request(pg, spans[j], target_s, None if fb is None else _request(fb, spans[j], target_s)))
 
-    # ---- words and schedule
+    # ---- words, schedule and composition; fluent: within the pause budget
     seg_of = script.segment_of_word
     words = [replace(w, alpha=a, segment=s) for w, a, s in zip(timings.words, script.weights, seg_of)]
-    params = replace(scheduler or SchedulerParams(), mode=cast(Mode, mode), alignment=cast(Alignment, alignment))
-    plan = schedule(words, requests, params)
-
-    # ---- compose
-    cp = compose_params or ComposeParams()
-    cp = replace(cp, rate_hz=float(rate_hz), audio_rate_hz=int(sample_rate) if audio is not None and sample_rate
-                 else cp.audio_rate_hz)
 
     def clearance(q: np.ndarray) -> float:   # blends keep the same clearance as styled gestures
         return float(np.min(self_collision_distances(robot, q))) - STYLE_CLEARANCE_M
 
-    comp = compose(plan, [pg.motion for pg in prepared], limits, cp, clearance=clearance)
+    transition = _transition(robot, limits, cp) if fluent else None
+    extra_dropped: list[DroppedGesture] = []
+    while True:
+        plan = schedule(words, requests, params, transition)
+        prepared = [_played_as(chosen[g.segment], g.replaces is not None) for g in plan.gestures]
+        comp = compose(plan, [pg.motion for pg in prepared], limits, cp, clearance=clearance)
+        over = _over_budget(comp, params, cp) if fluent else None
+        if over is None:
+            break
+        requests, note = _give_way(requests, over, comp)
+        earlier = next((d for d in extra_dropped if d.segment == note.segment), None)
+        if earlier is not None:       # its fallback gave way too: one record, the requested gesture dropped
+            extra_dropped.remove(earlier)
+            note = DroppedGesture(note.segment, earlier.label, "dropped", None,
+                                  f"{earlier.reason}; its fallback {earlier.replacement!r}: {note.reason}")
+        extra_dropped.append(note)
+        if note.action == "replaced":
+            chosen[note.segment] = (cast(SegmentGesture, chosen[note.segment][1]), None)
+    if extra_dropped:
+        merged = tuple(sorted(comp.plan.dropped + tuple(extra_dropped), key=lambda d: d.segment))
+        comp = replace(comp, plan=replace(comp.plan, dropped=merged))
+    emphasized = [script.segments[g.segment].emphasized_word for g in comp.plan.gestures]
 
     # ---- speech with the pauses (the scheduler's, the composer's and the lead-in)
     new_timings, new_audio = insert_pauses(timings, audio, sample_rate if audio is not None else None,
@@ -462,3 +540,111 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "full", alignm
     return DialogueResult(robot.name, comp.plan, comp, comp.trajectory, new_timings, new_audio,
                           int(sample_rate) if audio is not None and sample_rate else None, audit,
                           tuple(prepared), tuple(emphasized), int(seed))
+
+
+# --------------------------------------------------------------------------- fluent helpers
+
+def _played_as(pair: tuple[SegmentGesture, SegmentGesture | None], fallback: bool) -> SegmentGesture:
+    """The segment's gesture as the plan plays it: the requested one or its fallback."""
+    if not fallback:
+        return pair[0]
+    if pair[1] is None:        # the scheduler replaces only requests that carry a fallback
+        raise RuntimeError(f"segment {pair[0].segment}: replaced without a fallback")
+    return pair[1]
+
+
+def _fallback_clip(library) -> Any:
+    """The library's :data:`FALLBACK_LABEL` clip (found by its exact label), or None."""
+    try:
+        found = library.find(FALLBACK_LABEL)
+    except InputError:
+        return None
+    clip, how = found if isinstance(found, tuple) else (found, "label")
+    return clip if clip is not None and str(getattr(clip, "label", "")) == FALLBACK_LABEL else None
+
+
+def _request(pg: SegmentGesture, span: tuple[int, int] | None, target_s: float | None,
+             fallback: GestureRequest | None = None) -> GestureRequest:
+    return GestureRequest(segment=pg.segment, nominal_duration_s=pg.nominal_duration_s,
+                          stroke_phase=pg.stroke_phase, topp_min_duration_s=pg.lower_bound_s,
+                          target_words=span, label=pg.label, target_s=target_s,
+                          stroke_pose=pg.prepared.stroke_pose, fallback=fallback)
+
+
+def _transition(robot: Robot, limits: JointLimits, cp: ComposeParams):
+    """The scheduler's stroke-to-stroke transition estimate [s]: the composer's own
+    jerk-limited move between the two stroke poses at rest (the rest pose for None),
+    at least the composer's shortest blend."""
+    rest = np.asarray(robot.neutral, dtype=float)
+    zero = np.zeros_like(rest)
+    cache: dict[tuple[int, int], float] = {}
+
+    def transition(a: GestureRequest | None, b: GestureRequest) -> float:
+        qa = rest if a is None or a.stroke_pose is None else np.asarray(a.stroke_pose)
+        qb = rest if b.stroke_pose is None else np.asarray(b.stroke_pose)
+        key = (id(a.stroke_pose) if a is not None else 0, id(b.stroke_pose))
+        if key not in cache:
+            assert limits.jerk is not None
+            move = jerk_limited_move((qa, zero, zero), (qb, zero, zero), limits.velocity, limits.acceleration,
+                                     limits.jerk)
+            t = move.duration_s if move is not None else rest_to_rest_time(qb - qa, limits, cp.limit_fraction)
+            cache[key] = max(cp.min_blend_s, t)
+        return cache[key]
+
+    return transition
+
+
+def _over_budget(comp: Composition, params: SchedulerParams, cp: ComposeParams) -> tuple[int, str] | None:
+    """The played gesture (plan index) whose pause, after composition, breaks the budget,
+    and why; None when every pause, the lead-in and the total are within it and every
+    co-articulated hand-over keeps the crossover rule.
+
+    First the lead-in, then each boundary's own pause; when only the total is over, the
+    gesture with the largest pause. The composer rounds its delays up to whole audio
+    samples: one sample of slack each."""
+    tol = 1.0 / cp.audio_rate_hz if cp.audio_rate_hz else 1e-9
+    played = [j for j, w in enumerate(comp.windows) if w is not None]
+    def why(pause: float, budget: float) -> str:
+        return f"its transition needed a {1e3 * pause:.0f} ms pause after composition (budget {1e3 * budget:.0f} ms)"
+
+    if played and comp.lead_in_s > params.max_lead_in_s + tol:
+        return played[0], why(comp.lead_in_s, params.max_lead_in_s)
+    for j, g in enumerate(comp.plan.gestures):
+        if g.delay_s > params.max_pause_s + tol:
+            return j, why(g.delay_s, params.max_pause_s)
+    bad = crossover_violations(comp)
+    if bad:
+        return bad[0], "its co-articulated transition took more of the stroke-to-stroke gap than rho_C allows"
+    words = comp.plan.words
+    speech = (words[-1].end_s - words[0].start_s - comp.plan.total_delay_s) if words else 0.0
+    total = comp.plan.total_delay_s
+    if played and total > params.max_silence_fraction * speech + tol * (1 + len(played)):
+        own = [(comp.lead_in_s if j == played[0] else 0.0) + comp.plan.gestures[j].delay_s for j in played]
+        k = int(np.argmax(own))
+        return played[k], (f"the total silence ({1e3 * total:.0f} ms) exceeded "
+                           f"{100 * params.max_silence_fraction:.1f} % of the speech; "
+                           f"its pause was the largest ({1e3 * own[k]:.0f} ms)")
+    return None
+
+
+def _give_way(requests: list[GestureRequest], over: tuple[int, str], comp: Composition
+              ) -> tuple[list[GestureRequest], DroppedGesture]:
+    """The requests with the over-budget gesture replaced by its fallback (if it is not
+    already played as one) or dropped, and the record of it."""
+    j, why = over
+    g = comp.plan.gestures[j]
+    out = []
+    note = None
+    for r in requests:
+        if r.segment != g.segment:
+            out.append(r)
+        elif g.replaces is None and r.fallback is not None:
+            out.append(replace(r, nominal_duration_s=r.fallback.nominal_duration_s,
+                               stroke_phase=r.fallback.stroke_phase,
+                               topp_min_duration_s=r.fallback.topp_min_duration_s, label=r.fallback.label,
+                               stroke_pose=r.fallback.stroke_pose, fallback=None))
+            note = DroppedGesture(g.segment, r.label, "replaced", r.fallback.label, why)
+        else:
+            note = DroppedGesture(g.segment, g.replaces or r.label, "dropped", None, why)
+    assert note is not None
+    return out, note

@@ -1,6 +1,6 @@
 """Figures of the algorithms' results: ``pulses.png`` (the schedule), ``siw.png``
-(the Semantic Importance Wave), the audit's per-joint plots and the evaluation's
-jerk figure (the paper's Fig. 4).
+(the Semantic Importance Wave), the audit's per-joint plots, the evaluation's
+jerk figure (the paper's Fig. 4) and its side-by-side timelines of two modes.
 
 The algorithms (:mod:`~.wavefront`, :mod:`~.siw`) compute numbers only; this module
 draws them. matplotlib is imported inside each function (it is heavy and only needed
@@ -22,7 +22,7 @@ from .metrics import jerk
 from .siw import SIW
 from .wavefront import Plan, crossover_time, pulse
 
-__all__ = ["plot_joints", "plot_jerk", "plot_pulses", "plot_siw"]
+__all__ = ["plot_jerk", "plot_joints", "plot_pulses", "plot_siw", "plot_timelines"]
 
 
 def plot_pulses(plan: Plan, path: str | os.PathLike, siw_t_s: np.ndarray | None = None,
@@ -171,16 +171,23 @@ def plot_joints(robot, traces: dict[str, dict[str, Any]], out_dir: Path) -> list
     return written
 
 
-def plot_jerk(runs_full: dict[str, Any] | None, runs_nodmp: dict[str, Any] | None, path: Path,
-              scenario: str = "S1") -> Path:
-    """Fig. 4: J(t) of ``full`` and ``no_dmp`` for one scenario."""
+def plot_jerk(series: Sequence[tuple[str, dict[str, Any] | None]], path: Path, scenario: str = "S1") -> Path:
+    """Fig. 4: J(t) of each mode's run of one scenario.
+
+    Args:
+        series: ``(legend name, runs)`` per mode, ``runs`` mapping scenario ids to the
+            evaluation's run records (``trajectory``, ``jerk_rms``) or None (not run).
+        path: the PNG (written atomically).
+        scenario: which scenario to draw.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7, 3))
-    for runs, name, color in ((runs_full, "WaveSync (full)", "C0"), (runs_nodmp, "w/o DMP (no_dmp)", "C3")):
+    colors = ("C0", "C2", "C3", "C1", "C4")
+    for (name, runs), color in zip(series, colors):
         r = (runs or {}).get(scenario)
         if r is None or "error" in r:
             ax.plot([], [], color=color, label=f"{name}: {'not run' if r is None else 'failed'}")
@@ -196,3 +203,60 @@ def plot_jerk(runs_full: dict[str, Any] | None, runs_nodmp: dict[str, Any] | Non
         fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)
     return path
+
+
+def plot_timelines(results: Sequence[tuple[str, Any]], path: str | os.PathLike, title: str = "") -> Path:
+    """Both modes' timelines of one dialogue, one row each: the words (with the
+    inserted silence shaded), each played gesture's window, its stroke and its target,
+    and the requested gestures that were dropped or replaced.
+
+    Args:
+        results: ``(name, DialogueResult)`` per row.
+        path: the PNG (written atomically).
+        title: figure title.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    t_hi = max(max(r.trajectory.t[-1], r.plan.words[-1].end_s if r.plan.words else 0.0) for _, r in results) + 0.2
+    fig, axes = plt.subplots(len(results), 1, figsize=(max(7.0, 1.1 * t_hi), 1.9 * len(results)), sharex=True,
+                             squeeze=False)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, (name, r) in zip(axes[:, 0], results):
+        plan = r.plan
+        for w in plan.words:
+            ax.add_patch(plt.Rectangle((w.start_s, 0.0), w.end_s - w.start_s, 0.35, color="0.85", lw=0))
+        for wd, w in zip(r.timings.words, plan.words):
+            ax.text(0.5 * (w.start_s + w.end_s), 0.17, wd.text, ha="center", va="center", fontsize=6, rotation=90)
+        silence = 0.0
+        for pz in plan.pauses:
+            w0 = plan.words[pz.word_index].start_s
+            silence += pz.delay_s
+            ax.axvspan(w0 - pz.delay_s, w0, ymax=0.4, color="tab:red", alpha=0.35, lw=0)
+        for g, win in zip(plan.gestures, r.composition.windows):
+            c = colors[g.segment % len(colors)]
+            if win is not None:
+                ax.plot(win, [0.6, 0.6], color=c, lw=5, solid_capstyle="butt")
+            ax.plot([g.peak_s], [0.6], "kv", ms=5)
+            ax.plot([g.target_s, g.target_s], [0.35, 0.75], color=c, lw=0.8, ls=":")
+            ax.text(g.peak_s, 0.8, g.label, ha="center", fontsize=7, color=c)
+        for b in r.composition.blends:
+            ax.plot([b.t0_s, b.t1_s], [0.6, 0.6], color="0.5", lw=1.5)
+        dropped = ", ".join(f"{d.label} {d.action}" for d in plan.dropped)
+        audio_s = len(r.audio) / r.sample_rate if r.audio is not None and r.sample_rate else t_hi
+        ax.set_title(f"{name}: {len(plan.gestures)} gestures, silence {1e3 * silence:.0f} ms "
+                     f"({100 * silence / audio_s:.1f} % of the audio)" + (f"; {dropped}" if dropped else ""),
+                     fontsize=8, loc="left")
+        ax.set_ylim(-0.05, 1.0)
+        ax.set_yticks([])
+    axes[-1, 0].set_xlim(0.0, t_hi)
+    axes[-1, 0].set_xlabel("time [s] (final timeline: speech and motion share it)")
+    if title:
+        fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
+    return Path(path)

@@ -62,14 +62,14 @@ def power_basis(u: np.ndarray, order: int, duration: float) -> np.ndarray:
 
     Args:
         u: phases in [0, 1] (values outside extrapolate), shape (K,).
-        order: highest derivative, 0, 1 or 2.
+        order: highest derivative, 0, 1, 2 or 3.
         duration: interval length T in [s] (``du/dt = 1 / T``); 1 gives derivatives
             in phase.
 
     Returns:
         ``U`` of shape (K, order + 1, 6), ``U[k, r, m] = d^r (u^m) / dt^r`` at ``u[k]``,
-        so that ``U @ c`` (``c`` of shape (6, n)) holds x, x' and x'' in [unit],
-        [unit/s] and [unit/s^2].
+        so that ``U @ c`` (``c`` of shape (6, n)) holds x, x', x'' (and x''') in [unit],
+        [unit/s], [unit/s^2] (and [unit/s^3]).
     """
     u = np.asarray(u, dtype=float)
     pw = u[:, None] ** _POWERS  # (K, 6)
@@ -79,6 +79,8 @@ def power_basis(u: np.ndarray, order: int, duration: float) -> np.ndarray:
         U[:, 1, 1:] = pw[:, :5] * (_POWERS[1:] / duration)
     if order >= 2:
         U[:, 2, 2:] = pw[:, :4] * (_POWERS[2:] * _POWERS[1:5] / (duration * duration))
+    if order >= 3:
+        U[:, 3, 3:] = pw[:, :3] * (_POWERS[3:] * _POWERS[2:5] * _POWERS[1:4] / duration ** 3)
     return U
 
 
@@ -90,7 +92,7 @@ def evaluate(c: np.ndarray, u: np.ndarray, duration: float, order: int = 2) -> n
             (the quintic of each phase, e.g. of its grid interval).
         u: phases, shape (K,).
         duration: interval length T in [s].
-        order: highest derivative, 0, 1 or 2.
+        order: highest derivative, 0 to 3.
 
     Returns:
         shape (K, order + 1, n): ``[..., r, :]`` is the r-th time derivative

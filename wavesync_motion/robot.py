@@ -44,6 +44,12 @@ SHIPPED_PAIRS_FOLDER = "collision_pairs"
 BUILTIN_ROBOTS = ("g1", "talos")
 DEFAULT_ROBOT = "g1"
 
+#: Jerk limit per unit acceleration limit [1/s] for joints the profile gives no jerk
+#: limit: a minimum-jerk move of duration T whose peak acceleration just reaches A
+#: peaks in jerk at 60 h / T^3 with h = A T^2 / 5.7735, i.e. 10.39 A / T; for a
+#: 0.5 s move (a brisk gesture stroke) that is 20.8 A, rounded down to 20 A.
+JERK_PER_ACCELERATION_HZ = 20.0
+
 
 def _readonly(a: Any) -> np.ndarray:
     arr = np.array(a, dtype=float)
@@ -122,6 +128,8 @@ class RobotProfile:
     velocity_joint: Mapping[str, float]
     acceleration_default: float
     acceleration_joint: Mapping[str, float]
+    jerk_default: float | None
+    jerk_joint: Mapping[str, float]
     position_margin: float
     keypoints: tuple[Keypoint, ...]
     torso: TorsoMapping | None
@@ -169,6 +177,7 @@ class RobotProfile:
         limits = r.table("limits")
         vel = r.sub(limits, "limits.velocity")
         acc = r.sub(limits, "limits.acceleration")
+        jerk = r.sub(limits, "limits.jerk", required=False)
         pos = r.sub(limits, "limits.position", required=False)
         keypoints = []
         for i, kp in enumerate(r.get(raw, "keypoints", list)):
@@ -213,6 +222,8 @@ class RobotProfile:
             acceleration_default=r.number(acc, "limits.acceleration.default", lo=1e-6),
             acceleration_joint=r.joint_map(acc, "limits.acceleration.joint", prefix="limits.acceleration.joint",
                                            positive=True),
+            jerk_default=r.number(jerk, "limits.jerk.default", lo=1e-6) if "default" in jerk else None,
+            jerk_joint=r.joint_map(jerk, "limits.jerk.joint", prefix="limits.jerk.joint", positive=True),
             position_margin=r.number(pos, "limits.position.margin", 0.0, lo=0.0),
             keypoints=tuple(keypoints),
             torso=torso,
@@ -339,6 +350,8 @@ class Robot:
             shape (n,) [rad].
         velocity_limit: effective velocity limits, shape (n,) [rad/s].
         acceleration_limit: effective acceleration limits, shape (n,) [rad/s²].
+        jerk_limit: jerk limits, shape (n,) [rad/s³] (the profile's ``[limits.jerk]``;
+            without one, :data:`JERK_PER_ACCELERATION_HZ` times the acceleration limit).
         urdf_velocity_limit: the URDF's own velocity limits, shape (n,) [rad/s].
         posture_direction: unit joint-space direction of the style offset, shape (n,).
         profile_hash: sha256 of the profile and URDF bytes (recorded in outputs).
@@ -359,13 +372,15 @@ class Robot:
         for field, names in (("joints.controlled", profile.controlled), ("neutral", profile.neutral),
                              ("tpose", profile.tpose), ("limits.velocity.joint", profile.velocity_joint),
                              ("limits.acceleration.joint", profile.acceleration_joint),
+                             ("limits.jerk.joint", profile.jerk_joint),
                              ("style.posture_direction", profile.posture_direction)):
             for name in names:
                 if name not in urdf_joints:
                     raise ProfileError(path, field, f"unknown joint {name!r}; valid joints: {', '.join(urdf_joints)}")
                 if model.joints[model.getJointId(name)].nq != 1:
                     raise ProfileError(path, field, f"joint {name!r} is not a 1-DoF joint")
-        for name in itertools.chain(profile.velocity_joint, profile.acceleration_joint, profile.posture_direction):
+        for name in itertools.chain(profile.velocity_joint, profile.acceleration_joint, profile.jerk_joint,
+                                    profile.posture_direction):
             if name not in profile.controlled:
                 raise ProfileError(path, "joints.controlled", f"{name!r} has settings but is not controlled")
         frames = [model.frames[i].name for i in range(len(model.frames))]
@@ -417,6 +432,9 @@ class Robot:
         self.velocity_limit = _readonly(np.minimum(prof_v, urdf_v))
         self.acceleration_limit = _readonly(
             [profile.acceleration_joint.get(n, profile.acceleration_default) for n in self.joint_names])
+        jerk_default = [profile.jerk_default if profile.jerk_default is not None
+                        else JERK_PER_ACCELERATION_HZ * a for a in self.acceleration_limit]
+        self.jerk_limit = _readonly([profile.jerk_joint.get(n, d) for n, d in zip(self.joint_names, jerk_default)])
 
         q_full = pin.neutral(model)
         for name, value in profile.neutral.items():

@@ -25,8 +25,8 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass, field
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal, NamedTuple
 
 import numpy as np
@@ -47,6 +47,8 @@ __all__ = [
     "DEFAULT_RHO_D",
     "DEFAULT_SIGMA_S",
     "MODES",
+    "PAPER_MODES",
+    "DroppedGesture",
     "GestureRequest",
     "Pause",
     "Plan",
@@ -72,14 +74,45 @@ DEFAULT_RHO_C = 2.0 / 3.0
 Alignment = Literal["stroke", "overlap"]
 """The type of :attr:`SchedulerParams.alignment` (one of :data:`ALIGNMENTS`)."""
 
-Mode = Literal["full", "no_siw", "no_dmp", "no_wavefront"]
+Mode = Literal["fluent", "full", "no_siw", "no_dmp", "no_wavefront"]
 """The type of :attr:`SchedulerParams.mode` (one of :data:`MODES`)."""
 
 ALIGNMENTS: tuple[Alignment, ...] = ("stroke", "overlap")
 """Peak-alignment modes: ``stroke`` (default) and ``overlap`` (Eq. 6 literally)."""
 
-MODES: tuple[Mode, ...] = ("full", "no_siw", "no_dmp", "no_wavefront")
-"""``full`` WaveSync and the three ablations of the paper's Section 3.1."""
+MODES: tuple[Mode, ...] = ("fluent", "full", "no_siw", "no_dmp", "no_wavefront")
+"""``fluent`` (speech first: co-articulation and a pause budget, the default), ``full``
+WaveSync as the paper has it, and the paper's three ablations (Section 3.1)."""
+
+PAPER_MODES: tuple[Mode, ...] = ("full", "no_siw", "no_dmp", "no_wavefront")
+"""The paper's modes (Eq. 7-10 as written)."""
+
+DEFAULT_MAX_PAUSE_S = 0.15
+"""``fluent``: most silence [s] inserted at one segment boundary. A pause under about
+0.15-0.2 s is heard as part of the rhythm, not as a stop; 0.1 s keeps the total
+within 3 % of the audio even with a pause every 3 s."""
+
+DEFAULT_MAX_LEAD_IN_S = 0.15
+"""``fluent``: most silence [s] before the first word, so the hands can start moving."""
+
+DEFAULT_MAX_SILENCE_FRACTION = 0.025
+"""``fluent``: most silence in total, as a fraction of the speech (first word start to
+last word end), lead-in included: 2.5 %, so that with the audio's own edges the
+inserted silence stays under 3 % of any output, however short."""
+
+FLUENT_START_SHARE = 1.0
+"""``fluent``: the share of the first gesture's preparation that the approach from
+rest may replace: all of it (rest has no pulse to cross, so rho_C does not apply);
+a gesture that starts the speech may reach its stroke by a time-optimal approach."""
+
+DEFAULT_MAX_STROKE_LAG_S = 0.06
+"""``fluent``: how late [s] a stroke may land after its target before the voice waits
+for it. Within 60 ms a stroke is still heard on its syllable (the sync target's p90
+is 80 ms); it lets sentence-initial gestures be prepared without a lead-in."""
+
+DEFAULT_MIN_TRANSITION_S = 0.3
+"""``fluent``: the stroke-to-stroke transition time [s] assumed when ``schedule`` gets
+no ``transition`` function (a quick minimum-jerk move)."""
 
 SAFETY_MARGIN_S = 1e-9
 """Added to every delay (and taken off every compression when it does not cross
@@ -115,6 +148,13 @@ class GestureRequest:
             emphasized word or phrase, inside the gesture's segment; ``None``
             targets the maximum of the segment's own SIW contribution s_j.
         label: the gesture's label (only carried through).
+        target_s: an explicit target time [s] (original timeline), e.g. the
+            emphasized word's acoustic prominence; overrides ``target_words``'
+            stress time (the words still name the affiliate).
+        stroke_pose: the configuration at the stroke [rad] (``fluent``: passed to
+            the ``transition`` function), or None.
+        fallback: ``fluent``: a cheaper gesture (e.g. a beat) for the same segment,
+            tried before this one is dropped; its own ``fallback`` is ignored.
     """
 
     segment: int
@@ -123,6 +163,9 @@ class GestureRequest:
     topp_min_duration_s: float = 0.0
     target_words: tuple[int, int] | None = None
     label: str = ""
+    target_s: float | None = None
+    stroke_pose: Any = None
+    fallback: GestureRequest | None = None
 
 
 @dataclass(frozen=True)
@@ -139,7 +182,15 @@ class SchedulerParams:
         stroke_lead_s: in ``stroke`` alignment, how much earlier in [s] than the
             target the stroke peak is placed (0 = on the target; negative lags).
         mode: ``"full"``, or an ablation ``"no_siw"``, ``"no_dmp"``,
-            ``"no_wavefront"`` (see ``docs/scheduler.md``).
+            ``"no_wavefront"``, or ``"fluent"`` (see ``docs/scheduler.md``).
+        max_pause_s: ``fluent``: most silence [s] inserted at one boundary.
+        max_lead_in_s: ``fluent``: most silence [s] before the first word.
+        max_silence_fraction: ``fluent``: most silence in total, as a fraction of the
+            speech's duration.
+        max_stroke_lag_s: ``fluent``: how late a stroke may land after its target
+            before a pause is inserted for it.
+        min_transition_s: ``fluent``: transition time [s] used without a
+            ``transition`` function.
     """
 
     rho_D: float = DEFAULT_RHO_D
@@ -148,6 +199,11 @@ class SchedulerParams:
     alignment: Alignment = "stroke"
     stroke_lead_s: float = 0.0
     mode: Mode = "full"
+    max_pause_s: float = DEFAULT_MAX_PAUSE_S
+    max_lead_in_s: float = DEFAULT_MAX_LEAD_IN_S
+    max_silence_fraction: float = DEFAULT_MAX_SILENCE_FRACTION
+    max_stroke_lag_s: float = DEFAULT_MAX_STROKE_LAG_S
+    min_transition_s: float = DEFAULT_MIN_TRANSITION_S
 
     def __post_init__(self) -> None:
         src = "scheduler parameters"
@@ -163,6 +219,23 @@ class SchedulerParams:
             raise InputError(src, "alignment", f"expected one of {ALIGNMENTS}, got {self.alignment!r}")
         if self.mode not in MODES:
             raise InputError(src, "mode", f"expected one of {MODES}, got {self.mode!r}")
+        for name in ("max_pause_s", "max_lead_in_s", "max_silence_fraction", "max_stroke_lag_s",
+                     "min_transition_s"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise InputError(src, name, f"expected a number of seconds >= 0, got {v!r}")
+
+    @property
+    def coarticulation_fraction(self) -> float:
+        """``fluent``: the largest share of a stroke-to-stroke gap a transition may take,
+        ``(1 - k) / k`` with ``k = sqrt(1 - rho_C)`` (inf for rho_C = 1).
+
+        Two co-articulated gestures share the transition: each one's pulse reaches
+        over it, so their crossover height is ``1 - (gap / (gap + T))^2``, and
+        ``<= rho_C`` holds exactly when ``T <= (1 - k) / k * gap``.
+        """
+        k = math.sqrt(1.0 - self.rho_C)
+        return math.inf if k == 0.0 else (1.0 - k) / k
 
 
 # --------------------------------------------------------------------------- outputs
@@ -174,7 +247,8 @@ class ScheduledGesture:
     ``lower_bound_s`` is L_j = max(rho_D*D0_j, D_TOPP,j) (D0_j in ``no_dmp``);
     ``tau = duration_s / nominal_duration_s``; ``delay_s`` is this gesture's own
     delay Delta_j (the pause inserted before its segment), not the cumulative one.
-    The gesture plays from ``crossover_in_s`` to ``crossover_out_s``.
+    The gesture plays from ``crossover_in_s`` to ``crossover_out_s``. ``replaces``
+    (``fluent``) names the requested gesture a fallback stands in for, else None.
     """
 
     index: int
@@ -193,6 +267,7 @@ class ScheduledGesture:
     crossover_in_s: float
     crossover_out_s: float
     delay_s: float
+    replaces: str | None = None
 
     @property
     def rise_s(self) -> float:
@@ -223,14 +298,40 @@ class ScheduledWord:
 
 
 @dataclass(frozen=True)
+class DroppedGesture:
+    """A requested gesture the ``fluent`` scheduler did not play as requested.
+
+    Attributes:
+        segment: its segment.
+        label: the requested gesture.
+        action: ``"dropped"`` or ``"replaced"`` (by ``replacement``).
+        replacement: the fallback played instead, or None.
+        reason: why, in words (the pause it would have needed, the gesture it gave way to).
+    """
+
+    segment: int
+    label: str
+    action: Literal["dropped", "replaced"]
+    replacement: str | None
+    reason: str
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``schedule.json`` entry."""
+        return {"segment": self.segment, "label": self.label, "action": self.action,
+                "replacement": self.replacement, "reason": self.reason}
+
+
+@dataclass(frozen=True)
 class Plan:
-    """The schedule: gestures and words in the final timeline, and the pauses."""
+    """The schedule: gestures and words in the final timeline, the pauses, and (``fluent``)
+    the requested gestures that were dropped or replaced."""
 
     gestures: tuple[ScheduledGesture, ...]
     words: tuple[ScheduledWord, ...]
     pauses: tuple[Pause, ...]
     total_delay_s: float
     params: SchedulerParams = field(default_factory=SchedulerParams)
+    dropped: tuple[DroppedGesture, ...] = ()
 
     def peak_gaps_s(self) -> np.ndarray:
         """p_{j+1} - p_j in [s], shape (n_gestures - 1,)."""
@@ -285,11 +386,18 @@ class Plan:
                 "crossover_in_s": g.crossover_in_s, "crossover_out_s": g.crossover_out_s,
                 "delay_s": g.delay_s,
             })
-        return {
+            if g.replaces is not None:
+                out[-1]["replaces"] = g.replaces
+        doc = {
             "robot": robot, "mode": p.mode, "alignment": p.alignment,
             "rho_D": p.rho_D, "rho_C": p.rho_C, "sigma_s": p.sigma_s,
             "total_delay_s": self.total_delay_s, "gestures": out,
         }
+        if p.mode == "fluent":
+            doc.update({"max_pause_s": p.max_pause_s, "max_lead_in_s": p.max_lead_in_s,
+                        "max_silence_fraction": p.max_silence_fraction, "max_stroke_lag_s": p.max_stroke_lag_s,
+                        "dropped": [d.to_json() for d in self.dropped]})
+        return doc
 
 
 # --------------------------------------------------------------------------- closed forms
@@ -589,6 +697,14 @@ def _targets(gestures: Sequence[GestureRequest], w: _Words, g: _Gestures, sigma_
         flat = a_pad.sum(1) <= 0                          # all weights zero: no maximum exists
         mid = 0.5 * (w.start[first] + w.end[first + count - 1])
         target[idx] = np.where(flat, mid, tmax)
+    for j, gr in enumerate(gestures):
+        if gr.target_s is not None:
+            ts = float(gr.target_s)
+            lo, hi = float(w.start[g.first[j]]), float(w.end[g.first[j] + g.n_words[j] - 1])
+            if not (math.isfinite(ts) and lo <= ts <= hi):
+                raise InputError(_SRC, f"gestures[{j}].target_s",
+                                 f"expected a time inside segment {gr.segment} ([{lo:.3f}, {hi:.3f}] s), got {ts!r}")
+            target[j] = ts
     return target
 
 
@@ -678,6 +794,176 @@ def _resolve(peak0: np.ndarray, phi: np.ndarray, upper: np.ndarray, lower: np.nd
     return np.asarray(dur), np.asarray(peak), np.asarray(delay)
 
 
+# --------------------------------------------------------------------------- fluent mode
+
+Transition = Callable[[GestureRequest | None, GestureRequest], float]
+"""``transition(a, b)``: the shortest move [s] from gesture ``a``'s stroke (None: the
+rest pose) to gesture ``b``'s stroke within the robot's limits."""
+
+
+@dataclass(frozen=True)
+class _Variant:
+    """One way to play a segment's gesture: the request or its fallback, with its bounds."""
+
+    request: GestureRequest
+    phi: float
+    upper: float
+    lower: float
+    peak0: float          # aligned peak [s], original timeline
+    fallback: bool
+
+
+@dataclass(frozen=True)
+class _Placed:
+    """A kept gesture of the fluent pass."""
+
+    j: int
+    variant: _Variant
+    peak: float           # final timeline [s]
+    duration: float
+    delay: float          # its own delay [s]
+    offset_before: float  # the cumulative delay before it was placed [s]
+
+    @property
+    def fall(self) -> float:
+        return (1.0 - self.variant.phi) * self.duration
+
+
+def _importance(w: _Words, g: _Gestures, gestures: Sequence[GestureRequest]) -> list[tuple[float, float]]:
+    """Per gesture: (weight of its emphasized word or phrase, mean weight of its segment).
+
+    The emphasis weight is the largest alpha in ``target_words`` (the segment's largest
+    without a target); ties go to the segment's mean weight; compared as tuples.
+    """
+    out = []
+    for j, gr in enumerate(gestures):
+        sl = slice(int(g.first[j]), int(g.first[j] + g.n_words[j]))
+        seg = w.alpha[sl]
+        tw = gr.target_words
+        emph = float(w.alpha[int(tw[0]):int(tw[1]) + 1].max()) if tw is not None else float(seg.max())
+        out.append((emph, float(seg.mean())))
+    return out
+
+
+def _fit_fluent(prev: _Placed | None, pj: float, v: _Variant, p: SchedulerParams,
+                transition: Transition) -> tuple[float, float]:
+    """Duration [s] and the delay [s] a variant needs to follow ``prev`` (None: the rest
+    pose at t = 0) with its peak at ``pj``.
+
+    After a gesture: the paper's crossover rule with compression first (Eq. 7-8: no
+    co-articulation needed); when even the lower bound overlaps beyond rho_C, the
+    gesture is compressed to its bound and co-articulated, which needs a peak gap of
+    ``T / f`` (``f`` = :attr:`SchedulerParams.coarticulation_fraction`, ``T`` the
+    stroke-to-stroke transition). From rest: the preparation must fit after t = 0, or
+    the approach ``T_rest`` must take at most :data:`FLUENT_START_SHARE` of it.
+    """
+    f = p.coarticulation_fraction
+    if prev is None:
+        dur = min(v.upper, max(v.lower, pj / v.phi)) if v.phi > 0 else v.upper
+        need_before = min(v.phi * dur, transition(None, v.request) / FLUENT_START_SHARE)
+        return dur, max(0.0, need_before - pj)
+    gap = pj - prev.peak
+    k = math.sqrt(1.0 - p.rho_C)
+    d_fit = (gap / k - prev.fall) / v.phi if k > 0.0 else (math.inf if gap >= 0 else -math.inf)
+    if d_fit >= v.lower:
+        return min(v.upper, max(v.lower, d_fit - SAFETY_MARGIN_S)), 0.0
+    need_gap = transition(prev.variant.request, v.request) / f
+    # co-articulated: the transition takes the overlap, so the gesture keeps its own
+    # (uncompressed) duration: compression would only add jerk
+    return v.upper, max(0.0, need_gap - gap) + (SAFETY_MARGIN_S if need_gap > gap else 0.0)
+
+
+def _resolve_fluent(variants: Sequence[Sequence[_Variant]], importance: Sequence[tuple[float, float]],
+                    p: SchedulerParams, transition: Transition,
+                    speech_s: float = math.inf) -> tuple[list[_Placed], list[DroppedGesture]]:
+    """The fluent pass, in time order (``docs/scheduler.md``, "Fluent mode").
+
+    Each gesture takes the first of its variants (the request, then its fallback)
+    that fits after the last kept gesture: its stroke may land up to
+    ``max_stroke_lag_s`` after its target (the voice goes on), and any time still
+    missing becomes a pause, within the budget
+    (``max_lead_in_s`` before the first gesture, ``max_pause_s`` elsewhere, and what
+    is left of ``max_silence_fraction * speech_s`` [s] in total). When
+    none fits, the less important of the two gives way: the new gesture is dropped,
+    or the kept one is (its delay undone) and the new one is tried again against the
+    gesture before it.
+    """
+    kept: list[_Placed] = []
+    dropped: list[DroppedGesture] = []
+    offset = 0.0
+    for j, options in enumerate(variants):
+        while True:
+            prev = kept[-1] if kept else None
+            budget = p.max_lead_in_s if prev is None else p.max_pause_s
+            budget = max(0.0, min(budget, p.max_silence_fraction * speech_s - offset))
+            placed = None
+            needs = []
+            for v in options:
+                pj = v.peak0 + offset
+                dur, need = _fit_fluent(prev, pj, v, p, transition)
+                pause = max(0.0, need - p.max_stroke_lag_s)     # the stroke lags first, the voice waits last
+                needs.append(pause)
+                if pause <= budget + 1e-12:
+                    placed = _Placed(j, v, pj + need, dur, pause, offset)
+                    break
+            if placed is not None:
+                offset += placed.delay
+                kept.append(placed)
+                if placed.variant.fallback:
+                    req = options[0].request
+                    dropped.append(DroppedGesture(
+                        req.segment, req.label, "replaced", placed.variant.request.label,
+                        f"needed a {1e3 * needs[0]:.0f} ms pause (budget {1e3 * budget:.0f} ms)"))
+                break
+            req = options[0].request
+            why = f"needed a {1e3 * min(needs):.0f} ms pause (budget {1e3 * budget:.0f} ms)"
+            if prev is None or importance[j] <= importance[prev.j]:
+                preq = None if prev is None else prev.variant.request
+                after = "the start" if preq is None else f"{preq.label!r} (segment {preq.segment})"
+                dropped.append(DroppedGesture(req.segment, req.label, "dropped", None,
+                                              f"{why} after {after}, which is at least as important"))
+                break
+            kept.pop()
+            offset = prev.offset_before
+            preq = variants[prev.j][0].request
+            # a replaced gesture that now gives way is dropped instead
+            dropped = [d for d in dropped if d.segment != preq.segment]
+            dropped.append(DroppedGesture(preq.segment, preq.label, "dropped", None,
+                                          f"gave way to the more important {req.label!r} (segment {req.segment}), "
+                                          f"which {why}"))
+    dropped.sort(key=lambda d: d.segment)
+    return kept, dropped
+
+
+def _fluent(w: _Words, g: _Gestures, gestures: Sequence[GestureRequest], target: np.ndarray, upper: np.ndarray,
+            lower: np.ndarray, peak0: np.ndarray, p: SchedulerParams, transition: Transition | None):
+    """Run :func:`_resolve_fluent` and return what ``schedule`` needs of the kept gestures:
+    ``(requests, arrays, target, lower, duration, peak, delay, replaces, dropped)``."""
+    trans: Transition = transition or (lambda a, b: p.min_transition_s)
+    variants: list[list[_Variant]] = []
+    for j, gr in enumerate(gestures):
+        opts = [_Variant(gr, float(g.phi[j]), float(upper[j]), float(lower[j]), float(peak0[j]), False)]
+        fb = gr.fallback
+        if fb is not None:
+            fa = _gesture_arrays([replace(fb, segment=gr.segment, fallback=None)], w)
+            fu, fl = _bounds(fa, p)
+            opts.append(_Variant(fb, float(fa.phi[0]), float(fu[0]), float(fl[0]), float(peak0[j]), True))
+        variants.append(opts)
+    speech = float(w.end.max() - w.start.min()) if len(w.start) else 0.0
+    kept, dropped = _resolve_fluent(variants, _importance(w, g, gestures), p, trans, speech)
+    idx = np.array([k.j for k in kept], dtype=np.int64)
+    reqs = [k.variant.request for k in kept]
+    arr = _Gestures(g.segment[idx], np.array([k.variant.request.nominal_duration_s for k in kept], dtype=float),
+                    np.array([k.variant.phi for k in kept], dtype=float),
+                    np.array([k.variant.request.topp_min_duration_s for k in kept], dtype=float),
+                    g.first[idx], g.n_words[idx])
+    reqs = [replace(r, segment=int(gs)) for r, gs in zip(reqs, arr.segment)]
+    replaces = [gestures[k.j].label if k.variant.fallback else None for k in kept]
+    return (reqs, arr, target[idx], np.array([k.variant.lower for k in kept], dtype=float),
+            np.array([k.duration for k in kept], dtype=float), np.array([k.peak for k in kept], dtype=float),
+            np.array([k.delay for k in kept], dtype=float), replaces, tuple(dropped))
+
+
 def _windows(peak: np.ndarray, rise: np.ndarray, fall: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Playing windows ``(crossover_in, crossover_out)`` [s], shape (n_gestures,) each.
 
@@ -702,7 +988,7 @@ def _windows(peak: np.ndarray, rise: np.ndarray, fall: np.ndarray) -> tuple[np.n
 
 
 def schedule(words: Sequence[Word], gestures: Sequence[GestureRequest],
-             params: SchedulerParams | None = None) -> Plan:
+             params: SchedulerParams | None = None, transition: Transition | None = None) -> Plan:
     """Schedule gestures against speech (WaveSync Eq. 4, 6-10).
 
     Args:
@@ -710,6 +996,9 @@ def schedule(words: Sequence[Word], gestures: Sequence[GestureRequest],
         gestures: at most one gesture per segment, in increasing segment order;
             segments without a gesture carry speech only.
         params: scheduler parameters; defaults to :class:`SchedulerParams()`.
+        transition: ``fluent`` only: ``transition(a, b)`` [s], the shortest move from
+            request ``a``'s stroke (None: rest) to request ``b``'s; default: the
+            constant ``params.min_transition_s``.
 
     Returns:
         The :class:`Plan`, every time in the final (delayed) timeline.
@@ -729,7 +1018,13 @@ def schedule(words: Sequence[Word], gestures: Sequence[GestureRequest],
     target = _targets(gestures, w, g, p.sigma_s)
     upper, lower = _bounds(g, p)
     peak0 = _aligned_peaks(w, g, target, upper, p)
-    dur, peak, delay = _resolve(peak0, g.phi, upper, lower, p)
+    replaces: list[str | None] = [None] * len(gestures)
+    dropped: tuple[DroppedGesture, ...] = ()
+    if p.mode == "fluent":
+        gestures, g, target, lower, dur, peak, delay, replaces, dropped = _fluent(
+            w, g, gestures, target, upper, lower, peak0, p, transition)
+    else:
+        dur, peak, delay = _resolve(peak0, g.phi, upper, lower, p)
     rise = g.phi * dur
     fall = dur - rise
     g_start, g_end = peak - rise, peak + fall
@@ -748,6 +1043,7 @@ def schedule(words: Sequence[Word], gestures: Sequence[GestureRequest],
             nominal_duration_s=float(g.d0[j]), duration_s=float(dur[j]), lower_bound_s=float(lower[j]),
             topp_min_duration_s=float(g.dtopp[j]), tau=float(dur[j] / g.d0[j]),
             crossover_in_s=float(x_in[j]), crossover_out_s=float(x_out[j]), delay_s=float(delay[j]),
+            replaces=replaces[j],
         )
         for j in range(len(gestures))
     )
@@ -757,4 +1053,4 @@ def schedule(words: Sequence[Word], gestures: Sequence[GestureRequest],
     total = float(delay.sum())
     if total > 0:
         logger.debug("wavefront: %d pause(s), %.3f s in total", len(pauses), total)
-    return Plan(gestures=sched, words=swords, pauses=pauses, total_delay_s=total, params=p)
+    return Plan(gestures=sched, words=swords, pauses=pauses, total_delay_s=total, params=p, dropped=dropped)

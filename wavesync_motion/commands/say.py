@@ -38,7 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--robot", default="g1", help="robot name or profile .toml (default: g1)")
     p.add_argument("--library", type=Path, default=None, help="gesture library folder (default: the robot's)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: out/<slug of the text>)")
-    p.add_argument("--mode", choices=MODES, default="full", help="WaveSync or an ablation (default: full)")
+    p.add_argument("--mode", choices=MODES, default="fluent",
+                   help="fluent (speech first, the default), full (the paper) or an ablation")
     p.add_argument("--alignment", choices=ALIGNMENTS, default="stroke", help="peak alignment (default: stroke)")
     p.add_argument("--seed", type=int, default=0, help="style seed (default: 0)")
     p.add_argument("--voice", default="en", help="eSpeak NG voice (default: en)")

@@ -29,7 +29,8 @@ def register(subparsers) -> None:
     p.add_argument("--audio", type=Path, default=None, help="16-bit PCM WAV of the speech (pauses are inserted)")
     p.add_argument("--robot", default="g1", help="robot name or profile .toml (default: g1)")
     p.add_argument("--library", type=Path, default=None, help="gesture library folder (default: the robot's)")
-    p.add_argument("--mode", choices=MODES, default="full", help="WaveSync or an ablation (default: full)")
+    p.add_argument("--mode", choices=MODES, default="fluent",
+                   help="fluent (speech first, the default), full (the paper) or an ablation")
     p.add_argument("--alignment", choices=ALIGNMENTS, default="stroke", help="peak alignment (default: stroke)")
     p.add_argument("--seed", type=int, default=0, help="style seed (default: 0)")
     p.add_argument("--rate-hz", type=float, default=DEFAULT_RATE_HZ, metavar="HZ",
