@@ -11,6 +11,7 @@ from wavesync_motion.feasibility import check_limits, self_collision_distances
 from wavesync_motion.pipeline import load_library, plan_dialogue
 from wavesync_motion.script import Script
 from wavesync_motion.speech import read_wav, synthesize
+from wavesync_motion.speech.prosody import INTENSITY_STEP_S, intensity
 
 #: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
 pytestmark = pytest.mark.numerics
@@ -61,6 +62,12 @@ def test_paper_scenes_schedule_with_an_ok_audit(name, mode, g1, g1_library, spee
     for g in res.plan.gestures:
         assert g.target_s - 1e-9 <= g.peak_s <= g.target_s + lag + 1e-9
         assert g.crossover_in_s <= g.peak_s <= g.crossover_out_s
+    if mode == "fluent":      # the targets are the emphasized words' intensity peaks in the final audio
+        contour = intensity(res.audio, res.sample_rate)
+        for g in res.plan.gestures:
+            a, b = script.emphasis_spans[g.segment]
+            peak = contour.peak(res.timings.words[a].start_s, res.timings.words[b].end_s)
+            assert abs(g.target_s - peak) <= 1.5 / sp.sample_rate + 0.5 * INTENSITY_STEP_S
 
 
 def test_files_are_complete_and_consistent(tmp_path, g1, g1_library, speeches):

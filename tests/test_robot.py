@@ -9,7 +9,7 @@ import pytest
 
 from wavesync_motion import ProfileError
 from wavesync_motion._paths import cmeel_share, data_dir
-from wavesync_motion.robot import Robot
+from wavesync_motion.robot import JERK_PER_ACCELERATION_HZ, Robot
 
 
 def test_builtin_robots(g1, talos):
@@ -85,6 +85,8 @@ def test_unknown_frame_lists_valid_names(tmp_path):
                          'human = "left_shoulder"\nrobot = "left_shoulder_roll_link"\nanchor = "left_elbow"'),
      "anchor"),
     (lambda t: t.replace("left_elbow_joint = 1.20", "left_elbow_joint = 2.09"), "neutral.left_elbow_joint"),
+    (lambda t: t.replace("default = 3000.0", "default = -1.0"), "limits.jerk.default"),
+    (lambda t: t.replace("waist_yaw_joint = 400.0", "waist_yawn_joint = 400.0"), "limits.jerk.joint"),
 ])
 def test_broken_profiles(tmp_path, edit, field):
     path = _copy_profile(tmp_path, edit)
@@ -106,6 +108,18 @@ def test_profile_with_file_urdf(tmp_path, g1):
     robot = Robot.load(path)
     assert robot.urdf_path == (tmp_path / "my_robot.urdf").resolve()
     np.testing.assert_array_equal(robot.velocity_limit, g1.velocity_limit)
+
+
+def test_jerk_limits_from_the_profile_or_from_the_acceleration(tmp_path, g1):
+    assert g1.jerk_limit[g1.joint_names.index("left_elbow_joint")] == 3000.0
+    assert g1.jerk_limit[g1.joint_names.index("waist_yaw_joint")] == 400.0
+    start, end = "# Jerk limits", "# A margin kept inside"
+
+    def no_jerk(t: str) -> str:
+        return t[:t.index(start)] + t[t.index(end):]
+
+    bare = Robot.load(_copy_profile(tmp_path, no_jerk))
+    np.testing.assert_allclose(bare.jerk_limit, JERK_PER_ACCELERATION_HZ * bare.acceleration_limit)
 
 
 def test_collision_pairs_curated(g1):

@@ -89,11 +89,17 @@ def run(args: argparse.Namespace) -> int:
         on = f"on {word!r}" if word else "on the segment's peak"
         print(f"  {g.label:12s} {on:28s} stroke {g.peak_s:6.2f} s (target {g.target_s:6.2f} s), "
               f"duration {g.duration_s:.2f} s (nominal {g.nominal_duration_s:.2f} s)")
+    for x in d.plan.dropped:
+        what = f"replaced by {x.replacement}" if x.action == "replaced" else "dropped"
+        print(f"  {x.label:12s} (segment {x.segment}) {what}: {x.reason}")
     lead = d.composition.lead_in_s
-    print(f"  silence inserted {d.plan.total_delay_s * 1000:.0f} ms ({lead * 1000:.0f} ms before the first word "
-          f"while the first gesture prepares, {(d.plan.total_delay_s - lead) * 1000:.0f} ms between segments)")
+    audio_s = len(d.audio) / d.sample_rate if d.audio is not None and d.sample_rate else 0.0
+    share = f", {100 * d.plan.total_delay_s / audio_s:.1f} % of the audio" if audio_s else ""
+    print(f"  silence inserted {d.plan.total_delay_s * 1000:.0f} ms{share} ({lead * 1000:.0f} ms before the first "
+          f"word while the first gesture prepares, {(d.plan.total_delay_s - lead) * 1000:.0f} ms between segments)")
+    jerk = f", jerk ratio {audit.max_jerk_ratio:.2f}" if audit.jerk_limited else ""
     print(f"  audit {'ok' if audit.ok else 'NOT ok'}: "
-          f"velocity ratio {audit.max_velocity_ratio:.2f}, acceleration ratio {audit.max_acceleration_ratio:.2f}, "
-          f"min self-distance {audit.min_self_distance_m * 1000:.0f} mm")
+          f"velocity ratio {audit.max_velocity_ratio:.2f}, acceleration ratio {audit.max_acceleration_ratio:.2f}"
+          f"{jerk}, min self-distance {audit.min_self_distance_m * 1000:.0f} mm")
     print(f"  wrote {len(result.files)} files to {out}/: {', '.join(f.name for f in result.files)}")
     return 0 if audit.ok else EXIT_AUDIT_FAILED
