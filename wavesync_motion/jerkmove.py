@@ -88,7 +88,7 @@ def jerk_limited_move(state_a: tuple[np.ndarray, np.ndarray, np.ndarray],
         The move, or None when Ruckig finds none (e.g. a state outside the limits
         that cannot be braked in time).
     """
-    from ruckig import InputParameter, Result, Ruckig, Trajectory
+    from ruckig import InputParameter, Result, Ruckig, RuckigError, Trajectory
 
     n = len(state_a[0])
     inp = InputParameter(n)
@@ -96,8 +96,12 @@ def jerk_limited_move(state_a: tuple[np.ndarray, np.ndarray, np.ndarray],
                                                                              for x in state_a)
     inp.target_position, inp.target_velocity, inp.target_acceleration = (np.asarray(x, dtype=float).tolist()
                                                                          for x in state_b)
-    inp.max_velocity = (fraction * np.asarray(velocity, dtype=float)).tolist()
-    inp.max_acceleration = (fraction * np.asarray(acceleration, dtype=float)).tolist()
+    # planned to ``fraction`` of the limits, but never below the end states' own speeds
+    # (a gesture may move at up to 98 % of a limit where a transition leaves or joins it)
+    v_ends = np.maximum(np.abs(state_a[1]), np.abs(state_b[1]))
+    a_ends = np.maximum(np.abs(state_a[2]), np.abs(state_b[2]))
+    inp.max_velocity = np.maximum(fraction * np.asarray(velocity, dtype=float), v_ends).tolist()
+    inp.max_acceleration = np.maximum(fraction * np.asarray(acceleration, dtype=float), a_ends).tolist()
     inp.max_jerk = (fraction * np.asarray(jerk, dtype=float)).tolist()
     if lower is not None and upper is not None:
         inp.min_position = np.asarray(lower, dtype=float).tolist()
@@ -107,7 +111,7 @@ def jerk_limited_move(state_a: tuple[np.ndarray, np.ndarray, np.ndarray],
     traj = Trajectory(n)
     try:
         res = Ruckig(n).calculate(inp, traj)
-    except RuntimeError:              # invalid input (e.g. a target state beyond the limits)
+    except (RuckigError, RuntimeError):      # invalid input (e.g. a target state beyond the limits)
         return None
     if res not in (Result.Working, Result.Finished) or not math.isfinite(traj.duration):
         return None
