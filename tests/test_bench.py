@@ -44,6 +44,10 @@ def test_quick_bench_measures_every_figure(quick):
     assert {"tts_s", "schedule_compose_audit_s", "write_outputs_s"} <= set(res["pipeline"]["say_stages"])
     assert "skipped" in res["library"]                               # --quick never builds the library
     assert res["say"]["cold_s"] > 0                                  # the say command exists: it is measured
+    fl = res["fluency"]["modes"]                                     # both modes side by side
+    assert set(fl) == {"fluent", "full"} and fl["fluent"]["requested"] == fl["full"]["requested"] > 0
+    assert fl["fluent"]["silence_pct_total"] < fl["full"]["silence_pct_total"]
+    assert res["fluency"]["time_ratio"] > 0
     names = [t["target"] for t in res["targets"]]
     assert len(names) == len(bench.TARGETS) + 1
     for t in res["targets"]:

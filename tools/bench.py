@@ -16,7 +16,11 @@ Sections (each a median of repeated runs; the machine is recorded):
 * ``pipeline``  -- ``tools/bench_pipeline.py`` when present, and in any case the
   S2 scene's schedule + compose + audit (warm) and the warm API text -> trajectory
   of a 10-word sentence, with the stage breakdown of what ``wavesync say`` does;
-* ``say``       -- a cold ``wavesync say`` of 10 words as a subprocess.
+* ``say``       -- a cold ``wavesync say`` of 10 words as a subprocess;
+* ``fluency``   -- ``fluent`` and ``full`` side by side on the five scenes and the
+  sentences and dialogues of ``scenarios/texts.json`` (``--quick``: S1, S5 and three
+  sentences): inserted silence, gestures performed, sync, peak jerk, run time
+  (``evaluation.fluency``, the same numbers ``wavesync evaluate`` prints).
 
 ``--markdown FILE`` writes the table as Markdown (the body of ``docs/benchmarks.md``).
 Exit code 0 (targets missed are reported, not failed).
@@ -46,7 +50,7 @@ if str(TOOLS) not in sys.path:
 
 from bench_timing import median_seconds  # noqa: E402  (tools/ is on the path now)
 
-SECTIONS = ("retarget", "dmp", "scheduler", "speech", "library", "pipeline", "say")
+SECTIONS = ("retarget", "dmp", "scheduler", "speech", "library", "pipeline", "say", "fluency")
 
 SENTENCE_10 = "Hello everyone, welcome to our research space and the big screen."
 """The 10-word sentence of the ``wavesync say`` / warm API targets."""
@@ -66,6 +70,14 @@ TARGETS: tuple[tuple[str, str, tuple, str, float], ...] = (
     ("say", "wavesync say, 10 words, cold [s]", ("say", "cold_s"), "<", 5.0),
     ("pipeline", "API text -> trajectory, 10 words, warm [s]", ("pipeline", "text_to_trajectory_s"), "<", 1.0),
     ("library", "library build [s]", ("library", "build_s"), "<", 60.0),
+    ("fluency", "fluent: inserted silence, worst item [% of the audio]",
+     ("fluency", "modes", "fluent", "silence_pct_max"), "<=", 3.0),
+    ("fluency", "fluent: requested gestures performed [%]", ("fluency", "modes", "fluent", "performed_pct"),
+     ">=", 80.0),
+    ("fluency", "fluent: sync median [ms]", ("fluency", "modes", "fluent", "sync_median_ms"), "<=", 30.0),
+    ("fluency", "fluent: sync p90 [ms]", ("fluency", "modes", "fluent", "sync_p90_ms"), "<=", 80.0),
+    ("fluency", "fluent: peak joint jerk / limit", ("fluency", "modes", "fluent", "max_joint_jerk_ratio"),
+     "<=", 1.0),
 )
 
 
@@ -218,6 +230,28 @@ def bench_say_section(quick: bool) -> dict[str, Any]:
     return out
 
 
+def bench_fluency_section(quick: bool) -> dict[str, Any]:
+    """``fluent`` against ``full`` (see the module doc)."""
+    from wavesync_motion._paths import data_dir
+    from wavesync_motion.evaluation import QUICK_SCENARIOS, fluency, load_scenarios
+    from wavesync_motion.library import GestureLibrary
+    from wavesync_motion.robot import Robot
+    from wavesync_motion.speech import synthesize
+
+    robot = Robot.load("g1")
+    library = GestureLibrary.default("g1")
+    scen = load_scenarios(data_dir("scenarios"), QUICK_SCENARIOS if quick else None)
+    speeches = {sid: synthesize(script) for sid, script, _ in scen}
+    fluency(robot, library, scen[:1], speeches, 0, quick=True)          # warm caches (prepared gestures)
+    res = fluency(robot, library, scen, speeches, 0, quick=quick)
+    res.pop("s1_results", None)
+    for m in res["modes"].values():
+        m.pop("rows", None)
+    t = {k: res["modes"][k]["seconds"] for k in ("fluent", "full")}
+    res["time_ratio"] = t["fluent"] / t["full"] if t["full"] > 0 else None
+    return res
+
+
 def run(quick: bool = False, skip: Sequence[str] = ()) -> dict[str, Any]:
     """Every section not in ``skip``; a failing section records its error."""
     runners: dict[str, Callable[[], dict[str, Any]]] = {
@@ -229,6 +263,7 @@ def run(quick: bool = False, skip: Sequence[str] = ()) -> dict[str, Any]:
                             importlib.import_module("bench_library").run(False)),
         "pipeline": lambda: bench_pipeline_section(quick),
         "say": lambda: bench_say_section(quick),
+        "fluency": lambda: bench_fluency_section(quick),
     }
     res: dict[str, Any] = {"quick": quick, "machine": machine(), "command": "python tools/bench.py"
                            + (" --quick" if quick else ""), "sections_s": {}}
@@ -330,6 +365,19 @@ def rows(res: dict[str, Any]) -> list[tuple[str, str]]:
     say = res.get("say", {})
     if "cold_s" in say:
         r.append(("wavesync say, 10 words, cold [s]", _fmt(say["cold_s"])))
+    fl = res.get("fluency", {})
+    for mode, m in fl.get("modes", {}).items():
+        r.append((f"{mode}: silence total / worst item [% of the audio] ({len(fl['items'])} items)",
+                  f"{_fmt(m['silence_pct_total'], 3)} / {_fmt(m['silence_pct_max'], 3)}"))
+        r.append((f"{mode}: performed as requested / replaced / dropped (of {m['requested']})",
+                  f"{m['performed']} / {m['replaced']} / {m['dropped']}"))
+        r.append((f"{mode}: sync median / p90 / max [ms]",
+                  f"{_fmt(m['sync_median_ms'], 3)} / {_fmt(m['sync_p90_ms'], 3)} / {_fmt(m['sync_max_ms'], 3)}"))
+        r.append((f"{mode}: peak joint jerk [rad/s^3] (÷ limit)",
+                  f"{_fmt(m['max_joint_jerk'])} ({_fmt(m['max_joint_jerk_ratio'], 3)})"))
+        r.append((f"{mode}: run time, all items [s]", _fmt(m["seconds"], 3)))
+    if fl.get("time_ratio") is not None:
+        r.append(("fluent / full run time [x]", _fmt(fl["time_ratio"], 3)))
     return r
 
 
