@@ -245,3 +245,12 @@ def test_joint_limits_carry_jerk_only_when_asked(g1):
     assert JointLimits.from_robot(g1).jerk is None
     np.testing.assert_array_equal(JointLimits.from_robot(g1, jerk=True).jerk, g1.jerk_limit)
     assert _direction(g1) is not None
+
+
+def test_fluent_is_deterministic(g1, g1_library):
+    script, timings = _dialogue(["hello", "welcome", "you", "stop"], [2, 3, 2, 3, 0, 0], [0.0, 0.05, 0.0, 0, 0, 0])
+    a = plan_dialogue(script, timings, g1, g1_library, seed=5)
+    g1_library_fresh = load_library(g1)              # no prepared-gesture cache
+    b = plan_dialogue(script, timings, g1, g1_library_fresh, seed=5)
+    np.testing.assert_array_equal(a.trajectory.q, b.trajectory.q)
+    assert a.schedule_json() == b.schedule_json()
