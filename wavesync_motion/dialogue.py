@@ -94,7 +94,7 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
         library: a :class:`~.library.GestureLibrary`, a folder, or None for the
             robot's shipped library.
         out_dir: output folder (created); None writes nothing.
-        mode: ``full``, ``no_siw``, ``no_dmp`` or ``no_wavefront``.
+        mode: ``fluent`` (default), ``full`` (the paper), ``no_siw``, ``no_dmp`` or ``no_wavefront``.
         alignment: ``stroke`` (default) or ``overlap`` (the paper's Eq. 6).
         seed: style seed; the same inputs and seed give the same outputs.
         voice, rate_wpm: eSpeak NG voice and speaking rate [words/min].

@@ -15,12 +15,19 @@ Steps (``docs/composition.md``):
    independent seed per segment), and prepare it (:func:`~.gesture.prepare`: the
    style capped to the position limits and to self-collision clearance, the
    nominal duration and the lower bounds, cached on the clip);
+   ``fluent`` also retimes it, prepares the library's beat as its fallback and
+   targets the emphasized word's intensity peak (:mod:`.speech.prosody`);
 3. schedule (:func:`~.wavefront.schedule`);
-4. compose (:func:`~.compose.compose`), which may add pauses of its own;
+4. compose (:func:`~.compose.compose`), which may add pauses of its own; ``fluent``:
+   when the composed result breaks the pause budget or the co-articulation rule,
+   the gesture there is replaced by its beat or dropped (recorded in
+   ``plan.dropped``) and steps 3-4 run again;
 5. insert every pause into the timings and the audio (:func:`~.speech.insert_pauses`);
 6. audit: limits, self-collision distances, crossover and compression rules.
 
-**Lower bound.** The bound given to the scheduler as ``topp_min_duration_s`` is
+**Lower bound.** (``fluent``: the retimed path's minimum within the velocity,
+acceleration and jerk limits, :mod:`.retiming`; the rest of this paragraph is the
+paper's modes.) The bound given to the scheduler as ``topp_min_duration_s`` is
 ``max(D_TOPP, D_uniform)`` of the styled clip (the scheduler takes the max with
 rho_D * D0): D_TOPP is TOPP-RA's optimal *non-uniform* retiming, but a DMP's tau
 scales time *uniformly*, for which :func:`~.feasibility.uniform_scaling_min_duration`
@@ -200,7 +207,8 @@ class SegmentGesture:
 
     @property
     def lower_bound_s(self) -> float:
-        """max(D_TOPP, D_uniform) [s], passed to the scheduler."""
+        """The bound passed to the scheduler [s]: max(D_TOPP, D_uniform), or the retimed
+        path's minimum in ``fluent`` (:attr:`~.gesture.PreparedGesture.lower_bound_s`)."""
         return self.prepared.lower_bound_s
 
 
@@ -424,7 +432,8 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
         robot: a :class:`~.robot.Robot` or a robot name / profile path.
         library: anything with ``find(label) -> (clip, how)`` (see the module doc),
             or None for :func:`load_library` of the robot.
-        mode: ``full``, ``no_siw``, ``no_dmp`` or ``no_wavefront``.
+        mode: ``fluent`` (default: speech first, docs/fluent.md), ``full`` (the
+            paper), ``no_siw``, ``no_dmp`` or ``no_wavefront``.
         alignment: ``stroke`` or ``overlap``.
         seed: non-negative integer; the same inputs and seed give the same outputs.
         rate_hz: control rate of the trajectory [Hz].
