@@ -98,7 +98,7 @@ def test_say_unwritable_output(tmp_path, capsys):
     locked.chmod(stat.S_IRUSR | stat.S_IXUSR)
     try:
         assert main(["say", TEXT, "--out", str(locked / "out")]) == 2
-        assert "cannot write here" in capsys.readouterr().err
+        assert "exists and is not a folder" in capsys.readouterr().err
     finally:
         locked.chmod(stat.S_IRWXU)
 
@@ -108,7 +108,7 @@ def test_say_output_path_is_a_file(tmp_path, capsys):
     target = tmp_path / "file"
     target.write_text("x")
     assert main(["say", TEXT, "--out", str(target)]) == 2
-    assert "cannot write here" in capsys.readouterr().err
+    assert "exists and is not a folder" in capsys.readouterr().err
     assert target.read_text() == "x"
 
 
@@ -129,7 +129,8 @@ def test_every_command_reports_an_unwritable_output_in_one_line(hello, tmp_path,
     }[command]
     assert main(args) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "cannot write here" in err[0] and "Traceback" not in err[0]
+    assert len(err) == 1 and ("cannot write here" in err[0] or "exists and is not a folder" in err[0])
+    assert "Traceback" not in err[0] and str(blocker) in err[0]
     assert blocker.read_text() == "x"
 
 

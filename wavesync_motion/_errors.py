@@ -29,6 +29,21 @@ class InputError(WavesyncError, ValueError):
         super().__init__(f"{where}: {message}")
 
 
+class OutputError(WavesyncError, OSError):
+    """An output could not be written: the disk is full, the filesystem read-only, a
+    permission is missing (the CLI's exit code 3).
+
+    Args:
+        path: the file or folder being written.
+        exc: the operating system's error.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], exc: OSError):
+        self.path = str(path)
+        self.errno_ = exc.errno
+        WavesyncError.__init__(self, f"{self.path}: cannot write ({exc.strerror or exc})")
+
+
 class ProfileError(InputError):
     """A robot profile is broken (unknown joint or frame, bad limits, ...)."""
 

@@ -5,10 +5,14 @@ A reader never sees a half-written file and a failed write leaves nothing behind
 from __future__ import annotations
 
 import contextlib
+import errno
+import glob
 import io
 import json
+import logging
 import os
 import shutil
+import signal
 import tempfile
 import zipfile
 from collections.abc import Iterator
@@ -17,7 +21,9 @@ from typing import Any
 
 import numpy as np
 
-from ._errors import InputError
+from ._errors import InputError, OutputError
+
+logger = logging.getLogger(__name__)
 
 
 def _unwritable(path: Path, exc: OSError) -> InputError:
@@ -42,44 +48,193 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     os.close(fd)
     tmp_path = Path(tmp)
     try:
-        yield tmp_path
-        os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
-        os.replace(tmp_path, path)
+        try:
+            yield tmp_path
+            os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual mode
+            os.replace(tmp_path, path)
+        except OSError as exc:                     # disk full, read-only, permissions: one line
+            raise OutputError(path, exc) from None
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
         raise
 
 
-@contextlib.contextmanager
-def staged_outputs(out_dir: str | os.PathLike) -> Iterator[Path]:
-    """Write a set of output files all or nothing.
+STAGING_TAG = ".wavesync-staging-"
+"""Staging folders are siblings of the output folder: ``.<out>.wavesync-staging-<pid>-<random>``."""
+OLD_TAG = ".wavesync-old-"
+"""The replaced output folder, for the instant of the swap: ``.<out>.wavesync-old-<pid>-<random>``."""
+OWNED_MARKERS = ("schedule.json", "manifest.json", ("speech.wav", "timings.json"))
+"""An existing folder is a wavesync output folder (and may be replaced as a whole) when
+it holds one of these files (or both of a pair)."""
+KILL_AT_ENV = "WAVESYNC_KILL_AT"
+"""Test hook: a process whose environment names a stage here kills itself (SIGKILL)
+when it reaches that stage (:func:`stage_hook`), so tests can check what a crash
+there leaves behind."""
 
-    Yields a staging folder inside ``out_dir``; when the block succeeds, every file in
-    it is renamed into ``out_dir`` (each rename atomic). On any exception the staging
-    folder is removed, ``out_dir``'s earlier files are untouched, and ``out_dir``
-    itself is removed again if this call created it. A folder that cannot be
-    created or written is an :class:`InputError` naming it.
+
+def stage_hook(name: str) -> None:
+    """The test hook of :data:`KILL_AT_ENV` (does nothing unless the variable names ``name``)."""
+    if os.environ.get(KILL_AT_ENV) == name:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:       # someone else's live process
+        return True
+    return True
+
+
+def _owner_pid(name: str, tag: str) -> int | None:
+    try:
+        return int(name.split(tag, 1)[1].split("-", 1)[0])
+    except (IndexError, ValueError):
+        return None
+
+
+def clean_stale(out_dir: str | os.PathLike) -> None:
+    """Remove what killed runs left beside ``out_dir``: staging folders whose process is
+    gone, and a replaced folder whose swap did not finish (put back when ``out_dir``
+    is missing, so the old complete outputs return; else removed). Also removes the
+    staging folders that older versions kept inside ``out_dir``."""
+    out = Path(out_dir).absolute()
+    parent = out.parent
+    if not parent.is_dir():
+        return
+    for tag in (OLD_TAG, STAGING_TAG):
+        for p in sorted(parent.glob(f".{glob.escape(out.name)}{tag}*")):
+            pid = _owner_pid(p.name, tag)
+            if pid is not None and pid != os.getpid() and _alive(pid):
+                continue
+            if tag == OLD_TAG and not out.exists():
+                with contextlib.suppress(OSError):
+                    os.rename(p, out)
+                    logger.warning("%s: restored the outputs of an interrupted run", out)
+                    continue
+            shutil.rmtree(p, ignore_errors=True)
+    if out.is_dir():
+        for p in out.glob(f"{STAGING_TAG}*"):
+            shutil.rmtree(p, ignore_errors=True)
+
+
+def _is_owned(folder: Path) -> bool:
+    for m in OWNED_MARKERS:
+        names = (m,) if isinstance(m, str) else m
+        if all((folder / n).is_file() for n in names):
+            return True
+    return False
+
+
+def check_output_folder(out_dir: str | os.PathLike) -> None:
+    """Whether ``out_dir`` may be written: absent, empty, or a wavesync output folder
+    (which is then replaced as a whole), inside a folder that can be created.
+
+    Raises:
+        InputError: naming the folder (not a folder; a foreign non-empty folder;
+            unwritable parent).
     """
     out = Path(out_dir)
-    created = not out.exists()
+    if out.exists():
+        if not out.is_dir():
+            raise InputError(out, "", "exists and is not a folder")
+        try:
+            empty = not any(p for p in out.iterdir() if not p.name.startswith(STAGING_TAG))
+        except OSError as exc:
+            raise InputError(out, "", f"cannot read it ({exc.strerror or exc})") from None
+        if not empty and not _is_owned(out):
+            raise InputError(out, "", "exists and is not a wavesync output folder (no schedule.json, "
+                                      "manifest.json or speech.wav + timings.json): choose a new or empty folder")
+    parent = out.absolute().parent
+    probe = parent
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise InputError(parent, "", "cannot create the output folder here (not a writable folder)")
+
+
+@contextlib.contextmanager
+def staged_outputs(out_dir: str | os.PathLike, *, replace: bool = True) -> Iterator[Path]:
+    """Write a set of output files all or nothing.
+
+    Yields a staging folder beside ``out_dir`` (same filesystem, so the renames are
+    atomic), created only now. When the block succeeds:
+
+    * ``replace`` (outputs of a command): ``out_dir`` becomes the staging folder as a
+      whole: a new folder is one rename; an existing one (absent, empty or a wavesync
+      output folder, :func:`check_output_folder`) is renamed aside, the staging
+      folder renamed into place, the old one removed. Old and new files never mix.
+    * not ``replace`` (a library folder, which keeps other files; created at once):
+      every staged file still in the staging folder is renamed into ``out_dir``
+      (each rename atomic).
+
+    On any exception the staging folder is removed and ``out_dir`` is as it was. A
+    process killed at any point leaves ``out_dir`` absent, complete from before, or
+    complete from this run; the next run cleans up (:func:`clean_stale`).
+
+    Raises:
+        InputError: ``out_dir`` may not be written (see :func:`check_output_folder`).
+        OutputError: an I/O error (disk full, read-only, permissions) while writing.
+    """
+    out = Path(out_dir).absolute()
+    clean_stale(out)
+    if replace:
+        check_output_folder(out)
     try:
-        out.mkdir(parents=True, exist_ok=True)
-        staging = Path(tempfile.mkdtemp(prefix=".wavesync-staging-", dir=out))
+        (out.parent if replace else out).mkdir(parents=True, exist_ok=True)
+        staging = Path(tempfile.mkdtemp(prefix=f".{out.name}{STAGING_TAG}{os.getpid()}-", dir=out.parent))
     except OSError as exc:
-        raise _unwritable(out, exc) from None
+        raise _unwritable(out.parent, exc) from None
     try:
-        yield staging
-        for f in sorted(staging.iterdir()):
-            if f.is_file():
-                os.replace(f, out / f.name)
-    except BaseException:
+        try:
+            yield staging
+            stage_hook("staged")
+            if replace:
+                _swap(staging, out)
+            else:
+                out.mkdir(exist_ok=True)
+                for f in sorted(staging.iterdir()):
+                    if f.is_file():
+                        os.replace(f, out / f.name)
+        except OSError as exc:
+            raise OutputError(getattr(exc, "filename", None) or out, exc) from None
+    finally:
         shutil.rmtree(staging, ignore_errors=True)
-        if created:
+
+
+def _swap(staging: Path, out: Path) -> None:
+    """Put ``staging`` in the place of ``out`` (see :func:`staged_outputs`)."""
+    os.chmod(staging, 0o777 & ~_umask())           # mkdtemp makes 0700; give the usual mode
+    for _ in range(3):                             # a concurrent run may swap in between
+        if out.is_dir() and not any(out.iterdir()):
             with contextlib.suppress(OSError):
-                out.rmdir()  # only if empty
-        raise
-    shutil.rmtree(staging, ignore_errors=True)
+                out.rmdir()
+        if not out.exists():
+            try:
+                os.rename(staging, out)
+                return
+            except OSError as exc:
+                if exc.errno not in (errno.EEXIST, errno.ENOTEMPTY):
+                    raise
+                continue
+        old = Path(tempfile.mkdtemp(prefix=f".{out.name}{OLD_TAG}{os.getpid()}-", dir=out.parent))
+        os.rmdir(old)
+        try:
+            os.rename(out, old)
+        except FileNotFoundError:
+            continue
+        stage_hook("swapped")
+        try:
+            os.rename(staging, out)
+        except OSError:
+            os.rename(old, out)                    # put the old outputs back
+            raise
+        shutil.rmtree(old, ignore_errors=True)
+        return
+    raise OSError(errno.EBUSY, "another run kept replacing the folder", str(out))
 
 
 def open_npz(path: str | os.PathLike):

@@ -24,6 +24,20 @@ from ._errors import InputError
 PROJECT_NAME = "wavesync-motion"
 
 
+def child(root: str | os.PathLike, name: str, *, what: str = "name") -> Path:
+    """``root / name``, checked to stay inside ``root`` once resolved (no ``..``, no
+    absolute part, no symlink out of it).
+
+    Raises:
+        InputError: naming ``what`` when the path would leave ``root``.
+    """
+    base = Path(root).resolve()
+    path = (base / name).resolve()
+    if path == base or base not in path.parents:
+        raise InputError(str(name)[:200], what, f"must name a file or folder inside {base}")
+    return path
+
+
 @functools.cache
 def project_root() -> Path | None:
     """The checkout holding this package, or None for a non-editable install."""

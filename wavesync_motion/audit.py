@@ -474,7 +474,9 @@ def audit(target: str | Path, robot_name: str | None = None, *, rho_D: float = D
     if (p.is_dir() and (p / "schedule.json").is_file()) or p.name == "schedule.json":
         out_dir = p if p.is_dir() else p.parent
         sched = json.loads((out_dir / "schedule.json").read_text(encoding="utf-8"))
-        robot = Robot.load(robot_name or sched.get("robot") or "g1")
+        robot = Robot.load(robot_name) if robot_name else (
+            Robot.from_record(sched.get("robot"), sched.get("robot_profile"), sched.get("profile_hash"),
+                              source=out_dir / "schedule.json") if sched.get("robot") else Robot.load("g1"))
         res["kind"] = "schedule"
         res["findings"], plot = audit_output(out_dir, robot, collisions)
         res["traces"]["trajectory"] = plot

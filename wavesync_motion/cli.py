@@ -2,8 +2,11 @@
 
 Subcommands live in :mod:`wavesync_motion.commands`, one module each, exposing
 ``register(subparsers)``; the module adds its parser and sets ``func`` to a callable
-``func(args) -> int`` (the exit code). User errors (:class:`WavesyncError`) become one
-line on stderr and exit code 2, never a traceback.
+``func(args) -> int`` (the exit code). Exit codes: 0 success; 1 the outputs were
+written but their audit failed (``say``, ``schedule``, ``audit``); 2 a user error
+(:class:`WavesyncError`: bad input, bad profile, infeasible gesture); 3 an I/O error
+while writing (disk full, read-only filesystem, permissions: :class:`OutputError`);
+130 interrupted. Errors are one line on stderr, never a traceback.
 """
 from __future__ import annotations
 
@@ -14,12 +17,13 @@ import sys
 from collections.abc import Sequence
 
 from . import __version__
-from ._errors import WavesyncError
+from ._errors import OutputError, WavesyncError
 
 #: Subcommand modules under ``wavesync_motion.commands``, in ``--help`` order.
 COMMANDS = ("say", "speak", "retarget", "schedule", "preview", "audit", "evaluate")
 
 EXIT_USER_ERROR = 2
+EXIT_IO_ERROR = 3
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -48,9 +52,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_USER_ERROR
     try:
         return int(args.func(args) or 0)
+    except OutputError as exc:
+        print(f"wavesync {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_IO_ERROR
     except WavesyncError as exc:
         print(f"wavesync {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USER_ERROR
+    except OSError as exc:           # an I/O error no writer turned into an OutputError
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"wavesync {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return EXIT_IO_ERROR
     except KeyboardInterrupt:
         print(f"wavesync {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -12,7 +12,6 @@ half-written output behind.
 """
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import logging
 import os
@@ -24,7 +23,7 @@ from typing import Any
 
 from . import speech as speech_mod
 from ._errors import InputError
-from ._io import staged_outputs, write_json_atomic
+from ._io import check_output_folder, clean_stale, stage_hook, staged_outputs, write_json_atomic
 from .llm import script_from_llm
 from .pipeline import DEFAULT_RATE_HZ, load_library, plan_dialogue
 from .plots import plot_siw
@@ -129,36 +128,47 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
     if library is None or isinstance(library, (str, os.PathLike)):
         library = load_library(robot, library)
     out = Path(out_dir) if out_dir is not None else None
-    with (staged_outputs(out) if out is not None else contextlib.nullcontext(None)) as staging:
-        stage("script")
-        if script is not None:
-            script = script if isinstance(script, Script) else Script.from_json(script)
-        elif text is None:  # not reached: exactly one of text and script is given (checked above)
-            raise InputError("say", "text", "give exactly one of a text and a script")
-        elif llm is not None:
-            script = script_from_llm(text, llm, library.vocabulary(), fallback=llm_fallback)
-        else:
-            script = script_from_text(text, library.vocabulary())
-        stage("speech")
-        kwargs = {} if rate_wpm is None else {"rate_wpm": rate_wpm}
-        spoken = speech_mod.synthesize(script, voice=voice, **kwargs)
-        stage("schedule")
-        dialogue = plan_dialogue(script, spoken.timings, robot, library, mode=mode, alignment=alignment,
-                                 seed=seed, rate_hz=DEFAULT_RATE_HZ if rate_hz is None else rate_hz,
-                                 audio=spoken.audio, sample_rate=spoken.sample_rate)
-        if staging is not None:
+    if out is not None:           # fail fast, before the slow stages; nothing is created yet
+        clean_stale(out)
+        check_output_folder(out)
+    stage("script")
+    stage_hook("script")
+    if script is not None:
+        script = script if isinstance(script, Script) else Script.from_json(script)
+    elif text is None:  # not reached: exactly one of text and script is given (checked above)
+        raise InputError("say", "text", "give exactly one of a text and a script")
+    elif llm is not None:
+        script = script_from_llm(text, llm, library.vocabulary(), fallback=llm_fallback)
+    else:
+        script = script_from_text(text, library.vocabulary())
+    stage("speech")
+    stage_hook("speech")
+    kwargs = {} if rate_wpm is None else {"rate_wpm": rate_wpm}
+    spoken = speech_mod.synthesize(script, voice=voice, **kwargs)
+    stage("schedule")
+    stage_hook("schedule")
+    dialogue = plan_dialogue(script, spoken.timings, robot, library, mode=mode, alignment=alignment,
+                             seed=seed, rate_hz=DEFAULT_RATE_HZ if rate_hz is None else rate_hz,
+                             audio=spoken.audio, sample_rate=spoken.sample_rate)
+    names: list[str] = []
+    if out is not None:
+        # the staging folder (beside ``out``) exists only from here on
+        with staged_outputs(out) as staging:
             stage("siw")
+            stage_hook("siw")
             wave = SIW.from_script(script, dialogue.timings)
             emphasized = [i for span in script.emphasis_spans if span is not None for i in range(span[0], span[1] + 1)]
             plot_siw(staging / "siw.png", wave, [w.text for w in dialogue.timings.words], emphasized,
                      title=f"Semantic Importance Wave (sigma = {wave.sigma_s:g} s), final timeline")
             stage("write")
             write_json_atomic(staging / "script.json", script.to_json())
-            dialogue.write(staging)
+            stage_hook("write")
+            dialogue.write_files(staging)
             if preview:
                 stage("preview")
+                stage_hook("preview")
                 export_html(staging, robot, staging / "preview.html", audio=staging / "speech.wav")
             names = sorted(f.name for f in staging.iterdir() if f.is_file())
-        stage(None)
+    stage(None)
     files = tuple(out / n for n in names) if out is not None else ()
     return SayResult(script, spoken, dialogue, out, files, dict(times))

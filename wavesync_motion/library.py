@@ -1035,7 +1035,7 @@ class GestureLibrary:
         # Every file is written in full before any is replaced (a failure leaves the
         # library as it was); then the clip files are renamed into place, the
         # manifest last.
-        with staged_outputs(folder) as staging:
+        with staged_outputs(folder, replace=False) as staging:
             for clip in self:
                 write_text_atomic(staging / f"{clip.label}.json", dumps_json(clip.to_dict()))
             for clip in self:
@@ -1119,8 +1119,18 @@ class GestureLibrary:
 
     @classmethod
     def default(cls, robot: str = "g1") -> GestureLibrary:
-        """The shipped library ``library/<robot>/``."""
-        return cls.load(_paths.data_dir("library") / str(robot))
+        """The shipped library ``library/<robot>/`` (``robot`` is a robot name).
+
+        Raises:
+            InputError: not a valid robot name, or no library for it.
+        """
+        from .robot import ROBOT_NAME_PATTERN
+
+        name = str(robot)
+        if not ROBOT_NAME_PATTERN.fullmatch(name):
+            raise InputError(name[:80], "robot", "not a valid robot name (lower-case letters, digits, '_', '-'); "
+                                                 "pass --library DIR for a library elsewhere")
+        return cls.load(_paths.child(_paths.data_dir("library"), name, what="robot"))
 
 
 # --------------------------------------------------------------------------- parallel build

@@ -352,12 +352,16 @@ class DialogueResult:
     emphasized_words: tuple[str | None, ...]
     seed: int
     _siw: Any = field(default=None, repr=False)
+    robot_profile: str = ""
+    profile_hash: str = ""
 
     def schedule_json(self) -> dict[str, Any]:
         """The ``schedule.json`` object (:meth:`Plan.to_json` plus the pipeline's fields)."""
         doc = self.plan.to_json(robot=self.robot_name, emphasized_words=list(self.emphasized_words))
         doc.update({"seed": self.seed, "rate_hz": self.trajectory.rate_hz,
                     "lead_in_s": self.composition.lead_in_s})
+        if self.profile_hash:      # what a reader of the folder may load (Robot.from_record)
+            doc.update({"robot_profile": self.robot_profile, "profile_hash": self.profile_hash})
         for g, pg, w in zip(doc["gestures"], self.gestures, self.composition.windows):
             g["topp_min_duration_s"] = pg.topp_min_duration_s
             g["uniform_min_duration_s"] = pg.uniform_min_duration_s
@@ -382,30 +386,39 @@ class DialogueResult:
     def write(self, out_dir: str | os.PathLike, *, plot: bool = True) -> list[Path]:
         """Write every output file into ``out_dir``; returns their paths.
 
-        Files are first written into a temporary folder inside ``out_dir`` and
-        renamed into place only when all of them succeeded: a failure leaves no
-        new file (earlier outputs of the same names stay as they were).
-        """
-        from .plots import plot_pulses  # looked up per call (tests patch it)
+        All or nothing (:func:`~._io.staged_outputs`): the files are written into a
+        staging folder beside ``out_dir``, which then replaces ``out_dir`` as a whole
+        (an existing output folder's old files never mix with the new ones). A
+        failure leaves ``out_dir`` as it was.
 
+        Raises:
+            InputError: ``out_dir`` is a non-empty folder that is not a wavesync output folder.
+            OutputError: the disk is full, read-only, ...
+        """
         out = Path(out_dir)
         with staged_outputs(out) as tmp:
-            tr = self.trajectory
-            write_json_atomic(tmp / "schedule.json", self.schedule_json())
-            write_npz_atomic(tmp / "trajectory.npz", t=np.asarray(tr.t), q=np.asarray(tr.q),
-                             joint_names=np.array(tr.joint_names), rate=np.float64(tr.rate_hz))
-            write_text_atomic(tmp / "trajectory.csv", trajectory_csv(tr))
-            write_json_atomic(tmp / "timings.json", self.timings_json())
-            if self.audio is not None and self.sample_rate:
-                write_wav(tmp / "speech.wav", self.audio, self.sample_rate)
-            write_json_atomic(tmp / "audit.json", self.audit.to_json())
-            if plot:
-                plot_pulses(self.plan, tmp / "pulses.png",
-                            title=f"{self.robot_name}: {self.plan.params.mode}, {self.plan.params.alignment}; "
-                                  f"total delay {1e3 * self.plan.total_delay_s:.0f} ms, "
-                                  f"audit {'ok' if self.audit.ok else 'NOT ok'}")
-            names = sorted(f.name for f in tmp.iterdir() if f.is_file())
+            names = self.write_files(tmp, plot=plot)
         return [out / n for n in names]
+
+    def write_files(self, folder: Path, *, plot: bool = True) -> list[str]:
+        """Write the output files into an existing (staging) ``folder``; their names, sorted."""
+        from .plots import plot_pulses  # looked up per call (tests patch it)
+
+        tr = self.trajectory
+        write_json_atomic(folder / "schedule.json", self.schedule_json())
+        write_npz_atomic(folder / "trajectory.npz", t=np.asarray(tr.t), q=np.asarray(tr.q),
+                         joint_names=np.array(tr.joint_names), rate=np.float64(tr.rate_hz))
+        write_text_atomic(folder / "trajectory.csv", trajectory_csv(tr))
+        write_json_atomic(folder / "timings.json", self.timings_json())
+        if self.audio is not None and self.sample_rate:
+            write_wav(folder / "speech.wav", self.audio, self.sample_rate)
+        write_json_atomic(folder / "audit.json", self.audit.to_json())
+        if plot:
+            plot_pulses(self.plan, folder / "pulses.png",
+                        title=f"{self.robot_name}: {self.plan.params.mode}, {self.plan.params.alignment}; "
+                              f"total delay {1e3 * self.plan.total_delay_s:.0f} ms, "
+                              f"audit {'ok' if self.audit.ok else 'NOT ok'}")
+        return sorted(f.name for f in folder.iterdir() if f.is_file())
 
 
 def trajectory_csv(tr: Trajectory) -> str:
@@ -548,7 +561,8 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
         logger.warning("audit not ok: %s", audit.to_json())
     return DialogueResult(robot.name, comp.plan, comp, comp.trajectory, new_timings, new_audio,
                           int(sample_rate) if audio is not None and sample_rate else None, audit,
-                          tuple(prepared), tuple(emphasized), int(seed))
+                          tuple(prepared), tuple(emphasized), int(seed),
+                          robot_profile=str(robot.profile.path), profile_hash=robot.profile_hash)
 
 
 # --------------------------------------------------------------------------- fluent helpers

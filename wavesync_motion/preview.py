@@ -22,6 +22,7 @@ import base64
 import contextlib
 import dataclasses
 import hashlib
+import html
 import importlib.util
 import io
 import json
@@ -36,7 +37,7 @@ import uuid
 import xml.etree.ElementTree as ET
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Literal
 
 import fast_simplification
 import numpy as np
@@ -682,6 +683,29 @@ _AUDIO = """<audio id="wavesync-audio" preload="auto" src="data:audio/wav;base64
 </script>"""
 
 
+#: What ``embed(value, "js")`` escapes beyond JSON: a ``</script>`` or ``<!--`` inside a
+#: string literal would end the script element; U+2028/2029 end a JS line.
+_JS_UNSAFE = {"<": "\\u003c", ">": "\\u003e", "&": "\\u0026", "\u2028": "\\u2028", "\u2029": "\\u2029"}
+
+
+def embed(value: Any, context: Literal["html", "js"]) -> str:
+    """The one way a value enters the page.
+
+    ``"html"``: text or an attribute value (``html.escape`` with quotes), for the title
+    and attributes. ``"js"``: a JavaScript (JSON) literal that is safe inside a
+    ``<script>`` element, for every string or number the scripts read: ``json.dumps``
+    with ``<``, ``>``, ``&``, U+2028 and U+2029 as unicode escapes.
+    """
+    if context == "html":
+        return html.escape(str(value), quote=True)
+    if context == "js":
+        text = json.dumps(value, ensure_ascii=False, allow_nan=False)
+        for ch, esc in _JS_UNSAFE.items():
+            text = text.replace(ch, esc)
+        return text
+    raise ValueError(f"unknown context {context!r}")
+
+
 def _meshcat_js() -> str:
     """Meshcat's viewer bundle, found without importing ``meshcat`` (which loads zmq and tornado)."""
     spec = importlib.util.find_spec("meshcat")
@@ -745,11 +769,11 @@ def export_html(trajectory: str | os.PathLike | Mapping[str, Any] | Trajectory, 
     wav = _wav_bytes(audio) if audio is not None else None
     scene = _build_scene(traj, robot, fps, max_faces, cache_dir)
     commands = [*scene.setup, _set_animation(scene, repetitions=repetitions, play=True)]
-    encoded = ",\n".join(f'"{base64.b64encode(_pack(c)).decode("ascii")}"' for c in commands)
-    audio_html = "" if wav is None else _AUDIO.format(wav=base64.b64encode(wav).decode("ascii"),
-                                                      t0=f"{max(0.0, scene.t0_s):.6f}")
-    page = _PAGE.format(title=f"wavesync preview: {robot.name}", meshcat_js=_meshcat_js(), commands=encoded,
-                        audio=audio_html)
+    encoded = ",\n".join(embed(base64.b64encode(_pack(c)).decode("ascii"), "js") for c in commands)
+    audio_html = "" if wav is None else _AUDIO.format(wav=embed(base64.b64encode(wav).decode("ascii"), "html"),
+                                                      t0=embed(round(max(0.0, scene.t0_s), 6), "js"))
+    page = _PAGE.format(title=embed(f"wavesync preview: {robot.name}", "html"), meshcat_js=_meshcat_js(),
+                        commands=encoded, audio=audio_html)
     out = Path(path)
     write_text_atomic(out, page)
     logger.info("wrote %s (%.1f MB, %d keyframes, %d moving links)", out, len(page) / 1e6, len(scene.times),

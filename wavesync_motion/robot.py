@@ -16,6 +16,7 @@ import itertools
 import json
 import logging
 import os
+import re
 import sys
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -43,6 +44,19 @@ SHIPPED_PAIRS_FOLDER = "collision_pairs"
 #: Built-in robot names (profiles shipped in ``robots/``).
 BUILTIN_ROBOTS = ("g1", "talos")
 DEFAULT_ROBOT = "g1"
+
+#: A robot's name: it names files and folders (``library/<name>/``, caches), so it is
+#: restricted to lower-case letters, digits, ``_`` and ``-`` (no path separators, no
+#: dots, nothing that HTML or a shell treats specially), at most 64 characters.
+ROBOT_NAME_PATTERN = re.compile(r"[a-z0-9][a-z0-9_-]{0,63}")
+
+
+def _valid_name(name: str, path: Path) -> str:
+    if not ROBOT_NAME_PATTERN.fullmatch(name):
+        raise ProfileError(path, "name", f"{name[:80]!r} is not a valid robot name (lower-case letters, digits, "
+                                         "'_' and '-', starting with a letter or digit, at most 64 characters)")
+    return name
+
 
 #: Jerk limit per unit acceleration limit [1/s] for joints the profile gives no jerk
 #: limit: a minimum-jerk move of duration T whose peak acceleration just reaches A
@@ -207,7 +221,7 @@ class RobotProfile:
         if abs(float(np.dot(forward, up))) > 0.99:
             raise ProfileError(path, "base.forward", f"{list(forward)} is (nearly) parallel to base.up {list(up)}")
         return cls(
-            name=r.get(raw, "name", str),
+            name=_valid_name(r.get(raw, "name", str), path),
             description=r.get(raw, "description", str, ""),
             path=path,
             urdf_path=urdf_path,
@@ -476,6 +490,40 @@ class Robot:
         path = resolve_profile_path(name_or_path).resolve()
         return _load_cached(str(path), path.stat().st_mtime_ns)
 
+    @classmethod
+    def from_record(cls, name: Any, profile: Any = None, profile_hash: Any = None, *,
+                    source: str | os.PathLike = "outputs") -> Robot:
+        """The robot an output folder records (``schedule.json``: ``robot``,
+        ``robot_profile``, ``profile_hash``), loaded only when it is what was recorded.
+
+        A built-in name loads the built-in robot (its hash must match when one is
+        recorded). Anything else needs the recorded profile path to be a file whose
+        profile + URDF hash equals the recorded one: an output folder is data, and a
+        profile is code-like input, so a folder cannot make a reader load an arbitrary
+        or changed profile.
+
+        Raises:
+            InputError: naming ``source`` and the field, with what to pass instead
+                (``--robot``).
+        """
+        hint = "pass the robot explicitly (--robot NAME_OR_PROFILE)"
+        if isinstance(name, str) and name in BUILTIN_ROBOTS:
+            robot = cls.load(name)
+            if profile_hash is not None and profile_hash != robot.profile_hash:
+                raise InputError(source, "profile_hash", f"recorded for a different {name!r} profile; {hint}")
+            return robot
+        if not (isinstance(profile, str) and profile and isinstance(profile_hash, str) and profile_hash):
+            raise InputError(source, "robot", f"{str(name)[:80]!r} is not a built-in robot and no profile with "
+                                              f"its hash is recorded; {hint}")
+        path = Path(profile)
+        if not path.is_file():
+            raise InputError(source, "robot_profile", f"the recorded profile {profile[:200]} is not a file; {hint}")
+        robot = cls.load(path)
+        if robot.profile_hash != profile_hash:
+            raise InputError(source, "profile_hash", f"the profile {profile[:200]} (or its URDF) changed since "
+                                                     f"the outputs were written; {hint}")
+        return robot
+
     @property
     def n_joints(self) -> int:
         """Number of controlled joints."""
@@ -587,12 +635,12 @@ class Robot:
         name = self.collision_pairs_file_name
         for folder in (_cache_dir(), self.profile.path.parent / SHIPPED_PAIRS_FOLDER):
             try:
-                return tuple(tuple(p) for p in json.loads((folder / name).read_text()))
+                return tuple(tuple(p) for p in json.loads(_paths.child(folder, name).read_text()))
             except (OSError, ValueError):
                 continue
         pairs = tuple(curate_collision_pairs(self))
         try:
-            write_json_atomic(_cache_dir() / name, [list(p) for p in pairs])
+            write_json_atomic(_paths.child(_cache_dir(), name), [list(p) for p in pairs])
         except OSError as exc:  # a read-only cache is not an error
             logger.debug("cannot cache collision pairs: %s", exc)
         return pairs

@@ -47,24 +47,36 @@ def _trajectory_path(out_dir: Path) -> Path:
     return path
 
 
-def _robot_name(trajectory: Path) -> str | None:
-    """The robot recorded with the trajectory (npz ``robot`` or schedule.json ``robot``), if any."""
+def _recorded_robot(trajectory: Path):
+    """The robot recorded with the trajectory (npz ``robot``, else schedule.json's), or None.
+
+    Loaded through :meth:`~wavesync_motion.robot.Robot.from_record`: a built-in name,
+    or a recorded profile path whose hash matches the recorded one."""
     import numpy as np
+
+    from ..robot import Robot
+
+    def text(npz, key: str) -> str | None:
+        if key in npz.files and npz[key].shape == () and npz[key].dtype.kind == "U":
+            return str(npz[key])
+        return None
 
     try:
         with np.load(trajectory, allow_pickle=False) as npz:
-            if "robot" in npz.files and npz["robot"].shape == () and npz["robot"].dtype.kind == "U":
-                return str(npz["robot"])
+            rec = (text(npz, "robot"), text(npz, "robot_profile"), text(npz, "profile_hash"))
     except (OSError, ValueError, EOFError):
         return None  # preview.load_trajectory reports it properly
+    if rec[0]:
+        return Robot.from_record(*rec, source=trajectory)
     schedule = trajectory.parent / "schedule.json"
     if schedule.is_file():
         try:
-            robot = json.loads(schedule.read_text(encoding="utf-8")).get("robot")
-        except (OSError, ValueError, AttributeError):
+            doc = json.loads(schedule.read_text(encoding="utf-8"))
+        except (OSError, ValueError, RecursionError):
             return None
-        if isinstance(robot, str) and robot:
-            return robot
+        if isinstance(doc, dict) and doc.get("robot"):
+            return Robot.from_record(doc.get("robot"), doc.get("robot_profile"), doc.get("profile_hash"),
+                                     source=schedule)
     return None
 
 
@@ -74,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
 
     path = _trajectory_path(args.out_dir)
     trajectory = load_trajectory(path)
-    robot = Robot.load(args.robot or _robot_name(path) or DEFAULT_ROBOT)
+    robot = Robot.load(args.robot) if args.robot else (_recorded_robot(path) or Robot.load(DEFAULT_ROBOT))
     html = args.html
     if html is None and not args.serve:
         html = path.parent / "preview.html"

@@ -41,10 +41,12 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .._io import check_output_folder
     from ..pipeline import load_library, plan_dialogue
     from ..robot import Robot
     from ..speech import load_timings, read_wav
 
+    check_output_folder(args.out)        # before the work: an --out that cannot be written fails fast
     robot = Robot.load(args.robot)
     audio = sr = None
     if args.audio is not None:

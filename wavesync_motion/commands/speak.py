@@ -9,7 +9,7 @@ import argparse
 from pathlib import Path
 
 from .._errors import InputError
-from .._io import staged_outputs, write_json_atomic
+from .._io import check_output_folder, staged_outputs, write_json_atomic
 from . import add_deprecated_alias
 
 
@@ -35,6 +35,7 @@ def run(args: argparse.Namespace) -> int:
 
     if (args.text is None) == (args.script is None):
         raise InputError("speak", "", "give either TEXT or --script FILE")
+    check_output_folder(args.out)
     source = Script.from_json(args.script) if args.script is not None else args.text
     rate = DEFAULT_RATE_WPM if args.rate_wpm is None else args.rate_wpm
     speech = synthesize(source, voice=args.voice, rate_wpm=rate)
