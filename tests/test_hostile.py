@@ -1,0 +1,197 @@
+"""Hostile inputs and faults: injection, traversal, crashes mid-write, full disks."""
+from __future__ import annotations
+
+import errno
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wavesync_motion import _io
+from wavesync_motion._errors import InputError, OutputError, ProfileError
+from wavesync_motion.cli import EXIT_IO_ERROR, main
+from wavesync_motion.dialogue import OUTPUT_FILES
+from wavesync_motion.library import GestureLibrary
+from wavesync_motion.preview import embed, export_html
+from wavesync_motion.robot import Robot
+from wavesync_motion.trajectory import Trajectory
+
+ROOT = Path(__file__).resolve().parents[1]
+TEXT = "Hello there, please stop."
+EVIL = "</title><script>document.title='pwned'</script><title>"
+
+
+def _profile(tmp_path: Path, name: str) -> Path:
+    src = (ROOT / "robots" / "g1.toml").read_text()
+    text = src.replace('name = "g1"', f"name = {json.dumps(name)}", 1)
+    assert text != src
+    p = tmp_path / "evil.toml"
+    p.write_text(text)
+    shutil.copytree(ROOT / "robots" / "collision_pairs", tmp_path / "collision_pairs")
+    return p
+
+
+# --------------------------------------------------------------------------- names and paths
+
+@pytest.mark.parametrize("name", [EVIL, "../../../../escaped/evil", "G1", "a/b", ".hidden", "x" * 65, ""])
+def test_profile_names_are_validated(tmp_path, name):
+    with pytest.raises(ProfileError) as err:
+        Robot.load(_profile(tmp_path, name))
+    assert "name" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_library_and_cache_paths_stay_inside_their_roots(tmp_path):
+    with pytest.raises(InputError, match="not a valid robot name"):
+        GestureLibrary.default("../../etc")
+    from wavesync_motion import _paths
+
+    assert _paths.child(tmp_path, "a.json") == (tmp_path / "a.json").resolve()
+    for bad in ("../a.json", "/etc/passwd", "x/../../a"):
+        with pytest.raises(InputError):
+            _paths.child(tmp_path, bad)
+
+
+def test_a_recorded_robot_loads_only_when_it_is_what_was_recorded(tmp_path, g1):
+    good = tmp_path / "mine"
+    good.mkdir()
+    mine = _profile(good, "mine")
+    robot = Robot.load(mine)
+    assert Robot.from_record("mine", str(mine), robot.profile_hash).profile_hash == robot.profile_hash
+    assert Robot.from_record("g1", None, None).name == "g1"
+    for rec in (("received/evil.toml", None, None), ("mine", str(mine), "0" * 64),
+                ("mine", str(tmp_path / "missing.toml"), robot.profile_hash), ("g1", None, "f" * 64)):
+        with pytest.raises(InputError) as err:
+            Robot.from_record(*rec, source="OUT/schedule.json")
+        assert "OUT/schedule.json" in str(err.value) and "--robot" in str(err.value)
+
+
+def test_preview_refuses_a_profile_named_by_an_output_folder(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    t = np.linspace(0.0, 1.0, 11)
+    np.savez(out / "trajectory.npz", t=t, q=np.zeros((11, 1)), joint_names=np.array(["left_elbow_joint"]),
+             rate=np.float64(10.0))
+    (out / "schedule.json").write_text(json.dumps({"robot": "received/evil.toml"}))
+    assert main(["preview", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "schedule.json" in err[0] and "--robot" in err[0]
+    assert not (out / "preview.html").exists()
+
+
+# --------------------------------------------------------------------------- escaping
+
+def test_embed_escapes_for_html_and_script():
+    assert "<" not in embed(EVIL, "html") and "&lt;/title&gt;" in embed(EVIL, "html")
+    js = embed("</script><!-- \u2028 & x", "js")
+    assert "<" not in js and ">" not in js and "&" not in js and "\u2028" not in js
+    assert json.loads(js) == "</script><!-- \u2028 & x"
+    with pytest.raises(ValueError):
+        embed(float("nan"), "js")
+
+
+def _chromium() -> str | None:
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@pytest.mark.skipif(_chromium() is None, reason="headless Chromium not installed (Debian: apt-get install chromium)")
+def test_no_injected_element_in_chromium(tmp_path, g1, monkeypatch):
+    """Even a name that got past validation (here patched in) is text, not markup."""
+    monkeypatch.setattr(g1, "name", EVIL)
+    tr = Trajectory(t=np.zeros(1), q=np.array([[0.3]]), joint_names=("right_elbow_joint",), rate_hz=100.0)
+    page = export_html(tr, g1, tmp_path / "p.html")
+    dom = subprocess.run([_chromium(), "--headless", "--no-sandbox", "--disable-gpu", "--no-first-run",
+                          "--disable-background-networking", f"--user-data-dir={tmp_path / 'profile'}",
+                          "--dump-dom", page.resolve().as_uri()], capture_output=True, text=True, timeout=120).stdout
+    assert "<title>" in dom and "pwned" in dom
+    assert "document.title='pwned'</script>" not in dom                 # the payload never became a script
+    assert "<title>wavesync preview: &lt;/title&gt;&lt;script&gt;" in dom   # it is the title's text
+
+
+# --------------------------------------------------------------------------- output folders
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+
+
+def test_an_existing_output_folder_is_replaced_as_a_whole(tmp_path):
+    out = tmp_path / "out"
+    assert main(["say", TEXT, "--out", str(out), "-q"]) == 0
+    assert (out / "preview.html").is_file()
+    assert main(["say", "Stop right there.", "--out", str(out), "-q", "--no-preview"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == sorted(set(OUTPUT_FILES) - {"preview.html"})
+    assert not list(tmp_path.glob(".out.*"))                            # nothing left beside it
+
+
+def test_a_foreign_folder_is_never_replaced(tmp_path, capsys):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("keep me")
+    assert main(["say", TEXT, "--out", str(mine), "-q", "--no-preview"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a wavesync output folder" in err[0]
+    assert _files(mine) == {"thesis.tex": b"keep me"}
+
+
+def test_stale_staging_is_cleaned_and_an_interrupted_swap_restored(tmp_path):
+    out = tmp_path / "out"
+    dead = 2 ** 22 + 12345                                              # above any pid_max here
+    assert not _io._alive(dead)
+    stale = tmp_path / f".out{_io.STAGING_TAG}{dead}-abc"
+    stale.mkdir()
+    (stale / "schedule.json").write_text("{}")
+    old = tmp_path / f".out{_io.OLD_TAG}{dead}-def"
+    old.mkdir()
+    (old / "schedule.json").write_text('{"old": true}')
+    _io.clean_stale(out)
+    assert not stale.exists() and not old.exists()
+    assert json.loads((out / "schedule.json").read_text()) == {"old": True}   # the old outputs are back
+
+
+STAGES = ("script", "speech", "schedule", "siw", "write", "staged", "swapped")
+
+
+@pytest.mark.parametrize("stage", STAGES)
+def test_sigkill_at_every_stage_leaves_old_or_new_outputs(tmp_path, stage):
+    out = tmp_path / "out"
+    env = {k: v for k, v in os.environ.items() if k != _io.KILL_AT_ENV}
+    cmd = [sys.executable, "-m", "wavesync_motion.cli", "say", TEXT, "--out", str(out), "-q", "--no-preview"]
+    first = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stderr
+    before = _files(out)
+    killed = subprocess.run(cmd[:4] + ["Stop right there, everyone."] + cmd[5:],
+                            env={**env, _io.KILL_AT_ENV: stage}, capture_output=True, text=True, timeout=300)
+    assert killed.returncode == -9, (killed.returncode, killed.stderr)
+    if out.exists():
+        after = _files(out)
+        complete_new = set(after) == set(before) and after["script.json"] != before["script.json"]
+        assert after == before or complete_new, f"mixed outputs after a kill at {stage!r}"
+    else:
+        assert stage == "swapped"                                       # between the two renames only
+    again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert _files(out) == before                                        # same inputs, same bytes
+    assert not [p.name for p in tmp_path.iterdir() if p.name != "out"], "debris beside --out"
+
+
+# --------------------------------------------------------------------------- I/O errors
+
+def test_a_full_disk_is_one_line_with_its_own_exit_code(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "out"
+    real = Path.write_bytes
+
+    def full(self, data):
+        if self.name.endswith(".npz"):
+            raise OSError(errno.ENOSPC, "No space left on device", str(self))
+        return real(self, data)
+
+    monkeypatch.setattr(Path, "write_bytes", full)
+    assert main(["say", TEXT, "--out", str(out), "-q", "--no-preview"]) == EXIT_IO_ERROR == 3
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "No space left on device" in err[0] and "Traceback" not in err[0]
+    assert not out.exists() and not list(tmp_path.iterdir())           # nothing written, nothing left
+    assert issubclass(OutputError, OSError)
