@@ -7,19 +7,38 @@ checks (the script speaks exactly the given text; actions are known labels); an
 invalid answer gets one repair request, then :class:`LLMError` — or the offline
 scripter when ``fallback=True``.
 
+The server is not trusted. One deadline (``LLMConfig.timeout_s``, default
+:data:`DEFAULT_TIMEOUT_S`) bounds a whole :func:`script_from_llm` call: connecting,
+sending, every read of the status line, headers and body (each socket read gets the
+time left, so a server that trickles bytes is cut off too), the retries with their
+backoff, and the repair request. Network errors, timeouts, dropped connections,
+HTTP 429 and 5xx are retried (:data:`DEFAULT_RETRIES` times) while time is left;
+other HTTP errors, a reply that is not HTTP, a body that is not UTF-8, not JSON,
+larger than :data:`MAX_RESPONSE_BYTES` or without ``choices[0].message.content``
+fail at once. Every such failure is an :class:`LLMError` with a one-line message
+that names the URL (never the key, never raw control characters); redirects are
+not followed, so the key is only ever sent to the configured server.
+
 Configuration comes from arguments or the environment: ``WAVESYNC_LLM_URL``
 (or ``OPENAI_BASE_URL``), ``WAVESYNC_LLM_MODEL``, ``WAVESYNC_LLM_API_KEY`` (or
-``OPENAI_API_KEY``). The key is sent as a bearer token and never logged or shown.
-Only the standard library is used (``urllib``), so the ``[llm]`` extra is empty.
+``OPENAI_API_KEY``), ``WAVESYNC_LLM_TIMEOUT`` (seconds). The key is sent as a bearer
+token and never logged or shown. Only the standard library is used (``urllib``), so
+the ``[llm]`` extra is empty.
 """
 from __future__ import annotations
 
+import functools
+import http.client
+import io
 import json
 import logging
+import math
 import os
 import re
+import socket
 import time
 import urllib.error
+import urllib.parse
 import urllib.request
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -33,13 +52,24 @@ __all__ = ["LLMConfig", "LLMError", "SCRIPT_SCHEMA", "script_from_llm"]
 
 log = logging.getLogger(__name__)
 
-#: Per-request timeout [s]; local models on CPU can take a while.
-DEFAULT_TIMEOUT_S = 60.0
-#: Retries after a network error, timeout, HTTP 429 or 5xx (not after other 4xx).
+#: Deadline of one :func:`script_from_llm` call [s]: every attempt, backoff wait, the
+#: repair request and every read together. Local models on CPU can take a while.
+DEFAULT_TIMEOUT_S = 120.0
+#: Environment variable that sets the deadline [s] for :meth:`LLMConfig.from_env`.
+TIMEOUT_ENV = "WAVESYNC_LLM_TIMEOUT"
+#: Retries after a network error, timeout, dropped connection, HTTP 429 or 5xx (not after other 4xx).
 DEFAULT_RETRIES = 2
 #: First backoff [s]; doubles after each retry. A ``Retry-After`` header is honoured up to MAX_BACKOFF_S.
 DEFAULT_BACKOFF_S = 1.0
 MAX_BACKOFF_S = 30.0
+#: Largest response body read [bytes]; a script answer is a few kB.
+MAX_RESPONSE_BYTES = 4 * 1024 * 1024
+#: Size of one body read [bytes].
+READ_CHUNK_BYTES = 64 * 1024
+#: Characters of a server's own text (an error body, a bad status line) quoted in an error message.
+MAX_DETAIL_CHARS = 200
+#: Longest error message [characters]; longer ones are cut.
+MAX_MESSAGE_CHARS = 600
 
 #: JSON schema of the answer (the scene-file format).
 SCRIPT_SCHEMA: dict = {
@@ -84,16 +114,17 @@ class LLMError(WavesyncError):
 
 @dataclass(frozen=True)
 class LLMConfig:
-    """Where and how to ask.
+    """Where and how to ask; validated on construction (:class:`InputError` otherwise).
 
     Attributes:
-        base_url: server root, e.g. ``http://localhost:11434`` (``/v1/chat/completions`` is appended
-            unless the URL already ends with it, or with ``/v1``).
+        base_url: server root, ``http://`` or ``https://``, e.g. ``http://localhost:11434``
+            (``/v1/chat/completions`` is appended unless the URL already ends with it, or with ``/v1``).
         model: model name as the server knows it.
         api_key: bearer token, or None (never printed: excluded from ``repr``).
-        timeout_s: per-request timeout [s].
-        retries: extra attempts after transient failures.
-        backoff_s: first wait between attempts [s], doubling.
+        timeout_s: deadline of a whole :func:`script_from_llm` call [s], retries and the
+            repair request included; a positive finite number.
+        retries: extra attempts after transient failures (>= 0).
+        backoff_s: first wait between attempts [s], doubling (>= 0).
     """
 
     base_url: str
@@ -103,11 +134,41 @@ class LLMConfig:
     retries: int = DEFAULT_RETRIES
     backoff_s: float = DEFAULT_BACKOFF_S
 
+    def __post_init__(self) -> None:
+        if not isinstance(self.base_url, str):
+            raise InputError("llm", "url", f"expected a string, got {type(self.base_url).__name__}")
+        shown = _one_line(self.base_url, MAX_DETAIL_CHARS)
+        try:
+            parts = urllib.parse.urlsplit(self.base_url)
+            if parts.username is not None or parts.password is not None:  # checked first: never echoed
+                raise InputError("llm", "url", "credentials in the URL are not supported; set WAVESYNC_LLM_API_KEY")
+            parts.port  # noqa: B018 - raises ValueError on a bad port
+        except ValueError as exc:
+            if isinstance(exc, InputError):
+                raise
+            raise InputError("llm", "url", f"not a URL: {shown!r}") from None
+        if parts.scheme not in ("http", "https") or not parts.hostname:
+            raise InputError("llm", "url", f"expected an http:// or https:// URL with a host, got {shown!r}")
+        if not isinstance(self.model, str) or not self.model.strip():
+            raise InputError("llm", "model", f"expected a model name, got {self.model!r}")
+        if self.api_key is not None and (not isinstance(self.api_key, str) or not self.api_key.isascii()
+                                         or not self.api_key.isprintable() or " " in self.api_key):
+            raise InputError("llm", "api_key", "expected printable ASCII without spaces (the key is not shown)")
+        _check_seconds(self.timeout_s, "timeout_s", positive=True)
+        _check_seconds(self.backoff_s, "backoff_s", positive=False)
+        if isinstance(self.retries, bool) or not isinstance(self.retries, int) or self.retries < 0:
+            raise InputError("llm", "retries", f"expected an integer >= 0, got {self.retries!r}")
+
     @classmethod
     def from_env(cls, base_url: str | None = None, model: str | None = None, api_key: str | None = None,
-                 **kwargs: Any) -> LLMConfig:
+                 timeout_s: float | None = None, **kwargs: Any) -> LLMConfig:
         """Arguments first, then ``WAVESYNC_LLM_URL``/``OPENAI_BASE_URL``, ``WAVESYNC_LLM_MODEL``,
-        ``WAVESYNC_LLM_API_KEY``/``OPENAI_API_KEY``."""
+        ``WAVESYNC_LLM_API_KEY``/``OPENAI_API_KEY``, ``WAVESYNC_LLM_TIMEOUT`` [s] (default
+        :data:`DEFAULT_TIMEOUT_S`).
+
+        Raises:
+            InputError: no URL or model, or ``WAVESYNC_LLM_TIMEOUT`` is not a positive number.
+        """
         env = os.environ
         base_url = base_url or env.get("WAVESYNC_LLM_URL") or env.get("OPENAI_BASE_URL")
         model = model or env.get("WAVESYNC_LLM_MODEL")
@@ -116,7 +177,9 @@ class LLMConfig:
             raise InputError("llm", "url", "no server URL: pass --llm-url or set WAVESYNC_LLM_URL")
         if not model:
             raise InputError("llm", "model", "no model: pass --llm-model or set WAVESYNC_LLM_MODEL")
-        return cls(base_url=base_url, model=model, api_key=api_key, **kwargs)
+        if timeout_s is None:
+            timeout_s = _env_seconds(TIMEOUT_ENV, DEFAULT_TIMEOUT_S)
+        return cls(base_url=base_url, model=model, api_key=api_key, timeout_s=timeout_s, **kwargs)
 
     @property
     def endpoint(self) -> str:
@@ -129,19 +192,41 @@ class LLMConfig:
         return url + "/v1/chat/completions"
 
 
+def _check_seconds(value: object, name: str, positive: bool) -> None:
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+        if value > 0 or (value == 0 and not positive):
+            return
+    what = "a positive" if positive else "a non-negative"
+    raise InputError("llm", name, f"expected {what} finite number of seconds, got {value!r}")
+
+
+def _env_seconds(name: str, default: float) -> float:
+    raw = os.environ.get(name)
+    if raw is None or not raw.strip():
+        return default
+    try:
+        value = float(raw)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(name, "", f"expected a positive number of seconds, got {_one_line(raw, 60)!r}")
+    return value
+
+
 def script_from_llm(text: str, config: LLMConfig, vocabulary: Mapping[str, Iterable[str]] | None = None,
                     fallback: bool = False) -> Script:
-    """Ask the LLM to script ``text``.
+    """Ask the LLM to script ``text``, within ``config.timeout_s`` in all.
 
     Args:
         text: what the robot will say.
-        config: server, model, key, timeouts.
+        config: server, model, key, deadline, retries.
         vocabulary: label -> words; its labels are the allowed actions (default the
             offline scripter's :data:`~wavesync_motion.scripter.DEFAULT_VOCABULARY`).
-        fallback: on failure, log a warning and return the offline scripter's script.
+        fallback: on any :class:`LLMError`, log a warning and return the offline scripter's script.
 
     Raises:
-        LLMError: unreachable server or no valid script after one repair (unless ``fallback``).
+        LLMError: unreachable or misbehaving server, the deadline passed, or no valid
+            script after one repair (unless ``fallback``).
         InputError: ``text`` has no words.
     """
     if not isinstance(text, str) or not tokenize(text):
@@ -149,7 +234,7 @@ def script_from_llm(text: str, config: LLMConfig, vocabulary: Mapping[str, Itera
     vocabulary = DEFAULT_VOCABULARY if vocabulary is None else vocabulary
     labels = sorted(vocabulary)
     try:
-        return _ask(text, config, labels)
+        return _ask(text, config, labels, _Deadline(config.timeout_s))
     except LLMError as exc:
         if not fallback:
             raise
@@ -157,10 +242,10 @@ def script_from_llm(text: str, config: LLMConfig, vocabulary: Mapping[str, Itera
         return script_from_text(text, vocabulary)
 
 
-def _ask(text: str, config: LLMConfig, labels: list[str]) -> Script:
+def _ask(text: str, config: LLMConfig, labels: list[str], deadline: _Deadline) -> Script:
     system = _SYSTEM_PROMPT.format(labels=json.dumps(labels), emotions=json.dumps(list(_EMOTIONS)))
     messages = [{"role": "system", "content": system}, {"role": "user", "content": text}]
-    answer = _complete(config, messages)
+    answer = _complete(config, messages, deadline)
     try:
         return _validate(answer, text, labels)
     except InputError as exc:
@@ -168,11 +253,11 @@ def _ask(text: str, config: LLMConfig, labels: list[str]) -> Script:
         messages += [{"role": "assistant", "content": answer},
                      {"role": "user", "content": f"That answer is invalid: {exc}. Reply with the corrected JSON "
                                                  "only, same schema, the same text."}]
-    answer = _complete(config, messages)
+    answer = _complete(config, messages, deadline)
     try:
         return _validate(answer, text, labels)
     except InputError as exc:
-        raise LLMError(f"the LLM gave no valid script after one repair request: {exc}") from None
+        raise _error(config, f"the LLM gave no valid script after one repair request: {exc}") from None
 
 
 def _validate(answer: str, text: str, labels: list[str]) -> Script:
@@ -184,7 +269,14 @@ def _validate(answer: str, text: str, labels: list[str]) -> Script:
         obj = json.loads(body)
     except json.JSONDecodeError as exc:
         raise InputError("llm answer", "", f"not JSON ({exc.msg} at line {exc.lineno}, column {exc.colno})") from None
-    script = Script.from_json(obj, source="llm answer")
+    except RecursionError:
+        raise InputError("llm answer", "", "not JSON this program reads (nested too deeply)") from None
+    if not isinstance(obj, dict):  # Script.from_json would take a string for a file name
+        raise InputError("llm answer", "", f"expected an object with a 'sequence', got {type(obj).__name__}")
+    try:
+        script = Script.from_json(obj, source="llm answer")
+    except (OverflowError, RecursionError) as exc:
+        raise InputError("llm answer", "", f"unreadable script ({type(exc).__name__})") from None
     want = [normalize_word(t[0]) for t in tokenize(text)]
     got = [normalize_word(w) for w in script.words]
     if got != want:
@@ -197,7 +289,7 @@ def _validate(answer: str, text: str, labels: list[str]) -> Script:
     return script
 
 
-def _complete(config: LLMConfig, messages: list[dict]) -> str:
+def _complete(config: LLMConfig, messages: list[dict], deadline: _Deadline) -> str:
     """One chat completion (with retries); returns the message content."""
     payload = {
         "model": config.model,
@@ -208,59 +300,283 @@ def _complete(config: LLMConfig, messages: list[dict]) -> str:
                             "json_schema": {"name": "wavesync_script", "schema": SCRIPT_SCHEMA}},
     }
     try:
-        reply = _post(config, payload)
+        reply = _post(config, payload, deadline)
     except _BadRequest:
         log.info("server rejected json_schema output; retrying with json_object")
         payload["response_format"] = {"type": "json_object"}
         try:
-            reply = _post(config, payload)
+            reply = _post(config, payload, deadline)
         except _BadRequest as exc:
-            raise LLMError(f"{config.endpoint} rejected the request: {exc}") from None
+            raise _error(config, f"{config.endpoint} rejected the request: {exc}") from None
     try:
         content = reply["choices"][0]["message"]["content"]
     except (KeyError, IndexError, TypeError):
-        raise LLMError(f"{config.endpoint} answered without choices[0].message.content") from None
+        raise _error(config, f"{config.endpoint} answered without choices[0].message.content") from None
     if not isinstance(content, str):
-        raise LLMError(f"{config.endpoint} answered a non-text message content")
+        raise _error(config, f"{config.endpoint} answered a non-text message content")
     return content
+
+
+# --- transport --------------------------------------------------------------------------------------------
 
 
 class _BadRequest(Exception):
     pass
 
 
-def _post(config: LLMConfig, payload: dict) -> dict:
+class _Transient(Exception):
+    """A failure worth another attempt (network, dropped connection, HTTP 429/5xx)."""
+
+    def __init__(self, reason: str, retry_after_s: float | None = None):
+        super().__init__(reason)
+        self.retry_after_s = retry_after_s
+
+
+class _Deadline:
+    """The moment (``time.monotonic``) by which a whole call must be done."""
+
+    def __init__(self, timeout_s: float):
+        self.timeout_s = timeout_s
+        self.at = time.monotonic() + timeout_s
+
+    def left(self) -> float:
+        """Seconds left [s]; raises TimeoutError when there are none."""
+        left = self.at - time.monotonic()
+        if left <= 0:
+            raise TimeoutError("deadline passed")
+        return left
+
+    def reason(self) -> str:
+        return f"no answer within the {self.timeout_s:g} s timeout"
+
+
+class _DeadlineReader(io.RawIOBase):
+    """Reads a socket with its timeout set to the time left before every read."""
+
+    def __init__(self, sock: socket.socket, deadline: _Deadline):
+        super().__init__()
+        self._sock = sock
+        self._raw = sock.makefile("rb", buffering=0)  # holds a reference, so the socket stays open while read
+        self._deadline = deadline
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer: Any) -> int | None:
+        self._sock.settimeout(self._deadline.left())
+        return self._raw.readinto(buffer)
+
+    def close(self) -> None:
+        if not self.closed:
+            self._raw.close()
+        super().close()
+
+
+class _DeadlineSocket:
+    """A connected socket (plain or TLS) whose sends and reads all end by the deadline.
+
+    http.client sends with ``sendall`` and reads through ``makefile("rb")``; the rest is
+    passed through.
+    """
+
+    def __init__(self, sock: socket.socket, deadline: _Deadline):
+        self._sock = sock
+        self._deadline = deadline
+
+    def sendall(self, data: Any, *args: Any) -> None:
+        self._sock.settimeout(self._deadline.left())  # since Python 3.5 the timeout bounds the whole sendall
+        self._sock.sendall(data, *args)
+
+    def makefile(self, mode: str = "rb", *args: Any, **kwargs: Any) -> io.BufferedReader:
+        return io.BufferedReader(_DeadlineReader(self._sock, self._deadline))
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._sock, name)
+
+
+class _DeadlineHTTPConnection(http.client.HTTPConnection):
+    def __init__(self, *args: Any, deadline: _Deadline, **kwargs: Any):
+        super().__init__(*args, **kwargs)
+        self._deadline = deadline
+
+    def connect(self) -> None:
+        super().connect()  # bounded by the timeout given to urlopen (the time left)
+        self.sock = _DeadlineSocket(self.sock, self._deadline)
+
+
+class _DeadlineHTTPSConnection(_DeadlineHTTPConnection, http.client.HTTPSConnection):
+    pass  # HTTPSConnection.connect wraps the socket in TLS; the deadline wraps that
+
+
+class _DeadlineHTTPHandler(urllib.request.HTTPHandler):
+    def __init__(self, deadline: _Deadline):
+        super().__init__()
+        self._deadline = deadline
+
+    def http_open(self, req: urllib.request.Request) -> http.client.HTTPResponse:
+        return self.do_open(functools.partial(_DeadlineHTTPConnection, deadline=self._deadline), req)
+
+
+class _DeadlineHTTPSHandler(urllib.request.HTTPSHandler):
+    def __init__(self, deadline: _Deadline):
+        super().__init__()
+        self._deadline = deadline
+
+    def https_open(self, req: urllib.request.Request) -> http.client.HTTPResponse:
+        return self.do_open(functools.partial(_DeadlineHTTPSConnection, deadline=self._deadline), req)
+
+
+class _NoRedirect(urllib.request.HTTPRedirectHandler):
+    """Redirects are errors: the key goes to the configured server only."""
+
+    def redirect_request(self, *args: Any, **kwargs: Any) -> None:
+        return None
+
+
+def _post(config: LLMConfig, payload: dict, deadline: _Deadline) -> dict:
+    """POST ``payload``, retrying transient failures while the deadline allows; the reply object."""
     data = json.dumps(payload).encode("utf-8")
     headers = {"Content-Type": "application/json", "Accept": "application/json"}
     if config.api_key:
         headers["Authorization"] = f"Bearer {config.api_key}"
-    last_error = "no attempt"
+    opener = urllib.request.build_opener(_DeadlineHTTPHandler(deadline), _DeadlineHTTPSHandler(deadline),
+                                         _NoRedirect())
+    url = config.endpoint
+    last_error, retry_after_s, attempts = "no attempt", None, 0
     for attempt in range(config.retries + 1):
         if attempt:
-            wait = min(MAX_BACKOFF_S, config.backoff_s * 2 ** (attempt - 1))
-            log.info("retrying %s in %.2f s (%s)", config.endpoint, wait, last_error)
+            wait = config.backoff_s * 2 ** (attempt - 1)
+            wait = min(MAX_BACKOFF_S, max(wait, retry_after_s or 0.0))
+            if wait >= deadline.at - time.monotonic():
+                last_error += f"; the next attempt would start after the {config.timeout_s:g} s timeout"
+                break
+            log.info("retrying %s in %.2f s (%s)", url, wait, last_error)
             time.sleep(wait)
-        req = urllib.request.Request(config.endpoint, data=data, headers=headers, method="POST")
-        log.debug("POST %s model=%s", config.endpoint, config.model)
+        attempts += 1
+        req = urllib.request.Request(url, data=data, headers=headers, method="POST")
+        log.debug("POST %s model=%s", url, config.model)
         try:
-            with urllib.request.urlopen(req, timeout=config.timeout_s) as resp:
-                raw = resp.read()
-        except urllib.error.HTTPError as exc:
-            detail = exc.read()[:300].decode("utf-8", "replace")
-            if exc.code == 400:
-                raise _BadRequest(f"HTTP 400: {detail}") from None
-            if exc.code == 429 or exc.code >= 500:
-                last_error = f"HTTP {exc.code}"
-                retry_after = exc.headers.get("Retry-After") if exc.headers else None
-                if retry_after and retry_after.isdigit() and attempt < config.retries:
-                    time.sleep(min(MAX_BACKOFF_S, float(retry_after)))
-                continue
-            raise LLMError(f"{config.endpoint}: HTTP {exc.code}: {detail}") from None
-        except (urllib.error.URLError, TimeoutError, ConnectionError, OSError) as exc:
-            last_error = str(getattr(exc, "reason", exc))
+            raw = _exchange(opener, req, deadline, config)
+        except _Transient as exc:
+            last_error, retry_after_s = str(exc), exc.retry_after_s
             continue
-        try:
-            return json.loads(raw)
-        except json.JSONDecodeError:
-            raise LLMError(f"{config.endpoint} did not answer JSON") from None
-    raise LLMError(f"{config.endpoint} failed after {config.retries + 1} attempt(s): {last_error}")
+        except TimeoutError:
+            last_error = deadline.reason()
+            break
+        return _decode(raw, config)
+    raise _error(config, f"{url} failed after {attempts} attempt(s): {last_error}")
+
+
+def _exchange(opener: urllib.request.OpenerDirector, req: urllib.request.Request, deadline: _Deadline,
+              config: LLMConfig) -> bytes:
+    """One request and its whole body.
+
+    Raises:
+        _Transient: worth another attempt.
+        TimeoutError: the deadline passed.
+        _BadRequest: HTTP 400.
+        LLMError: anything else.
+    """
+    url = config.endpoint
+    try:
+        with opener.open(req, timeout=deadline.left()) as resp:
+            return _read_body(resp, deadline, config)
+    except urllib.error.HTTPError as exc:
+        with exc:
+            detail = _error_body(exc, deadline, config)
+        if exc.code == 400:
+            raise _BadRequest(f"HTTP 400{detail}") from None
+        if exc.code == 429 or exc.code >= 500:
+            raise _Transient(f"HTTP {exc.code}{detail}", _retry_after_s(exc.headers)) from None
+        if 300 <= exc.code < 400:
+            detail = " (redirects are not followed; give the server's final URL)"
+        raise _error(config, f"{url}: HTTP {exc.code}{detail}") from None
+    except urllib.error.URLError as exc:  # connecting or sending failed
+        if isinstance(exc.reason, TimeoutError):
+            raise exc.reason from None
+        raise _Transient(f"cannot connect: {_one_line(str(exc.reason), MAX_DETAIL_CHARS)}") from None
+    except TimeoutError:
+        raise
+    except http.client.IncompleteRead as exc:
+        raise _Transient(f"the answer was cut short after {len(exc.partial)} byte(s)") from None
+    except http.client.RemoteDisconnected:
+        raise _Transient("the server closed the connection without answering") from None
+    except http.client.BadStatusLine as exc:
+        raise _error(config, f"{url} did not answer HTTP (status line "
+                             f"{_one_line(str(exc), MAX_DETAIL_CHARS)})") from None
+    except http.client.HTTPException as exc:
+        raise _error(config, f"{url} gave a broken HTTP answer ({type(exc).__name__}: "
+                             f"{_one_line(str(exc), MAX_DETAIL_CHARS)})") from None
+    except OSError as exc:  # ConnectionError, TLS errors, ...
+        raise _Transient(f"{type(exc).__name__}: {_one_line(str(exc), MAX_DETAIL_CHARS)}") from None
+    except ValueError as exc:  # http.client refuses the URL or a header; its text may quote the key
+        raise _error(config, f"{url}: the request could not be sent ({type(exc).__name__})") from None
+
+
+def _read_body(resp: http.client.HTTPResponse, deadline: _Deadline, config: LLMConfig) -> bytes:
+    """The body in chunks, each read bounded by the time left, at most MAX_RESPONSE_BYTES."""
+    chunks: list[bytes] = []
+    size = 0
+    while True:
+        deadline.left()
+        chunk = resp.read(READ_CHUNK_BYTES)
+        if not chunk:
+            body = b"".join(chunks)
+            if resp.length:  # read(amt) does not check Content-Length itself
+                raise http.client.IncompleteRead(body, resp.length)
+            return body
+        size += len(chunk)
+        if size > MAX_RESPONSE_BYTES:
+            raise _error(config, f"{config.endpoint} answered more than {MAX_RESPONSE_BYTES} bytes")
+        chunks.append(chunk)
+
+
+def _error_body(exc: urllib.error.HTTPError, deadline: _Deadline, config: LLMConfig) -> str:
+    """': <start of the error body>' on one line and masked, or '' when it cannot be read in time."""
+    try:
+        deadline.left()
+        raw = exc.read(MAX_DETAIL_CHARS * 2)
+    except (OSError, http.client.HTTPException, ValueError):
+        return ""
+    text = _one_line(_mask(raw.decode("utf-8", "replace"), config), MAX_DETAIL_CHARS)
+    return f": {text}" if text else ""
+
+
+def _retry_after_s(headers: Any) -> float | None:
+    value = headers.get("Retry-After") if headers is not None else None
+    return float(value) if isinstance(value, str) and value.strip().isdigit() else None
+
+
+def _decode(raw: bytes, config: LLMConfig) -> dict:
+    url = config.endpoint
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise _error(config, f"{url} answered a body that is not UTF-8 (byte {raw[exc.start]:#04x} at offset "
+                             f"{exc.start})") from None
+    try:
+        reply = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise _error(config, f"{url} did not answer JSON ({exc.msg} at line {exc.lineno}, column "
+                             f"{exc.colno})") from None
+    except (RecursionError, ValueError):
+        raise _error(config, f"{url} answered JSON this program does not read (nested too deeply or a "
+                             "number too long)") from None
+    if not isinstance(reply, dict):
+        raise _error(config, f"{url} answered JSON that is not an object ({type(reply).__name__})")
+    return reply
+
+
+def _one_line(text: str, limit: int) -> str:
+    """``text`` on one line of printable characters, at most ``limit`` long."""
+    flat = " ".join("".join(c if c.isprintable() else " " for c in text).split())
+    return flat if len(flat) <= limit else flat[:limit - 1] + "…"
+
+
+def _error(config: LLMConfig, message: str) -> LLMError:
+    """An LLMError with ``message`` on one line, the key (should a server echo it) masked."""
+    return LLMError(_one_line(_mask(message, config), MAX_MESSAGE_CHARS))
+
+
+def _mask(text: str, config: LLMConfig) -> str:
+    return text.replace(config.api_key, "***") if config.api_key else text

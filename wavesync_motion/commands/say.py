@@ -8,6 +8,7 @@ written), 2 on bad input (nothing is written).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
 from pathlib import Path
@@ -28,6 +29,7 @@ _STAGE_TEXT = {
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    from ..llm import DEFAULT_TIMEOUT_S, TIMEOUT_ENV
     from ..speech import DEFAULT_RATE_WPM
     from ..wavefront import ALIGNMENTS, MODES
 
@@ -49,10 +51,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--llm", action="store_true", help="script the text with an OpenAI-compatible LLM server")
     p.add_argument("--llm-url", help="LLM server URL (or WAVESYNC_LLM_URL)")
     p.add_argument("--llm-model", help="LLM model name (or WAVESYNC_LLM_MODEL)")
+    p.add_argument("--llm-timeout", type=_seconds, default=None, metavar="SECONDS",
+                   help="deadline of the whole LLM exchange, retries included [s] "
+                        f"(or {TIMEOUT_ENV}; default: {DEFAULT_TIMEOUT_S:g})")
     p.add_argument("--llm-fallback", action="store_true", help="use the offline scripter if the LLM fails")
     p.add_argument("--no-preview", action="store_true", help="skip preview.html")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=run)
+
+
+def _seconds(text: str) -> float:
+    """A positive, finite number of seconds (``--llm-timeout``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected a positive number of seconds, got {text!r}")
+    return value
 
 
 def run(args: argparse.Namespace) -> int:
@@ -70,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
     if args.llm:
         from ..llm import LLMConfig
 
-        llm = LLMConfig.from_env(args.llm_url, args.llm_model)
+        llm = LLMConfig.from_env(args.llm_url, args.llm_model, timeout_s=args.llm_timeout)
     started = time.perf_counter()
 
     def progress(stage: str) -> None:
