@@ -3,12 +3,17 @@ from __future__ import annotations
 
 import json
 import logging
+import re
+import socket
 import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
 
+from wavesync_motion import llm as llm_mod
+from wavesync_motion._errors import InputError
+from wavesync_motion.cli import main
 from wavesync_motion.llm import LLMConfig, LLMError, script_from_llm
 
 TEXT = "Hello everyone, welcome to our lab."
@@ -30,6 +35,7 @@ class FakeServer:
         self.replies = list(replies)
         self.requests = []
         self.delay_s = delay_s
+        self.retry_after = self.location = None
         outer = self
 
         class Handler(BaseHTTPRequestHandler):
@@ -47,6 +53,9 @@ class FakeServer:
                     self.send_response(status)
                     self.send_header("Content-Type", "application/json")
                     self.send_header("Content-Length", str(len(data)))
+                    for name, value in (("Retry-After", outer.retry_after), ("Location", outer.location)):
+                        if value is not None:
+                            self.send_header(name, value)
                     self.end_headers()
                     self.wfile.write(data)
                 except (BrokenPipeError, ConnectionResetError):
@@ -188,3 +197,265 @@ def test_config_from_env(monkeypatch):
 
     with pytest.raises(InputError, match="WAVESYNC_LLM_URL"):
         LLMConfig.from_env()
+
+
+# --- a misbehaving server ---------------------------------------------------------------------------------
+
+WORDS = "Hello everyone welcome to our lab"
+CHAT_BODY = json.dumps(chat(json.dumps(GOOD))[1]).encode()
+
+
+class RawServer:
+    """A TCP server on a free loopback port: reads each request, then ``behave(conn, stop)`` answers."""
+
+    def __init__(self, behave):
+        self.behave = behave
+        self.connections = 0
+        self.stop = threading.Event()
+        self.sock = socket.create_server(("127.0.0.1", 0))
+        self.sock.settimeout(0.05)
+        self.url = f"http://127.0.0.1:{self.sock.getsockname()[1]}"
+        self.thread = threading.Thread(target=self._accept, daemon=True)
+        self.thread.start()
+
+    def _accept(self):
+        while not self.stop.is_set():
+            try:
+                conn, _ = self.sock.accept()
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+            self.connections += 1
+            threading.Thread(target=self._serve, args=(conn,), daemon=True).start()
+
+    def _serve(self, conn):
+        with conn:
+            try:
+                conn.settimeout(5.0)
+                head = b""
+                while b"\r\n\r\n" not in head:
+                    head += conn.recv(65536)
+                head, body = head.split(b"\r\n\r\n", 1)
+                length = next(int(line.split(b":")[1]) for line in head.split(b"\r\n")
+                              if line.lower().startswith(b"content-length:"))
+                while len(body) < length:
+                    body += conn.recv(65536)
+                self.behave(conn, self.stop)
+            except OSError:
+                pass
+
+    def close(self):
+        self.stop.set()
+        self.sock.close()
+        self.thread.join(1.0)
+
+
+def _headers(length):
+    return (f"HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: {length}\r\n"
+            "Connection: close\r\n\r\n").encode()
+
+
+def garbage(conn, stop):
+    conn.sendall(b"\x16\x03\x01\x00\xa5 not http at all\r\n\r\n")
+
+
+def truncated(conn, stop):
+    conn.sendall(_headers(len(CHAT_BODY)) + CHAT_BODY[:20])
+
+
+def hang_up(conn, stop):
+    pass  # closes the connection without a byte
+
+
+def trickle(data):
+    """Sends ``data`` one byte every 0.5 s."""
+    def behave(conn, stop):
+        for byte in data:
+            conn.sendall(bytes([byte]))
+            if stop.wait(0.5):
+                return
+    return behave
+
+
+def trickle_body(conn, stop):
+    conn.sendall(_headers(len(CHAT_BODY)))
+    trickle(CHAT_BODY)(conn, stop)
+
+
+@pytest.fixture
+def raw():
+    servers = []
+
+    def start(behave):
+        s = RawServer(behave)
+        servers.append(s)
+        return s
+
+    yield start
+    for s in servers:
+        s.close()
+
+
+def _refused_url():
+    with socket.create_server(("127.0.0.1", 0)) as s:
+        port = s.getsockname()[1]
+    return f"http://127.0.0.1:{port}"
+
+
+# fault name -> (how to start the server, expected message, expected connections)
+FAULTS = {
+    "non-UTF-8 body": (lambda serve, raw: serve([(200, b'{"choices": "\xff\xfe"}')]), "not UTF-8 (byte 0xff", 1),
+    "invalid JSON": (lambda serve, raw: serve([(200, b'{"choices": [')]), "did not answer JSON", 1),
+    "JSON not an object": (lambda serve, raw: serve([(200, b"[1, 2]")]), "JSON that is not an object", 1),
+    "wrong JSON shape": (lambda serve, raw: serve([(200, {"choices": "x"})]), "without choices[0]", 1),
+    "non-HTTP reply": (lambda serve, raw: raw(garbage), "did not answer HTTP", 1),
+    "truncated body": (lambda serve, raw: raw(truncated), "cut short after 20 byte(s)", 3),
+    "hang-up": (lambda serve, raw: raw(hang_up), "closed the connection", 3),
+    "connection refused": (lambda serve, raw: None, "cannot connect", None),
+}
+
+
+@pytest.mark.parametrize("fallback", [False, True])
+@pytest.mark.parametrize("fault", sorted(FAULTS))
+def test_misbehaving_server_is_an_llm_error_or_the_fallback(serve, raw, fault, fallback, caplog):
+    start, match, connections = FAULTS[fault]
+    srv = start(serve, raw)
+    url = srv.url if srv is not None else _refused_url()
+    config = cfg(url, retries=2)
+    if fallback:
+        with caplog.at_level(logging.WARNING):
+            script = script_from_llm(TEXT, config, fallback=True)
+        assert " ".join(script.words) == WORDS and "offline scripter" in caplog.text
+        return
+    with pytest.raises(LLMError, match=re.escape(match)) as err:
+        script_from_llm(TEXT, config)
+    message = str(err.value)
+    assert f"{url}/v1/chat/completions" in message and "\n" not in message and SECRET not in message
+    if connections is not None:
+        count = srv.connections if isinstance(srv, RawServer) else len(srv.requests)
+        assert count == connections
+
+
+@pytest.mark.parametrize("behave", [trickle(_headers(len(CHAT_BODY)) + CHAT_BODY), trickle_body], ids=["status line", "body"])
+def test_trickling_server_is_cut_off_at_the_deadline(raw, behave):
+    srv = raw(behave)
+    started = time.monotonic()
+    with pytest.raises(LLMError, match=r"failed after 1 attempt\(s\): no answer within the 1.5 s timeout"):
+        script_from_llm(TEXT, cfg(srv.url, timeout_s=1.5, retries=2))
+    elapsed = time.monotonic() - started
+    assert 1.4 < elapsed < 3 * 1.5
+    script = script_from_llm(TEXT, cfg(srv.url, timeout_s=0.5), fallback=True)
+    assert " ".join(script.words) == WORDS
+
+
+def test_deadline_covers_the_repair_request(serve):
+    srv = serve([chat(json.dumps(BAD_WEIGHT)), chat(json.dumps(GOOD))], delay_s=0.8)
+    started = time.monotonic()
+    with pytest.raises(LLMError, match="no answer within the 1.2 s timeout"):
+        script_from_llm(TEXT, cfg(srv.url, timeout_s=1.2))
+    assert time.monotonic() - started < 2 * 1.2 and len(srv.requests) == 2
+
+
+def test_backoff_stays_within_the_deadline(serve):
+    srv = serve([(503, {"error": "busy"})], delay_s=0.0)
+    srv.retry_after = "3600"
+    started = time.monotonic()
+    with pytest.raises(LLMError, match="would start after the 1.5 s timeout"):
+        script_from_llm(TEXT, cfg(srv.url, timeout_s=1.5, backoff_s=10.0))
+    assert time.monotonic() - started < 1.0 and len(srv.requests) == 1
+
+
+def test_error_body_is_one_line_and_never_shows_the_key(serve):
+    srv = serve([(403, f"forbidden:\n\x1b[31m{SECRET}\x1b[0m\r\nbye".encode())])
+    with pytest.raises(LLMError, match="HTTP 403: forbidden") as err:
+        script_from_llm(TEXT, cfg(srv.url))
+    message = str(err.value)
+    assert SECRET not in message and "***" in message and "\n" not in message and "\x1b" not in message
+
+
+def test_redirects_are_not_followed(serve):
+    other = serve([chat(json.dumps(GOOD))])
+    srv = serve([(302, {"error": "moved"})])
+    srv.location = other.url + "/v1/chat/completions"
+    with pytest.raises(LLMError, match="HTTP 302.*not followed"):
+        script_from_llm(TEXT, cfg(srv.url))
+    assert other.requests == []
+
+
+def test_oversized_answer_is_refused(serve, monkeypatch):
+    monkeypatch.setattr(llm_mod, "MAX_RESPONSE_BYTES", 1000)
+    srv = serve([(200, b" " * 5000 + CHAT_BODY)])
+    with pytest.raises(LLMError, match="more than 1000 bytes"):
+        script_from_llm(TEXT, cfg(srv.url))
+
+
+def test_answer_that_is_a_json_string_is_not_read_as_a_file(serve, tmp_path):
+    path = tmp_path / "script.json"
+    path.write_text(json.dumps(GOOD))
+    srv = serve([chat(json.dumps(str(path))), chat(json.dumps(str(path)))])
+    with pytest.raises(LLMError, match="expected an object with a 'sequence', got str"):
+        script_from_llm(TEXT, cfg(srv.url))
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"timeout_s": 0}, "timeout_s"), ({"timeout_s": -1.0}, "timeout_s"), ({"timeout_s": float("nan")}, "timeout_s"),
+    ({"timeout_s": float("inf")}, "timeout_s"), ({"timeout_s": "5"}, "timeout_s"), ({"timeout_s": True}, "timeout_s"),
+    ({"retries": -1}, "retries"), ({"backoff_s": -0.5}, "backoff_s"),
+    ({"base_url": "localhost:11434"}, "url"), ({"base_url": "http://user:pw@h:1"}, "url"),
+    ({"base_url": "http://h:port"}, "url"), ({"base_url": "http://u:pw@h:port"}, "url"), ({"api_key": "sk-\nX-Injected: 1"}, "api_key"),
+])
+def test_config_is_validated(kwargs, field):
+    args = {"base_url": "http://127.0.0.1:1", "model": "m", **kwargs}
+    with pytest.raises(InputError, match=f"llm: {field}:") as err:
+        LLMConfig(**args)
+    assert "X-Injected" not in str(err.value) and "pw" not in str(err.value)
+
+
+def test_timeout_from_env_and_arguments(monkeypatch):
+    monkeypatch.setenv("WAVESYNC_LLM_URL", "http://h:1")
+    monkeypatch.setenv("WAVESYNC_LLM_MODEL", "m")
+    monkeypatch.delenv("WAVESYNC_LLM_TIMEOUT", raising=False)
+    assert LLMConfig.from_env().timeout_s == llm_mod.DEFAULT_TIMEOUT_S
+    monkeypatch.setenv("WAVESYNC_LLM_TIMEOUT", "2.5")
+    assert LLMConfig.from_env().timeout_s == 2.5
+    assert LLMConfig.from_env(timeout_s=7).timeout_s == 7
+    for bad in ("abc", "0", "-1", "inf", "nan"):
+        monkeypatch.setenv("WAVESYNC_LLM_TIMEOUT", bad)
+        with pytest.raises(InputError, match=f"^WAVESYNC_LLM_TIMEOUT: expected a positive number of seconds, "
+                                             f"got '{bad}'$"):
+            LLMConfig.from_env()
+
+
+# --- through the command line ---------------------------------------------------------------------------
+
+
+def _say(url, out, *extra):
+    return main(["say", TEXT, "--llm", "--llm-url", url, "--llm-model", "m", "--llm-timeout", "5", "-q",
+                 "--no-preview", "--out", str(out), *extra])
+
+
+def test_cli_llm_failure_is_one_line_and_exit_2(raw, tmp_path, capsys):
+    srv = raw(garbage)
+    assert _say(srv.url, tmp_path / "out") == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert err[0].startswith("wavesync say: error: ") and srv.url in err[0] and "did not answer HTTP" in err[0]
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_llm_fallback_speaks_anyway(raw, tmp_path, capsys):
+    srv = raw(truncated)
+    assert _say(srv.url, tmp_path / "out", "--llm-fallback") == 0
+    assert (tmp_path / "out" / "script.json").exists()
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def test_cli_timeout_is_validated(monkeypatch, capsys):
+    monkeypatch.setenv("WAVESYNC_LLM_TIMEOUT", "soon")
+    assert main(["say", TEXT, "--llm", "--llm-url", "http://127.0.0.1:1", "--llm-model", "m"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["wavesync say: error: WAVESYNC_LLM_TIMEOUT: expected a positive number of seconds, got 'soon'"]
+    with pytest.raises(SystemExit) as exc:
+        main(["say", TEXT, "--llm", "--llm-timeout", "-2"])
+    assert exc.value.code == 2 and "--llm-timeout: expected a positive number" in capsys.readouterr().err
