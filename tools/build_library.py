@@ -20,7 +20,9 @@ Prints one table row per clip: frames, IK frames/s, hand error p95, DMP RMS %
 stroke phase φ, limit violations (IK frames / DMP). Rejected demonstrations are listed
 with a one-line reason; the exit code is 1 when any was rejected, unless
 ``--allow-rejects``. Timings go to the table and to the build log (default
-``OUT/build.log``, git-ignored), never into the library files.
+``OUT/build.log``, git-ignored), never into the library files. When no clip is built
+(every demonstration rejected, or none found), nothing is written, not even the log,
+and the exit code is 2 with one line on stderr, with or without ``--allow-rejects``.
 """
 from __future__ import annotations
 
@@ -63,6 +65,16 @@ def table(result: BuildResult) -> list[str]:
             f"{clip.stroke_phase:>5.2f} {'sc' if clip.stroke_source == 'sidecar' else 'det':>4} "
             f"{rep['joint_limit_violations']:>5}/{dmp_viol:<5}")
     return rows
+
+
+def no_clips_message(demos: Path, result: BuildResult) -> str:
+    """The one-line reason a build produced no clip (nothing is written then)."""
+    if not result.rejections:
+        return f"{demos}: no demonstrations (*.npz) found; no library written"
+    first = result.rejections[0]
+    more = f" (and {len(result.rejections) - 1} more)" if len(result.rejections) > 1 else ""
+    return (f"{demos}: no clip built, every demonstration was rejected; no library written. "
+            f"First: [{first.kind}] {first.message}{more}")
 
 
 def check(args: argparse.Namespace) -> int:
@@ -120,6 +132,11 @@ def main(argv: list[str] | None = None) -> int:
             bar.close()
         robot = result.library.robot
         out = Path(args.out) if args.out else _paths.data_dir("library") / robot.name
+        if len(result.library) == 0:
+            for r in result.rejections:
+                print(f"REJECTED [{r.kind}] {r.message}")
+            print(f"error: {no_clips_message(demos, result)}", file=sys.stderr)
+            return 2
         result.library.save(out)
     except WavesyncError as exc:
         print(f"error: {exc}", file=sys.stderr)

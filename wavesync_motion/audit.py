@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import InfeasibleGesture, InputError
-from ._io import write_text_atomic
+from ._io import read_json, write_text_atomic
 from .commands import script_main
 from .commands.audit import add_arguments
 from .feasibility import _differences, check_limits, self_collision_distances
@@ -256,8 +256,8 @@ def load_clips(path: Path, robot_name: str | None):
     """The clips of a library folder or of one clip ``.json`` file."""
     if path.is_dir() or path.name == "manifest.json":
         return list(GestureLibrary.load(path, robot=robot_name))
-    data = json.loads(path.read_text(encoding="utf-8"))
-    robot = Robot.load(robot_name or (json.loads((path.parent / "manifest.json").read_text())["robot"]
+    data = read_json(path)
+    robot = Robot.load(robot_name or (read_json(path.parent / "manifest.json")["robot"]
                                       if (path.parent / "manifest.json").is_file() else "g1"))
     return [Clip(data, robot, source=str(path))]
 
@@ -330,7 +330,7 @@ def load_trajectory(path: Path, robot) -> tuple[np.ndarray, np.ndarray]:
 
 def audit_output(out_dir: Path, robot, collisions: bool = True) -> tuple[list[Finding], dict[str, Any]]:
     """Every check of a schedule output folder."""
-    sched = json.loads((out_dir / "schedule.json").read_text(encoding="utf-8"))
+    sched = read_json(out_dir / "schedule.json")
     findings = audit_schedule_json(sched)
     traj = out_dir / "trajectory.npz"
     plot: dict[str, Any] = {}
@@ -473,7 +473,7 @@ def audit(target: str | Path, robot_name: str | None = None, *, rho_D: float = D
     res: dict[str, Any] = {"target": str(p), "findings": [], "excursions": [], "traces": {}}
     if (p.is_dir() and (p / "schedule.json").is_file()) or p.name == "schedule.json":
         out_dir = p if p.is_dir() else p.parent
-        sched = json.loads((out_dir / "schedule.json").read_text(encoding="utf-8"))
+        sched = read_json(out_dir / "schedule.json")
         robot = Robot.load(robot_name or sched.get("robot") or "g1")
         res["kind"] = "schedule"
         res["findings"], plot = audit_output(out_dir, robot, collisions)

@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 
 from ._errors import InputError
-from ._io import write_text_atomic
+from ._io import read_json, write_text_atomic
 from ._paths import data_dir
 from .commands import script_main
 from .commands.evaluate import add_arguments
@@ -107,7 +107,7 @@ def load_scenarios(folder: Path, only: Sequence[str] | None = None) -> list[tupl
     """(scenario id, Script, file) of ``folder/s*.json`` in file order."""
     out = []
     for f in sorted(Path(folder).glob("s*.json")):
-        sid = json.loads(f.read_text(encoding="utf-8")).get("scenario", f.stem.split("_")[0].upper())
+        sid = read_json(f).get("scenario", f.stem.split("_")[0].upper())
         if only and sid not in only:
             continue
         out.append((sid, Script.from_json(f), f))
@@ -118,7 +118,7 @@ def load_scenarios(folder: Path, only: Sequence[str] | None = None) -> list[tupl
 
 def load_annotations(path: Path) -> tuple[dict[str, list[list[float]]], str, float | None]:
     """``(press times per scenario and event, timeline, trim or None)``."""
-    raw = json.loads(Path(path).read_text(encoding="utf-8"))
+    raw = read_json(path)
     timeline, trim = "speech", None
     if isinstance(raw, dict) and "scenarios" in raw:
         timeline = raw.get("timeline", "speech")
@@ -374,7 +374,7 @@ def fluency_items(scenarios: Sequence[tuple[str, Any, Path]], quick: bool = Fals
     items: list[tuple[str, Any]] = [(sid, script) for sid, script, _ in scenarios]
     path = texts or data_dir("scenarios") / TEXTS_FILE
     if path.is_file():
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = read_json(path)
         sentences = list(doc.get("sentences", []))
         dialogues = list(doc.get("dialogues", []))
         if quick:

@@ -47,7 +47,7 @@ import numpy as np
 
 from . import _paths
 from ._errors import InfeasibleGesture, InputError, WavesyncError
-from ._io import staged_outputs, write_text_atomic
+from ._io import parse_json, read_json, staged_outputs, write_text_atomic
 from .compose import DMPMotion, JointLimits
 from .dmp import DMP, SMOOTH_FIT_N_BASIS, SMOOTH_FIT_RIDGE_RANGE, Modulation
 from .feasibility import DEFAULT_LIMIT_MARGIN, position_report
@@ -1029,8 +1029,14 @@ class GestureLibrary:
         Clip files go first and the manifest last, so a reader never sees a manifest
         naming a missing clip. Clip files of labels no longer in the library are removed.
         Same library → byte-identical files.
+
+        Raises:
+            InputError: the library has no clips (nothing is written: a library
+                without clips is never valid).
         """
         folder = Path(path)
+        if not self._clips:
+            raise InputError(str(folder), "clips", f"the {self.robot.name} library has no clips; nothing written")
         manifest = self.manifest()
         # Every file is written in full before any is replaced (a failure leaves the
         # library as it was); then the clip files are renamed into place, the
@@ -1045,7 +1051,7 @@ class GestureLibrary:
         if old.is_file():
             try:
                 stale = [v["file"] for k, v in json.loads(old.read_text())["clips"].items() if k not in self._clips]
-            except (ValueError, KeyError, TypeError):
+            except (ValueError, KeyError, TypeError, AttributeError, RecursionError):
                 stale = []
         write_text_atomic(old, dumps_json(manifest))
         for name in stale:  # clip files of labels no longer in the library
@@ -1065,13 +1071,9 @@ class GestureLibrary:
         path = Path(path)
         folder = path.parent if path.is_file() else path
         mpath = folder / MANIFEST
-        try:
-            manifest = json.loads(mpath.read_text(encoding="utf-8"))
-        except FileNotFoundError:
-            raise InputError(str(mpath), "", "library manifest not found (build it with tools/build_library.py)") \
-                from None
-        except (ValueError, UnicodeDecodeError) as exc:
-            raise InputError(str(mpath), "", f"not valid JSON ({exc})") from None
+        if not mpath.is_file():
+            raise InputError(str(mpath), "", "library manifest not found (build it with tools/build_library.py)")
+        manifest = read_json(mpath)
         if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
             got = manifest.get("format") if isinstance(manifest, dict) else None
             raise InputError(str(mpath), "format", f"expected {FORMAT!r}, got {got!r} (rebuild the library)")
@@ -1093,6 +1095,8 @@ class GestureLibrary:
             logger.warning("%s: built for another version of the %s profile/URDF (hash %s..., now %s...); "
                            "rebuild with tools/build_library.py", mpath, robot.name,
                            str(manifest.get("profile_hash"))[:12], robot.profile_hash[:12])
+        if not manifest["clips"]:
+            raise InputError(str(mpath), "clips", "no clips (rebuild the library)")
         clips = []
         for label, entry in sorted(manifest["clips"].items()):
             if not isinstance(entry, dict) or not isinstance(entry.get("file"), str):
@@ -1104,10 +1108,7 @@ class GestureLibrary:
                 raise InputError(str(cpath), "", f"clip file of {label!r} named by the manifest is missing") from None
             if entry.get("sha256") and hashlib.sha256(text.encode()).hexdigest() != entry["sha256"]:
                 raise InputError(str(cpath), "sha256", "does not match the manifest (edited by hand? rebuild)")
-            try:
-                data = json.loads(text)
-            except ValueError as exc:
-                raise InputError(str(cpath), "", f"not valid JSON ({exc})") from None
+            data = parse_json(text, cpath)
             if not isinstance(data, dict):
                 raise InputError(str(cpath), "", f"expected a JSON object, got {type(data).__name__}")
             clip = Clip(data, robot, source=str(cpath))
@@ -1297,7 +1298,7 @@ def library_staleness(folder: str | os.PathLike, robot=None,
     folder = Path(folder)
     try:
         manifest = json.loads((folder / MANIFEST).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
+    except (OSError, ValueError, RecursionError):
         return [f"{folder / MANIFEST}: missing or not valid JSON"]
     if not isinstance(manifest, dict):
         return [f"{folder / MANIFEST}: not a JSON object"]

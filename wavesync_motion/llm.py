@@ -184,6 +184,9 @@ def _validate(answer: str, text: str, labels: list[str]) -> Script:
         obj = json.loads(body)
     except json.JSONDecodeError as exc:
         raise InputError("llm answer", "", f"not JSON ({exc.msg} at line {exc.lineno}, column {exc.colno})") from None
+    except (RecursionError, ValueError) as exc:  # nested too deeply; an integer literal too long
+        reason = "nested too deeply" if isinstance(exc, RecursionError) else str(exc)
+        raise InputError("llm answer", "", f"not JSON ({reason})") from None
     script = Script.from_json(obj, source="llm answer")
     want = [normalize_word(t[0]) for t in tokenize(text)]
     got = [normalize_word(w) for w in script.words]
@@ -261,6 +264,6 @@ def _post(config: LLMConfig, payload: dict) -> dict:
             continue
         try:
             return json.loads(raw)
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, RecursionError, ValueError):
             raise LLMError(f"{config.endpoint} did not answer JSON") from None
     raise LLMError(f"{config.endpoint} failed after {config.retries + 1} attempt(s): {last_error}")

@@ -43,7 +43,7 @@ import numpy as np
 import umsgpack
 
 from ._errors import InputError
-from ._io import write_npz_atomic, write_text_atomic
+from ._io import captured_native_stderr, native_excerpt, write_npz_atomic, write_text_atomic
 from .robot import _package_dirs
 from .trajectory import Trajectory, load_trajectory
 
@@ -332,10 +332,16 @@ def _merge(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _read_with_coal(path: Path, scale: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     import coal
 
-    try:
-        bvh = coal.MeshLoader().load(str(path), scale)
-    except (RuntimeError, ValueError) as exc:
-        raise InputError(str(path), "", f"cannot read the mesh ({exc})") from None
+    with captured_native_stderr() as err:
+        try:
+            bvh = coal.MeshLoader().load(str(path), scale)
+        except (RuntimeError, ValueError) as exc:
+            failure: Exception | None = exc
+        else:
+            failure = None
+    if failure is not None:
+        detail = native_excerpt(err.text, str(failure)) or type(failure).__name__
+        raise InputError(str(path), "", f"cannot read the mesh ({detail})")
     vertices = np.asarray(bvh.vertices(), dtype=np.float32)
     faces = np.array([[t[0], t[1], t[2]] for t in (bvh.tri_indices(i) for i in range(bvh.num_tris))],
                      dtype=np.uint32).reshape(-1, 3)
@@ -695,6 +701,8 @@ def _meshcat_js() -> str:
 
 
 def _wav_bytes(audio: str | os.PathLike | bytes) -> bytes:
+    from .speech.wav import decode_wav
+
     if isinstance(audio, (bytes, bytearray)):
         data, source = bytes(audio), "<audio bytes>"
     else:
@@ -705,6 +713,7 @@ def _wav_bytes(audio: str | os.PathLike | bytes) -> bytes:
             raise InputError(source, "", f"cannot read the audio ({exc})") from None
     if len(data) < 12 or data[:4] != b"RIFF" or data[8:12] != b"WAVE":
         raise InputError(source, "", "not a RIFF/WAVE file")
+    decode_wav(data, source)  # a corrupt file is an error, never embedded
     return data
 
 
@@ -726,7 +735,9 @@ def export_html(trajectory: str | os.PathLike | Mapping[str, Any] | Trajectory, 
         robot: the robot to draw.
         path: the HTML file to write (atomically).
         audio: a WAV file (or its bytes) to embed, e.g. the output folder's
-            ``speech.wav``; its time 0 is the trajectory's ``t = 0``.
+            ``speech.wav``; its time 0 is the trajectory's ``t = 0``. It is
+            validated like :func:`~.speech.read_wav` reads it (16-bit PCM, a valid
+            sample rate, whole frames); a corrupt file is an error.
         fps: keyframe rate [Hz] (subsampled from the trajectory; never upsampled).
         max_faces: triangle budget of each preview mesh.
         repetitions: how many times the animation loops.

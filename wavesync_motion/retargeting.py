@@ -40,7 +40,7 @@ from . import _paths
 from ._errors import InputError
 from ._io import atomic_path, write_json_atomic, write_npz_atomic
 from .feasibility import check_limits
-from .robot import Robot, use_convex_hulls
+from .robot import Robot, native_loading, use_convex_hulls
 from .smpl import (
     JOINT_INDEX,
     HumanMotion,
@@ -295,7 +295,8 @@ class Retargeter:
         self.robot = robot
         self.options = options
         _ensure_package_path()
-        with _quiet_native_output():  # PlaCo prints its all-pairs neutral contacts
+        with native_loading(robot.profile.path, "urdf", f"PlaCo cannot load {robot.urdf_path}"), \
+                _quiet_native_output():  # PlaCo prints its all-pairs neutral contacts
             self.wrapper = placo.RobotWrapper(str(robot.urdf_path))
         w = self.wrapper
         model = w.model
@@ -306,7 +307,8 @@ class Retargeter:
         self._collision_pairs: tuple[tuple[str, str], ...] = ()
         if options.self_collision:
             self._collision_pairs = robot.collision_pairs
-            use_convex_hulls(self.wrapper.collision_model)
+            with native_loading(robot.profile.path, "urdf", f"cannot load the collision meshes of {robot.urdf_path}"):
+                use_convex_hulls(self.wrapper.collision_model)
             with tempfile.TemporaryDirectory() as tmp:
                 pairs_file = Path(tmp) / "pairs.json"
                 pairs_file.write_text(json.dumps([list(p) for p in self._collision_pairs]))

@@ -9,6 +9,7 @@ Adding a robot needs no code: a URDF and a profile (see the README, "Adding a ro
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -17,7 +18,7 @@ import json
 import logging
 import os
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -25,8 +26,8 @@ import fast_simplification
 import numpy as np
 
 from . import _paths
-from ._errors import InputError, ProfileError
-from ._io import write_json_atomic
+from ._errors import InputError, ProfileError, WavesyncError
+from ._io import captured_native_stderr, native_excerpt, write_json_atomic
 from .feasibility import position_report
 from .smpl import JOINT_INDEX as SMPL_JOINT_INDEX
 
@@ -337,6 +338,31 @@ def _package_dirs() -> list[str]:
     return [str(_paths.cmeel_share())]
 
 
+@contextlib.contextmanager
+def native_loading(profile_path: str | os.PathLike, field: str, what: str) -> Iterator[None]:
+    """Run URDF or mesh loading in C++ (Pinocchio/urdfdom, coal, PlaCo, qhull) quietly.
+
+    What the native code prints to stderr is captured (and logged at debug level when
+    the block succeeds); a ``RuntimeError``/``ValueError`` it raises becomes one
+    :class:`ProfileError` line ``profile: field: what: excerpt``, the excerpt
+    condensed from the captured output and the exception's own multi-line message
+    (:func:`~._io.native_excerpt`). Our own errors pass through unchanged.
+    """
+    failure: BaseException | None = None
+    with captured_native_stderr() as err:
+        try:
+            yield
+        except WavesyncError:
+            raise
+        except (RuntimeError, ValueError) as exc:  # scipy's QhullError is a RuntimeError
+            failure = exc
+    if failure is not None:
+        detail = native_excerpt(err.text, str(failure)) or type(failure).__name__
+        raise ProfileError(profile_path, field, f"{what}: {detail}") from None
+    if err.text.strip():
+        logger.debug("%s: native output while loading: %s", profile_path, native_excerpt(err.text))
+
+
 class Robot:
     """A humanoid for gestures: profile + Pinocchio model (kinematics only).
 
@@ -363,10 +389,8 @@ class Robot:
         self.profile = profile
         self.name = profile.name
         path = profile.path
-        try:
+        with native_loading(path, "urdf", f"cannot parse {profile.urdf_path}"):
             self.model = pin.buildModelFromUrdf(str(profile.urdf_path))
-        except (RuntimeError, ValueError) as exc:
-            raise ProfileError(path, "urdf", f"cannot parse {profile.urdf_path}: {exc}") from None
         model = self.model
         urdf_joints = [model.names[i] for i in range(1, model.njoints)]
         for field, names in (("joints.controlled", profile.controlled), ("neutral", profile.neutral),
@@ -588,7 +612,7 @@ class Robot:
         for folder in (_cache_dir(), self.profile.path.parent / SHIPPED_PAIRS_FOLDER):
             try:
                 return tuple(tuple(p) for p in json.loads((folder / name).read_text()))
-            except (OSError, ValueError):
+            except (OSError, ValueError, TypeError, RecursionError):  # missing or damaged: curate again
                 continue
         pairs = tuple(curate_collision_pairs(self))
         try:
@@ -654,12 +678,17 @@ def build_collision_model(robot: Robot):
 
     Meshes are replaced by their (simplified) convex hulls, which makes distance
     queries GJK-fast and is conservative up to the decimation.
+
+    Raises:
+        ProfileError: a mesh that cannot be read or has no 3-D hull, in one line
+            (see :func:`native_loading`).
     """
     import pinocchio as pin
 
-    geom = pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.COLLISION,
-                                 package_dirs=_package_dirs())
-    use_convex_hulls(geom)
+    with native_loading(robot.profile.path, "urdf", f"cannot load the collision meshes of {robot.urdf_path}"):
+        geom = pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.COLLISION,
+                                     package_dirs=_package_dirs())
+        use_convex_hulls(geom)
     return geom
 
 

@@ -36,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from ._errors import InputError
+from ._io import as_float, brief, read_json
 
 __all__ = [
     "DEFAULT_EMOTION",
@@ -147,7 +148,7 @@ class Segment:
         if emotion is None:
             emotion = DEFAULT_EMOTION
         if not isinstance(emotion, str) or not emotion.strip():
-            raise InputError(source, f"{where}.emotion", f"expected a non-empty string, got {emotion!r}")
+            raise InputError(source, f"{where}.emotion", f"expected a non-empty string, got {brief(emotion)}")
         return cls(text=text, words=words, weights=weights, emphasis=emphasis, action=action,
                    emotion=emotion.strip())
 
@@ -244,15 +245,7 @@ class Script:
         if isinstance(obj_or_path, (str, os.PathLike)):
             path = Path(obj_or_path)
             source = source or str(path)
-            try:
-                raw = path.read_text(encoding="utf-8")
-            except (OSError, UnicodeDecodeError) as exc:
-                raise InputError(source, "", f"cannot read: {exc}") from None
-            try:
-                obj = json.loads(raw, object_pairs_hook=_PairsDict)
-            except json.JSONDecodeError as exc:
-                raise InputError(source, "", f"invalid JSON (line {exc.lineno}, column {exc.colno}): "
-                                             f"{exc.msg}") from None
+            obj = read_json(path, source, object_pairs_hook=_PairsDict)
         else:
             obj = obj_or_path
             source = source or "<script>"
@@ -291,7 +284,7 @@ def _weights_from_json(wi: Any, words: tuple[str, ...], source: str, where: str)
         pairs = []
         for i, p in enumerate(wi):
             if not (isinstance(p, (list, tuple)) and len(p) == 2):
-                raise InputError(source, f"{where}[{i}]", f"expected a [word, weight] pair, got {p!r}")
+                raise InputError(source, f"{where}[{i}]", f"expected a [word, weight] pair, got {brief(p)}")
             pairs.append((p[0], p[1]))
     else:
         raise InputError(source, where, f"expected an object word -> weight, got {type(wi).__name__}")
@@ -301,14 +294,15 @@ def _weights_from_json(wi: Any, words: tuple[str, ...], source: str, where: str)
         field_name = f"{where}[{json.dumps(word, ensure_ascii=False)}]"
         if not isinstance(word, str):
             raise InputError(source, field_name, f"expected a word string as key, got {type(word).__name__}")
-        if isinstance(alpha, bool) or not isinstance(alpha, (int, float)):
-            raise InputError(source, field_name, f"expected a number in [0, 1], got {alpha!r}")
-        if not math.isfinite(alpha) or not 0.0 <= alpha <= 1.0:
-            raise InputError(source, field_name, f"weight {alpha!r} is outside [0, 1]")
+        value = as_float(alpha)
+        if value is None:
+            raise InputError(source, field_name, f"expected a number in [0, 1], got {brief(alpha)}")
+        if not math.isfinite(value) or not 0.0 <= value <= 1.0:
+            raise InputError(source, field_name, f"the weight is outside [0, 1], got {brief(alpha)}")
         k = _key(word)
         if k not in keys:
             raise InputError(source, field_name, f"{word!r} is not a word of the text {' '.join(words)!r}")
-        given.setdefault(k, []).append(float(alpha))
+        given.setdefault(k, []).append(value)
     for k, values in given.items():
         n_occ = keys.count(k)
         if len(values) > n_occ:
@@ -352,7 +346,7 @@ def _emphasis_from_json(obj: Mapping, words: tuple[str, ...], weights: tuple[flo
     if idx is not None:
         if isinstance(idx, bool) or not isinstance(idx, int) or idx not in starts:
             raise InputError(source, f"{where}.emphasized_index",
-                             f"expected one of {starts} (where {ew!r} starts), got {idx!r}")
+                             f"expected one of {starts} (where {ew!r} starts), got {brief(idx)}")
         return (idx, idx + n - 1)
     best = max(starts, key=lambda s: (sum(weights[s:s + n]), -s))
     return (best, best + n - 1)

@@ -47,6 +47,12 @@ JOINT_INDEX: Mapping[str, int] = {name: i for i, name in enumerate(JOINT_NAMES)}
 #: Accepted widths of AMASS ``poses``: SMPL (24 joints), SMPL+H (52), SMPL-X (55).
 POSE_WIDTHS = (72, 156, 165)
 
+#: Frame rates [Hz] a demonstration (``mocap_framerate``) or a robot-space clip
+#: (``fps``) may have, inclusive. Motion capture runs at 30-250 Hz; outside this
+#: range the file is wrong (a rate of 1e-300 Hz makes a clip last ~1e300 s, 1e300 Hz
+#: makes every velocity overflow).
+FRAME_RATE_RANGE_HZ = (1.0, 1000.0)
+
 #: Default body height of the anthropometric skeleton [m].
 DEFAULT_HEIGHT_M = 1.70
 
@@ -357,7 +363,7 @@ def _read_gender(data, path: Path) -> str:
 
 
 def read_rate(data, path: Path, key: str) -> float:
-    """A positive, finite frame rate [Hz] stored as a scalar under ``key``."""
+    """A frame rate [Hz] within :data:`FRAME_RATE_RANGE_HZ` stored as a scalar under ``key``."""
     try:
         value = _scalar(data, path, key)
     except (TypeError, ValueError):
@@ -365,8 +371,9 @@ def read_rate(data, path: Path, key: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(path, key, f"expected a number, got {value!r}")
     rate = float(value)
-    if not np.isfinite(rate) or rate <= 0:
-        raise InputError(path, key, f"expected a positive frame rate, got {rate}")
+    lo, hi = FRAME_RATE_RANGE_HZ
+    if not (np.isfinite(rate) and lo <= rate <= hi):
+        raise InputError(path, key, f"expected a frame rate in [{lo:g}, {hi:g}] Hz, got {rate:g}")
     return rate
 
 

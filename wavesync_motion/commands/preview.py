@@ -8,10 +8,10 @@ trajectory or in ``schedule.json`` beside it, else the G1.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from .._errors import InputError
+from .._io import read_json
 
 
 def register(subparsers) -> None:
@@ -60,8 +60,8 @@ def _robot_name(trajectory: Path) -> str | None:
     schedule = trajectory.parent / "schedule.json"
     if schedule.is_file():
         try:
-            robot = json.loads(schedule.read_text(encoding="utf-8")).get("robot")
-        except (OSError, ValueError, AttributeError):
+            robot = read_json(schedule).get("robot")
+        except (InputError, AttributeError):
             return None
         if isinstance(robot, str) and robot:
             return robot

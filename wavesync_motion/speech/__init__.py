@@ -39,7 +39,7 @@ from .synthesis import (
 )
 from .timings import STRESS_CENTER, STRESS_ENERGY, STRESS_PHONEMES, Timings
 from .transcription import transcribe
-from .wav import read_wav, write_wav
+from .wav import SAMPLE_RATE_RANGE_HZ, read_wav, write_wav
 
 __all__ = [
     "AUDIO_END_TOLERANCE_S",
@@ -50,6 +50,7 @@ __all__ = [
     "MAX_CHUNK_CHARS",
     "MIN_ALIGNED_FRACTION",
     "RATE_RANGE_WPM",
+    "SAMPLE_RATE_RANGE_HZ",
     "SILENCE_REL_AMPLITUDE",
     "START_JITTER_S",
     "STRESS_CENTER",

@@ -123,13 +123,15 @@ def align(script: Script | Sequence[str], timings: Timings) -> Timings:
 
     Raises:
         InputError: fewer than :data:`MIN_ALIGNED_FRACTION` of the script words
-            matched; the message lists the unmatched words.
+            matched; the message names the timings' file (:attr:`Timings.source`)
+            and lists the unmatched words.
     """
     words = list(script.words if isinstance(script, Script) else script)
     if not words:
         raise InputError("script", "", "no words to align")
+    source = timings.source or "timings"
     if not timings.words:
-        raise InputError("timings", "", "no timed words")
+        raise InputError(source, "", "no timed words")
     a_sub, a_owner = [], []
     for i, w in enumerate(words):
         for sub in _subtokens(w):
@@ -166,7 +168,7 @@ def align(script: Script | Sequence[str], timings: Timings) -> Timings:
     if n_matched < MIN_ALIGNED_FRACTION * n:
         missing = [words[i] for i in np.flatnonzero(~matched)]
         shown = ", ".join(repr(w) for w in missing[:20]) + (f", … ({len(missing)} in all)" if len(missing) > 20 else "")
-        raise InputError("timings", "words", f"only {n_matched} of {n} script words "
+        raise InputError(source, "words", f"only {n_matched} of {n} script words "
                                              f"({100 * n_matched / n:.0f}%, need {100 * MIN_ALIGNED_FRACTION:.0f}%) "
                                              f"were found in the timings; unmatched: {shown}")
     _interpolate_unmatched(words, start, end, matched)
@@ -177,7 +179,7 @@ def align(script: Script | Sequence[str], timings: Timings) -> Timings:
         out.append(Word(s, e, stress_s=st, text=words[i]))
     if n_matched < n:
         log.info("align: %d of %d words interpolated", n - n_matched, n)
-    return Timings(tuple(out), timings.stress_source, timings.sample_rate)
+    return Timings(tuple(out), timings.stress_source, timings.sample_rate, timings.source)
 
 
 def _interpolate_unmatched(words: list[str], start: np.ndarray, end: np.ndarray, matched: np.ndarray) -> None:

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 import os
 import re
@@ -18,9 +17,11 @@ from typing import Any
 import numpy as np
 
 from .._errors import InputError
+from .._io import as_float, brief, parse_json
 from ..words import Word
 from .energy import energy_stress
 from .timings import STRESS_CENTER, STRESS_ENERGY, STRESS_SOURCES, Timings
+from .wav import SAMPLE_RATE_RANGE_HZ
 
 __all__ = ["AUDIO_END_TOLERANCE_S", "START_JITTER_S", "load_timings", "timings_from_obj"]
 
@@ -62,23 +63,20 @@ def load_timings(path: str | os.PathLike, audio: np.ndarray | None = None,
     if path.suffix.lower() == ".csv" or (not raw.lstrip().startswith(("{", "["))):
         timings = _timings_from_csv(raw, source)
     else:
-        try:
-            obj = json.loads(raw)
-        except json.JSONDecodeError as exc:
-            raise InputError(source, "", f"invalid JSON (line {exc.lineno}, column {exc.colno}): {exc.msg}") from None
-        timings = timings_from_obj(obj, source)
+        timings = timings_from_obj(parse_json(raw, source), source)
     if audio is not None:
         if not sample_rate:
-            raise InputError("sample_rate", "", "required together with audio")
+            raise InputError(source, "sample_rate", "the audio's sample rate is required together with audio")
         duration = len(audio) / float(sample_rate)
         last = max((w.end_s for w in timings.words), default=0.0)
         if last > duration + AUDIO_END_TOLERANCE_S:
             raise InputError(source, "words", f"the last word ends at {last:.3f} s but the audio lasts "
                                               f"{duration:.3f} s: timings and audio do not belong together")
         if timings.stress_source == STRESS_CENTER:
-            timings = Timings(energy_stress(timings.words, audio, sample_rate), STRESS_ENERGY, int(sample_rate))
+            timings = Timings(energy_stress(timings.words, audio, sample_rate), STRESS_ENERGY, int(sample_rate),
+                              source)
         else:
-            timings = Timings(timings.words, timings.stress_source, int(sample_rate))
+            timings = Timings(timings.words, timings.stress_source, int(sample_rate), source)
     return timings
 
 
@@ -143,11 +141,12 @@ def timings_from_obj(obj: Any, source: str) -> Timings:
         raise InputError(source, "", "no timed words")
     stress_source = obj.get("stress_source", STRESS_CENTER) if own else STRESS_CENTER
     if stress_source not in STRESS_SOURCES:
-        raise InputError(source, "stress_source", f"expected one of {STRESS_SOURCES}, got {stress_source!r}")
+        raise InputError(source, "stress_source", f"expected one of {STRESS_SOURCES}, got {brief(stress_source)}")
     sr = obj.get("sample_rate") if isinstance(obj, Mapping) else None
-    if sr is not None and (isinstance(sr, bool) or not isinstance(sr, int) or sr <= 0):
-        raise InputError(source, "sample_rate", f"expected a positive integer or null, got {sr!r}")
-    return Timings(tuple(words), stress_source, sr)
+    lo, hi = SAMPLE_RATE_RANGE_HZ
+    if sr is not None and (isinstance(sr, bool) or not isinstance(sr, int) or not lo <= sr <= hi):
+        raise InputError(source, "sample_rate", f"expected an integer in [{lo}, {hi}] Hz or null, got {brief(sr)}")
+    return Timings(tuple(words), stress_source, sr, source)
 
 
 def _timings_from_csv(raw: str, source: str) -> Timings:
@@ -174,11 +173,12 @@ def _timings_from_csv(raw: str, source: str) -> Timings:
 
 
 def _seconds(v: Any, source: str, where: str) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise InputError(source, where, f"expected a time in seconds, got {v!r}")
-    if not math.isfinite(v) or v < 0:
-        raise InputError(source, where, f"expected a finite time >= 0 s, got {v!r}")
-    return float(v)
+    t = as_float(v)
+    if t is None:
+        raise InputError(source, where, f"expected a time in seconds, got {brief(v)}")
+    if not math.isfinite(t) or t < 0:
+        raise InputError(source, where, f"expected a finite time >= 0 s, got {brief(v)}")
+    return t
 
 
 _EDGE_RE = re.compile(r"^[\W_]+|[\W_]+$")

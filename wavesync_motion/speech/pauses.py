@@ -63,7 +63,7 @@ def insert_pauses(timings: Timings, audio: np.ndarray | None, sample_rate: int |
                               stress_s=None if w.stress_s is None else w.stress_s + s)
                       for w, s in zip(timings.words, shift))
     new_timings = Timings(new_words, timings.stress_source,
-                          timings.sample_rate if timings.sample_rate is not None else sample_rate)
+                          timings.sample_rate if timings.sample_rate is not None else sample_rate, timings.source)
     if audio is None:
         return new_timings, None
     if not sample_rate:  # checked above; narrows the type

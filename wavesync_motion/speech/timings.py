@@ -4,7 +4,7 @@ All times are in seconds from the start of the audio.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -31,11 +31,14 @@ class Timings:
             events), ``"energy"`` (peak of the short-time energy in the word),
             ``"center"`` (no audio: the word centre).
         sample_rate: sample rate of the matching audio [Hz], or None without audio.
+        source: the file the timings were read from (named in error messages, e.g.
+            when they do not match a script), or None; not compared.
     """
 
     words: tuple[Word, ...]
     stress_source: str = STRESS_CENTER
     sample_rate: int | None = None
+    source: str | None = field(default=None, compare=False)
 
     @property
     def starts(self) -> np.ndarray:
