@@ -269,8 +269,9 @@ def _validate(answer: str, text: str, labels: list[str]) -> Script:
         obj = json.loads(body)
     except json.JSONDecodeError as exc:
         raise InputError("llm answer", "", f"not JSON ({exc.msg} at line {exc.lineno}, column {exc.colno})") from None
-    except RecursionError:
-        raise InputError("llm answer", "", "not JSON this program reads (nested too deeply)") from None
+    except (RecursionError, ValueError) as exc:  # nested too deeply; an integer literal too long
+        reason = "nested too deeply" if isinstance(exc, RecursionError) else str(exc)
+        raise InputError("llm answer", "", f"not JSON ({reason})") from None
     if not isinstance(obj, dict):  # Script.from_json would take a string for a file name
         raise InputError("llm answer", "", f"expected an object with a 'sequence', got {type(obj).__name__}")
     try:

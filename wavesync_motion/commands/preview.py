@@ -8,10 +8,10 @@ trajectory or in ``schedule.json`` beside it, else the G1.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
 
 from .._errors import InputError
+from .._io import read_json
 
 
 def register(subparsers) -> None:
@@ -71,8 +71,8 @@ def _recorded_robot(trajectory: Path):
     schedule = trajectory.parent / "schedule.json"
     if schedule.is_file():
         try:
-            doc = json.loads(schedule.read_text(encoding="utf-8"))
-        except (OSError, ValueError, RecursionError):
+            doc = read_json(schedule)
+        except InputError:
             return None
         if isinstance(doc, dict) and doc.get("robot"):
             return Robot.from_record(doc.get("robot"), doc.get("robot_profile"), doc.get("profile_hash"),
