@@ -43,7 +43,10 @@ def run_scenes() -> dict[str, np.ndarray]:
             res = plan_dialogue(script, speech.timings, robot, library, mode=mode, seed=0, audio=speech.audio,
                                 sample_rate=speech.sample_rate)
             key = f"{f.stem}/{mode}"
-            out[f"{key}/schedule"] = np.array(json.dumps(res.schedule_json(), sort_keys=True))
+            doc = res.schedule_json()
+            for provenance in ("robot_profile", "profile_hash"):   # where the robot came from, not behaviour
+                doc.pop(provenance, None)
+            out[f"{key}/schedule"] = np.array(json.dumps(doc, sort_keys=True))
             out[f"{key}/timings"] = np.array(json.dumps(res.timings_json(), sort_keys=True))
             out[f"{key}/t"] = np.asarray(res.trajectory.t)
             out[f"{key}/q"] = np.asarray(res.trajectory.q)
