@@ -195,3 +195,83 @@ def test_a_full_disk_is_one_line_with_its_own_exit_code(tmp_path, capsys, monkey
     assert len(err) == 1 and "No space left on device" in err[0] and "Traceback" not in err[0]
     assert not out.exists() and not list(tmp_path.iterdir())           # nothing written, nothing left
     assert issubclass(OutputError, OSError)
+
+
+# --------------------------------------------------------------------------- declared limits
+
+def _one_line_error(capsys, *needles: str) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    err = [e for e in err if not e.startswith("  [")]                  # progress lines of say
+    assert len(err) == 1 and "Traceback" not in err[0], err
+    for n in needles:
+        assert n in err[0], (n, err[0])
+    return err[0]
+
+
+def test_a_huge_script_is_rejected_before_it_is_read(tmp_path, capsys):
+    big = tmp_path / "big.json"
+    seg = {"text": "word " * 50, "emphasized_word": None, "word_importance": {}, "body_language": {"action": None}}
+    big.write_text(json.dumps({"sequence": [seg] * 40_000}))            # about 10 MB
+    assert big.stat().st_size > 5e6
+    assert main(["say", "--script", str(big), "--out", str(tmp_path / "o"), "-q"]) == 2
+    _one_line_error(capsys, "big.json", "SCRIPT_BYTES", "WAVESYNC_MAX_SCRIPT_BYTES")
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_huge_text_is_rejected(tmp_path, capsys):
+    assert main(["say", "hello " * 20_000, "--out", str(tmp_path / "o"), "-q"]) == 2
+    _one_line_error(capsys, "TEXT_CHARS")
+
+
+def test_timings_beyond_the_timeline_limit_and_too_many_words(tmp_path, capsys):
+    script = tmp_path / "s.json"
+    script.write_text(json.dumps({"sequence": [{"text": "hello there", "emphasized_word": "hello",
+                                                "word_importance": {"hello": 1.0, "there": 0.5},
+                                                "body_language": {"action": "hello"}}]}))
+    far = tmp_path / "far.json"
+    far.write_text(json.dumps([{"word": "hello", "start": 1e6, "end": 1e6 + 0.3},
+                               {"word": "there", "start": 1e6 + 0.3, "end": 1e6 + 0.6}]))
+    assert main(["schedule", str(script), "--timings", str(far), "--out", str(tmp_path / "o")]) == 2
+    _one_line_error(capsys, "far.json", "TIMELINE_S")
+    many = tmp_path / "many.json"
+    many.write_text(json.dumps([{"word": "w", "start": 0.1 * i, "end": 0.1 * i + 0.05} for i in range(10_001)]))
+    assert main(["schedule", str(script), "--timings", str(many), "--out", str(tmp_path / "o")]) == 2
+    _one_line_error(capsys, "many.json", "WORDS")
+
+
+def test_the_control_rate_is_bounded(tmp_path, capsys):
+    out = tmp_path / "hello"
+    assert main(["say", TEXT, "--out", str(out), "-q", "--no-preview"]) == 0
+    capsys.readouterr()
+    args = ["schedule", str(out / "script.json"), "--timings", str(out / "timings.json"), "--out", str(tmp_path / "o")]
+    assert main(args + ["--rate-hz", "1e6"]) == 2
+    _one_line_error(capsys, "rate_hz", "RATE_HZ")
+    assert main(args + ["--rate-hz", "0.01"]) == 2
+    _one_line_error(capsys, "rate_hz")
+
+
+def _npy_member(header_shape: tuple[int, ...], data: bytes) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    np.lib.format.write_array_header_1_0(buf, {"descr": "<f8", "fortran_order": False, "shape": header_shape})
+    return buf.getvalue() + data
+
+
+def test_npz_headers_are_checked_before_loading(tmp_path, capsys, monkeypatch):
+    import zipfile
+
+    liar = tmp_path / "liar.npz"
+    with zipfile.ZipFile(liar, "w") as zf:
+        zf.writestr("poses.npy", _npy_member((10 ** 7, 22, 3), np.zeros(66).tobytes()))   # claims 5 GB
+        zf.writestr("trans.npy", _npy_member((1, 3), np.zeros(3).tobytes()))
+    assert main(["retarget", str(liar), "--out", str(tmp_path / "o.npz")]) == 2
+    _one_line_error(capsys, "liar.npz", "poses")
+    demo = ROOT / "retarget" / "demos" / "beat.npz"
+    monkeypatch.setenv("WAVESYNC_MAX_NPZ_MEMBER_BYTES", "1000")      # a member bigger than the limit
+    assert main(["retarget", str(demo), "--out", str(tmp_path / "o.npz")]) == 2
+    _one_line_error(capsys, "beat.npz", "NPZ_MEMBER_BYTES")
+    monkeypatch.setenv("WAVESYNC_MAX_NPZ_MEMBER_BYTES", "lots")
+    assert main(["retarget", str(demo), "--out", str(tmp_path / "o.npz")]) == 2
+    _one_line_error(capsys, "WAVESYNC_MAX_NPZ_MEMBER_BYTES")
+    assert not (tmp_path / "o.npz").exists()

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from . import limits
 from ._errors import InputError, OutputError
 
 logger = logging.getLogger(__name__)
@@ -258,8 +259,41 @@ def open_npz(path: str | os.PathLike):
         raise InputError(path, "", "file not found")
     if not zipfile.is_zipfile(path):
         raise InputError(path, "", "not an .npz archive (no zip signature: a text file or a single .npy array?)")
+    _check_npz_members(path)
     try:
         return np.load(path, allow_pickle=False)
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise InputError(path, "", f"not a readable .npz archive ({exc.__class__.__name__}: {exc})") from None
+
+
+def _check_npz_members(path: Path) -> None:
+    """Every member's declared size and its array header, before anything is loaded.
+
+    The zip directory gives each member's uncompressed size (the reader never
+    inflates more than that, so a zip bomb is caught here), and the ``.npy`` header
+    gives the array's shape and dtype: both must stay within ``NPZ_MEMBER_BYTES``,
+    and the array must fit in its member.
+
+    Raises:
+        InputError: naming the file and the member.
+    """
+    try:
+        with zipfile.ZipFile(path) as zf:
+            for info in zf.infolist():
+                field = info.filename.removesuffix(".npy")
+                limits.check("NPZ_MEMBER_BYTES", info.file_size, path, field, f"{info.file_size:,} bytes")
+                if not info.filename.endswith(".npy"):
+                    continue
+                with zf.open(info) as f:
+                    version = np.lib.format.read_magic(f)
+                    header = (np.lib.format.read_array_header_1_0 if version == (1, 0)
+                              else np.lib.format.read_array_header_2_0)
+                    shape, _, dtype = header(f)
+                need = int(np.prod(shape, dtype=object)) * dtype.itemsize
+                limits.check("NPZ_MEMBER_BYTES", need, path, field, f"an array of {need:,} bytes")
+                if need > info.file_size:
+                    raise InputError(path, field, f"the header claims {need:,} bytes of data, the member holds "
+                                                  f"{info.file_size:,}")
     except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
         raise InputError(path, "", f"not a readable .npz archive ({exc.__class__.__name__}: {exc})") from None
 
@@ -291,7 +325,8 @@ def parse_json(text: str, source: str | os.PathLike, *,
 
 
 def read_json(path: str | os.PathLike, source: str | os.PathLike | None = None, *, encoding: str = "utf-8",
-              object_pairs_hook: Callable[[list[tuple[str, Any]]], Any] | None = None) -> Any:
+              object_pairs_hook: Callable[[list[tuple[str, Any]]], Any] | None = None,
+              max_bytes: str = "json") -> Any:
     """Read and parse a JSON file given by the user (see :func:`parse_json`).
 
     Args:
@@ -299,11 +334,19 @@ def read_json(path: str | os.PathLike, source: str | os.PathLike | None = None, 
         source: the name in error messages (default: ``path``).
         encoding: the text encoding (``"utf-8-sig"`` also accepts a byte-order mark).
         object_pairs_hook: as for :func:`json.loads`.
+        max_bytes: which size limit applies (:mod:`.limits`): ``"json"`` (``JSON_BYTES``)
+            or ``"script"`` (``SCRIPT_BYTES``); checked before the file is read.
 
     Raises:
-        InputError: an unreadable file or a malformed document, naming the file.
+        InputError: an unreadable, too large or malformed file, naming the file.
     """
     source = str(path) if source is None else source
+    try:
+        size = Path(path).stat().st_size
+    except OSError as exc:
+        raise InputError(source, "", f"cannot read: {exc}") from None
+    limits.check("SCRIPT_BYTES" if max_bytes == "script" else "JSON_BYTES", size, source, "",
+                 f"{size:,} bytes")
     try:
         text = Path(path).read_text(encoding=encoding)
     except (OSError, UnicodeDecodeError) as exc:

@@ -31,7 +31,7 @@ from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
-from . import quintic
+from . import limits, quintic
 from ._errors import InfeasibleGesture, InputError, WavesyncError
 from .dmp import DMP, Modulation
 from .feasibility import POSITION_TOL_RAD, LimitReport, check_limits
@@ -339,6 +339,11 @@ class ComposeParams:
     trim_steps: tuple[float, ...] = TRIM_STEPS
 
     def __post_init__(self) -> None:
+        if isinstance(self.rate_hz, (int, float)) and math.isfinite(self.rate_hz):
+            if self.rate_hz < limits.MIN_RATE_HZ:
+                raise InputError("compose parameters", "rate_hz",
+                                 f"expected at least {limits.MIN_RATE_HZ:g} Hz, got {self.rate_hz!r}")
+            limits.check("RATE_HZ", self.rate_hz, "compose parameters", "rate_hz", f"{self.rate_hz:g} Hz")
         for name in ("rate_hz", "min_blend_s", "max_blend_s"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):

@@ -22,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from . import speech as speech_mod
+from . import limits
 from ._errors import InputError
 from ._io import check_output_folder, clean_stale, stage_hook, staged_outputs, write_json_atomic
 from .llm import script_from_llm
@@ -111,6 +112,8 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
         raise InputError("say", "text", "give exactly one of a text and a script")
     if text is not None and (not isinstance(text, str) or not text.strip()):
         raise InputError("text", "", "nothing to say: the text is empty")
+    if text is not None:
+        limits.check("TEXT_CHARS", len(text), "text", "", f"{len(text):,} characters")
     times: dict[str, float] = {}
     current: list = []  # [stage name, start time] of the running stage
 

@@ -536,18 +536,19 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
         plan = schedule(words, requests, params, transition)
         prepared = [_played_as(chosen[g.segment], g.replaces is not None) for g in plan.gestures]
         comp = compose(plan, [pg.motion for pg in prepared], limits, cp, clearance=clearance)
-        over = _over_budget(comp, params, cp) if fluent else None
-        if over is None:
+        over = _over_budget(comp, params, cp) if fluent else []
+        if not over:
             break
-        requests, note = _give_way(requests, over, comp)
-        earlier = next((d for d in extra_dropped if d.segment == note.segment), None)
-        if earlier is not None:       # its fallback gave way too: one record, the requested gesture dropped
-            extra_dropped.remove(earlier)
-            note = DroppedGesture(note.segment, earlier.label, "dropped", None,
-                                  f"{earlier.reason}; its fallback {earlier.replacement!r}: {note.reason}")
-        extra_dropped.append(note)
-        if note.action == "replaced":
-            chosen[note.segment] = (cast(SegmentGesture, chosen[note.segment][1]), None)
+        for item in over:
+            requests, note = _give_way(requests, item, comp)
+            earlier = next((d for d in extra_dropped if d.segment == note.segment), None)
+            if earlier is not None:   # its fallback gave way too: one record, the requested gesture dropped
+                extra_dropped.remove(earlier)
+                note = DroppedGesture(note.segment, earlier.label, "dropped", None,
+                                      f"{earlier.reason}; its fallback {earlier.replacement!r}: {note.reason}")
+            extra_dropped.append(note)
+            if note.action == "replaced":
+                chosen[note.segment] = (cast(SegmentGesture, chosen[note.segment][1]), None)
     if extra_dropped:
         merged = tuple(sorted(comp.plan.dropped + tuple(extra_dropped), key=lambda d: d.segment))
         comp = replace(comp, plan=replace(comp.plan, dropped=merged))
@@ -617,37 +618,40 @@ def _transition(robot: Robot, limits: JointLimits, cp: ComposeParams):
     return transition
 
 
-def _over_budget(comp: Composition, params: SchedulerParams, cp: ComposeParams) -> tuple[int, str] | None:
-    """The played gesture (plan index) whose pause, after composition, breaks the budget,
-    and why; None when every pause, the lead-in and the total are within it and every
-    co-articulated hand-over keeps the crossover rule.
+def _over_budget(comp: Composition, params: SchedulerParams, cp: ComposeParams) -> list[tuple[int, str]]:
+    """The played gestures (plan indices) that, after composition, break the budget or
+    the co-articulation rule, each with why; empty when all is within it.
 
-    First the lead-in, then each boundary's own pause; when only the total is over, the
-    gesture with the largest pause. The composer rounds its delays up to whole audio
-    samples: one sample of slack each."""
+    Local breaks first, all of them at once (each is a property of one boundary): the
+    lead-in, each boundary's own pause, each co-articulated hand-over; when only the
+    total is over, the gesture with the largest pause. The composer rounds its delays
+    up to whole audio samples: one sample of slack each."""
     tol = 1.0 / cp.audio_rate_hz if cp.audio_rate_hz else 1e-9
     played = [j for j, w in enumerate(comp.windows) if w is not None]
+
     def why(pause: float, budget: float) -> str:
         return f"its transition needed a {1e3 * pause:.0f} ms pause after composition (budget {1e3 * budget:.0f} ms)"
 
+    local: dict[int, str] = {}
     if played and comp.lead_in_s > params.max_lead_in_s + tol:
-        return played[0], why(comp.lead_in_s, params.max_lead_in_s)
+        local[played[0]] = why(comp.lead_in_s, params.max_lead_in_s)
     for j, g in enumerate(comp.plan.gestures):
         if g.delay_s > params.max_pause_s + tol:
-            return j, why(g.delay_s, params.max_pause_s)
-    bad = crossover_violations(comp)
-    if bad:
-        return bad[0], "its co-articulated transition took more of the stroke-to-stroke gap than rho_C allows"
+            local.setdefault(j, why(g.delay_s, params.max_pause_s))
+    for j in crossover_violations(comp):
+        local.setdefault(j, "its co-articulated transition took more of the stroke-to-stroke gap than rho_C allows")
+    if local:
+        return sorted(local.items())
     words = comp.plan.words
     speech = (words[-1].end_s - words[0].start_s - comp.plan.total_delay_s) if words else 0.0
     total = comp.plan.total_delay_s
     if played and total > params.max_silence_fraction * speech + tol * (1 + len(played)):
         own = [(comp.lead_in_s if j == played[0] else 0.0) + comp.plan.gestures[j].delay_s for j in played]
         k = int(np.argmax(own))
-        return played[k], (f"the total silence ({1e3 * total:.0f} ms) exceeded "
-                           f"{100 * params.max_silence_fraction:.1f} % of the speech; "
-                           f"its pause was the largest ({1e3 * own[k]:.0f} ms)")
-    return None
+        return [(played[k], f"the total silence ({1e3 * total:.0f} ms) exceeded "
+                            f"{100 * params.max_silence_fraction:.1f} % of the speech; "
+                            f"its pause was the largest ({1e3 * own[k]:.0f} ms)")]
+    return []
 
 
 def _give_way(requests: list[GestureRequest], over: tuple[int, str], comp: Composition

@@ -22,7 +22,18 @@ from .metrics import jerk
 from .siw import SIW
 from .wavefront import Plan, crossover_time, pulse
 
-__all__ = ["plot_jerk", "plot_joints", "plot_pulses", "plot_siw", "plot_timelines"]
+__all__ = ["MAX_FIGURE_WIDTH_IN", "MAX_LEGEND_ENTRIES", "MAX_PLOT_POINTS", "plot_jerk", "plot_joints",
+           "plot_pulses", "plot_siw", "plot_timelines"]
+
+#: Widest timeline figure [in] (a long dialogue is drawn compressed, not as a
+#: metres-wide image).
+MAX_FIGURE_WIDTH_IN = 40.0
+#: Most points of a drawn curve (a long dialogue gets a coarser time grid).
+MAX_PLOT_POINTS = 40_000
+#: Gestures beyond which the pulses plot has no legend.
+MAX_LEGEND_ENTRIES = 24
+#: Most word labels on the SIW plot's time axis.
+MAX_WORD_LABELS = 150
 
 
 def plot_pulses(plan: Plan, path: str | os.PathLike, siw_t_s: np.ndarray | None = None,
@@ -50,10 +61,11 @@ def plot_pulses(plan: Plan, path: str | os.PathLike, siw_t_s: np.ndarray | None 
     g = plan.gestures
     t_lo = min([w.start_s for w in plan.words] + [x.start_s for x in g]) - 0.2
     t_hi = max([w.end_s for w in plan.words] + [x.end_s for x in g]) + 0.2
+    dt_s = max(dt_s, (t_hi - t_lo) / MAX_PLOT_POINTS)      # a long dialogue: a coarser grid, same memory
     t = np.arange(t_lo, t_hi, dt_s)
     if siw_t_s is None or siw_s is None:
         siw_t_s, siw_s = t, plan.siw(t)
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 * (t_hi - t_lo)), 3.6))
+    fig, ax = plt.subplots(figsize=(min(MAX_FIGURE_WIDTH_IN, max(6.0, 1.2 * (t_hi - t_lo))), 3.6))
     ax.fill_between(siw_t_s, siw_s, color="0.85", label="SIW s(t)")
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for pz in plan.pauses:
@@ -62,10 +74,12 @@ def plot_pulses(plan: Plan, path: str | os.PathLike, siw_t_s: np.ndarray | None 
         ax.text(w0 - pz.delay_s / 2, 1.08, f"+{pz.delay_s * 1e3:.0f} ms", ha="center", fontsize=7, color="tab:red")
     for x in g:
         c = colors[x.index % len(colors)]
-        ax.plot(t, pulse(t, x.peak_s, x.duration_s, x.stroke_phase), color=c, lw=1.5,
-                label=f"{x.index}:{x.label} tau={x.tau:.2f}")
+        lo, hi = np.searchsorted(t, [x.peak_s - x.nominal_duration_s, x.peak_s + x.nominal_duration_s])
+        ts = t[max(0, lo - 1):hi + 1]                       # each pulse on its own support only
+        ax.plot(ts, pulse(ts, x.peak_s, x.duration_s, x.stroke_phase), color=c, lw=1.5,
+                label=f"{x.index}:{x.label} tau={x.tau:.2f}" if len(g) <= MAX_LEGEND_ENTRIES else None)
         if x.duration_s < x.nominal_duration_s - 1e-6:
-            ax.plot(t, pulse(t, x.peak_s, x.nominal_duration_s, x.stroke_phase), color=c, lw=0.8, ls="--")
+            ax.plot(ts, pulse(ts, x.peak_s, x.nominal_duration_s, x.stroke_phase), color=c, lw=0.8, ls="--")
         ax.axvline(x.target_s, color=c, lw=0.8, ls=":")
         ax.plot([x.crossover_in_s, x.crossover_out_s], [-0.06, -0.06], color=c, lw=4, solid_capstyle="butt")
     for a, b in zip(g[:-1], g[1:]):
@@ -73,14 +87,14 @@ def plot_pulses(plan: Plan, path: str | os.PathLike, siw_t_s: np.ndarray | None 
             tx = crossover_time(a.peak_s, a.fall_s, b.peak_s, b.rise_s)
             ax.plot([tx], [float(pulse(np.array([tx]), b.peak_s, b.duration_s, b.stroke_phase)[0])], "k.", ms=5)
     ax.axhline(plan.params.rho_C, color="0.4", lw=0.6, ls="-.")
-    for w in plan.words:
-        ax.axvline(w.start_s, color="0.7", lw=0.3)
+    ax.vlines([w.start_s for w in plan.words], -0.12, 1.18, color="0.7", lw=0.3)
     ax.set_xlim(t_lo, t_hi)
     ax.set_ylim(-0.12, 1.18)
     ax.set_xlabel("time [s]")
     ax.set_title(title or f"wavefront ({plan.params.mode}, {plan.params.alignment}), "
                           f"total delay {plan.total_delay_s * 1e3:.0f} ms", fontsize=9)
-    ax.legend(fontsize=6, loc="upper right", ncol=2)
+    if len(g) <= MAX_LEGEND_ENTRIES:
+        ax.legend(fontsize=6, loc="upper right", ncol=2)
     fig.tight_layout()
     with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, dpi=120, format="png")
@@ -111,18 +125,23 @@ def plot_siw(path: str | os.PathLike, wave: SIW, words: Sequence[str], emphasize
     if len(words) != len(c):
         raise InputError("plot_siw", "words", f"expected {len(c)} words, got {len(words)}")
     t_end = t_max_s if t_max_s is not None else (float(c.max()) + 3 * wave.sigma_s if len(c) else 1.0)
-    t = np.linspace(0.0, t_end, max(200, int(t_end * 200)))
-    fig = Figure(figsize=(max(6.0, min(40.0, 0.9 * t_end + 2)), 3.2))
+    t = np.linspace(0.0, t_end, min(MAX_PLOT_POINTS, max(200, int(t_end * 200))))
+    fig = Figure(figsize=(max(6.0, min(MAX_FIGURE_WIDTH_IN, 0.9 * t_end + 2)), 3.2))
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
-    for j in np.unique(wave.segment_of_word):
-        ax.plot(t, wave.segment(int(j), t), lw=0.8, ls="--", alpha=0.7)
+    seg = np.asarray(wave.segment_of_word)
+    reach = 6.0 * wave.sigma_s
+    for j in np.unique(seg):
+        cj = c[seg == j]                                  # each segment's curve on its own support only
+        lo, hi = np.searchsorted(t, [cj.min() - reach, cj.max() + reach])
+        ax.plot(t[lo:hi], wave.segment(int(j), t[lo:hi]), lw=0.8, ls="--", alpha=0.7)
     ax.plot(t, wave(t), color="k", lw=1.6, label="s(t)")
     for k in emphasized:
         v = float(wave(np.array([c[k]]))[0])
         ax.plot([c[k]], [v], marker="v", color="crimson", ms=8)
-    ax.set_xticks(c)
-    ax.set_xticklabels(words, rotation=60, fontsize=7)
+    step = max(1, math.ceil(len(c) / MAX_WORD_LABELS))  # a long dialogue: every step-th word is labelled
+    ax.set_xticks(c[::step])
+    ax.set_xticklabels(list(words)[::step], rotation=60, fontsize=7)
     ax.set_ylim(0, 1.08)
     ax.set_xlim(0, t_end)
     ax.set_ylabel("importance")

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from . import limits
 from ._errors import InputError
 from ._io import as_float, brief, read_json
 
@@ -245,7 +246,7 @@ class Script:
         if isinstance(obj_or_path, (str, os.PathLike)):
             path = Path(obj_or_path)
             source = source or str(path)
-            obj = read_json(path, source, object_pairs_hook=_PairsDict)
+            obj = read_json(path, source, object_pairs_hook=_PairsDict, max_bytes="script")
         else:
             obj = obj_or_path
             source = source or "<script>"
@@ -256,7 +257,10 @@ class Script:
             raise InputError(source, "sequence", f"expected a list of segments, got {type(seq).__name__}")
         if not seq:
             raise InputError(source, "sequence", "empty script: no segments")
+        limits.check("WORDS", len(seq), source, "sequence", f"{len(seq):,} segments")
         segments = tuple(Segment.from_json(e, source, f"sequence[{i}]") for i, e in enumerate(seq))
+        n_words = sum(len(s.words) for s in segments)
+        limits.check("WORDS", n_words, source, "sequence", f"{n_words:,} words")
         extras = tuple((k, v) for k, v in obj.items() if k != "sequence")
         return cls(segments=segments, extras=extras)
 

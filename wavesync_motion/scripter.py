@@ -22,6 +22,7 @@ import re
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
+from . import limits
 from ._errors import InputError
 from .script import DEFAULT_EMOTION, Script, Segment, normalize_word, tokenize
 
@@ -430,6 +431,7 @@ def script_from_text(text: str, vocabulary: Mapping[str, Iterable[str]] | None =
     """
     if not isinstance(text, str):
         raise InputError("text", "", f"expected a string, got {type(text).__name__}")
+    limits.check("TEXT_CHARS", len(text), "text", "", f"{len(text):,} characters")
     toks = _tokens(text)
     if not toks:
         raise InputError("text", "", f"no words in {text[:60]!r}")

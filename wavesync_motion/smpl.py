@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import limits
 from ._errors import InputError
 from ._io import open_npz
 
@@ -326,6 +327,7 @@ def read_frames(data, path: Path, key: str, widths: tuple[int, ...] | None = Non
         raise InputError(path, key, f"expected shape (n_frames, {expected}), got {arr.shape}")
     if arr.shape[0] < 2:
         raise InputError(path, key, f"need at least 2 frames, got {arr.shape[0]}")
+    limits.check("FRAMES", arr.shape[0], path, key, f"{arr.shape[0]:,} frames")
     if not np.all(np.isfinite(arr)):
         bad = int(np.argwhere(~np.isfinite(arr))[0, 0])
         raise InputError(path, key, f"non-finite value (NaN or inf) at frame {bad}")

@@ -36,6 +36,7 @@ from ._errors import InputError
 # The SIW Gaussian width sigma of Eq. 3 [s] is the SIW module's (see docs/speech.md for
 # why 0.1 s): the scheduler and the plotted wave must use one value.
 from .siw import DEFAULT_SIGMA_S
+from .siw import _raw as _siw_raw
 from .timeline import Pause, word_shifts
 from .words import Word
 
@@ -441,10 +442,13 @@ def pulse(t_s: np.ndarray, peak_s: float, duration_s: float, stroke_phase: float
 
 
 def _gauss_sum(t_s: np.ndarray, centres_s: np.ndarray, alphas: np.ndarray, sigma_s: float) -> np.ndarray:
-    """sum_k alpha_k exp(-(t - c_k)^2 / 2 sigma^2), shape of ``t_s``."""
-    t = np.asarray(t_s, dtype=float)
-    d = t.reshape(-1, 1) - np.asarray(centres_s, dtype=float).reshape(1, -1)
-    return (np.exp(-0.5 * (d / sigma_s) ** 2) @ np.asarray(alphas, dtype=float)).reshape(t.shape)
+    """sum_k alpha_k exp(-(t - c_k)^2 / 2 sigma^2), shape of ``t_s``.
+
+    The SIW module's blocked sum (kernels truncated at ``siw.KERNEL_SUPPORT_SIGMAS``):
+    memory O(len(t) + n_words), whatever the dialogue's length."""
+    c = np.asarray(centres_s, dtype=float)
+    order = np.argsort(c, kind="stable")
+    return _siw_raw(np.asarray(t_s, dtype=float), c[order], np.asarray(alphas, dtype=float)[order], float(sigma_s))
 
 
 def segment_siw(t_s: np.ndarray, words: Sequence[Word], segment: int, sigma_s: float = DEFAULT_SIGMA_S) -> np.ndarray:

@@ -27,6 +27,9 @@ _STAGE_TEXT = {
     "preview": "exporting the HTML preview",
 }
 
+SUMMARY_LINES = 20
+"""Gestures (and dropped ones) listed in the summary; the rest are in schedule.json."""
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     from ..llm import DEFAULT_TIMEOUT_S, TIMEOUT_ENV
@@ -101,13 +104,17 @@ def run(args: argparse.Namespace) -> int:
     audit = d.audit
     print(f"{d.robot_name}: {len(d.plan.gestures)} gesture(s) in {d.trajectory.duration_s:.2f} s of motion "
           f"({args.mode}, {args.alignment} alignment, seed {args.seed})")
-    for g, word in zip(d.plan.gestures, d.emphasized_words):
+    for g, word in list(zip(d.plan.gestures, d.emphasized_words))[:SUMMARY_LINES]:
         on = f"on {word!r}" if word else "on the segment's peak"
         print(f"  {g.label:12s} {on:28s} stroke {g.peak_s:6.2f} s (target {g.target_s:6.2f} s), "
               f"duration {g.duration_s:.2f} s (nominal {g.nominal_duration_s:.2f} s)")
-    for x in d.plan.dropped:
+    if len(d.plan.gestures) > SUMMARY_LINES:
+        print(f"  ... {len(d.plan.gestures) - SUMMARY_LINES} more gesture(s) in schedule.json")
+    for x in d.plan.dropped[:SUMMARY_LINES]:
         what = f"replaced by {x.replacement}" if x.action == "replaced" else "dropped"
         print(f"  {x.label:12s} (segment {x.segment}) {what}: {x.reason}")
+    if len(d.plan.dropped) > SUMMARY_LINES:
+        print(f"  ... {len(d.plan.dropped) - SUMMARY_LINES} more dropped or replaced gesture(s) in schedule.json")
     lead = d.composition.lead_in_s
     audio_s = len(d.audio) / d.sample_rate if d.audio is not None and d.sample_rate else 0.0
     share = f", {100 * d.plan.total_delay_s / audio_s:.1f} % of the audio" if audio_s else ""

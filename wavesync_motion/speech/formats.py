@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import limits
 from .._errors import InputError
 from .._io import as_float, brief, parse_json
 from ..words import Word
@@ -114,6 +115,8 @@ def timings_from_obj(obj: Any, source: str) -> Timings:
     else:
         raise InputError(source, "", "expected Whisper JSON (segments[].words[]) or a list of "
                                      "{word, start, end}")
+    limits.check("WORDS", len(entries), source, "words", f"{len(entries):,} words")
+    horizon = limits.limit("TIMELINE_S")
     words: list[Word] = []
     for where, e in entries:
         if not isinstance(e, Mapping):
@@ -125,6 +128,8 @@ def timings_from_obj(obj: Any, source: str) -> Timings:
         end = _seconds(e.get("end"), source, f"{where}.end")
         if end < start:
             raise InputError(source, f"{where}.end", f"{end} s is before the start {start} s")
+        if end > horizon:
+            limits.check("TIMELINE_S", end, source, f"{where}.end", f"{end:g} s")
         word = _strip_word(word)
         if not word:  # punctuation-only token ("...")
             continue
