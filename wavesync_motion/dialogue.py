@@ -21,8 +21,8 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from . import speech as speech_mod
 from . import limits
+from . import speech as speech_mod
 from ._errors import InputError
 from ._io import check_output_folder, clean_stale, stage_hook, staged_outputs, write_json_atomic
 from .llm import script_from_llm
