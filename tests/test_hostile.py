@@ -275,3 +275,21 @@ def test_npz_headers_are_checked_before_loading(tmp_path, capsys, monkeypatch):
     assert main(["retarget", str(demo), "--out", str(tmp_path / "o.npz")]) == 2
     _one_line_error(capsys, "WAVESYNC_MAX_NPZ_MEMBER_BYTES")
     assert not (tmp_path / "o.npz").exists()
+
+
+def test_the_preview_stays_within_its_budget_and_says_how(tmp_path):
+    out = tmp_path / "hello"
+    assert main(["say", TEXT, "--out", str(out), "-q", "--no-preview"]) == 0
+    robot = Robot.load("g1")
+    full = export_html(out, robot, out / "full.html", audio=out / "speech.wav")
+    assert "data:audio/wav;base64," in full.read_text() and "<div id=\"wavesync-note\">" not in full.read_text()
+    wav_b64 = 4 * ((out / "speech.wav").stat().st_size + 2) // 3
+    budget = full.stat().st_size - wav_b64 // 2           # too small for everything: the audio must give
+    small = export_html(out, robot, out / "small.html", audio=out / "speech.wav", max_bytes=budget)
+    html = small.read_text()
+    assert small.stat().st_size <= budget
+    assert 'src="speech.wav"' in html and "data:audio/wav" not in html      # linked, next to the page
+    assert "<div id=\"wavesync-note\">" in html and "linked" in html
+    tiny = export_html(out, robot, out / "tiny.html", audio=out / "speech.wav",
+                       max_bytes=small.stat().st_size - 2000)
+    assert tiny.stat().st_size <= small.stat().st_size - 2000 and "decimated" in tiny.read_text()

@@ -17,6 +17,8 @@ Sections (each a median of repeated runs; the machine is recorded):
   S2 scene's schedule + compose + audit (warm) and the warm API text -> trajectory
   of a 10-word sentence, with the stage breakdown of what ``wavesync say`` does;
 * ``say``       -- a cold ``wavesync say`` of 10 words as a subprocess;
+* ``long``      -- a 1,800-word ``wavesync say`` as a subprocess (wall time, peak RSS of
+  the child, preview size) and a 10 MB script's rejection time (skipped by ``--quick``);
 * ``fluency``   -- ``fluent`` and ``full`` side by side on the five scenes and the
   sentences and dialogues of ``scenarios/texts.json`` (``--quick``: S1, S5 and three
   sentences): inserted silence, gestures performed, sync, peak jerk, run time
@@ -50,7 +52,7 @@ if str(TOOLS) not in sys.path:
 
 from bench_timing import median_seconds  # noqa: E402  (tools/ is on the path now)
 
-SECTIONS = ("retarget", "dmp", "scheduler", "speech", "library", "pipeline", "say", "fluency")
+SECTIONS = ("retarget", "dmp", "scheduler", "speech", "library", "pipeline", "say", "long", "fluency")
 
 SENTENCE_10 = "Hello everyone, welcome to our research space and the big screen."
 """The 10-word sentence of the ``wavesync say`` / warm API targets."""
@@ -70,6 +72,10 @@ TARGETS: tuple[tuple[str, str, tuple, str, float], ...] = (
     ("say", "wavesync say, 10 words, cold [s]", ("say", "cold_s"), "<", 5.0),
     ("pipeline", "API text -> trajectory, 10 words, warm [s]", ("pipeline", "text_to_trajectory_s"), "<", 1.0),
     ("library", "library build [s]", ("library", "build_s"), "<", 60.0),
+    ("long", "wavesync say, 1,800 words [s]", ("long", "say_s"), "<", 20.0),
+    ("long", "wavesync say, 1,800 words: peak RSS [GB]", ("long", "peak_rss_gb"), "<", 1.5),
+    ("long", "preview.html of 1,800 words [MB]", ("long", "preview_mb"), "<=", 10.0),
+    ("long", "10 MB script rejected [s]", ("long", "reject_10mb_script_s"), "<", 1.0),
     ("fluency", "fluent: inserted silence, worst item [% of the audio]",
      ("fluency", "modes", "fluent", "silence_pct_max"), "<=", 3.0),
     ("fluency", "fluent: requested gestures performed [%]", ("fluency", "modes", "fluent", "performed_pct"),
@@ -230,6 +236,51 @@ def bench_say_section(quick: bool) -> dict[str, Any]:
     return out
 
 
+def _long_text(n_words: int) -> str:
+    """``n_words`` words of the fluency texts, repeated (ends with a full stop)."""
+    from wavesync_motion._paths import data_dir
+
+    doc = json.loads((data_dir("scenarios") / "texts.json").read_text(encoding="utf-8"))
+    words = " ".join(doc["dialogues"] + doc["sentences"]).split()
+    text = " ".join((words * (n_words // len(words) + 1))[:n_words])
+    return text if text.endswith(".") else text + "."
+
+
+def bench_long_section(quick: bool) -> dict[str, Any]:
+    """A long ``say`` in a child process (its peak RSS from ``getrusage``) and a huge script's rejection."""
+    import resource
+
+    if quick:
+        return {"skipped": "--quick (a 1,800-word say takes about a minute)"}
+    exe = shutil.which("wavesync", path=str(Path(sys.executable).parent)) or shutil.which("wavesync")
+    cmd = [exe] if exe else [sys.executable, "-m", "wavesync_motion.cli"]
+    tmp = Path(tempfile.mkdtemp(prefix="wavesync-long-"))
+    try:
+        text = _long_text(1800)
+        before = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        t0 = time.perf_counter()
+        p = subprocess.run(cmd + ["say", text, "--out", str(tmp / "out"), "-q"], capture_output=True, text=True,
+                           timeout=1800)
+        say_s = time.perf_counter() - t0
+        rss_kb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+        preview = tmp / "out" / "preview.html"
+        seg = {"text": "word " * 50, "emphasized_word": None, "word_importance": {},
+               "body_language": {"action": None}}
+        big = tmp / "big.json"
+        big.write_text(json.dumps({"sequence": [seg] * 40_000}))
+        t0 = time.perf_counter()
+        r = subprocess.run(cmd + ["say", "--script", str(big), "--out", str(tmp / "big"), "-q"], capture_output=True,
+                           text=True, timeout=300)
+        reject_s = time.perf_counter() - t0
+        return {"words": 1800, "say_s": say_s if p.returncode in (0, 1) else None, "returncode": p.returncode,
+                "peak_rss_gb": rss_kb / 1e6 if rss_kb > before else None,
+                "preview_mb": preview.stat().st_size / 1e6 if preview.is_file() else None,
+                "script_mb": big.stat().st_size / 1e6, "reject_10mb_script_s": reject_s,
+                "reject_returncode": r.returncode, "note": "times include the interpreter start"}
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def bench_fluency_section(quick: bool) -> dict[str, Any]:
     """``fluent`` against ``full`` (see the module doc)."""
     from wavesync_motion._paths import data_dir
@@ -263,6 +314,7 @@ def run(quick: bool = False, skip: Sequence[str] = ()) -> dict[str, Any]:
                             importlib.import_module("bench_library").run(False)),
         "pipeline": lambda: bench_pipeline_section(quick),
         "say": lambda: bench_say_section(quick),
+        "long": lambda: bench_long_section(quick),
         "fluency": lambda: bench_fluency_section(quick),
     }
     res: dict[str, Any] = {"quick": quick, "machine": machine(), "command": "python tools/bench.py"
@@ -365,6 +417,13 @@ def rows(res: dict[str, Any]) -> list[tuple[str, str]]:
     say = res.get("say", {})
     if "cold_s" in say:
         r.append(("wavesync say, 10 words, cold [s]", _fmt(say["cold_s"])))
+    lo = res.get("long", {})
+    if "say_s" in lo:
+        r.append(("wavesync say, 1,800 words (cold, subprocess) [s]", _fmt(lo["say_s"], 3)))
+        r.append(("  its peak RSS [GB]", _fmt(lo["peak_rss_gb"], 3)))
+        r.append(("  its preview.html [MB]", _fmt(lo["preview_mb"], 3)))
+        r.append((f"a {lo['script_mb']:.0f} MB script rejected (cold, subprocess) [s]",
+                  _fmt(lo["reject_10mb_script_s"], 3)))
     fl = res.get("fluency", {})
     for mode, m in fl.get("modes", {}).items():
         r.append((f"{mode}: silence total / worst item [% of the audio] ({len(fl['items'])} items)",

@@ -61,6 +61,11 @@ DEFAULT_FPS = 30.0
 DEFAULT_MAX_FACES = 2000
 #: How many times the HTML animation repeats after loading (then it holds the last pose).
 DEFAULT_REPETITIONS = 1000
+#: Size budget of ``preview.html`` [bytes] at any dialogue length (see :func:`export_html`).
+PREVIEW_MAX_BYTES = 10_000_000
+#: The largest share of the budget the embedded audio (with the fixed parts: Meshcat's
+#: script and the meshes) may take; longer audio is linked, not embedded.
+AUDIO_MAX_SHARE = 0.75
 #: Camera: azimuth from the robot's forward axis toward its left [deg], elevation [deg],
 #: and the margin around the upper body's bounding box (1 = tight).
 CAMERA_AZIMUTH_DEG = 20.0
@@ -634,6 +639,7 @@ _PAGE = """<!DOCTYPE html>
 <style>
 body {{ margin: 0; background: #ffffff; }}
 #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+#wavesync-note {{ position: fixed; left: 12px; bottom: 12px; z-index: 10; font: 12px sans-serif; color: #555; }}
 #wavesync-sound {{ position: fixed; left: 12px; top: 12px; z-index: 10; font: 14px sans-serif;
   padding: 6px 10px; border: 1px solid #999; border-radius: 4px; background: #f4f4f4; cursor: pointer; }}
 </style>
@@ -671,7 +677,7 @@ var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
 </html>
 """
 
-_AUDIO = """<audio id="wavesync-audio" preload="auto" src="data:audio/wav;base64,{wav}"></audio>
+_AUDIO = """<audio id="wavesync-audio" preload="auto" src="{src}"></audio>
 <button id="wavesync-sound" type="button">&#9654; play with sound</button>
 <script>
 (function () {{
@@ -744,7 +750,8 @@ def _wav_bytes(audio: str | os.PathLike | bytes) -> bytes:
 def export_html(trajectory: str | os.PathLike | Mapping[str, Any] | Trajectory, robot: Robot,
                 path: str | os.PathLike, audio: str | os.PathLike | bytes | None = None, *,
                 fps: float = DEFAULT_FPS, max_faces: int = DEFAULT_MAX_FACES,
-                repetitions: int = DEFAULT_REPETITIONS, cache_dir: str | os.PathLike | None = None) -> Path:
+                repetitions: int = DEFAULT_REPETITIONS, cache_dir: str | os.PathLike | None = None,
+                max_bytes: float = PREVIEW_MAX_BYTES) -> Path:
     """Write a self-contained HTML page that plays ``trajectory`` on ``robot``.
 
     The page needs no network: Meshcat's viewer script, the preview meshes, the
@@ -766,6 +773,11 @@ def export_html(trajectory: str | os.PathLike | Mapping[str, Any] | Trajectory, 
         max_faces: triangle budget of each preview mesh.
         repetitions: how many times the animation loops.
         cache_dir: the preview mesh cache (default ``$XDG_CACHE_HOME/wavesync-motion/preview``).
+        max_bytes: the page's size budget. A long dialogue stays within it: the audio
+            is embedded while it takes at most :data:`AUDIO_MAX_SHARE` of it, else
+            linked by name when it is a file next to the page (an output folder's
+            ``speech.wav``), else left out; then the keyframes are decimated (every
+            k-th kept). The page says which, in a note in its corner, and it is logged.
 
     Returns:
         ``path`` as a :class:`Path`.
@@ -779,16 +791,47 @@ def export_html(trajectory: str | os.PathLike | Mapping[str, Any] | Trajectory, 
     traj = load_trajectory(trajectory)
     wav = _wav_bytes(audio) if audio is not None else None
     scene = _build_scene(traj, robot, fps, max_faces, cache_dir)
-    commands = [*scene.setup, _set_animation(scene, repetitions=repetitions, play=True)]
-    encoded = ",\n".join(embed(base64.b64encode(_pack(c)).decode("ascii"), "js") for c in commands)
-    audio_html = "" if wav is None else _AUDIO.format(wav=embed(base64.b64encode(wav).decode("ascii"), "html"),
-                                                      t0=embed(round(max(0.0, scene.t0_s), 6), "js"))
-    page = _PAGE.format(title=embed(f"wavesync preview: {robot.name}", "html"), meshcat_js=_meshcat_js(),
-                        commands=encoded, audio=audio_html)
     out = Path(path)
+
+    def encode(cmds: Sequence[Mapping[str, Any]]) -> str:
+        return ",\n".join(embed(base64.b64encode(_pack(c)).decode("ascii"), "js") for c in cmds)
+
+    setup = encode(scene.setup)
+    js = _meshcat_js()
+    fixed = len(_PAGE) + len(_AUDIO) + len(js) + len(setup) + 2000
+    notes = []
+    src = None
+    if wav is not None:           # embedded while it fits its share of the budget, else linked
+        data_url = "data:audio/wav;base64," + base64.b64encode(wav).decode("ascii")
+        if fixed + len(data_url) <= AUDIO_MAX_SHARE * max_bytes:
+            src = data_url
+        elif isinstance(audio, (str, os.PathLike)) and Path(audio).resolve().parent == out.resolve().parent:
+            src = Path(audio).name
+            notes.append(f"the audio is linked ({Path(audio).name}, next to this page), not embedded")
+        else:
+            notes.append("the audio is left out (too long to embed)")
+    audio_html = "" if src is None else _AUDIO.format(src=embed(src, "html"),
+                                                      t0=embed(round(max(0.0, scene.t0_s), 6), "js"))
+    animation = encode([_set_animation(scene, repetitions=repetitions, play=True)])
+    budget = max_bytes - fixed - len(audio_html)
+    step = 1
+    while len(animation) > budget and len(scene.times) // step > 2:
+        step = max(step + 1, math.ceil(step * len(animation) / max(budget, 1)))
+        thinned = dataclasses.replace(scene, times=scene.times[::step], T_moving=scene.T_moving[::step])
+        animation = encode([_set_animation(thinned, repetitions=repetitions, play=True)])
+    if step > 1:
+        rate = fps / step
+        notes.insert(0, f"keyframes decimated from {fps:g} to {rate:.3g} per second to stay under "
+                        f"{max_bytes / 1e6:g} MB")
+        logger.warning("%s: %s", out, "; ".join(notes))
+    elif notes:
+        logger.warning("%s: %s", out, "; ".join(notes))
+    note_html = "" if not notes else f'<div id="wavesync-note">{embed("; ".join(notes), "html")}</div>'
+    page = _PAGE.format(title=embed(f"wavesync preview: {robot.name}", "html"), meshcat_js=js,
+                        commands=setup + ",\n" + animation, audio=audio_html + note_html)
     write_text_atomic(out, page)
-    logger.info("wrote %s (%.1f MB, %d keyframes, %d moving links)", out, len(page) / 1e6, len(scene.times),
-                len(scene.moving))
+    logger.info("wrote %s (%.1f MB, %d keyframes, %d moving links)", out, len(page) / 1e6,
+                len(scene.times) // step, len(scene.moving))
     return out
 
 
