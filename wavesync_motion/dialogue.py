@@ -125,6 +125,8 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
         if name is not None and progress is not None:
             progress(name)
 
+    if script is not None and not isinstance(script, Script):
+        script = Script.from_json(script)      # a bad or oversized script file fails before anything loads
     stage("load")
     if not isinstance(robot, Robot):
         robot = Robot.load(robot)

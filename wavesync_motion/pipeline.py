@@ -119,6 +119,9 @@ FALLBACK_LABEL = "beat"
 """``fluent``: the library clip tried in place of a gesture that does not fit the pause
 budget, before it is dropped (a beat is short and needs little preparation)."""
 
+FALLBACK_SEED_SEGMENT = 2 ** 32 - 1
+"""The segment index whose style seed the fallback beats use (no real segment has it)."""
+
 MAX_COARTICULATION_TRIM = 0.95
 """``fluent``: cap on the composer's trim fraction (rho_C near 1 would allow all of it)."""
 
@@ -514,8 +517,11 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
                             prepare(clip, seg.emotion, robot, seed=seg_seed, raw=mode == "no_dmp", retime=fluent))
         fb = None
         if beat is not None and beat.label != pg.label:
-            fb = SegmentGesture(j, seg.action, "fallback", seg_seed,
-                                prepare(beat, seg.emotion, robot, seed=seg_seed, retime=True))
+            # one beat per emotion (its style drawn from the dialogue's seed), prepared once
+            # and shared by every segment: a fallback is small, and most are never played
+            fb_seed = _segment_seed(seed, FALLBACK_SEED_SEGMENT)
+            fb = SegmentGesture(j, seg.action, "fallback", fb_seed,
+                                prepare(beat, seg.emotion, robot, seed=fb_seed, retime=True))
         chosen[j] = (pg, fb)
         target_s = None
         if contour is not None and spans[j] is not None:

@@ -75,13 +75,21 @@ def _seconds(text: str) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
+    from .. import limits
     from .._errors import InputError
-    from ..dialogue import say, slug
 
     if (args.text is None) == (args.script is None):
         raise InputError("say", "text", "give a TEXT or --script FILE (exactly one)")
     if args.text is not None and not args.text.strip():
         raise InputError("text", "", "nothing to say: the text is empty")
+    # the declared size limits, before the heavy imports (robot, speech, scheduler)
+    if args.text is not None:
+        limits.check("TEXT_CHARS", len(args.text), "text", "", f"{len(args.text):,} characters")
+    if args.script is not None and Path(args.script).is_file():
+        size = Path(args.script).stat().st_size
+        limits.check("SCRIPT_BYTES", size, args.script, "", f"{size:,} bytes")
+    from ..dialogue import say, slug
+
     out = args.out
     if out is None:
         out = Path("out") / slug(args.text if args.text is not None else args.script.stem)
