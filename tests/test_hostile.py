@@ -293,3 +293,11 @@ def test_the_preview_stays_within_its_budget_and_says_how(tmp_path):
     tiny = export_html(out, robot, out / "tiny.html", audio=out / "speech.wav",
                        max_bytes=small.stat().st_size - 2000)
     assert tiny.stat().st_size <= small.stat().st_size - 2000 and "decimated" in tiny.read_text()
+
+
+def test_too_many_frames_are_refused(tmp_path, capsys, monkeypatch):
+    demo = ROOT / "retarget" / "demos" / "beat.npz"                   # 46 frames
+    monkeypatch.setenv("WAVESYNC_MAX_FRAMES", "40")
+    assert main(["retarget", str(demo), "--out", str(tmp_path / "o.npz"), "--no-self-collision"]) == 2
+    _one_line_error(capsys, "beat.npz", "FRAMES", "WAVESYNC_MAX_FRAMES")
+    assert not (tmp_path / "o.npz").exists()
