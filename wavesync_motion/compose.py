@@ -939,15 +939,16 @@ def _direct_handover(ctx: _Context, a: int, b: int, win: _Windows,
     found = ctx.shortest(gap)
     if found is None:
         return None, gap
-    base_clear = ctx.clear(found)
-    if found[0] <= gap.length_s + _TIME_TOL_S and base_clear:
+    fits = found[0] <= gap.length_s + _TIME_TOL_S
+    if fits and ctx.clear(found):
         return found, gap
-    best = found[0] - gap.length_s if base_clear else math.inf
-    e1_0, e0_0 = win.end[a], win.start[b]
     if ctx.params.transitions == "jerk_limited":
         smooth = _smoothest_handover(ctx, a, b, win, delays)
         if smooth is not None:
             return smooth
+    base_clear = not fits and ctx.clear(found)      # (when it fits, it was not clear)
+    best = found[0] - gap.length_s if base_clear else math.inf
+    e1_0, e0_0 = win.end[a], win.start[b]
     for lam in ctx.params.trim_steps:
         e1 = e1_0 - lam * (e1_0 - win.end_min[a])
         e0 = e0_0 + lam * (win.start_max[b] - e0_0)
@@ -976,23 +977,25 @@ def _smoothest_handover(ctx: _Context, a: int, b: int, win: _Windows,
     None when neither exists (the caller then looks for the least delay). ``win`` is
     updated with the chosen trim."""
     e1_0, e0_0 = win.end[a], win.start[b]
-    fallback = None
+    moves = []                                       # jerk-limited candidates, largest trim first
     for lam in reversed(ctx.params.trim_steps):
         e1 = e1_0 - lam * (e1_0 - win.end_min[a])
         e0 = e0_0 + lam * (win.start_max[b] - e0_0)
         trimmed = ctx.gap(a, b, e1, e0, delays)
         alt = ctx.shortest(trimmed)
-        if alt is None or alt[0] > trimmed.length_s + _TIME_TOL_S or not ctx.clear(alt):
+        if alt is None or alt[0] > trimmed.length_s + _TIME_TOL_S:
             continue
-        if not isinstance(alt[1], JerkLimitedMove):
+        if isinstance(alt[1], JerkLimitedMove):
+            moves.append((alt, trimmed, e1, e0))     # clearance checked only if no quintic fits
+            continue
+        if ctx.clear(alt):
             win.end[a], win.start[b] = e1, e0
             return alt, trimmed
-        fallback = (alt, trimmed, e1, e0)            # keep the least trim among the moves
-    if fallback is None:
-        return None
-    alt, trimmed, e1, e0 = fallback
-    win.end[a], win.start[b] = e1, e0
-    return alt, trimmed
+    for alt, trimmed, e1, e0 in reversed(moves):     # the least trim that is clear
+        if ctx.clear(alt):
+            win.end[a], win.start[b] = e1, e0
+            return alt, trimmed
+    return None
 
 
 def _via_rest(ctx: _Context, a: int, b: int, gap: _Gap, win: _Windows, delays: _Delays) -> list[Blend]:
