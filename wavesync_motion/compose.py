@@ -811,12 +811,18 @@ def _played(plan: Plan, motions: Sequence[GestureMotion | None]) -> list[int]:
 def _windows(gs: Sequence[ScheduledGesture], played: Sequence[int], p: ComposeParams) -> _Windows:
     """The crossover windows of the played gestures [s], and how far each edge may be
     trimmed: towards the stroke by at most ``max_trim_fraction`` of the edge -> stroke
-    time (the stroke is never cut)."""
+    time (the stroke is never cut); the first gesture's start, which the blend from rest
+    trims, by ``max_start_trim_fraction`` when that is set."""
     start = {j: gs[j].crossover_in_s for j in played}
     end = {j: gs[j].crossover_out_s for j in played}
     end_min = {j: end[j] - p.max_trim_fraction * max(0.0, end[j] - max(gs[j].peak_s, start[j])) for j in played}
-    start_max = {j: start[j] + p.max_trim_fraction * max(0.0, min(gs[j].peak_s, end[j]) - start[j])
-                 for j in played}
+    first = played[0] if played else None
+
+    def share(j: int) -> float:
+        return p.max_start_trim_fraction if j == first and p.max_start_trim_fraction is not None \
+            else p.max_trim_fraction
+
+    start_max = {j: start[j] + share(j) * max(0.0, min(gs[j].peak_s, end[j]) - start[j]) for j in played}
     return _Windows(start, end, start_max, end_min)
 
 
@@ -881,10 +887,7 @@ def _start_blend(ctx: _Context, plan: Plan, j0: int, win: _Windows) -> Blend:
     if win.start[j0] - T < t_needed or not base_clear:
         e0_0 = win.start[j0]
         best = e0_0 - T if base_clear else -math.inf
-        g = ctx.gestures[j0]
         room = win.start_max[j0] - e0_0
-        if ctx.params.max_start_trim_fraction is not None:    # from rest: a share of its own
-            room = ctx.params.max_start_trim_fraction * max(0.0, min(g.peak_s, win.end[j0]) - e0_0)
         for lam in ctx.params.trim_steps:
             e0 = e0_0 + lam * room
             try:
@@ -903,11 +906,8 @@ def _smoothest_start(ctx: _Context, j0: int, win: _Windows, t_needed: float, lab
     preparation and still starts with the speech, a quintic (the shortest within the
     limits, jerk included) where one fits, else a jerk-limited move; None when no trim
     gives one (the caller then minimizes the lead-in). ``win`` is updated."""
-    g = ctx.gestures[j0]
     e0_0 = win.start[j0]
     room = win.start_max[j0] - e0_0
-    if ctx.params.max_start_trim_fraction is not None:
-        room = ctx.params.max_start_trim_fraction * max(0.0, min(g.peak_s, win.end[j0]) - e0_0)
     lims, p = ctx.limits, ctx.params
     for lam in (0.0, *p.trim_steps):
         e0 = e0_0 + lam * room

@@ -62,7 +62,7 @@ from ._paths import data_dir
 from .commands import script_main
 from .commands.evaluate import add_arguments
 from .compose import KeyframeMotion
-from .feasibility import jerk_ratio
+from .feasibility import third_differences
 from .library import GestureLibrary
 from .metrics import (
     DEFAULT_TRIM,
@@ -95,6 +95,8 @@ COMPRESSION_TOL_S = 1e-6
 """A gesture counts as compressed when its scheduled duration is this much [s]
 below its nominal duration."""
 QUICK_SCENARIOS = ("S1", "S5")
+_NOT_IN_JSON = ("trajectory", "final_word_starts", "result")
+"""Keys of a run record kept for the figures, not written to results.json."""
 FLUENCY_MODES = ("fluent", "full")
 """The modes the fluency comparison puts side by side."""
 TEXTS_FILE = "texts.json"
@@ -162,14 +164,15 @@ def run_one(script, speech, robot, library, mode: str, alignment: str, seed: int
     js = jerk_summary(tr.t, tr.q)
     requested = sum(1 for seg in script.segments if seg.action is not None)
     audio_s = len(audio) / sample_rate if audio is not None and sample_rate else float(tr.t[-1])
+    d3 = third_differences(np.asarray(tr.t), np.asarray(tr.q))    # per joint, as a checker measures it
     return {
         "events": events,
         "requested": requested,
         "replaced": sum(d.action == "replaced" for d in res.plan.dropped),
         "dropped": sum(d.action == "dropped" for d in res.plan.dropped),
         "audio_s": audio_s,
-        "max_joint_jerk_ratio": jerk_ratio(np.asarray(tr.t), np.asarray(tr.q), robot.jerk_limit),
-        "max_joint_jerk": _peak_joint_jerk(np.asarray(tr.t), np.asarray(tr.q)),
+        "max_joint_jerk_ratio": float(np.max(np.abs(d3) / robot.jerk_limit, initial=0.0)),
+        "max_joint_jerk": float(np.max(np.abs(d3), initial=0.0)),
         "total_pause_s": float(sum(p.delay_s for p in res.plan.pauses)),
         "total_delay_s": float(res.plan.total_delay_s),
         "compressions": int(sum(g.duration_s < g.nominal_duration_s - COMPRESSION_TOL_S for g in res.plan.gestures)),
@@ -179,6 +182,7 @@ def run_one(script, speech, robot, library, mode: str, alignment: str, seed: int
         "trajectory": (np.asarray(tr.t), np.asarray(tr.q)),
         "final_word_starts": res.timings.starts,
         "seconds": elapsed,
+        "result": res,          # the whole DialogueResult (figures); not written to results.json
     }
 
 
@@ -299,7 +303,7 @@ def evaluate(out_dir: Path, annotations: Path | None = None, *, robot_name: str 
             all_runs[key] = runs
             errors = {sid: r["error"] for sid, r in runs.items() if "error" in r}
             kin = _kinematics(runs)
-            results["runs"][key] = {sid: {k: v for k, v in r.items() if k not in ("trajectory", "final_word_starts")}
+            results["runs"][key] = {sid: {k: v for k, v in r.items() if k not in _NOT_IN_JSON}
                                     for sid, r in runs.items()}
             results["tables"][key] = {"kinematics": kin, "errors": errors}
             for ref in references:
@@ -334,14 +338,6 @@ def evaluate(out_dir: Path, annotations: Path | None = None, *, robot_name: str 
     write_text_atomic(out_dir / "results.json", json.dumps(results, indent=1, default=_json_default) + "\n")
     results["files"] = [str(out_dir / "results.json"), str(jerk_png), str(timeline_png)]
     return results
-
-
-def _peak_joint_jerk(t: np.ndarray, q: np.ndarray) -> float:
-    """Largest |third difference| [rad/s^3] over joints and samples (uniform ``t``)."""
-    if len(t) < 4:
-        return 0.0
-    h = (float(t[-1]) - float(t[0])) / (len(t) - 1)
-    return float(np.max(np.abs(np.diff(q, 3, axis=0)))) / h ** 3
 
 
 def fig4_check(all_runs: dict[str, dict[str, dict[str, Any]]], alignment: str) -> dict[str, Any]:
@@ -402,8 +398,7 @@ def fluency(robot, library, scenarios, speeches: dict[str, Any], seed: int, *, q
                 rows[name] = {"error": f"{type(exc).__name__}: {exc}"}
                 continue
             if k == 0:
-                out["s1_results"][mode] = plan_dialogue(script, sp.timings, robot, library, mode=mode, seed=seed,
-                                                        audio=sp.audio, sample_rate=sp.sample_rate)
+                out["s1_results"][mode] = r["result"]
             offs = [abs(e["peak_s"] - e["prominence"]) for e in r["events"]]
             played = r["gestures"]
             rows[name] = {"audio_s": r["audio_s"], "silence_s": r["total_pause_s"],

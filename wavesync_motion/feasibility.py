@@ -36,6 +36,7 @@ __all__ = [
     "ToppraFailure",
     "check_limits",
     "jerk_ratio",
+    "third_differences",
     "position_report",
     "self_collision_distances",
     "topp_min_duration",
@@ -406,23 +407,36 @@ def _check_tq(t, q, src: str) -> tuple[np.ndarray, np.ndarray]:
     return t, q
 
 
-def jerk_ratio(t: np.ndarray, q: np.ndarray, jerk: np.ndarray) -> float:
-    """Largest |third difference| / jerk limit over joints and samples.
+def third_differences(t: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Joint jerk as a checker computes it from ``trajectory.npz``: ``Δ³q / h³`` [rad/s^3].
 
-    The third difference ``Δ³q / h³`` of uniformly spaced samples (what a checker
-    computes from ``trajectory.npz``) is a weighted mean of the true jerk over three
-    steps (a B-spline kernel), so it never exceeds the true peak jerk.
+    On uniformly spaced samples the third difference is a weighted mean of the true
+    jerk over three steps (a B-spline kernel), so it never exceeds the true peak jerk.
 
     Args:
         t: sample times [s], shape (T,), uniformly spaced (the mean step is used).
         q: positions [rad], shape (T, n_joints).
+
+    Returns:
+        shape (T - 3, n_joints) (empty for fewer than 4 samples).
+    """
+    q = np.asarray(q, dtype=float)
+    if len(t) < 4:
+        return np.zeros((0, q.shape[1] if q.ndim == 2 else 1))
+    h = (float(t[-1]) - float(t[0])) / (len(t) - 1)
+    return np.diff(q, 3, axis=0) / h ** 3
+
+
+def jerk_ratio(t: np.ndarray, q: np.ndarray, jerk: np.ndarray) -> float:
+    """Largest |third difference| / jerk limit over joints and samples (:func:`third_differences`).
+
+    Args:
+        t: sample times [s], shape (T,), uniformly spaced.
+        q: positions [rad], shape (T, n_joints).
         jerk: jerk limits [rad/s^3], shape (n_joints,).
     """
-    if len(t) < 4:
-        return 0.0
-    h = (float(t[-1]) - float(t[0])) / (len(t) - 1)
-    d3 = np.diff(np.asarray(q, dtype=float), 3, axis=0) / h ** 3
-    return float(np.max(np.abs(d3) / np.asarray(jerk, dtype=float)))
+    d3 = third_differences(t, q)
+    return float(np.max(np.abs(d3) / np.asarray(jerk, dtype=float), initial=0.0))
 
 
 def check_limits(t: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndarray,

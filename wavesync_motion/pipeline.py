@@ -310,12 +310,11 @@ def audit_composition(comp: Composition, robot=None, *, stride: int = COLLISION_
     the plan's crossover (Eq. 8) and compression (Eq. 7) rules over played gestures."""
     rep = comp.report
     tr = comp.trajectory
-    if robot is not None:
-        dmin = float(np.min(self_collision_distances(robot, tr.q, stride=stride)))
-        rj = jerk_ratio(np.asarray(tr.t), np.asarray(tr.q), robot.jerk_limit)
+    dmin = float(np.min(self_collision_distances(robot, tr.q, stride=stride))) if robot is not None else math.inf
+    if rep.max_jerk_ratio is not None:      # jerk-limited: the composer's final check measured it
+        rj = rep.max_jerk_ratio
     else:
-        dmin = math.inf
-        rj = rep.max_jerk_ratio if rep.max_jerk_ratio is not None else math.nan
+        rj = jerk_ratio(np.asarray(tr.t), np.asarray(tr.q), robot.jerk_limit) if robot is not None else math.nan
     plan = comp.plan
     xv = len(crossover_violations(comp))
     cv = sum(1 for g in plan.gestures if g.duration_s < g.lower_bound_s - COMPRESSION_TOL_S)
@@ -672,10 +671,7 @@ def _give_way(requests: list[GestureRequest], over: tuple[int, str], comp: Compo
         if r.segment != g.segment:
             out.append(r)
         elif g.replaces is None and r.fallback is not None:
-            out.append(replace(r, nominal_duration_s=r.fallback.nominal_duration_s,
-                               stroke_phase=r.fallback.stroke_phase,
-                               topp_min_duration_s=r.fallback.topp_min_duration_s, label=r.fallback.label,
-                               stroke_pose=r.fallback.stroke_pose, fallback=None))
+            out.append(r.fallback)        # the same segment, targets and words; no fallback of its own
             note = DroppedGesture(g.segment, r.label, "replaced", r.fallback.label, why)
         else:
             note = DroppedGesture(g.segment, g.replaces or r.label, "dropped", None, why)

@@ -145,12 +145,17 @@ def path_derivatives(dmp: DMP, modulation: Modulation, s: np.ndarray) -> tuple[n
     ``q_s`` and ``q_ss`` are the DMP's analytic derivatives; ``q_sss`` is their
     second-order finite difference on ``s`` (which must be a fine, increasing grid).
     """
+    q, q_s, q_ss = _path(dmp, modulation, s)
+    return q, q_s, q_ss, np.gradient(q_ss, s, axis=0, edge_order=2)
+
+
+def _path(dmp: DMP, modulation: Modulation, s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``q``, ``q_s``, ``q_ss`` of the styled path at phases ``s`` (the DMP's analytic
+    derivatives at tau = 1, rescaled from time to phase), shape (K, n) each."""
     T = dmp.duration_s
     r = dmp.rollout(np.asarray(s) * T, tau=1.0, modulation=modulation)
     assert r.qd is not None and r.qdd is not None
-    q_s, q_ss = r.qd * T, r.qdd * (T * T)
-    q_sss = np.gradient(q_ss, s, axis=0, edge_order=2)
-    return r.q, q_s, q_ss, q_sss
+    return r.q, r.qd * T, r.qdd * (T * T)
 
 
 def _unit_profiles(shape: PhaseShape, s: np.ndarray, q_s: np.ndarray, q_ss: np.ndarray,
@@ -331,11 +336,8 @@ class RetimedMotion:
         """Positions [rad], velocities [rad/s], accelerations [rad/s^2], each (K, n_joints)."""
         t = np.clip(np.asarray(t_local_s, dtype=float), 0.0, duration_s)
         s = self.phase(t, duration_s)
-        T = self.dmp.duration_s
-        r = self.dmp.rollout(s * T, tau=1.0, modulation=self.modulation)
-        assert r.qd is not None and r.qdd is not None
-        q_s, q_ss = r.qd * T, r.qdd * (T * T)
+        q, q_s, q_ss = _path(self.dmp, self.modulation, s)
         h, hs, _ = self.shape.density_derivatives(s)
         rate = (1.0 / (h * duration_s))[:, None]                  # ds/dt
         rate_d = (-hs / (h ** 3 * duration_s ** 2))[:, None]     # d2s/dt2 = g g_s / D^2
-        return r.q, q_s * rate, q_ss * rate * rate + q_s * rate_d
+        return q, q_s * rate, q_ss * rate * rate + q_s * rate_d

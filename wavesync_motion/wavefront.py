@@ -746,6 +746,14 @@ def _aligned_peaks(w: _Words, g: _Gestures, target: np.ndarray, upper: np.ndarra
     return peak0
 
 
+def _fitting_duration(gap_s: float, prev_fall_s: float, phi: float, k: float) -> float:
+    """The largest D [s] with ``k * (wR_prev + phi * D) <= gap`` (Eq. 8 in closed form,
+    ``k = sqrt(1 - rho_C)``); +-inf for k = 0 (rho_C = 1: any non-negative gap)."""
+    if k > 0.0:
+        return (gap_s / k - prev_fall_s) / phi
+    return math.inf if gap_s >= 0.0 else -math.inf
+
+
 def _resolve(peak0: np.ndarray, phi: np.ndarray, upper: np.ndarray, lower: np.ndarray,
              p: SchedulerParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Resolve conflicts in time order (Eq. 7, 9, 10): one O(n) pass of plain floats.
@@ -779,10 +787,7 @@ def _resolve(peak0: np.ndarray, phi: np.ndarray, upper: np.ndarray, lower: np.nd
         dj = up[j]
         if resolve and j > 0:
             gap = pj - prev_peak
-            if k > 0.0:
-                d_fit = (gap / k - prev_fall) / ph[j]     # largest D with k*(wR_prev + phi*D) <= gap
-            else:
-                d_fit = math.inf if gap >= 0.0 else -math.inf
+            d_fit = _fitting_duration(gap, prev_fall, ph[j], k)
             if d_fit < dj:
                 if d_fit >= lo[j]:
                     dj = max(lo[j], d_fit - SAFETY_MARGIN_S)
@@ -868,7 +873,7 @@ def _fit_fluent(prev: _Placed | None, pj: float, v: _Variant, p: SchedulerParams
         return dur, max(0.0, need_before - pj)
     gap = pj - prev.peak
     k = math.sqrt(1.0 - p.rho_C)
-    d_fit = (gap / k - prev.fall) / v.phi if k > 0.0 else (math.inf if gap >= 0 else -math.inf)
+    d_fit = _fitting_duration(gap, prev.fall, v.phi, k)
     if d_fit >= v.lower:
         return min(v.upper, max(v.lower, d_fit - SAFETY_MARGIN_S)), 0.0
     need_gap = transition(prev.variant.request, v.request) / f
