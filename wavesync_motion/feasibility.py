@@ -18,12 +18,14 @@ from __future__ import annotations
 
 import logging
 import time
+import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from ._errors import InfeasibleGesture, InputError
+from .broadphase import lever_arms
 
 logger = logging.getLogger(__name__)
 
@@ -499,11 +501,23 @@ def check_limits(t: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndar
 
 _COLLISION_CACHE: dict[tuple, tuple] = {}
 
+_DENSE_QUERY_FRACTION = 0.3
+"""When more than this fraction of a frame's pairs need an exact distance, all are
+queried in one Pinocchio call (its C++ loop beats a Python loop over most pairs)."""
+
+
+
 
 def _collision_setup(robot, pairs: Sequence[Sequence[str]]) -> tuple:
-    """(geometry model with the pairs' geometry pairs, geometry data, model data), cached
-    per (profile hash, pairs): building the convex hulls takes ~1 s, adding the pairs
-    ~1 ms, and neither depends on the configuration."""
+    """(geometry model with the pairs' geometry pairs, geometry data, model data, broad
+    phase or None), cached per (profile hash, pairs): building the convex hulls takes
+    ~1 s, adding the pairs ~1 ms, and neither depends on the configuration.
+
+    GJK's warm start from the previous query of a pair (coal's cached guess, on by
+    default in Pinocchio's requests) is switched off: with it, a distance depended on
+    which configurations had been queried before (by up to ~1e-6 m), so the same
+    trajectory could be judged differently in two runs.
+    """
     import pinocchio as pin
 
     from .robot import build_collision_model  # robot imports this module
@@ -521,18 +535,28 @@ def _collision_setup(robot, pairs: Sequence[Sequence[str]]) -> tuple:
         for i in by_link.get(a, []):
             for j in by_link.get(b, []):
                 geom.addCollisionPair(pin.CollisionPair(i, j))
-    hit = (geom, pin.GeometryData(geom), robot.model.createData())
+    gdata = pin.GeometryData(geom)
+    with warnings.catch_warnings():      # coal marks the switch deprecated, but it is the only one that acts
+        warnings.simplefilter("ignore", DeprecationWarning)
+        for request in gdata.distanceRequests:
+            request.enable_cached_gjk_guess = False
+    hit = (geom, gdata, robot.model.createData(), lever_arms(robot.model, geom, robot._joint_ids))
     _COLLISION_CACHE[key] = hit
     return hit
 
 
-def self_collision_distances(robot, q: np.ndarray, pairs=None, stride: int = 1) -> np.ndarray:
+def self_collision_distances(robot, q: np.ndarray, pairs=None, stride: int = 1, *,
+                             exact_below: float | None = None) -> np.ndarray:
     """Minimum self-collision distance per frame of a joint trajectory.
 
     Distances between the convex hulls of the robot's collision geometry (coal,
     through Pinocchio's ``GeometryModel``) over the curated link pairs, the geometry
     model and its pairs built once per robot and pair set (the retargeting report
-    and the audits call this one function).
+    and the audits call this one function). A pair is queried again only when a
+    bound on how far it can have moved since its last query (:mod:`.broadphase`)
+    lets it come closer than the best distance found in the frame: the result is
+    the minimum over all pairs, bit for bit, at a fraction of the queries on
+    smooth trajectories.
 
     Args:
         robot: a :class:`~.robot.Robot`.
@@ -540,6 +564,11 @@ def self_collision_distances(robot, q: np.ndarray, pairs=None, stride: int = 1) 
         pairs: link-name pairs (default: ``robot.collision_pairs``).
         stride: evaluate every ``stride``-th frame only (the first and the last
             always); >= 1.
+        exact_below: a distance [m] under which results must be exact, or None
+            (always exact). A frame whose distance is at least ``exact_below`` may
+            report any lower bound of it that is itself >= ``exact_below`` (the
+            pairs the motion bounds prove clear are not queried): for checks of a
+            clearance, which only ask whether the minimum reaches it.
 
     Returns:
         shape (n_evaluated,) [m]: ``q[::stride]`` plus the last frame when it is not
@@ -556,14 +585,46 @@ def self_collision_distances(robot, q: np.ndarray, pairs=None, stride: int = 1) 
     if idx.size and idx[-1] != q.shape[0] - 1:
         idx = np.append(idx, q.shape[0] - 1)
     pairs = robot.collision_pairs if pairs is None else pairs
-    geom, gdata, data = _collision_setup(robot, pairs)
+    geom, gdata, data, lever = _collision_setup(robot, pairs)
     if not geom.collisionPairs:
         return np.full(idx.size, np.inf)
+    q_full = np.tile(np.asarray(robot.neutral_full, dtype=float), (idx.size, 1))
+    q_full[:, robot.q_index] = q[idx]
     out = np.empty(idx.size)
-    q_full = np.array(robot.neutral_full)
-    qi = robot.q_index
-    for k, f in enumerate(idx):
-        q_full[qi] = q[f]
-        i_min = pin.computeDistances(robot.model, data, geom, gdata, q_full)  # index of the closest pair
-        out[k] = gdata.distanceResults[i_min].min_distance
+    results = gdata.distanceResults
+    if lever is None:          # no motion bounds for this model: every pair, every frame
+        for k in range(idx.size):
+            i_min = pin.computeDistances(robot.model, data, geom, gdata, q_full[k])  # index of the closest pair
+            out[k] = results[i_min].min_distance
+        return out
+    ceiling = np.inf if exact_below is None else float(exact_below)
+    qs = q[idx]
+    n_pairs = len(lever)
+    last_q = np.empty((n_pairs, qs.shape[1]))   # configuration of each pair's last exact query
+    last_d = np.full(n_pairs, -np.inf)          # its distance then (-inf: never queried)
+    for k in range(idx.size):
+        moved = np.einsum("pj,pj->p", np.abs(qs[k] - last_q), lever) if k else np.zeros(n_pairs)
+        bound = last_d - moved
+        if bound.min() >= ceiling:              # every pair keeps the ceiling: a lower bound suffices
+            out[k] = bound.min()
+            continue
+        # the frame's minimum is at most any pair's distance, itself at most last_d + moved
+        upper = float(np.min(np.where(np.isfinite(last_d), last_d + moved, np.inf)))
+        cand = np.flatnonzero((bound < ceiling) & (bound <= upper))
+        if len(cand) > _DENSE_QUERY_FRACTION * n_pairs:   # most pairs to query: all of them, in one call
+            pin.computeDistances(robot.model, data, geom, gdata, q_full[k])
+            last_d[:] = [r.min_distance for r in results]
+            last_q[:] = qs[k]
+            out[k] = last_d.min()
+            continue
+        pin.updateGeometryPlacements(robot.model, data, geom, gdata, q_full[k])
+        best = float(bound[bound >= ceiling].min(initial=np.inf))
+        for pair in cand[np.argsort(bound[cand], kind="stable")]:
+            if bound[pair] >= best:             # no pair left can come closer: best is the minimum
+                break
+            pin.computeDistance(geom, gdata, int(pair))
+            d = results[int(pair)].min_distance
+            last_d[pair], last_q[pair] = d, qs[k]
+            best = min(best, d)
+        out[k] = best
     return out

@@ -29,6 +29,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -36,6 +37,7 @@ import numpy as np
 
 from . import retiming
 from ._errors import InputError
+from ._parallel import fork_map
 from .compose import DMPMotion, GestureMotion, JointLimits, KeyframeMotion
 from .feasibility import (
     UNIFORM_BOUND_MARGIN,
@@ -59,6 +61,7 @@ __all__ = [
     "cap_style",
     "path_bounds",
     "prepare",
+    "prepare_many",
     "resolve_style",
 ]
 
@@ -206,7 +209,7 @@ def cap_style(clip: Any, style: Style, robot: Robot, *, collisions: bool = True)
 
     def clear(st: Style) -> bool:
         q = dmp.rollout(s, modulation=st.modulation(dmp, direction, phi), derivatives=False).q
-        return float(np.min(self_collision_distances(robot, q))) >= STYLE_CLEARANCE_M
+        return float(np.min(self_collision_distances(robot, q, exact_below=STYLE_CLEARANCE_M))) >= STYLE_CLEARANCE_M
 
     if clear(capped):
         return capped
@@ -312,28 +315,67 @@ def prepare(clip: Any, style: Style | str | None, robot: Robot, *, seed: int = 0
     Raises:
         InfeasibleGesture: the style cannot be capped to the limits, or TOPP-RA fails.
     """
-    label = str(getattr(clip, "label", "gesture"))
-    resolved = None if raw else resolve_style(style, seed, label)
-    retimed = bool(retime) and not raw
-    key = (resolved, bool(raw), bool(collisions) and not raw, retimed, robot.profile_hash)
-    cache = _clip_cache(clip)
+    cache, key, resolved = _cache_slot(clip, style, robot, seed, raw, collisions, retime)
     hit = cache.get(key) if cache is not None else None
     if hit is not None:
         return hit
     limits = JointLimits.from_robot(robot)
     if raw:
         prepared = _prepare_raw(clip, limits)
-    elif retimed:
+    elif key[3]:
         assert resolved is not None
         prepared = _prepare_retimed(clip, resolved, robot, collisions)
     else:
         assert resolved is not None
         prepared = _prepare_styled(clip, resolved, robot, limits, collisions)
+    _cache_put(cache, key, prepared)
+    return prepared
+
+
+def prepare_many(jobs: Sequence[tuple[Any, Style | str | None, int]], robot: Robot, *, raw: bool = False,
+                 collisions: bool = True, retime: bool = False) -> list[PreparedGesture]:
+    """:func:`prepare` for each ``(clip, style, seed)`` of ``jobs``, the ones not yet
+    cached in parallel (forked workers, see :func:`~._parallel.fork_map`; the results
+    are a serial run's, bit for bit, and cached on their clips the same way).
+
+    Returns:
+        the prepared gestures, in the order of ``jobs``.
+    """
+    todo: dict[tuple[int, tuple], tuple[Any, Style | str | None, int]] = {}
+    for clip, style, seed in jobs:
+        cache, key, _ = _cache_slot(clip, style, robot, seed, raw, collisions, retime)
+        if cache is not None and key not in cache:
+            todo.setdefault((id(clip), key), (clip, style, seed))
+    if todo:
+        items = list(todo.values())
+        parts = (getattr(clip, name, None) for clip, _, _ in items for name in ("dmp", "keyframes"))
+        shared = list({id(o): o for o in parts if o is not None}.values())
+        done = fork_map(lambda i: prepare(items[i][0], items[i][1], robot, seed=items[i][2], raw=raw,
+                                          collisions=collisions, retime=retime), len(items), shared=shared)
+        for (clip, style, seed), prepared in zip(items, done):
+            cache, key, _ = _cache_slot(clip, style, robot, seed, raw, collisions, retime)
+            if prepared.stroke_pose is not None:
+                prepared.stroke_pose.setflags(write=False)
+            _cache_put(cache, key, prepared)
+    return [prepare(clip, style, robot, seed=seed, raw=raw, collisions=collisions, retime=retime)
+            for clip, style, seed in jobs]
+
+
+def _cache_slot(clip: Any, style: Style | str | None, robot: Robot, seed: int, raw: bool, collisions: bool,
+                retime: bool) -> tuple[dict | None, tuple, Style | None]:
+    """(the clip's cache, the key of these arguments in it, the resolved style)."""
+    label = str(getattr(clip, "label", "gesture"))
+    resolved = None if raw else resolve_style(style, seed, label)
+    retimed = bool(retime) and not raw
+    key = (resolved, bool(raw), bool(collisions) and not raw, retimed, robot.profile_hash)
+    return _clip_cache(clip), key, resolved
+
+
+def _cache_put(cache: dict | None, key: tuple, prepared: PreparedGesture) -> None:
     if cache is not None:
         if len(cache) >= _CACHE_MAX:
             cache.pop(next(iter(cache)))
         cache[key] = prepared
-    return prepared
 
 
 def _clip_cache(clip: Any) -> dict | None:

@@ -41,6 +41,7 @@ raw ``keyframes`` (n_frames, n_joints) at ``fps`` (see :class:`ClipLike`).
 """
 from __future__ import annotations
 
+import hashlib
 import io
 import logging
 import math
@@ -66,7 +67,7 @@ from .compose import (
 )
 from .dmp import DMP
 from .feasibility import jerk_ratio, self_collision_distances
-from .gesture import STYLE_CLEARANCE_M, PreparedGesture, prepare
+from .gesture import STYLE_CLEARANCE_M, PreparedGesture, prepare_many
 from .jerkmove import jerk_limited_move
 from .library import GestureLibrary
 from .robot import Robot
@@ -504,6 +505,7 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
     chosen: dict[int, tuple[SegmentGesture, SegmentGesture | None]] = {}
     requests: list[GestureRequest] = []
     spans = script.emphasis_spans
+    picked = []
     for j, seg in enumerate(script.segments):
         if seg.action is None:
             continue
@@ -511,16 +513,18 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
         clip, how = found if isinstance(found, tuple) else (found, "label")
         if clip is None:
             raise InputError("library", seg.action, f"no clip for the action of segment {j}")
-        seg_seed = _segment_seed(seed, j)
-        pg = SegmentGesture(j, seg.action, str(how), seg_seed,
-                            prepare(clip, seg.emotion, robot, seed=seg_seed, raw=mode == "no_dmp", retime=fluent))
-        fb = None
-        if beat is not None and beat.label != pg.label:
-            # one beat per emotion (its style drawn from the dialogue's seed), prepared once
-            # and shared by every segment: a fallback is small, and most are never played
-            fb_seed = _segment_seed(seed, FALLBACK_SEED_SEGMENT)
-            fb = SegmentGesture(j, seg.action, "fallback", fb_seed,
-                                prepare(beat, seg.emotion, robot, seed=fb_seed, retime=True))
+        picked.append((j, seg, clip, str(how), _segment_seed(seed, j)))
+    # one beat per emotion (its style drawn from the dialogue's seed), prepared once and
+    # shared by every segment: a fallback is small, and most are never played
+    fb_seed = _segment_seed(seed, FALLBACK_SEED_SEGMENT)
+    styled = prepare_many([(clip, seg.emotion, seg_seed) for _, seg, clip, _, seg_seed in picked], robot,
+                          raw=mode == "no_dmp", retime=fluent)      # in parallel on long dialogues
+    needs_fb = [beat is not None and beat.label != one.label for one in styled]
+    fb_prepared = iter(prepare_many([(beat, seg.emotion, fb_seed) for (_, seg, *_), need in zip(picked, needs_fb)
+                                     if need], robot, retime=True))
+    for (j, seg, _, how, seg_seed), one, need in zip(picked, styled, needs_fb):
+        pg = SegmentGesture(j, seg.action, how, seg_seed, one)
+        fb = SegmentGesture(j, seg.action, "fallback", fb_seed, next(fb_prepared)) if need else None
         chosen[j] = (pg, fb)
         target_s = None
         if contour is not None and spans[j] is not None:
@@ -532,8 +536,16 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
     seg_of = script.segment_of_word
     words = [replace(w, alpha=a, segment=s) for w, a, s in zip(timings.words, script.weights, seg_of)]
 
+    checked: dict[bytes, float] = {}
+
     def clearance(q: np.ndarray) -> float:   # blends keep the same clearance as styled gestures
-        return float(np.min(self_collision_distances(robot, q))) - STYLE_CLEARANCE_M
+        # a recomposition after a gesture gave way asks again about the blends it did not
+        # change: the answer is looked up by the samples themselves
+        key = hashlib.blake2b(np.ascontiguousarray(q).tobytes(), digest_size=16).digest()
+        if key not in checked:
+            d = self_collision_distances(robot, q, exact_below=STYLE_CLEARANCE_M)
+            checked[key] = float(np.min(d)) - STYLE_CLEARANCE_M
+        return checked[key]
 
     transition = _transition(robot, limits, cp) if fluent else None
     extra_dropped: list[DroppedGesture] = []

@@ -57,6 +57,8 @@ def plot_pulses(plan: Plan, path: str | os.PathLike, siw_t_s: np.ndarray | None 
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+    from matplotlib.lines import Line2D
 
     g = plan.gestures
     t_lo = min([w.start_s for w in plan.words] + [x.start_s for x in g]) - 0.2
@@ -66,26 +68,36 @@ def plot_pulses(plan: Plan, path: str | os.PathLike, siw_t_s: np.ndarray | None 
     if siw_t_s is None or siw_s is None:
         siw_t_s, siw_s = t, plan.siw(t)
     fig, ax = plt.subplots(figsize=(min(MAX_FIGURE_WIDTH_IN, max(6.0, 1.2 * (t_hi - t_lo))), 3.6))
-    ax.fill_between(siw_t_s, siw_s, color="0.85", label="SIW s(t)")
+    siw_fill = ax.fill_between(siw_t_s, siw_s, color="0.85", label="SIW s(t)")
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for pz in plan.pauses:
         w0 = plan.words[pz.word_index].start_s
         ax.axvspan(w0 - pz.delay_s, w0, color="tab:red", alpha=0.12, lw=0)
         ax.text(w0 - pz.delay_s / 2, 1.08, f"+{pz.delay_s * 1e3:.0f} ms", ha="center", fontsize=7, color="tab:red")
+    # one collection per kind of line (a long dialogue has hundreds of gestures)
+    solid, dashed, bars, color_of, dashed_colors = [], [], [], [], []
     for x in g:
         c = colors[x.index % len(colors)]
         lo, hi = np.searchsorted(t, [x.peak_s - x.nominal_duration_s, x.peak_s + x.nominal_duration_s])
         ts = t[max(0, lo - 1):hi + 1]                       # each pulse on its own support only
-        ax.plot(ts, pulse(ts, x.peak_s, x.duration_s, x.stroke_phase), color=c, lw=1.5,
-                label=f"{x.index}:{x.label} tau={x.tau:.2f}" if len(g) <= MAX_LEGEND_ENTRIES else None)
+        solid.append(np.column_stack([ts, pulse(ts, x.peak_s, x.duration_s, x.stroke_phase)]))
+        color_of.append(c)
         if x.duration_s < x.nominal_duration_s - 1e-6:
-            ax.plot(ts, pulse(ts, x.peak_s, x.nominal_duration_s, x.stroke_phase), color=c, lw=0.8, ls="--")
-        ax.axvline(x.target_s, color=c, lw=0.8, ls=":")
-        ax.plot([x.crossover_in_s, x.crossover_out_s], [-0.06, -0.06], color=c, lw=4, solid_capstyle="butt")
-    for a, b in zip(g[:-1], g[1:]):
-        if a.end_s > b.start_s:
-            tx = crossover_time(a.peak_s, a.fall_s, b.peak_s, b.rise_s)
-            ax.plot([tx], [float(pulse(np.array([tx]), b.peak_s, b.duration_s, b.stroke_phase)[0])], "k.", ms=5)
+            dashed.append(np.column_stack([ts, pulse(ts, x.peak_s, x.nominal_duration_s, x.stroke_phase)]))
+            dashed_colors.append(c)
+        bars.append([(x.crossover_in_s, -0.06), (x.crossover_out_s, -0.06)])
+    ax.add_collection(LineCollection(solid, colors=color_of, linewidths=1.5))
+    ax.add_collection(LineCollection(dashed, colors=dashed_colors, linewidths=0.8, linestyles="--"))
+    ax.add_collection(LineCollection(bars, colors=color_of, linewidths=4, capstyle="butt"))
+    ax.vlines([x.target_s for x in g], -0.12, 1.18, colors=color_of, lw=0.8, linestyles=":")
+    handles = [Line2D([], [], color=c, lw=1.5, label=f"{x.index}:{x.label} tau={x.tau:.2f}")
+               for x, c in zip(g, color_of)] if len(g) <= MAX_LEGEND_ENTRIES else []
+    overlapping = [(a, b) for a, b in zip(g[:-1], g[1:]) if a.end_s > b.start_s]
+    cross = [crossover_time(a.peak_s, a.fall_s, b.peak_s, b.rise_s) for a, b in overlapping]
+    heights = [float(pulse(np.array([tx]), b.peak_s, b.duration_s, b.stroke_phase)[0])
+               for tx, (_, b) in zip(cross, overlapping)]
+    if cross:
+        ax.plot(cross, heights, "k.", ms=5)
     ax.axhline(plan.params.rho_C, color="0.4", lw=0.6, ls="-.")
     ax.vlines([w.start_s for w in plan.words], -0.12, 1.18, color="0.7", lw=0.3)
     ax.set_xlim(t_lo, t_hi)
@@ -94,7 +106,7 @@ def plot_pulses(plan: Plan, path: str | os.PathLike, siw_t_s: np.ndarray | None 
     ax.set_title(title or f"wavefront ({plan.params.mode}, {plan.params.alignment}), "
                           f"total delay {plan.total_delay_s * 1e3:.0f} ms", fontsize=9)
     if len(g) <= MAX_LEGEND_ENTRIES:
-        ax.legend(fontsize=6, loc="upper right", ncol=2)
+        ax.legend(handles=[siw_fill, *handles], fontsize=6, loc="upper right", ncol=2)
     fig.tight_layout()
     with atomic_path(path, suffix=".png") as tmp:
         fig.savefig(tmp, dpi=120, format="png")
@@ -118,7 +130,9 @@ def plot_siw(path: str | os.PathLike, wave: SIW, words: Sequence[str], emphasize
     Raises:
         InputError: ``words`` does not have one label per word centre.
     """
+    import matplotlib
     from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.collections import LineCollection
     from matplotlib.figure import Figure
 
     c = wave.centers_s
@@ -131,14 +145,18 @@ def plot_siw(path: str | os.PathLike, wave: SIW, words: Sequence[str], emphasize
     ax = fig.add_subplot(1, 1, 1)
     seg = np.asarray(wave.segment_of_word)
     reach = 6.0 * wave.sigma_s
+    curves = []
     for j in np.unique(seg):
         cj = c[seg == j]                                  # each segment's curve on its own support only
         lo, hi = np.searchsorted(t, [cj.min() - reach, cj.max() + reach])
-        ax.plot(t[lo:hi], wave.segment(int(j), t[lo:hi]), lw=0.8, ls="--", alpha=0.7)
+        curves.append(np.column_stack([t[lo:hi], wave.segment(int(j), t[lo:hi])]))
+    cycle = [p["color"] for p in matplotlib.rcParams["axes.prop_cycle"]]
+    ax.add_collection(LineCollection(curves, colors=[cycle[i % len(cycle)] for i in range(len(curves))],
+                                     linewidths=0.8, linestyles="--", alpha=0.7))
     ax.plot(t, wave(t), color="k", lw=1.6, label="s(t)")
-    for k in emphasized:
-        v = float(wave(np.array([c[k]]))[0])
-        ax.plot([c[k]], [v], marker="v", color="crimson", ms=8)
+    marks = np.asarray(list(emphasized), dtype=int)
+    if marks.size:
+        ax.plot(c[marks], wave(c[marks]), "v", color="crimson", ms=8, ls="none")
     step = max(1, math.ceil(len(c) / MAX_WORD_LABELS))  # a long dialogue: every step-th word is labelled
     ax.set_xticks(c[::step])
     ax.set_xticklabels(list(words)[::step], rotation=60, fontsize=7)
