@@ -96,3 +96,16 @@ def test_a_model_without_bounds_queries_every_pair(g1, monkeypatch):
     geom, gdata, data, _ = feasibility._COLLISION_CACHE[key]
     monkeypatch.setitem(feasibility._COLLISION_CACHE, key, (geom, gdata, data, None))
     assert np.array_equal(self_collision_distances(g1, q), ref)
+
+
+def test_long_trajectories_split_over_workers_give_the_serial_result(g1, monkeypatch):
+    q = np.vstack([_smooth(g1, 300, seed=14), _rough(g1, 60, seed=15)])
+    serial = self_collision_distances(g1, q)
+    monkeypatch.setattr(feasibility, "_PARALLEL_MIN_FRAMES", 64)
+    monkeypatch.setenv("WAVESYNC_WORKERS", "2")
+    calls = []
+    original = feasibility.fork_map
+    monkeypatch.setattr(feasibility, "fork_map", lambda fn, n, **kw: calls.append(n) or original(fn, n, **kw))
+    assert np.array_equal(self_collision_distances(g1, q), serial)
+    assert np.array_equal(self_collision_distances(g1, q, exact_below=0.01)[serial < 0.01], serial[serial < 0.01])
+    assert calls == [16, 16]

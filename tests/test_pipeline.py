@@ -243,11 +243,11 @@ def test_compose_checks_blends_with_the_clearance_function(g1, g1_library, speec
     seen = []
     original = compose_mod.compose
 
-    def spy(plan, motions, limits, params=None, clearance=None):
+    def spy(plan, motions, limits, params=None, clearance=None, memo=None):
         def wrapped(q):
             seen.append(q.shape)
             return clearance(q)
-        return original(plan, motions, limits, params, clearance=wrapped)
+        return original(plan, motions, limits, params, clearance=wrapped, memo=memo)
 
     monkeypatch.setattr(pipeline, "compose", spy)
     plan_dialogue(script, sp.timings, g1, g1_library, audio=sp.audio, sample_rate=sp.sample_rate, seed=0)

@@ -120,7 +120,7 @@ def _run(i: int) -> tuple[bytes | None, list[logging.LogRecord]]:
 
 
 def fork_map(fn: Callable[[int], Any], n_items: int, *, shared: Sequence[object] = (),
-             n_workers: int | None = None) -> list[Any]:
+             n_workers: int | None = None, min_items_per_worker: int = MIN_ITEMS_PER_WORKER) -> list[Any]:
     """``[fn(i) for i in range(n_items)]``, in forked workers when that pays (module doc).
 
     Args:
@@ -130,9 +130,11 @@ def fork_map(fn: Callable[[int], Any], n_items: int, *, shared: Sequence[object]
         shared: objects the results may hold that the parent has too; they come back
             as the parent's own objects.
         n_workers: workers to use (default :func:`workers`).
+        min_items_per_worker: fewer items per worker run serially (default
+            :data:`MIN_ITEMS_PER_WORKER`; 1 for a few long, independent tasks).
     """
     n = workers() if n_workers is None else max(1, int(n_workers))
-    n = min(n, n_items // MIN_ITEMS_PER_WORKER)
+    n = min(n, n_items // max(1, int(min_items_per_worker)))
     if n < 2 or "fork" not in multiprocessing.get_all_start_methods() or multiprocessing.current_process().daemon:
         return [fn(i) for i in range(n_items)]
     global _TASK
@@ -142,7 +144,7 @@ def fork_map(fn: Callable[[int], Any], n_items: int, *, shared: Sequence[object]
     _TASK = (fn, {id(obj): k for k, obj in enumerate(shared)})
     try:
         with multiprocessing.get_context("fork").Pool(n, initializer=_init_worker) as pool:
-            replies = pool.map(_run, range(1, n_items), chunksize=max(1, (n_items - 1) // (4 * n)))
+            replies = pool.map(_run, range(1, n_items), chunksize=max(1, (n_items - 1) // (32 * n)))
     except OSError as exc:       # no resources for a process: serially
         logger.debug("fork_map: no worker pool (%s); running serially", exc)
         return out + [fn(i) for i in range(1, n_items)]

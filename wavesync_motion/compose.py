@@ -26,7 +26,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
@@ -51,6 +51,7 @@ __all__ = [
     "MAX_BLEND_S",
     "MAX_TRIM_FRACTION",
     "Blend",
+    "ComposeMemo",
     "Composition",
     "ComposeParams",
     "DMPMotion",
@@ -656,6 +657,26 @@ def _round_up(x: float, rate: int | None) -> float:
     return math.ceil(x * rate - 1e-9) / rate
 
 
+@dataclass(eq=False)
+class ComposeMemo:
+    """What the composer computed, kept for a later composition of the same gestures.
+
+    A long dialogue is composed again after some gestures give way (the fluent pass);
+    most hand-overs are then asked the same questions. Answers are looked up by their
+    exact inputs, so a memo never changes a result: gesture states by (motion, local
+    time, duration), blends by (end states, gap length, composer parameters). Pass one
+    memo to every :func:`compose` of one set of motions; it holds them alive.
+
+    Attributes:
+        states: ``(motion, t_local [s], duration [s]) -> State``.
+        blends: ``(state bytes, gap [s], params) -> (T [s], blend) | None``.
+    """
+
+    states: dict[tuple, State] = field(default_factory=dict)
+    blends: dict[tuple, tuple[float, Any] | None] = field(default_factory=dict)
+    limits: JointLimits | None = None
+
+
 @dataclass(frozen=True, eq=False)
 class _Context:
     """What every composer step reads: the schedule, the motions, the limits, the parameters.
@@ -667,6 +688,7 @@ class _Context:
         params: composer parameters.
         clearance: ``clearance(q (K, n_joints)) -> float`` [m], or None.
         rest: the rest pose as a state (zero velocity and acceleration).
+        memo: answers of earlier compositions (:class:`ComposeMemo`).
     """
 
     gestures: tuple[ScheduledGesture, ...]
@@ -675,6 +697,7 @@ class _Context:
     params: ComposeParams
     clearance: Callable[[np.ndarray], float] | None
     rest: State
+    memo: ComposeMemo
 
     def motion(self, j: int) -> GestureMotion:
         """Gesture ``j``'s motion; only played gestures (which have one) are asked for it."""
@@ -686,8 +709,16 @@ class _Context:
     def state(self, j: int, t_s: float, shift_s: float) -> State:
         """Gesture ``j``'s state at time ``t_s`` [s] of a timeline that delays it by ``shift_s`` [s]."""
         g = self.gestures[j]
-        q, qd, qdd = self.motion(j).sample(np.array([t_s - (g.start_s + shift_s)]), g.duration_s)
-        return q[0], qd[0], qdd[0]
+        motion, t_local = self.motion(j), t_s - (g.start_s + shift_s)
+        key = (motion, t_local, g.duration_s)
+        hit = self.memo.states.get(key)
+        if hit is None:
+            q, qd, qdd = motion.sample(np.array([t_local]), g.duration_s)
+            hit = (q[0], qd[0], qdd[0])
+            for a in hit:
+                a.setflags(write=False)
+            self.memo.states[key] = hit
+        return hit
 
     def gap(self, a: int, b: int, end_a: float, start_b: float, delays: _Delays) -> _Gap:
         """From gesture ``a`` at its window end ``end_a`` to ``b`` at its window start ``start_b``
@@ -707,10 +738,17 @@ class _Context:
     def shortest(self, gap: _Gap) -> tuple[float, Any] | None:
         """The shortest blend over at least ``gap`` within the limits (see :func:`_shortest_quintic`
         and :func:`_shortest_move`)."""
+        key = (b"".join(a.tobytes() for a in (*gap.state0, *gap.state1)), gap.length_s, self.params)
+        if key in self.memo.blends:
+            return self.memo.blends[key]
+        found: tuple[float, Any] | None
         if self.params.transitions == "jerk_limited":
-            return _shortest_move(gap.state0, gap.state1, gap.length_s, self.limits, self.params)
-        return _shortest_quintic(gap.state0, gap.state1, gap.length_s, self.limits, self.params,
-                                 self.params.max_blend_s)
+            found = _shortest_move(gap.state0, gap.state1, gap.length_s, self.limits, self.params)
+        else:
+            found = _shortest_quintic(gap.state0, gap.state1, gap.length_s, self.limits, self.params,
+                                      self.params.max_blend_s)
+        self.memo.blends[key] = found
+        return found
 
     def exactly(self, state_a: State, state_b: State, duration_s: float) -> Any:
         """The blend from A to B lasting exactly ``duration_s`` [s] (longer than the shortest)."""
@@ -1125,7 +1163,8 @@ def _sample(timeline: Timeline, plan: Plan, joint_names: Sequence[str], rate_hz:
 
 def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLimits,
             params: ComposeParams | None = None,
-            clearance: Callable[[np.ndarray], float] | None = None) -> Composition:
+            clearance: Callable[[np.ndarray], float] | None = None, *,
+            memo: ComposeMemo | None = None) -> Composition:
     """Compose the scheduled gestures into one C2 trajectory within the limits.
 
     Args:
@@ -1138,6 +1177,8 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
             distance [m] over configurations ``q`` of shape (K, n_joints); blends
             chosen among alternatives must keep it >= 0 (sampled at
             :data:`BLEND_COLLISION_RATE_HZ`). None: blends are not collision-checked.
+        memo: a :class:`ComposeMemo` shared with earlier compositions of the same
+            motions and limits (their answers are reused; the result is the same).
 
     Returns:
         A :class:`Composition` whose plan carries the composer's extra delays.
@@ -1156,7 +1197,13 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
     if len(motions) != len(gs):
         raise InputError("compose", "motions", f"expected {len(gs)} motions (one per gesture), got {len(motions)}")
     n = len(limits.joint_names)
-    ctx = _Context(tuple(gs), tuple(motions), limits, p, clearance, (limits.rest, np.zeros(n), np.zeros(n)))
+    if memo is not None:
+        if memo.limits is None:
+            memo.limits = limits
+        elif memo.limits is not limits:
+            raise InputError("compose", "memo", "a memo serves compositions under one JointLimits object")
+    ctx = _Context(tuple(gs), tuple(motions), limits, p, clearance, (limits.rest, np.zeros(n), np.zeros(n)),
+                   ComposeMemo() if memo is None else memo)
 
     played = _played(plan, motions)
     win = _windows(gs, played, p)

@@ -25,6 +25,7 @@ from . import limits
 from . import speech as speech_mod
 from ._errors import InputError
 from ._io import check_output_folder, clean_stale, stage_hook, staged_outputs, write_json_atomic
+from ._parallel import fork_map
 from .llm import script_from_llm
 from .pipeline import DEFAULT_RATE_HZ, load_library, plan_dialogue
 from .plots import plot_siw
@@ -163,16 +164,21 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
             stage_hook("siw")
             wave = SIW.from_script(script, dialogue.timings)
             emphasized = [i for span in script.emphasis_spans if span is not None for i in range(span[0], span[1] + 1)]
-            plot_siw(staging / "siw.png", wave, [w.text for w in dialogue.timings.words], emphasized,
-                     title=f"Semantic Importance Wave (sigma = {wave.sigma_s:g} s), final timeline")
             stage("write")
             write_json_atomic(staging / "script.json", script.to_json())
             stage_hook("write")
-            dialogue.write_files(staging)
+            dialogue.write_files(staging, plot=False)
+            # the figures and the page only read what is written: drawn side by side
+            drawings: list[Callable[[], object]] = [
+                lambda: plot_siw(staging / "siw.png", wave, [w.text for w in dialogue.timings.words], emphasized,
+                                 title=f"Semantic Importance Wave (sigma = {wave.sigma_s:g} s), final timeline"),
+                lambda: dialogue.plot_pulses(staging / "pulses.png")]
             if preview:
                 stage("preview")
                 stage_hook("preview")
-                export_html(staging, robot, staging / "preview.html", audio=staging / "speech.wav")
+                drawings.append(lambda: export_html(staging, robot, staging / "preview.html",
+                                                    audio=staging / "speech.wav"))
+            fork_map(lambda i: drawings[i](), len(drawings), min_items_per_worker=1)
             names = sorted(f.name for f in staging.iterdir() if f.is_file())
     stage(None)
     files = tuple(out / n for n in names) if out is not None else ()

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._errors import InfeasibleGesture, InputError
+from ._parallel import fork_map, workers
 from .broadphase import lever_arms
 
 logger = logging.getLogger(__name__)
@@ -501,6 +502,10 @@ def check_limits(t: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndar
 
 _COLLISION_CACHE: dict[tuple, tuple] = {}
 
+_PARALLEL_MIN_FRAMES = 8192
+"""Frames from which :func:`self_collision_distances` splits the work over forked
+workers (an audit of a long dialogue; shorter checks are not worth a fork)."""
+
 _DENSE_QUERY_FRACTION = 0.3
 """When more than this fraction of a frame's pairs need an exact distance, all are
 queried in one Pinocchio call (its C++ loop beats a Python loop over most pairs)."""
@@ -599,10 +604,29 @@ def self_collision_distances(robot, q: np.ndarray, pairs=None, stride: int = 1, 
         return out
     ceiling = np.inf if exact_below is None else float(exact_below)
     qs = q[idx]
+    n_chunks = 8 * workers() if idx.size >= _PARALLEL_MIN_FRAMES else 1
+    if n_chunks <= 8:
+        return _bounded_distances(robot, geom, gdata, data, lever, qs, q_full, ceiling)
+    # a long trajectory (an audit): chunks in forked workers; distances are history-free,
+    # so the result is the serial one
+    cuts = np.linspace(0, idx.size, n_chunks + 1).round().astype(int)
+    parts = fork_map(lambda c: _bounded_distances(robot, geom, gdata, data, lever, qs[cuts[c]:cuts[c + 1]],
+                                                  q_full[cuts[c]:cuts[c + 1]], ceiling), n_chunks)
+    return np.concatenate(parts)
+
+
+def _bounded_distances(robot, geom, gdata, data, lever: np.ndarray, qs: np.ndarray, q_full: np.ndarray,
+                       ceiling: float) -> np.ndarray:
+    """The per-frame minimum of :func:`self_collision_distances` over ``qs`` (F, n_joints)
+    (``q_full`` (F, nq) the same frames as full configurations), exact below ``ceiling``."""
+    import pinocchio as pin
+
+    out = np.empty(len(qs))
+    results = gdata.distanceResults
     n_pairs = len(lever)
     last_q = np.empty((n_pairs, qs.shape[1]))   # configuration of each pair's last exact query
     last_d = np.full(n_pairs, -np.inf)          # its distance then (-inf: never queried)
-    for k in range(idx.size):
+    for k in range(len(qs)):
         moved = np.einsum("pj,pj->p", np.abs(qs[k] - last_q), lever) if k else np.zeros(n_pairs)
         bound = last_d - moved
         if bound.min() >= ceiling:              # every pair keeps the ceiling: a lower bound suffices

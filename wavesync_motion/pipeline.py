@@ -57,6 +57,7 @@ from ._io import staged_outputs, write_json_atomic, write_npz_atomic, write_text
 from .compose import (
     DEFAULT_RATE_HZ,
     FINE_TRIM_STEPS,
+    ComposeMemo,
     ComposeParams,
     Composition,
     GestureMotion,
@@ -405,8 +406,6 @@ class DialogueResult:
 
     def write_files(self, folder: Path, *, plot: bool = True) -> list[str]:
         """Write the output files into an existing (staging) ``folder``; their names, sorted."""
-        from .plots import plot_pulses  # looked up per call (tests patch it)
-
         tr = self.trajectory
         write_json_atomic(folder / "schedule.json", self.schedule_json())
         write_npz_atomic(folder / "trajectory.npz", t=np.asarray(tr.t), q=np.asarray(tr.q),
@@ -417,11 +416,16 @@ class DialogueResult:
             write_wav(folder / "speech.wav", self.audio, self.sample_rate)
         write_json_atomic(folder / "audit.json", self.audit.to_json())
         if plot:
-            plot_pulses(self.plan, folder / "pulses.png",
-                        title=f"{self.robot_name}: {self.plan.params.mode}, {self.plan.params.alignment}; "
-                              f"total delay {1e3 * self.plan.total_delay_s:.0f} ms, "
-                              f"audit {'ok' if self.audit.ok else 'NOT ok'}")
+            self.plot_pulses(folder / "pulses.png")
         return sorted(f.name for f in folder.iterdir() if f.is_file())
+
+    def plot_pulses(self, path: Path) -> None:
+        """Write ``pulses.png`` (the schedule, see :func:`~.plots.plot_pulses`) to ``path``."""
+        from .plots import plot_pulses  # looked up per call (tests patch it)
+
+        plot_pulses(self.plan, path, title=f"{self.robot_name}: {self.plan.params.mode}, {self.plan.params.alignment}; "
+                                           f"total delay {1e3 * self.plan.total_delay_s:.0f} ms, "
+                                           f"audit {'ok' if self.audit.ok else 'NOT ok'}")
 
 
 def trajectory_csv(tr: Trajectory) -> str:
@@ -548,11 +552,12 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
         return checked[key]
 
     transition = _transition(robot, limits, cp) if fluent else None
+    memo = ComposeMemo()        # a recomposition reuses what the earlier ones computed
     extra_dropped: list[DroppedGesture] = []
     while True:
         plan = schedule(words, requests, params, transition)
         prepared = [_played_as(chosen[g.segment], g.replaces is not None) for g in plan.gestures]
-        comp = compose(plan, [pg.motion for pg in prepared], limits, cp, clearance=clearance)
+        comp = compose(plan, [pg.motion for pg in prepared], limits, cp, clearance=clearance, memo=memo)
         over = _over_budget(comp, params, cp) if fluent else []
         if not over:
             break
