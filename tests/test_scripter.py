@@ -30,7 +30,7 @@ def _span_of(words, phrase):
     return set(range(hits[0], hits[0] + len(want)))
 
 
-def test_paper_emphasis_on_at_least_10_of_14_events():
+def test_paper_emphasis_on_all_14_events():
     found, total = 0, 0
     for text, emphasized in TABLE_1.values():
         script = script_from_text(text)
@@ -43,7 +43,7 @@ def test_paper_emphasis_on_at_least_10_of_14_events():
             total += 1
             found += _span_of(script.words, phrase) <= mine
     assert total == 14
-    assert found >= 10, f"paper's emphasized word picked for only {found}/14 events"
+    assert found == 14, f"paper's emphasized word picked for only {found}/14 events"
 
 
 def test_scripts_are_valid_and_round_trip():
@@ -67,8 +67,10 @@ def test_deterministic():
 
 
 def _emph(text, **kw):
+    """The prosodic emphasis of each segment (where the prosody rules put it, before a
+    stroke moves onto its lexical affiliate)."""
     s = script_from_text(text, **kw)
-    return [seg.emphasized_word for seg in s.segments], s
+    return [seg.prosodic_word or seg.emphasized_word for seg in s.segments], s
 
 
 def test_rules_move_the_emphasis():
@@ -80,8 +82,8 @@ def test_rules_move_the_emphasis():
 
 
 def test_segments_split_at_punctuation_conjunctions_and_length():
-    s = script_from_text("The door is open and the lights are on; come in.")
-    assert [seg.text for seg in s.segments] == ["The door is open", "and the lights are on;", "come in."]
+    s = script_from_text("The door is open and the lights are bright; come in.")
+    assert [seg.text for seg in s.segments] == ["The door is open", "and the lights are bright;", "come in."]
     long = " ".join(["robots"] * 30)
     assert all(len(seg.words) <= 12 for seg in script_from_text(long).segments)
 

@@ -21,7 +21,18 @@ Conventions (see ``docs/speech.md``):
 * ``emphasized_word`` may be a phrase; a phrase that occurs several times in the
   segment resolves to the occurrence with the largest total weight (ties: the
   first), unless the optional ``emphasized_index`` (word index in the segment)
-  says which.
+  says which. It is the word the gesture's stroke targets.
+* Two optional keys record the semantic grounding (``docs/semantic.md``); a file
+  without them reads as before and older readers ignore them:
+
+  - ``"affiliate"``: the lexical affiliate, the word or phrase of the segment that
+    retrieves the segment's gesture from the library (its label, a synonym or a
+    tag), or null when no word does (a beat, or an action no word names);
+  - ``"prosodic_emphasis"``: where the prosody alone put the emphasis, written only
+    when the stroke was moved from there onto the affiliate.
+
+  Each takes an optional ``affiliate_index`` / ``prosodic_index`` like
+  ``emphasized_index``.
 """
 from __future__ import annotations
 
@@ -97,6 +108,12 @@ class Segment:
             phrase within the segment, or ``None``.
         action: gesture label, or ``None`` for speech without a gesture.
         emotion: emotion name (free text; :mod:`style` maps known names to motion style).
+        affiliate: inclusive word-index span of the lexical affiliate (the words that
+            retrieve ``action`` from the gesture library), or ``None`` (no gesture, a
+            beat, or no word of the segment names the action).
+        prosodic_emphasis: inclusive word-index span where the prosody alone put the
+            emphasis, when the stroke (``emphasis``) was moved from there onto the
+            affiliate; ``None`` when it was not moved.
     """
 
     text: str
@@ -105,6 +122,8 @@ class Segment:
     emphasis: tuple[int, int] | None = None
     action: str | None = None
     emotion: str = DEFAULT_EMOTION
+    affiliate: tuple[int, int] | None = None
+    prosodic_emphasis: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         source = f"segment {self.text!r}"
@@ -116,11 +135,13 @@ class Segment:
         for i, w in enumerate(self.weights):
             if not (0.0 <= w <= 1.0):
                 raise InputError(source, f"weights[{i}]", f"weight {w} is outside [0, 1]")
-        if self.emphasis is not None:
-            a, b = self.emphasis
+        for name in ("emphasis", "affiliate", "prosodic_emphasis"):
+            span = getattr(self, name)
+            if span is None:
+                continue
+            a, b = span
             if not (0 <= a <= b < len(self.words)):
-                raise InputError(source, "emphasis",
-                                 f"word span {self.emphasis} is outside 0..{len(self.words) - 1}")
+                raise InputError(source, name, f"word span {span} is outside 0..{len(self.words) - 1}")
 
     @property
     def emphasized_word(self) -> str | None:
@@ -128,6 +149,19 @@ class Segment:
         if self.emphasis is None:
             return None
         a, b = self.emphasis
+        return " ".join(self.words[a:b + 1])
+
+    @property
+    def affiliate_word(self) -> str | None:
+        """The lexical affiliate as written in ``words`` (space-joined), or None."""
+        return None if self.affiliate is None else " ".join(self.words[self.affiliate[0]:self.affiliate[1] + 1])
+
+    @property
+    def prosodic_word(self) -> str | None:
+        """Where the prosody put the emphasis before the stroke moved (space-joined), or None."""
+        if self.prosodic_emphasis is None:
+            return None
+        a, b = self.prosodic_emphasis
         return " ".join(self.words[a:b + 1])
 
     @classmethod
@@ -144,6 +178,8 @@ class Segment:
         words = tuple(t[0] for t in tokens)
         weights = _weights_from_json(obj.get("word_importance"), words, source, f"{where}.word_importance")
         emphasis = _emphasis_from_json(obj, words, weights, source, where)
+        affiliate = _emphasis_from_json(obj, words, weights, source, where, "affiliate", "affiliate_index")
+        prosodic = _emphasis_from_json(obj, words, weights, source, where, "prosodic_emphasis", "prosodic_index")
         action = _action_from_json(obj.get("body_language"), source, f"{where}.body_language")
         emotion = obj.get("emotion", DEFAULT_EMOTION)
         if emotion is None:
@@ -151,7 +187,7 @@ class Segment:
         if not isinstance(emotion, str) or not emotion.strip():
             raise InputError(source, f"{where}.emotion", f"expected a non-empty string, got {brief(emotion)}")
         return cls(text=text, words=words, weights=weights, emphasis=emphasis, action=action,
-                   emotion=emotion.strip())
+                   emotion=emotion.strip(), affiliate=affiliate, prosodic_emphasis=prosodic)
 
     def to_json(self) -> dict:
         """This segment as a scene-file entry (``word_importance`` keys are lower-case words)."""
@@ -174,6 +210,14 @@ class Segment:
             phrase = [normalize_word(w) for w in self.words[self.emphasis[0]:self.emphasis[1] + 1]]
             if len(_find_phrase(keys, phrase)) > 1:
                 out["emphasized_index"] = self.emphasis[0]
+        for name, index_name, span in (("affiliate", "affiliate_index", self.affiliate),
+                                       ("prosodic_emphasis", "prosodic_index", self.prosodic_emphasis)):
+            if span is None:   # written only when known: files stay as they were otherwise
+                continue
+            out[name] = " ".join(self.words[span[0]:span[1] + 1])
+            phrase = [normalize_word(w) for w in self.words[span[0]:span[1] + 1]]
+            if len(_find_phrase(keys, phrase)) > 1:
+                out[index_name] = span[0]
         return out
 
 
@@ -332,24 +376,26 @@ def _find_phrase(keys: Sequence[str], phrase: Sequence[str]) -> list[int]:
 
 
 def _emphasis_from_json(obj: Mapping, words: tuple[str, ...], weights: tuple[float, ...],
-                        source: str, where: str) -> tuple[int, int] | None:
-    ew = obj.get("emphasized_word")
+                        source: str, where: str, name: str = "emphasized_word",
+                        index_name: str = "emphasized_index") -> tuple[int, int] | None:
+    """Word span of the phrase under key ``name`` (``emphasized_word``, ``affiliate``, ...)."""
+    ew = obj.get(name)
     if ew is None or (isinstance(ew, str) and not ew.strip()):
         return None
     if not isinstance(ew, str):
-        raise InputError(source, f"{where}.emphasized_word", f"expected a string or null, got {type(ew).__name__}")
+        raise InputError(source, f"{where}.{name}", f"expected a string or null, got {type(ew).__name__}")
     phrase = [_key(t[0]) for t in tokenize(ew)]
     if not phrase:
-        raise InputError(source, f"{where}.emphasized_word", f"no word in {ew!r}")
+        raise InputError(source, f"{where}.{name}", f"no word in {ew!r}")
     keys = [_key(w) for w in words]
     starts = _find_phrase(keys, phrase)
     if not starts:
-        raise InputError(source, f"{where}.emphasized_word", f"{ew!r} is not in the text {' '.join(words)!r}")
+        raise InputError(source, f"{where}.{name}", f"{ew!r} is not in the text {' '.join(words)!r}")
     n = len(phrase)
-    idx = obj.get("emphasized_index")
+    idx = obj.get(index_name)
     if idx is not None:
         if isinstance(idx, bool) or not isinstance(idx, int) or idx not in starts:
-            raise InputError(source, f"{where}.emphasized_index",
+            raise InputError(source, f"{where}.{index_name}",
                              f"expected one of {starts} (where {ew!r} starts), got {brief(idx)}")
         return (idx, idx + n - 1)
     best = max(starts, key=lambda s: (sum(weights[s:s + n]), -s))

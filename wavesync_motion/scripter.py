@@ -1,22 +1,32 @@
 """Offline scripter: text -> :class:`~wavesync_motion.script.Script`, deterministic, no model.
 
-It stands in for the paper's LLM stage with explicit rules (``docs/speech.md``):
+It stands in for the paper's LLM stage with explicit rules (``docs/speech.md``,
+``docs/semantic.md``):
 
-1. **Segments**: split at punctuation (, ; : . ! ? ... dashes), before conjunctions
-   that open a clause, before a second gesture word of another label (moving the
-   cut back over determiners, degree adverbs, auxiliaries and copulas), and at
-   :data:`MAX_SEGMENT_WORDS`.
+1. **Segments** follow phrases: split at punctuation (, ; : . ! ? ... dashes),
+   before conjunctions that open a clause, before a second strong gesture word of
+   another label (moving the cut back over determiners, degree adverbs, auxiliaries,
+   prepositions and subject pronouns), and at :data:`MAX_SEGMENT_WORDS`. A segment
+   other than the last never ends on a word of :data:`NO_END_WORDS` (an article, a
+   possessive, a preposition, a conjunction, "to", an auxiliary, a subject pronoun):
+   its cut moves back, or the segment joins the next.
 2. **Importance** of each word: lexical rarity from ``wordfreq`` (Zipf scale) plus
    rules for negation, intensifiers, superlatives, deixis, numbers, exclamations,
    capitals, gesture words and the phrase-final (nuclear-stress) position.
-3. **Emphasis**: the highest-scoring word, widened to "must not" style negations
-   and to multi-word gesture phrases ("safety line").
-4. **Gesture**: the emphasized word's label, else the segment's best gesture word,
-   else :data:`FALLBACK_LABEL`; none when the segment has no salient word.
-5. **Emotion**: from cue words and punctuation, inherited within a sentence.
+3. **Prosodic emphasis**: the highest-scoring word, widened to "must not" style
+   negations and to multi-word gesture phrases ("safety line").
+4. **Gesture**: the segment's best depictable gesture word (a word that retrieves a
+   non-beat gesture in its depictive sense, :func:`depicts`) chooses the gesture if it
+   scores at least :data:`AFFILIATE_MIN_SHARE` of the prosodic peak; else a beat
+   (:data:`FALLBACK_LABEL`) on the peak; none when the segment has no salient word.
+5. **Lexical affiliate** (:func:`ground_segment`, shared with the LLM path): the
+   stroke of a gesture chosen because of a word targets that word; the script
+   records the affiliate and, when the stroke moved, the prosodic emphasis.
+6. **Emotion**: from cue words and punctuation, inherited within a sentence.
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import re
 from collections.abc import Iterable, Mapping, Sequence
@@ -26,32 +36,72 @@ from . import limits
 from ._errors import InputError
 from .script import DEFAULT_EMOTION, Script, Segment, normalize_word, tokenize
 
-__all__ = ["DEFAULT_VOCABULARY", "FALLBACK_LABEL", "script_from_text", "word_scores"]
+__all__ = ["DEFAULT_TYPES", "DEFAULT_VOCABULARY", "FALLBACK_LABEL", "GESTURE_TYPES", "NO_END_WORDS", "depicts",
+           "ground_script", "ground_segment", "grounding_notes", "script_from_text", "word_scores"]
 
 #: Gesture used when no word of a salient segment retrieves a label.
 FALLBACK_LABEL = "beat"
 
-#: label -> words and phrases that retrieve it (synonyms + tags). The gesture
-#: library provides its own; this default covers the shipped labels.
+#: label -> words and phrases that retrieve it (synonyms + tags): the shipped G1
+#: library's :meth:`~wavesync_motion.library.GestureLibrary.vocabulary` (a test keeps
+#: them equal), for scripting without a library. Pass a library's own otherwise.
 DEFAULT_VOCABULARY: Mapping[str, tuple[str, ...]] = {
-    "hello": ("hello", "hi", "hey", "greetings", "good morning", "good afternoon", "good evening", "goodbye", "bye"),
-    "welcome": ("welcome", "greet", "invite", "come in", "join us"),
-    "our": ("our", "ours", "ourselves", "together"),  # not bare "we"/"us": every clause would gesture
-    "point": ("point", "there", "here", "over there", "look", "direction", "indicate"),
-    "small": ("small", "little", "tiny", "minor", "slight", "few", "bit"),
-    "bypass": ("bypass", "overlook", "skip", "ignore", "neglect", "avoid", "circumvent", "around"),
-    "big": ("big", "huge", "enormous", "giant", "massive", "large", "significant", "major", "vast", "immense"),
-    "tall": ("tall", "high", "height", "up", "above", "tower", "rise", "top"),
-    "wide": ("wide", "broad", "width", "across", "spread", "everywhere", "whole"),
-    "attention": ("attention", "listen", "notice", "alert", "focus", "important", "heads up", "look out"),
-    "no": ("no", "not", "never", "nope", "cannot", "forbidden", "refuse", "deny"),
-    "safety_line": ("safety line", "boundary", "border", "edge", "limit"),
-    "wait": ("wait", "hold on", "hang on", "just a moment", "one moment", "one second", "pause", "patience"),
-    "beat": ("beat",),
-    "present": ("present", "introduce", "show", "offer", "demonstrate", "here is"),
-    "think": ("think", "consider", "wonder", "idea", "maybe", "perhaps", "hmm", "imagine", "guess"),
-    "that": ("that", "this", "these", "those"),
-    "stop": ("stop", "halt", "enough", "freeze", "quit"),
+    "attention": ("attention", "listen", "notice", "alert", "warning", "warn", "careful", "caution", "note",
+        "heads up", "focus", "watch out", "look out", "raise"),
+    "beat": ("beat", "so", "and", "also", "then", "now", "indeed", "really", "very", "actually", "absolutely",
+        "definitely", "certainly", "just", "key", "point is", "baton", "emphasis", "rhythm"),
+    "big": ("big", "huge", "enormous", "large", "significant", "giant", "gigantic", "massive", "immense",
+        "great", "major", "tremendous", "vast", "consequences", "much", "size", "magnitude", "emphasis"),
+    "bypass": ("bypass", "overlooked", "overlook", "skip", "skipped", "avoid", "around", "ignore", "ignored",
+        "miss", "missed", "neglect", "neglected", "sidestep", "circumvent", "detour", "past", "path"),
+    "everyone": ("everyone", "everybody", "all", "all of you", "you all", "audience", "people", "guys", "folks",
+        "ladies and gentlemen", "friends", "colleagues", "group", "inclusive"),
+    "hello": ("hello", "hi", "hey", "hiya", "howdy", "greetings", "greet", "good morning", "good afternoon",
+        "good evening", "bye", "goodbye", "farewell", "wave", "greeting", "emblem", "social"),
+    "me": ("me", "myself", "my", "mine", "i", "personally", "self", "speaker"),
+    "no": ("no", "not", "never", "must not", "mustn't", "don't", "do not", "cannot", "can't", "nope",
+        "forbidden", "prohibited", "refuse", "deny", "wrong", "none", "nor", "neither", "negation", "refusal",
+        "prohibition", "warning"),
+    "our": ("our", "ours", "we", "us", "ourselves", "together", "team", "community", "collective", "self",
+        "inclusive", "group", "possession"),
+    "point": ("point", "this", "issue", "here", "look", "see", "specifically", "exactly", "particular",
+        "problem", "item", "thing", "reference"),
+    "present": ("present", "offer", "show", "give", "introduce", "provide", "propose", "suggest", "share",
+        "here is", "research", "space", "presenting", "demonstrate", "conduit"),
+    "safety_line": ("safety line", "line", "boundary", "border", "limit", "edge", "threshold", "barrier",
+        "step over", "cross", "perimeter", "level", "flat", "horizon", "horizontal", "warning"),
+    "small": ("small", "little", "tiny", "minor", "slight", "minute", "few", "bit", "narrow", "minimal", "less",
+        "smaller", "miniature", "modest", "size", "quantity"),
+    "stop": ("stop", "halt", "enough", "stay", "freeze", "stand back", "step back", "back off", "no further",
+        "danger", "dangerous", "quit", "prohibition", "warning"),
+    "tall": ("tall", "high", "higher", "height", "reach", "up", "above", "top", "tower", "towering", "rise",
+        "grow", "sky", "elevated", "lofty", "taller", "size", "vertical"),
+    "that": ("that", "those", "there", "over there", "yonder", "them", "they", "the other", "elsewhere",
+        "beyond", "outside", "point", "reference", "distal"),
+    "think": ("think", "thinking", "consider", "wonder", "ponder", "hmm", "idea", "imagine", "suppose", "maybe",
+        "perhaps", "guess", "believe", "let's see", "remember", "reflect", "figure out", "reflection",
+        "uncertainty", "pondering"),
+    "wait": ("wait", "moment", "a moment", "one moment", "hold on", "hang on", "pause", "patience", "patient",
+        "second", "just a second", "slow", "slowly", "easy", "hold", "time"),
+    "welcome": ("welcome", "welcomes", "welcomed", "invite", "invited", "invitation", "join", "come in",
+        "please", "glad", "pleased", "delighted", "embrace", "open", "greeting", "hospitality"),
+    "wide": ("wide", "broad", "width", "across", "spread", "expansive", "extensive", "everywhere", "whole",
+        "entire", "bodies", "extremely", "panorama", "size", "horizontal", "extent"),
+    "you": ("you", "your", "yours", "yourself", "yourselves", "listener", "addressee"),
+}
+
+#: The gesture types of the library (:class:`~wavesync_motion.library.Sidecar`).
+GESTURE_TYPES = ("beat", "deictic", "iconic", "metaphoric")
+
+#: label -> gesture type of :data:`DEFAULT_VOCABULARY`'s labels. A label that a
+#: ``types`` mapping does not name is depictive (not a beat), except
+#: :data:`FALLBACK_LABEL`.
+DEFAULT_TYPES: Mapping[str, str] = {
+    "attention": "metaphoric", "beat": "beat", "big": "iconic", "bypass": "iconic", "everyone": "deictic",
+    "hello": "metaphoric", "me": "deictic", "no": "metaphoric", "our": "deictic", "point": "deictic",
+    "present": "metaphoric", "safety_line": "iconic", "small": "iconic", "stop": "metaphoric", "tall": "iconic",
+    "that": "deictic", "think": "metaphoric", "wait": "metaphoric", "welcome": "metaphoric", "wide": "iconic",
+    "you": "deictic",
 }
 
 # ---- segmentation parameters ----
@@ -59,9 +109,9 @@ DEFAULT_VOCABULARY: Mapping[str, tuple[str, ...]] = {
 MAX_SEGMENT_WORDS = 12
 #: A conjunction opens a new segment only if both sides keep this many words.
 MIN_CONJUNCTION_SIDE_WORDS = 2
-#: A cut before a second gesture word leaves at least this many words on each side
-#: (so "Hello everyone," stays one segment with one gesture: a gesture of 1.5-3 s
-#: per single word would only buy pauses).
+#: A cut before a second gesture word leaves at least this many words after it (so
+#: "Hello everyone," stays one segment with one gesture: a gesture of 1.5-3 s per
+#: single word would only buy pauses); the words before it need one content word.
 MIN_GESTURE_SPLIT_WORDS = 2
 
 # ---- importance parameters (a score is later scaled so a segment's best word is 1) ----
@@ -89,6 +139,10 @@ FINAL_POSITION_BOOST = 0.15
 #: A segment gets a gesture only if a word retrieves a label or some word's lexical
 #: score (without the positional boost) reaches this.
 MIN_GESTURE_SCORE = 0.35
+#: A depictable gesture word chooses the segment's gesture (and takes its stroke) only
+#: if its score is at least this share of the segment's prosodic peak; a weaker one
+#: (an unstressed "I", "we", "they" far below the peak) leaves a beat on the peak.
+AFFILIATE_MIN_SHARE = 0.5
 
 _DETERMINERS = set("the a an this that these those my your his her its our their some any every each "
                    "no another such what which whose".split())
@@ -120,7 +174,46 @@ _SUPERLATIVES = {"best", "worst", "most", "least", "last", "first", "greatest", 
 _NOT_SUPERLATIVE = set("interest honest forest request test rest guest west nest chest suggest protest "
                        "contest harvest modest invest digest arrest manifest latest est".split())
 _INTERJECTIONS = set("oh wow hey ah hmm um uh ouch oops yes yeah okay ok".split())
-_WALKBACK = _DETERMINERS | _INTENSIFIERS | _AUXILIARIES | {"not"}
+_SUBJECT_PRONOUNS = {"i", "we", "they", "he", "she", "who"}
+_WALKBACK = _DETERMINERS | _INTENSIFIERS | _AUXILIARIES | _PREPOSITIONS | _SUBJECT_PRONOUNS | {"not", "let's"}
+
+#: Words a segment other than the last never ends on: articles, possessive and other
+#: determiners, prepositions (particles too: "sit down, please" stays one segment),
+#: conjunctions, "to", auxiliaries and modals, subject pronouns. Object pronouns
+#: ("thank you,"), "here"/"there" and a negation ("must not") may end a segment: they
+#: carry an accent there.
+NO_END_WORDS = frozenset(
+    {"a", "an", "the", "my", "your", "his", "her", "its", "our", "their", "whose", "this", "that", "these",
+     "those", "every", "each", "another", "such", "some", "any", "let's", "than", "as", "like"}
+    | _PREPOSITIONS | (_CONJUNCTIONS - {"then"}) | _AUXILIARIES | _SUBJECT_PRONOUNS)
+
+# ---- word senses: a library word retrieves its gesture only where it depicts it ----
+#: Words some gesture libraries list as synonyms or tags whose everyday sense does not
+#: depict the gesture ("great" is "very good" far more often than "large"; "much" in
+#: "thank you very much"; "extremely" is a degree adverb; "time", "space", "research",
+#: "bodies", "consequences" are things, not shapes). They never choose a gesture, and
+#: a beat marks their emphasis instead (docs/semantic.md).
+NON_DEPICTIVE = frozenset({"great", "much", "extremely", "time", "space", "research", "bodies", "consequences",
+                           "easy", "hold", "key", "past"})
+#: Words of a greeting or an invitation; "please", "glad", "open", ... retrieve a
+#: greeting gesture only in a sentence with one of them (or with "see you").
+GREETING_CUES = frozenset({"hello", "hi", "hey", "hiya", "howdy", "welcome", "welcomes", "welcomed", "greetings",
+                           "morning", "afternoon", "evening", "meet", "bye", "goodbye", "farewell", "join", "come",
+                           "thank", "thanks", "invite", "invited", "aboard"})
+_GREETING_ONLY = frozenset({"please", "glad", "pleased", "delighted", "open", "embrace"})
+_PARTICLE_VERBS = frozenset({"set", "pick", "give", "end", "make", "show", "wake", "hurry", "sign", "shut", "back",
+                             "catch", "keep", "sum", "clean", "fill", "pay", "speak", "hang", "mix", "break",
+                             "picked", "gave", "ended", "made", "showed", "woke", "signed", "kept", "filled",
+                             "paid", "sets", "picks", "gives", "ends", "makes", "shows", "wakes"})
+_LOOK_TARGETS = frozenset({"at", "here", "there", "over", "up", "down", "around", "out", "this", "that", "these",
+                           "those"})
+_CLAUSE_INTRODUCERS = frozenset({"so", "such", "now", "think", "thought", "know", "knew", "say", "said", "says",
+                                 "believe", "hope", "sure", "mean", "meant", "means", "seems", "tell", "told",
+                                 "shows", "show", "realize", "see", "saw", "feel", "felt", "wish", "guess"})
+_BE_FORMS = frozenset({"is", "are", "was", "were", "be", "'s", "isn't", "aren't", "wasn't", "weren't", "will",
+                       "would", "must", "might", "may", "can", "could", "should", "seems", "seem", "has", "have",
+                       "had"})
+_PRONOUN_OBJECTS = frozenset({"you", "me", "him", "her", "them", "us", "it"})
 
 #: emotion -> cue words/phrases; the emotion with most cues wins, ties by this order.
 EMOTION_CUES: Mapping[str, tuple[str, ...]] = {
@@ -138,6 +231,7 @@ EMOTION_CUES: Mapping[str, tuple[str, ...]] = {
 }
 
 _STRONG_BREAK_RE = re.compile(r"[.!?;:\u2026\u2014\u2013]|--|\s-\s")
+_SENTENCE_END_RE = re.compile(r"[.!?\u2026]")
 _COMMA_RE = re.compile(r"[,()\"\u201c\u201d]")
 
 
@@ -205,6 +299,61 @@ class _Vocabulary:
         return None
 
 
+def depicts(keys: Sequence[str], i: int, n: int = 1, context: Iterable[str] | None = None) -> bool:
+    """Whether the library word or phrase ``keys[i:i + n]`` is used in its depictive sense.
+
+    The rules (``docs/semantic.md``): :data:`NON_DEPICTIVE` words never depict;
+    "please", "glad", "open", ... only in a greeting (a word of :data:`GREETING_CUES`
+    or "see you" in ``context``); "that" not as a conjunction or relative pronoun
+    (before a subject or a determiner, after "so", "think", "said", ... or a noun
+    followed by a verb form); "there" not in "there is/are"; "see" not in "see you";
+    "look" only towards something ("look at", "look up", "look!"); "up" not as a verb
+    particle ("set up", "pick up") nor in "up to"; "around" not before a number;
+    "all" only next to "you"/"of us"; "point" and "present" not as nouns (after a
+    determiner, "at present"); "miss" not before a person ("I missed you").
+    Phrases (n > 1) always depict.
+
+    Args:
+        keys: normalized words of the phrase or sentence, shape (n_words,).
+        i: index of the word; n: words of the vocabulary entry starting there.
+        context: normalized words (and bigrams "a b") of the whole sentence; default ``keys``.
+    """
+    if n > 1:
+        return True
+    k = keys[i]
+    prev = keys[i - 1] if i > 0 else ""
+    nxt = keys[i + 1] if i + 1 < len(keys) else ""
+    if k in NON_DEPICTIVE:
+        return False
+    if k in _GREETING_ONLY:
+        ctx = set(keys) if context is None else set(context)
+        bigrams = {f"{a} {b}" for a, b in zip(keys, keys[1:])}
+        return bool(ctx & GREETING_CUES) or "see you" in ctx or "see you" in bigrams
+    if k == "that":
+        if nxt in _SUBJECT_PRONOUNS | {"you", "it", "the", "a", "an", "this", "my", "your", "our", "their"}:
+            return False
+        if prev in _CLAUSE_INTRODUCERS:
+            return False
+        return not (prev and not _is_function(prev) and nxt in _BE_FORMS)  # "the box that is red"
+    if k == "there":
+        return nxt not in _BE_FORMS and nxt not in {"'s", "is", "are"} or prev in {"over", "up", "down", "out", "in"}
+    if k == "see":
+        return nxt not in {"you", "ya"}
+    if k in ("look", "looks", "looking"):
+        return nxt in _LOOK_TARGETS or nxt == ""
+    if k == "up":
+        return prev not in _PARTICLE_VERBS and nxt != "to"
+    if k == "around":
+        return not (nxt[:1].isdigit() or nxt in _NUMBER_WORDS or nxt in {"noon", "midnight"})
+    if k == "all":
+        return prev in {"you", "y'all", "hi", "hello", "hey", "thanks", "everyone"} or nxt == "of" or nxt == "you"
+    if k in ("point", "present"):
+        return prev not in _DETERMINERS and prev != "at"
+    if k in ("miss", "missed", "misses"):
+        return nxt not in _PRONOUN_OBJECTS
+    return True
+
+
 def _tokens(text: str) -> list[_Tok]:
     toks = tokenize(text)
     out = []
@@ -218,7 +367,8 @@ def _is_function(key: str) -> bool:
     return key in FUNCTION_WORDS or key.endswith("n't")
 
 
-def _split_phrase(idx: list[int], toks: list[_Tok], vocab: _Vocabulary) -> list[list[int]]:
+def _split_phrase(idx: list[int], toks: list[_Tok], vocab: _Vocabulary, labels: _Labels,
+                  context: frozenset[str]) -> list[list[int]]:
     """Cut one punctuation phrase (token indices) at conjunctions, gesture words, length."""
     keys = [toks[i].key for i in idx]
     cuts = set()
@@ -226,13 +376,11 @@ def _split_phrase(idx: list[int], toks: list[_Tok], vocab: _Vocabulary) -> list[
         if keys[p] in _SPLIT_CONJUNCTIONS and keys[p - 1] not in _SPLIT_CONJUNCTIONS:
             cuts.add(p)
     pieces = _cut(list(range(len(idx))), cuts)
+    hits = _gesture_hits(keys, vocab, context)
     out = []
     for piece in pieces:
-        out += _split_by_gestures(piece, keys, vocab)
-    final = []
-    for piece in out:
-        final += _split_long(piece, keys)
-    return [[idx[p] for p in piece] for piece in final]
+        out += _split_by_gestures(piece, keys, hits, labels)
+    return [[idx[p] for p in piece] for piece in out]
 
 
 def _cut(seq: list[int], cuts: Iterable[int]) -> list[list[int]]:
@@ -245,62 +393,155 @@ def _cut(seq: list[int], cuts: Iterable[int]) -> list[list[int]]:
     return out
 
 
-def _split_by_gestures(piece: list[int], keys: list[str], vocab: _Vocabulary) -> list[list[int]]:
-    """One gesture per segment: cut before the phrase of a gesture word whose label
-    differs from the previous one, if both sides keep a content word."""
+def _strong(keys: list[str], hit: tuple[str, int, int]) -> bool:
+    """A gesture word that may open a segment of its own: a content word, a negation,
+    or a possessive that names its gesture before its noun ("to | our research").
+    Pronouns ("you", "me", "they") and demonstratives stay with their verb or noun."""
+    label, a, b = hit
+    words = keys[a:b + 1]
+    if any(not _is_function(k) or k in _NEGATIONS for k in words):
+        return True
+    names_label = tuple(words) == tuple(label.replace("_", " ").split())
+    return names_label and words[-1] in _POSSESSIVES and b + 1 < len(keys) and not _is_function(keys[b + 1])
+
+
+_POSSESSIVES = frozenset({"our", "my", "your", "their", "his", "her"})
+
+
+def _split_by_gestures(piece: list[int], keys: list[str], hits: list[tuple[str, int, int] | None],
+                       labels: _Labels) -> list[list[int]]:
+    """One gesture per segment: cut before the phrase of a strong gesture word whose
+    label differs from the previous one, if the left keeps a content word and the
+    right :data:`MIN_GESTURE_SPLIT_WORDS` words with a content word."""
     cuts: list[int] = []
     prev_label = None
+    prev_end = piece[0] - 1          # last word of the previous gesture phrase
     p = piece[0]
     while p <= piece[-1]:
-        m = vocab.match(keys[:piece[-1] + 1], p)
-        if m is None or m[0] == FALLBACK_LABEL:
+        h = hits[p]
+        if h is None or labels.is_beat(h[0]) or not _strong(keys, h):
             p += 1
             continue
-        label, n = m
+        label, a, b = h
         if prev_label is not None and label != prev_label:
-            c = p
-            while c - 1 > (cuts[-1] if cuts else piece[0]) and keys[c - 1] in _WALKBACK:
-                c -= 1
             lo = cuts[-1] if cuts else piece[0]
+            c = a
+            while c - 1 > max(lo, prev_end) and keys[c - 1] in _WALKBACK:
+                c -= 1
             left = keys[lo:c]
             right = keys[c:piece[-1] + 1]
-            if c > lo and min(len(left), len(right)) >= MIN_GESTURE_SPLIT_WORDS \
+            if c > lo and len(right) >= MIN_GESTURE_SPLIT_WORDS \
                     and any(not _is_function(k) for k in left) and any(not _is_function(k) for k in right):
                 cuts.append(c)
         prev_label = label
-        p += n
+        prev_end = b
+        p = b + 1
     return _cut(piece, cuts)
 
 
+def _no_end(key: str) -> bool:
+    return key in NO_END_WORDS
+
+
 def _split_long(piece: list[int], keys: list[str]) -> list[list[int]]:
+    """Halve a segment longer than :data:`MAX_SEGMENT_WORDS`, preferring a cut before a
+    conjunction or preposition near the middle, never after a :data:`NO_END_WORDS` word."""
     if len(piece) <= MAX_SEGMENT_WORDS:
         return [piece]
     mid = len(piece) // 2
-    # prefer a cut before a conjunction or preposition near the middle
-    candidates = [p for p in range(2, len(piece) - 1) if keys[piece[p]] in _CONJUNCTIONS | _PREPOSITIONS]
-    c = min(candidates, key=lambda p: (abs(p - mid), p)) if candidates else mid
-    if abs(c - mid) > len(piece) // 4:
-        c = mid
+    allowed = [p for p in range(1, len(piece)) if not _no_end(keys[piece[p - 1]])]
+    if not allowed:
+        allowed = list(range(1, len(piece)))
+    preferred = [p for p in allowed if 2 <= p < len(piece) - 1 and keys[piece[p]] in _CONJUNCTIONS | _PREPOSITIONS
+                 and abs(p - mid) <= len(piece) // 4]
+    c = min(preferred or allowed, key=lambda p: (abs(p - mid), p))
     return _split_long(piece[:c], keys) + _split_long(piece[c:], keys)
 
 
-def _segment_indices(toks: list[_Tok], vocab: _Vocabulary) -> list[list[int]]:
+def _fix_ends(segments: list[list[int]], keys: list[str], forced: set[int], sentence_ends: set[int]
+              ) -> list[list[int]]:
+    """No segment but the last ends on a :data:`NO_END_WORDS` word: a cut the rules
+    chose moves back before those words (if a word is left); a segment cut by
+    punctuation (its last token in ``forced``), or of such words only, joins the next.
+    A sentence's last segment (its last token in ``sentence_ends``) stays: a segment
+    never spans two sentences ("Come in. Sit down.")."""
+    out = [list(s) for s in segments]
+    j = 0
+    while j < len(out) - 1:
+        seg = out[j]
+        if not _no_end(keys[seg[-1]]) or seg[-1] in sentence_ends:
+            j += 1
+            continue
+        k = len(seg)
+        while k > 0 and _no_end(keys[seg[k - 1]]):
+            k -= 1
+        if seg[-1] not in forced and k > 0:
+            out[j + 1] = seg[k:] + out[j + 1]
+            out[j] = seg[:k]
+            j += 1
+        else:
+            out[j] = seg + out.pop(j + 1)
+    return out
+
+
+def _segment_indices(toks: list[_Tok], vocab: _Vocabulary, labels: _Labels) -> list[list[int]]:
     phrases, cur = [], []
+    forced, sentence_ends = set(), set()
     for i, t in enumerate(toks):
         cur.append(i)
         if _STRONG_BREAK_RE.search(t.brk) or _COMMA_RE.search(t.brk):
             phrases.append(cur)
+            forced.add(i)
             cur = []
+        if _SENTENCE_END_RE.search(t.brk):
+            sentence_ends.add(i)
     if cur:
         phrases.append(cur)
+    contexts = _sentence_contexts(toks)
     out = []
     for ph in phrases:
-        out += _split_phrase(ph, toks, vocab)
+        out += _split_phrase(ph, toks, vocab, labels, contexts[ph[0]])
+    keys = [t.key for t in toks]
+    out = _fix_ends(out, keys, forced, sentence_ends)
+    final = []
+    for seg in out:
+        final += _split_long(seg, keys)
+    return final
+
+
+def _sentence_contexts(toks: list[_Tok]) -> list[frozenset[str]]:
+    """Per token: the words and bigrams ("see you") of its sentence (for :func:`depicts`)."""
+    out: list[frozenset[str]] = []
+    sentence: list[int] = []
+
+    def close() -> None:
+        keys = [toks[i].key for i in sentence]
+        ctx = frozenset(keys) | frozenset(f"{a} {b}" for a, b in zip(keys, keys[1:]))
+        out.extend(ctx for _ in sentence)
+
+    for i, t in enumerate(toks):
+        sentence.append(i)
+        if re.search(r"[.!?\u2026]", t.brk):
+            close()
+            sentence = []
+    if sentence:
+        close()
     return out
 
 
+class _Labels:
+    """Which labels are beats (from a label -> gesture type mapping)."""
+
+    def __init__(self, types: Mapping[str, str] | None):
+        self.types = dict(DEFAULT_TYPES if types is None else types)
+
+    def is_beat(self, label: str) -> bool:
+        return label == FALLBACK_LABEL or self.types.get(label) == "beat"
+
+
 def word_scores(words: Sequence[str], sentence_initial: Sequence[bool] | None = None,
-                exclamation: bool = False, vocabulary: Mapping[str, Iterable[str]] | None = None
+                exclamation: bool = False, vocabulary: Mapping[str, Iterable[str]] | None = None,
+                types: Mapping[str, str] | None = None, context: Iterable[str] | None = None
                 ) -> tuple[list[float], list[float]]:
     """Importance scores of one segment's words (before scaling to alpha).
 
@@ -309,6 +550,8 @@ def word_scores(words: Sequence[str], sentence_initial: Sequence[bool] | None = 
         sentence_initial: whether each word starts a sentence (for the capitals rule).
         exclamation: the segment ends with "!".
         vocabulary: label -> words; default :data:`DEFAULT_VOCABULARY`.
+        types: label -> gesture type (:data:`GESTURE_TYPES`); default :data:`DEFAULT_TYPES`.
+        context: words and bigrams of the sentence, for the word senses (:func:`depicts`).
 
     Returns:
         ``(scores, lexical)``: full scores and the scores without the phrase-final
@@ -318,7 +561,8 @@ def word_scores(words: Sequence[str], sentence_initial: Sequence[bool] | None = 
     keys = [normalize_word(w) for w in words]
     n = len(words)
     initial = list(sentence_initial) if sentence_initial is not None else [i == 0 for i in range(n)]
-    hits = _gesture_hits(keys, vocab)
+    hits = _gesture_hits(keys, vocab, context)
+    labels = _Labels(types)
     lex = []
     for i, (w, k) in enumerate(zip(words, keys)):
         func = _is_function(k)
@@ -341,7 +585,7 @@ def word_scores(words: Sequence[str], sentence_initial: Sequence[bool] | None = 
         elif w[:1].isupper() and not initial[i] and k != "i":
             s += PROPER_NOUN_BOOST
         hit = hits[i]
-        if hit is not None and hit[0] != FALLBACK_LABEL and not demonstrative_det:
+        if hit is not None and not labels.is_beat(hit[0]) and not demonstrative_det:
             s += GESTURE_WORD_BOOST
         lex.append(s)
     if exclamation:
@@ -366,9 +610,14 @@ def _is_superlative(k: str) -> bool:
     return any(_zipf(c) >= 3.0 for c in candidates if c and c != k)
 
 
-def _gesture_hits(keys: list[str], vocab: _Vocabulary) -> list[tuple[str, int, int] | None]:
-    """Per word: (label, phrase_start, phrase_end inclusive) of the vocabulary entry covering it."""
+def _gesture_hits(keys: Sequence[str], vocab: _Vocabulary, context: Iterable[str] | None = None,
+                  senses: bool = True) -> list[tuple[str, int, int] | None]:
+    """Per word: (label, phrase_start, phrase_end inclusive) of the vocabulary entry covering it.
+
+    With ``senses`` an entry used outside its depictive sense (:func:`depicts`) is no hit.
+    """
     out: list[tuple[str, int, int] | None] = [None] * len(keys)
+    ctx = None if context is None else frozenset(context)
     i = 0
     while i < len(keys):
         m = vocab.match(keys, i)
@@ -376,8 +625,9 @@ def _gesture_hits(keys: list[str], vocab: _Vocabulary) -> list[tuple[str, int, i
             i += 1
             continue
         label, n = m
-        for k in range(i, i + n):
-            out[k] = (label, i, i + n - 1)
+        if not senses or depicts(keys, i, n, ctx):
+            for k in range(i, i + n):
+                out[k] = (label, i, i + n - 1)
         i += n
     return out
 
@@ -413,7 +663,8 @@ def _emotion(keys: list[str], text: str) -> str | None:
     return max(counts, key=lambda e: (counts[e], -order.index(e)))
 
 
-def script_from_text(text: str, vocabulary: Mapping[str, Iterable[str]] | None = None) -> Script:
+def script_from_text(text: str, vocabulary: Mapping[str, Iterable[str]] | None = None,
+                     types: Mapping[str, str] | None = None) -> Script:
     """Script a text offline (deterministic: same text and vocabulary -> same script).
 
     Args:
@@ -421,10 +672,15 @@ def script_from_text(text: str, vocabulary: Mapping[str, Iterable[str]] | None =
         vocabulary: gesture label -> words/phrases that retrieve it (synonyms and
             tags, e.g. from the gesture library); default :data:`DEFAULT_VOCABULARY`.
             A word retrieving no label gets :data:`FALLBACK_LABEL` when salient.
+        types: gesture label -> type (``beat``, ``deictic``, ``iconic``,
+            ``metaphoric``); beats never take an affiliate. Default
+            :data:`DEFAULT_TYPES`; a label it does not name is not a beat.
 
     Returns:
-        A :class:`Script`: weights alpha in [0, 1] (the emphasized word of a
-        gesture segment has 1), emphasis span, action label, emotion.
+        A :class:`Script`: weights alpha in [0, 1] (the stroke word of a gesture
+        segment has 1), emphasis span (the stroke target: the lexical affiliate of a
+        depictive gesture, else the prosodic peak), affiliate, prosodic emphasis when
+        the stroke moved, action label, emotion.
 
     Raises:
         InputError: ``text`` is not a string or has no words.
@@ -436,47 +692,160 @@ def script_from_text(text: str, vocabulary: Mapping[str, Iterable[str]] | None =
     if not toks:
         raise InputError("text", "", f"no words in {text[:60]!r}")
     vocab = _vocab(vocabulary)
+    labels = _Labels(types)
+    contexts = _sentence_contexts(toks)
     segments = []
     sentence_emotion: str | None = None
-    for seg_idx in _segment_indices(toks, vocab):
+    for seg_idx in _segment_indices(toks, vocab, labels):
         first, last = toks[seg_idx[0]], toks[seg_idx[-1]]
         seg_text = text[first.start:last.end] + last.brk.rstrip()
         prev_brk = toks[seg_idx[0] - 1].brk if seg_idx[0] > 0 else "."
         new_sentence = bool(re.search(r"[.!?\u2026]", prev_brk))
         if new_sentence:
             sentence_emotion = None
+        context = frozenset().union(*(contexts[i] for i in seg_idx))
         words = [toks[i].word for i in seg_idx]
         keys = [toks[i].key for i in seg_idx]
         initial = [j == 0 and new_sentence for j in range(len(seg_idx))]
         exclamation = "!" in last.brk
-        full, lex = word_scores(words, initial, exclamation, vocabulary)
-        hits = _gesture_hits(keys, vocab)
-        has_gesture_word = any(h is not None and h[0] != FALLBACK_LABEL for h in hits)
-        best = max(range(len(words)), key=lambda i: (full[i], i))  # ties: the later word
+        full, lex = word_scores(words, initial, exclamation, vocabulary, types, context)
+        hits = _gesture_hits(keys, vocab, context)
+        cands = [i for i, h in enumerate(hits) if h is not None and not labels.is_beat(h[0])]
+        best = max(range(len(words)), key=lambda i: (full[i], i))  # the prosodic peak; ties: the later word
         action: str | None = None
         emphasis: tuple[int, int] | None = None
-        if has_gesture_word or max(lex) >= MIN_GESTURE_SCORE:
+        if cands or max(lex) >= MIN_GESTURE_SCORE:
             emphasis = _widen(best, keys, hits)
-            best_hit = hits[best]
-            label_of_emphasis = best_hit[0] if best_hit is not None else None
-            if label_of_emphasis is not None and label_of_emphasis != FALLBACK_LABEL:
-                action = label_of_emphasis
-            elif has_gesture_word:
-                cand = [(i, h[0]) for i, h in enumerate(hits) if h is not None and h[0] != FALLBACK_LABEL]
-                action = max(cand, key=lambda c: (full[c[0]], c[0]))[1]
+            chosen = max(cands, key=lambda i: (full[i], i)) if cands else None
+            if chosen is not None and full[chosen] >= AFFILIATE_MIN_SHARE * full[best]:
+                hit = hits[chosen]
+                assert hit is not None
+                action = hit[0]
             else:
                 action = FALLBACK_LABEL
             top = full[best]
             weights = tuple(round(min(1.0, max(0.0, s / top)), 2) if top > 0 else 0.0 for s in full)
-            weights = tuple(1.0 if emphasis[0] <= i <= emphasis[1] and i == best else w
-                            for i, w in enumerate(weights))
+            weights = tuple(1.0 if i == best else w for i, w in enumerate(weights))
         else:
             weights = tuple(round(min(1.0, max(0.0, s)), 2) for s in full)
         emotion = _emotion(keys, seg_text) or sentence_emotion or DEFAULT_EMOTION
         sentence_emotion = emotion if emotion != DEFAULT_EMOTION else sentence_emotion
-        segments.append(Segment(text=seg_text, words=tuple(words), weights=weights, emphasis=emphasis,
-                                action=action, emotion=emotion))
+        seg = Segment(text=seg_text, words=tuple(words), weights=weights, emphasis=emphasis, action=action,
+                      emotion=emotion)
+        segments.append(ground_segment(seg, vocabulary, types, senses=True, context=context,
+                                       keep_emphasis=False))
     return Script(segments=tuple(segments))
+
+
+# --------------------------------------------------------------------------- lexical affiliate
+
+
+def _affiliate(keys: list[str], hits: list[tuple[str, int, int] | None], action: str,
+               weights: Sequence[float]) -> tuple[int, int] | None:
+    """Span of the words retrieving ``action``: the one naming the label itself first
+    ("Wait a moment": "Wait"), then the heaviest (ties: the later), widened to a
+    negation's auxiliary ("must not")."""
+    spans = sorted({(h[1], h[2]) for h in hits if h is not None and h[0] == action})
+    if not spans:
+        return None
+    name = tuple(action.replace("_", " ").split())
+
+    def rank(span: tuple[int, int]) -> tuple[bool, float, int]:
+        return tuple(keys[span[0]:span[1] + 1]) == name, max(weights[span[0]:span[1] + 1]), span[0]
+
+    a, b = max(spans, key=rank)
+    if a == b and keys[a] in _NEGATIONS and a > 0 and keys[a - 1] in _AUXILIARIES:
+        a -= 1
+    return a, b
+
+
+def ground_segment(segment: Segment, vocabulary: Mapping[str, Iterable[str]] | None = None,
+                   types: Mapping[str, str] | None = None, *, senses: bool = False,
+                   context: Iterable[str] | None = None, keep_emphasis: bool = True) -> Segment:
+    """Put a depictive gesture's stroke on its lexical affiliate (both scripting paths).
+
+    The affiliate of a non-beat ``action`` is the word or phrase of the segment that
+    retrieves it from ``vocabulary`` (its label, a synonym or a tag). The rule
+    (``docs/semantic.md``):
+
+    * the emphasized word retrieves the action: it is the affiliate, nothing moves
+      (with ``keep_emphasis=False``, as the offline scripter does, the affiliate is the
+      segment's best word for the action wherever the emphasis is: the word naming
+      the label first, "Wait a moment" -> "Wait", then the heaviest);
+    * else a word of the segment retrieves it: the stroke (``emphasis``) moves onto it,
+      the old emphasis is kept as ``prosodic_emphasis`` and the affiliate's weight is
+      raised to the segment's highest, so the stroke word is the segment's peak;
+    * else no word names the action: it is kept as it is, with no affiliate
+      (:func:`grounding_notes` flags it).
+
+    Beats, and segments without a gesture, are returned unchanged (no affiliate).
+
+    Args:
+        segment: a segment of an offline or an LLM script.
+        vocabulary: label -> words; default :data:`DEFAULT_VOCABULARY`.
+        types: label -> gesture type; default :data:`DEFAULT_TYPES`.
+        senses: only words used in their depictive sense count (:func:`depicts`); the
+            offline scripter chose its gesture that way, an LLM chose its own sense.
+        context: words and bigrams of the sentence, for ``senses``.
+        keep_emphasis: an emphasized word that retrieves the action stays the stroke.
+    """
+    if segment.action is None or _Labels(types).is_beat(segment.action):
+        return segment
+    vocab = _vocab(vocabulary)
+    keys = [normalize_word(w) for w in segment.words]
+    hits = _gesture_hits(keys, vocab, context, senses=senses)
+    emphasis = segment.emphasis
+    if emphasis is not None and keep_emphasis:
+        covered = {hits[i][0] for i in range(emphasis[0], emphasis[1] + 1) if hits[i] is not None}  # type: ignore[index]
+        if segment.action in covered:
+            span = _affiliate(keys[emphasis[0]:emphasis[1] + 1],
+                              hits_in(hits, emphasis), segment.action, segment.weights[emphasis[0]:emphasis[1] + 1])
+            aff = emphasis if span is None else (emphasis[0] + span[0], emphasis[0] + span[1])
+            return dataclasses.replace(segment, affiliate=aff)
+    aff = _affiliate(keys, hits, segment.action, segment.weights)
+    if aff is None:
+        return dataclasses.replace(segment, affiliate=None)
+    if aff == emphasis:
+        return dataclasses.replace(segment, affiliate=aff)
+    top = max(segment.weights)
+    weights = tuple(top if aff[0] <= i <= aff[1] and keys[i] not in _AUXILIARIES else w
+                    for i, w in enumerate(segment.weights))
+    return dataclasses.replace(segment, emphasis=aff, affiliate=aff, prosodic_emphasis=emphasis, weights=weights)
+
+
+def hits_in(hits: list[tuple[str, int, int] | None], span: tuple[int, int]) -> list[tuple[str, int, int] | None]:
+    """The hits of the words of ``span``, re-indexed from its first word (phrases clipped to it)."""
+    a, b = span
+    out: list[tuple[str, int, int] | None] = []
+    for h in hits[a:b + 1]:
+        out.append(None if h is None else (h[0], max(h[1], a) - a, min(h[2], b) - a))
+    return out
+
+
+def ground_script(script: Script, vocabulary: Mapping[str, Iterable[str]] | None = None,
+                  types: Mapping[str, str] | None = None) -> Script:
+    """:func:`ground_segment` on every segment (the check of an LLM's script)."""
+    return dataclasses.replace(script, segments=tuple(ground_segment(s, vocabulary, types) for s in script.segments))
+
+
+def grounding_notes(script: Script, types: Mapping[str, str] | None = None) -> list[str]:
+    """One line per segment whose stroke moved onto its affiliate, or whose depictive
+    gesture no word of the segment names (kept, flagged); for ``say``'s summary."""
+    labels = _Labels(types)
+    out = []
+    for j, seg in enumerate(script.segments):
+        if seg.action is None or labels.is_beat(seg.action):
+            continue
+        if seg.prosodic_emphasis is not None:
+            out.append(f"segment {j}: {seg.action} stroke moved from {seg.prosodic_word!r} to its affiliate "
+                       f"{seg.affiliate_word!r}")
+        elif seg.prosodic_emphasis is None and seg.affiliate is not None and seg.emphasis is None:
+            out.append(f"segment {j}: {seg.action} stroke put on its affiliate {seg.affiliate_word!r}")
+        elif seg.affiliate is None:
+            out.append(f"segment {j}: {seg.action} kept, but no word of {seg.text!r} retrieves it "
+                       f"(stroke on {seg.emphasized_word!r})" if seg.emphasized_word else
+                       f"segment {j}: {seg.action} kept, but no word of {seg.text!r} retrieves it")
+    return out
 
 
 def _widen(best: int, keys: list[str], hits: list[tuple[str, int, int] | None]) -> tuple[int, int]:
