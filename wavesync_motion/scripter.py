@@ -126,7 +126,7 @@ NEGATION_BOOST = 0.5
 INTENSIFIER_NEXT_BOOST = 0.25
 SUPERLATIVE_BOOST = 0.3
 DEIXIS_BOOST = 0.2
-NUMBER_BOOST = 0.3
+NUMBER_BOOST = 0.45
 #: Added to the first content word of an exclamation ("Attention!", "Stop it!").
 EXCLAMATION_BOOST = 0.15
 #: An ALL-CAPS word (shouted) / a capitalized word inside a sentence (a name).
@@ -134,6 +134,9 @@ ALL_CAPS_BOOST = 0.4
 PROPER_NOUN_BOOST = 0.1
 #: A word that retrieves a gesture label (not the fallback).
 GESTURE_WORD_BOOST = 0.3
+#: Added to a greeting word that retrieves a gesture ("Hi everyone": the greeting
+#: carries the accent and the wave).
+GREETING_BOOST = 0.2
 #: The last content word of a segment carries the nuclear accent in English.
 FINAL_POSITION_BOOST = 0.15
 #: A segment gets a gesture only if a word retrieves a label or some word's lexical
@@ -141,7 +144,8 @@ FINAL_POSITION_BOOST = 0.15
 MIN_GESTURE_SCORE = 0.35
 #: A depictable gesture word chooses the segment's gesture (and takes its stroke) only
 #: if its score is at least this share of the segment's prosodic peak; a weaker one
-#: (an unstressed "I", "we", "they" far below the peak) leaves a beat on the peak.
+#: leaves a beat on the peak. A subject pronoun ("I", "we", "they": unaccented in
+#: English) must be the peak itself.
 AFFILIATE_MIN_SHARE = 0.5
 
 _DETERMINERS = set("the a an this that these those my your his her its our their some any every each "
@@ -194,7 +198,7 @@ NO_END_WORDS = frozenset(
 #: "bodies", "consequences" are things, not shapes). They never choose a gesture, and
 #: a beat marks their emphasis instead (docs/semantic.md).
 NON_DEPICTIVE = frozenset({"great", "much", "extremely", "time", "space", "research", "bodies", "consequences",
-                           "easy", "hold", "key", "past"})
+                           "easy", "hold", "key", "past", "minutes", "stayed", "stays", "staying"})
 #: Words of a greeting or an invitation; "please", "glad", "open", ... retrieve a
 #: greeting gesture only in a sentence with one of them (or with "see you").
 GREETING_CUES = frozenset({"hello", "hi", "hey", "hiya", "howdy", "welcome", "welcomes", "welcomed", "greetings",
@@ -260,10 +264,14 @@ class _Vocabulary:
 
     def __init__(self, vocabulary: Mapping[str, Iterable[str]]):
         self.index: dict[tuple[str, ...], str] = {}
+        #: single-word label names -> label ("you" -> "you", "safety_line" has none)
+        self.label_names: dict[str, str] = {}
         self.max_len = 1
         for label, words in vocabulary.items():
             if not isinstance(label, str) or not label.strip():
                 raise InputError("vocabulary", repr(label), "a gesture label must be a non-empty string")
+            if " " not in label.replace("_", " "):
+                self.label_names[normalize_word(label)] = label
             entries = [label.replace("_", " ")] + ([words] if isinstance(words, str) else list(words))
             for entry in entries:
                 phrase = tuple(normalize_word(t[0]) for t in tokenize(str(entry)))
@@ -277,8 +285,8 @@ class _Vocabulary:
     @staticmethod
     def _stems(key: str) -> list[str]:
         out = [key]
-        for suf, rep in (("ies", "y"), ("es", ""), ("s", ""), ("ed", ""), ("ed", "e"), ("ing", ""), ("ing", "e"),
-                         ("ly", "")):
+        # no "-ly": "highly", "hugely", "carefully" are not "high", "huge", "careful"
+        for suf, rep in (("ies", "y"), ("es", ""), ("s", ""), ("ed", ""), ("ed", "e"), ("ing", ""), ("ing", "e")):
             if key.endswith(suf) and len(key) - len(suf) >= 3:
                 stem = key[:-len(suf)] + rep
                 out.append(stem)
@@ -342,7 +350,11 @@ def depicts(keys: Sequence[str], i: int, n: int = 1, context: Iterable[str] | No
     if k in ("look", "looks", "looking"):
         return nxt in _LOOK_TARGETS or nxt == ""
     if k == "up":
-        return prev not in _PARTICLE_VERBS and nxt != "to"
+        after = keys[i + 2] if i + 2 < len(keys) else ""
+        return prev not in _PARTICLE_VERBS and not (nxt == "to" and (after[:1].isdigit() or after in _NUMBER_WORDS
+                                                                        or after in _PRONOUN_OBJECTS | {"now"}))
+    if k == "minute":
+        return prev in _INTENSIFIERS
     if k == "around":
         return not (nxt[:1].isdigit() or nxt in _NUMBER_WORDS or nxt in {"noon", "midnight"})
     if k == "all":
@@ -374,6 +386,8 @@ def _split_phrase(idx: list[int], toks: list[_Tok], vocab: _Vocabulary, labels: 
     cuts = set()
     for p in range(MIN_CONJUNCTION_SIDE_WORDS, len(idx) - MIN_CONJUNCTION_SIDE_WORDS + 1):
         if keys[p] in _SPLIT_CONJUNCTIONS and keys[p - 1] not in _SPLIT_CONJUNCTIONS:
+            if keys[p] in _INTENSIFIERS and not _is_function(keys[p + 1]):
+                continue  # "so high", "too late": a degree adverb, not a clause
             cuts.add(p)
     pieces = _cut(list(range(len(idx))), cuts)
     hits = _gesture_hits(keys, vocab, context)
@@ -423,7 +437,10 @@ def _split_by_gestures(piece: list[int], keys: list[str], hits: list[tuple[str, 
             p += 1
             continue
         label, a, b = h
-        if prev_label is not None and label != prev_label:
+        # adjacent gesture words of two labels form one phrase ("a few people", "big
+        # ideas"), except after a negation ("must not | step over")
+        adjacent = a == prev_end + 1 and keys[prev_end] not in _NEGATIONS and keys[a] not in _POSSESSIVES
+        if prev_label is not None and label != prev_label and not adjacent:
             lo = cuts[-1] if cuts else piece[0]
             c = a
             while c - 1 > max(lo, prev_end) and keys[c - 1] in _WALKBACK:
@@ -461,8 +478,9 @@ def _split_long(piece: list[int], keys: list[str]) -> list[list[int]]:
 def _fix_ends(segments: list[list[int]], keys: list[str], forced: set[int], sentence_ends: set[int]
               ) -> list[list[int]]:
     """No segment but the last ends on a :data:`NO_END_WORDS` word: a cut the rules
-    chose moves back before those words (if a word is left); a segment cut by
-    punctuation (its last token in ``forced``), or of such words only, joins the next.
+    chose moves back before those words (if a word is left and none of them is a
+    preposition); a segment cut by punctuation (its last token in ``forced``), ending
+    on a stranded preposition, or of such words only, joins the next.
     A sentence's last segment (its last token in ``sentence_ends``) stays: a segment
     never spans two sentences ("Come in. Sit down.")."""
     out = [list(s) for s in segments]
@@ -475,7 +493,10 @@ def _fix_ends(segments: list[list[int]], keys: list[str], forced: set[int], sent
         k = len(seg)
         while k > 0 and _no_end(keys[seg[k - 1]]):
             k -= 1
-        if seg[-1] not in forced and k > 0:
+        # a stranded preposition is a particle ending its phrase ("sit down | and"):
+        # the segment joins the next rather than losing it
+        particle = any(keys[i] in _PREPOSITIONS for i in seg[k:])
+        if seg[-1] not in forced and k > 0 and not particle:
             out[j + 1] = seg[k:] + out[j + 1]
             out[j] = seg[:k]
             j += 1
@@ -587,6 +608,8 @@ def word_scores(words: Sequence[str], sentence_initial: Sequence[bool] | None = 
         hit = hits[i]
         if hit is not None and not labels.is_beat(hit[0]) and not demonstrative_det:
             s += GESTURE_WORD_BOOST
+            if k in GREETING_CUES and k not in ("come", "join", "thank", "thanks"):
+                s += GREETING_BOOST
         lex.append(s)
     if exclamation:
         first = next((i for i, k in enumerate(keys) if not _is_function(k) or k in _INTERJECTIONS), None)
@@ -716,6 +739,8 @@ def script_from_text(text: str, vocabulary: Mapping[str, Iterable[str]] | None =
         emphasis: tuple[int, int] | None = None
         if cands or max(lex) >= MIN_GESTURE_SCORE:
             emphasis = _widen(best, keys, hits)
+            # an unaccented subject pronoun ("we BUILT") is an affiliate only as the peak itself
+            cands = [i for i in cands if keys[i] not in _SUBJECT_PRONOUNS or i == best]
             chosen = max(cands, key=lambda i: (full[i], i)) if cands else None
             if chosen is not None and full[chosen] >= AFFILIATE_MIN_SHARE * full[best]:
                 hit = hits[chosen]
@@ -741,7 +766,8 @@ def script_from_text(text: str, vocabulary: Mapping[str, Iterable[str]] | None =
 
 
 def _affiliate(keys: list[str], hits: list[tuple[str, int, int] | None], action: str,
-               weights: Sequence[float]) -> tuple[int, int] | None:
+               weights: Sequence[float], label_names: Mapping[str, str] | None = None,
+               hits_alone: Sequence[str | None] | None = None) -> tuple[int, int] | None:
     """Span of the words retrieving ``action``: the one naming the label itself first
     ("Wait a moment": "Wait"), then the heaviest (ties: the later), widened to a
     negation's auxiliary ("must not")."""
@@ -754,6 +780,13 @@ def _affiliate(keys: list[str], hits: list[tuple[str, int, int] | None], action:
         return tuple(keys[span[0]:span[1] + 1]) == name, max(weights[span[0]:span[1] + 1]), span[0]
 
     a, b = max(spans, key=rank)
+    if b > a and label_names is not None and any(k in label_names and label_names[k] != action
+                                                 for k in keys[a:b + 1]):
+        # a library tries a phrase's words as labels first ("you all" -> "you"): keep
+        # the words that name the action alone ("all")
+        alone = [i for i in range(a, b + 1) if hits_alone is not None and hits_alone[i] == action]
+        if alone:
+            a, b = alone[0], alone[-1]
     if a == b and keys[a] in _NEGATIONS and a > 0 and keys[a - 1] in _AUXILIARIES:
         a -= 1
     return a, b
@@ -802,7 +835,8 @@ def ground_segment(segment: Segment, vocabulary: Mapping[str, Iterable[str]] | N
                               hits_in(hits, emphasis), segment.action, segment.weights[emphasis[0]:emphasis[1] + 1])
             aff = emphasis if span is None else (emphasis[0] + span[0], emphasis[0] + span[1])
             return dataclasses.replace(segment, affiliate=aff)
-    aff = _affiliate(keys, hits, segment.action, segment.weights)
+    alone = [None if m is None else m[0] for m in (vocab.match([k], 0) for k in keys)]
+    aff = _affiliate(keys, hits, segment.action, segment.weights, vocab.label_names, alone)
     if aff is None:
         return dataclasses.replace(segment, affiliate=None)
     if aff == emphasis:
