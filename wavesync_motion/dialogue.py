@@ -31,7 +31,7 @@ from .plots import plot_siw
 from .preview import export_html
 from .robot import Robot
 from .script import Script
-from .scripter import script_from_text
+from .scripter import grounding_notes, script_from_text
 from .siw import SIW
 
 logger = logging.getLogger(__name__)
@@ -65,6 +65,8 @@ class SayResult:
         out_dir: where the files are, or None when nothing was written.
         files: the written files.
         stage_s: wall time of each stage [s].
+        grounding: one line per gesture whose stroke moved onto its lexical affiliate,
+            or whose gesture no word of its segment names (:func:`~.scripter.grounding_notes`).
     """
 
     script: Any
@@ -73,6 +75,7 @@ class SayResult:
     out_dir: Path | None
     files: tuple[Path, ...]
     stage_s: Mapping[str, float]
+    grounding: tuple[str, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -138,14 +141,17 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
         check_output_folder(out)
     stage("script")
     stage_hook("script")
+    notes: tuple[str, ...] = ()   # a given script is spoken as written: nothing to report
     if script is not None:
         script = script if isinstance(script, Script) else Script.from_json(script)
     elif text is None:  # not reached: exactly one of text and script is given (checked above)
         raise InputError("say", "text", "give exactly one of a text and a script")
     elif llm is not None:
-        script = script_from_llm(text, llm, library.vocabulary(), fallback=llm_fallback)
+        script = script_from_llm(text, llm, library.vocabulary(), fallback=llm_fallback, types=_types(library))
     else:
-        script = script_from_text(text, library.vocabulary())
+        script = script_from_text(text, library.vocabulary(), _types(library))
+    if text is not None:
+        notes = tuple(grounding_notes(script, _types(library)))
     stage("speech")
     stage_hook("speech")
     kwargs = {} if rate_wpm is None else {"rate_wpm": rate_wpm}
@@ -176,4 +182,9 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
             names = sorted(f.name for f in staging.iterdir() if f.is_file())
     stage(None)
     files = tuple(out / n for n in names) if out is not None else ()
-    return SayResult(script, spoken, dialogue, out, files, dict(times))
+    return SayResult(script, spoken, dialogue, out, files, dict(times), notes)
+
+
+def _types(library: Any) -> dict[str, str]:
+    """Label -> gesture type of a library's clips."""
+    return {clip.label: clip.type for clip in library}

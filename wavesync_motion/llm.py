@@ -46,7 +46,7 @@ from typing import Any
 
 from ._errors import InputError, WavesyncError
 from .script import Script, normalize_word, tokenize
-from .scripter import DEFAULT_VOCABULARY, script_from_text
+from .scripter import DEFAULT_VOCABULARY, ground_script, script_from_text
 
 __all__ = ["LLMConfig", "LLMError", "SCRIPT_SCHEMA", "script_from_llm"]
 
@@ -214,7 +214,7 @@ def _env_seconds(name: str, default: float) -> float:
 
 
 def script_from_llm(text: str, config: LLMConfig, vocabulary: Mapping[str, Iterable[str]] | None = None,
-                    fallback: bool = False) -> Script:
+                    fallback: bool = False, types: Mapping[str, str] | None = None) -> Script:
     """Ask the LLM to script ``text``, within ``config.timeout_s`` in all.
 
     Args:
@@ -223,6 +223,14 @@ def script_from_llm(text: str, config: LLMConfig, vocabulary: Mapping[str, Itera
         vocabulary: label -> words; its labels are the allowed actions (default the
             offline scripter's :data:`~wavesync_motion.scripter.DEFAULT_VOCABULARY`).
         fallback: on any :class:`LLMError`, log a warning and return the offline scripter's script.
+        types: label -> gesture type (default the offline scripter's
+            :data:`~wavesync_motion.scripter.DEFAULT_TYPES`).
+
+    The answer gets the offline scripter's affiliate check
+    (:func:`~wavesync_motion.scripter.ground_segment`): a depictive action whose
+    emphasized word does not retrieve it has its stroke moved onto the segment's word
+    that does (``prosodic_emphasis`` keeps the LLM's word), or is kept, with no
+    affiliate, when no word of the segment retrieves it.
 
     Raises:
         LLMError: unreachable or misbehaving server, the deadline passed, or no valid
@@ -234,12 +242,13 @@ def script_from_llm(text: str, config: LLMConfig, vocabulary: Mapping[str, Itera
     vocabulary = DEFAULT_VOCABULARY if vocabulary is None else vocabulary
     labels = sorted(vocabulary)
     try:
-        return _ask(text, config, labels, _Deadline(config.timeout_s))
+        script = _ask(text, config, labels, _Deadline(config.timeout_s))
     except LLMError as exc:
         if not fallback:
             raise
         log.warning("LLM scripting failed (%s); using the offline scripter", exc)
-        return script_from_text(text, vocabulary)
+        return script_from_text(text, vocabulary, types)
+    return ground_script(script, vocabulary, types)
 
 
 def _ask(text: str, config: LLMConfig, labels: list[str], deadline: _Deadline) -> Script:

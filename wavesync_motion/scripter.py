@@ -829,12 +829,12 @@ def ground_segment(segment: Segment, vocabulary: Mapping[str, Iterable[str]] | N
     hits = _gesture_hits(keys, vocab, context, senses=senses)
     emphasis = segment.emphasis
     if emphasis is not None and keep_emphasis:
-        covered = {hits[i][0] for i in range(emphasis[0], emphasis[1] + 1) if hits[i] is not None}  # type: ignore[index]
-        if segment.action in covered:
-            span = _affiliate(keys[emphasis[0]:emphasis[1] + 1],
-                              hits_in(hits, emphasis), segment.action, segment.weights[emphasis[0]:emphasis[1] + 1])
-            aff = emphasis if span is None else (emphasis[0] + span[0], emphasis[0] + span[1])
-            return dataclasses.replace(segment, affiliate=aff)
+        inner = _hits_in(hits, emphasis)
+        if any(h is not None and h[0] == segment.action for h in inner):
+            span = _affiliate(keys[emphasis[0]:emphasis[1] + 1], inner, segment.action,
+                              segment.weights[emphasis[0]:emphasis[1] + 1])
+            within = emphasis if span is None else (emphasis[0] + span[0], emphasis[0] + span[1])
+            return dataclasses.replace(segment, affiliate=within)
     alone = [None if m is None else m[0] for m in (vocab.match([k], 0) for k in keys)]
     aff = _affiliate(keys, hits, segment.action, segment.weights, vocab.label_names, alone)
     if aff is None:
@@ -847,7 +847,7 @@ def ground_segment(segment: Segment, vocabulary: Mapping[str, Iterable[str]] | N
     return dataclasses.replace(segment, emphasis=aff, affiliate=aff, prosodic_emphasis=emphasis, weights=weights)
 
 
-def hits_in(hits: list[tuple[str, int, int] | None], span: tuple[int, int]) -> list[tuple[str, int, int] | None]:
+def _hits_in(hits: list[tuple[str, int, int] | None], span: tuple[int, int]) -> list[tuple[str, int, int] | None]:
     """The hits of the words of ``span``, re-indexed from its first word (phrases clipped to it)."""
     a, b = span
     out: list[tuple[str, int, int] | None] = []

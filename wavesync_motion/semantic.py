@@ -95,6 +95,7 @@ class LabeledStats:
 
     @property
     def segmentation_accuracy(self) -> float:
+        """Share of sentences segmented exactly as labeled, in [0, 1]."""
         return self.segmented_exactly / self.sentences if self.sentences else 1.0
 
     @property
@@ -178,6 +179,7 @@ def _report(name: str, st: GroundingStats, out: list[str]) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Print the grounding report (the module docstring); returns 0."""
     from . import _paths
     from .pipeline import load_library
     from .robot import Robot

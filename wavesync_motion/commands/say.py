@@ -123,6 +123,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"  {x.label:12s} (segment {x.segment}) {what}: {x.reason}")
     if len(d.plan.dropped) > SUMMARY_LINES:
         print(f"  ... {len(d.plan.dropped) - SUMMARY_LINES} more dropped or replaced gesture(s) in schedule.json")
+    for note in result.grounding[:SUMMARY_LINES]:
+        print(f"  {note}")
+    if len(result.grounding) > SUMMARY_LINES:
+        print(f"  ... {len(result.grounding) - SUMMARY_LINES} more stroke(s) put on their affiliate, in script.json")
     lead = d.composition.lead_in_s
     audio_s = len(d.audio) / d.sample_rate if d.audio is not None and d.sample_rate else 0.0
     share = f", {100 * d.plan.total_delay_s / audio_s:.1f} % of the audio" if audio_s else ""
