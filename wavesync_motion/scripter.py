@@ -217,6 +217,7 @@ _CLAUSE_INTRODUCERS = frozenset({"so", "such", "now", "think", "thought", "know"
 _BE_FORMS = frozenset({"is", "are", "was", "were", "be", "'s", "isn't", "aren't", "wasn't", "weren't", "will",
                        "would", "must", "might", "may", "can", "could", "should", "seems", "seem", "has", "have",
                        "had"})
+_VERB_GESTURES = frozenset({"point", "present", "show", "offer", "share", "stop", "wave", "cross"})
 _PRONOUN_OBJECTS = frozenset({"you", "me", "him", "her", "them", "us", "it"})
 
 #: emotion -> cue words/phrases; the emotion with most cues wins, ties by this order.
@@ -316,9 +317,11 @@ def depicts(keys: Sequence[str], i: int, n: int = 1, context: Iterable[str] | No
     (before a subject or a determiner, after "so", "think", "said", ... or a noun
     followed by a verb form); "there" not in "there is/are"; "see" not in "see you";
     "look" only towards something ("look at", "look up", "look!"); "up" not as a verb
-    particle ("set up", "pick up") nor in "up to"; "around" not before a number;
-    "all" only next to "you"/"of us"; "point" and "present" not as nouns (after a
-    determiner, "at present"); "miss" not before a person ("I missed you").
+    particle ("set up", "pick up") nor in "up to five", "up to you"; "minute" only
+    after an intensifier, "minutes" never; "around" not before a number; "all" only
+    next to "you"/"of us"; "point", "present", "show", "offer", "share", "stop",
+    "wave", "cross" not as nouns (after a determiner, "at present"); "miss" not before
+    a person ("I missed you").
     Phrases (n > 1) always depict.
 
     Args:
@@ -359,7 +362,7 @@ def depicts(keys: Sequence[str], i: int, n: int = 1, context: Iterable[str] | No
         return not (nxt[:1].isdigit() or nxt in _NUMBER_WORDS or nxt in {"noon", "midnight"})
     if k == "all":
         return prev in {"you", "y'all", "hi", "hello", "hey", "thanks", "everyone"} or nxt == "of" or nxt == "you"
-    if k in ("point", "present"):
+    if k in _VERB_GESTURES:  # "point at" is a gesture, "the point", "the show", "at present" are things
         return prev not in _DETERMINERS and prev != "at"
     if k in ("miss", "missed", "misses"):
         return nxt not in _PRONOUN_OBJECTS
