@@ -145,3 +145,13 @@ def test_say_exits_1_when_the_audit_fails(tmp_path, capsys):
     audit = json.loads((out / "audit.json").read_text())
     assert audit["ok"] is False and audit["crossover_violations"] > 0
     assert "audit NOT ok" in capsys.readouterr().out
+
+
+def test_say_reports_strokes_moved_onto_their_affiliate(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["say", "We built a small robot with big ideas.", "--out", str(out), "--no-preview", "-q"]) == 0
+    printed = capsys.readouterr().out
+    assert "small stroke moved from 'robot' to its affiliate 'small'" in printed
+    doc = json.loads((out / "script.json").read_text())
+    small = next(e for e in doc["sequence"] if e["body_language"]["action"] == "small")
+    assert small["affiliate"] == "small" and small["prosodic_emphasis"] == "robot"
