@@ -188,7 +188,9 @@ _WALKBACK = _DETERMINERS | _INTENSIFIERS | _AUXILIARIES | _PREPOSITIONS | _SUBJE
 #: carry an accent there.
 NO_END_WORDS = frozenset(
     {"a", "an", "the", "my", "your", "his", "her", "its", "our", "their", "whose", "this", "that", "these",
-     "those", "every", "each", "another", "such", "some", "any", "let's", "than", "as", "like"}
+     "those", "every", "each", "another", "such", "some", "any", "let's", "than", "as", "like",
+     # a wh-word opens the clause it belongs to ("shows how | it works")
+     "how", "what", "where", "which", "why", "who", "whom", "whether"}
     | _PREPOSITIONS | (_CONJUNCTIONS - {"then"}) | _AUXILIARIES | _SUBJECT_PRONOUNS)
 
 # ---- word senses: a library word retrieves its gesture only where it depicts it ----
