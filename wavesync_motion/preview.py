@@ -45,6 +45,7 @@ import umsgpack
 
 from ._errors import InputError
 from ._io import captured_native_stderr, native_excerpt, write_npz_atomic, write_text_atomic
+from .kinematics import joint_placements
 from .robot import _package_dirs
 from .trajectory import Trajectory, load_trajectory
 
@@ -425,18 +426,22 @@ def _build_scene(traj: Trajectory, robot: Robot, fps: float, max_faces: int,
     data = model.createData()
     joint_ids = sorted({model.getJointId(v.joint) if v.joint != "universe" else 0 for v in visuals})
     slot = {j: k for k, j in enumerate(joint_ids)}
-    T_world_joint = np.empty((len(times), len(joint_ids), 4, 4))
-    q_ctrl = np.array(robot.neutral)
+    q_ctrl = np.tile(np.asarray(robot.neutral, dtype=float), (len(q), 1))
+    q_ctrl[:, cols] = q
+    q_full = np.tile(np.asarray(robot.neutral_full, dtype=float), (len(q), 1))
+    q_full[:, robot.q_index] = q_ctrl
     base_id = model.getFrameId(robot.profile.base_frame)
     T_world_base = None
-    for k, qk in enumerate(q):
-        q_ctrl[cols] = qk
-        pin.forwardKinematics(model, data, robot.full_configuration(q_ctrl))
-        for j in joint_ids:
-            T_world_joint[k, slot[j]] = data.oMi[j].homogeneous
-        if k == 0:
-            pin.updateFramePlacements(model, data)
-            T_world_base = data.oMf[base_id].homogeneous.copy()
+    if len(q):
+        pin.framesForwardKinematics(model, data, q_full[0])
+        T_world_base = data.oMf[base_id].homogeneous.copy()
+    T_world_joint = joint_placements(model, q_full, joint_ids)     # all keyframes at once
+    if T_world_joint is None:        # a joint type numpy's kinematics does not play: Pinocchio's loop
+        T_world_joint = np.empty((len(times), len(joint_ids), 4, 4))
+        for k, x in enumerate(q_full):
+            pin.forwardKinematics(model, data, x)
+            for j in joint_ids:
+                T_world_joint[k, slot[j]] = data.oMi[j].homogeneous
     T_local = np.stack([_meshcat_local(v) for v in visuals])
     ids = np.array([slot[model.getJointId(v.joint) if v.joint != "universe" else 0] for v in visuals])
     T_world_geom = T_world_joint[:, ids] @ T_local[None]            # (k, n_visuals, 4, 4)
