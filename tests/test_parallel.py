@@ -89,3 +89,62 @@ def test_prepare_many_in_workers_equals_prepare(g1, g1_library, monkeypatch):
     again = gesture.prepare_many(jobs, g1, retime=True)
     assert all(x is y for x, y in zip(again, serial))        # cached: the same objects
     pickle.dumps(forked[0])
+
+
+def test_hand_overs_in_workers_and_from_a_memo_give_the_serial_composition(g1, g1_library, monkeypatch):
+    """Hand-overs computed side by side, or looked up in a memo of an earlier
+    composition, give the composition of one process, bit for bit."""
+    from wavesync_motion import _paths
+    from wavesync_motion import compose as compose_mod
+    from wavesync_motion.pipeline import plan_dialogue
+    from wavesync_motion.script import Script
+    from wavesync_motion.speech import synthesize
+
+    script = Script.from_json(_paths.data_dir("scenarios") / "s1_greeting.json")
+    sp = synthesize(script)
+
+    def run():
+        return plan_dialogue(script, sp.timings, g1, g1_library, audio=sp.audio, sample_rate=sp.sample_rate, seed=0)
+
+    monkeypatch.setenv(_parallel.WORKERS_ENV, "1")
+    serial = run()
+    monkeypatch.setattr(compose_mod, "_PARALLEL_HANDOVERS", 2)
+    monkeypatch.setenv(_parallel.WORKERS_ENV, "2")
+    calls = []
+    original = compose_mod.fork_map
+    monkeypatch.setattr(compose_mod, "fork_map", lambda fn, n, **kw: calls.append(n) or original(fn, n, **kw))
+    forked = run()
+    assert calls and np.array_equal(forked.trajectory.q, serial.trajectory.q)
+    assert forked.schedule_json() == serial.schedule_json()
+
+
+def test_a_composition_from_a_memo_is_the_fresh_one(g1, g1_library, monkeypatch):
+    """The pipeline's memo (states, blends, hand-overs) answers a second composition
+    of the same plan exactly as a fresh composition would."""
+    import wavesync_motion.pipeline as pipeline
+    from wavesync_motion import _paths
+    from wavesync_motion import compose as compose_mod
+    from wavesync_motion.script import Script
+    from wavesync_motion.speech import synthesize
+
+    script = Script.from_json(_paths.data_dir("scenarios") / "s2_casual.json")
+    sp = synthesize(script)
+    original = compose_mod.compose
+    checked = []
+
+    def spy(plan, motions, limits, params=None, clearance=None, memo=None):
+        fresh = original(plan, motions, limits, params, clearance=clearance)
+        first = original(plan, motions, limits, params, clearance=clearance, memo=memo)
+        hits = len(memo.handovers)
+        again = original(plan, motions, limits, params, clearance=clearance, memo=memo)
+        assert hits > 0 and len(memo.handovers) == hits          # the second one only looked up
+        for comp in (first, again):
+            assert np.array_equal(comp.trajectory.q, fresh.trajectory.q)
+            assert [(x.t0_s, x.duration_s, x.kind, x.before, x.after) for x in comp.blends] == \
+                   [(y.t0_s, y.duration_s, y.kind, y.before, y.after) for y in fresh.blends]
+        checked.append(True)
+        return again
+
+    monkeypatch.setattr(pipeline, "compose", spy)
+    pipeline.plan_dialogue(script, sp.timings, g1, g1_library, audio=sp.audio, sample_rate=sp.sample_rate, seed=0)
+    assert checked

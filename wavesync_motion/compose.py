@@ -33,6 +33,7 @@ import numpy as np
 
 from . import limits, quintic
 from ._errors import InfeasibleGesture, InputError, WavesyncError
+from ._parallel import fork_map
 from .dmp import DMP, Modulation
 from .feasibility import POSITION_TOL_RAD, LimitReport, check_limits
 from .jerkmove import JerkLimitedMove, jerk_limited_move
@@ -94,6 +95,10 @@ FINE_TRIM_STEPS = tuple(float(x) for x in np.round(np.linspace(0.0625, 1.0, 16),
 
 BLEND_COLLISION_RATE_HZ = 50.0
 """Rate [Hz] at which candidate blends are sampled for the ``clearance`` check."""
+
+_PARALLEL_HANDOVERS = 64
+"""Hand-overs to compute from which they are computed in forked workers (a hand-over
+takes ~5 ms; fewer are not worth a fork)."""
 
 BLEND_LIMIT_FRACTION = 0.97
 """Blends are planned to this fraction of the velocity and acceleration limits:
@@ -670,10 +675,12 @@ class ComposeMemo:
     Attributes:
         states: ``(motion, t_local [s], duration [s]) -> State``.
         blends: ``(state bytes, gap [s], params) -> (T [s], blend) | None``.
+        handovers: a hand-over's inputs -> its blends, trimmed windows and delay.
     """
 
     states: dict[tuple, State] = field(default_factory=dict)
     blends: dict[tuple, tuple[float, Any] | None] = field(default_factory=dict)
+    handovers: dict[tuple, Any] = field(default_factory=dict)
     limits: JointLimits | None = None
 
 
@@ -1106,15 +1113,62 @@ def _end_blend(ctx: _Context, jl: int, win: _Windows, delays: _Delays) -> Blend:
     return Blend(t0, T, c, "end", jl, None)
 
 
+_Handover = tuple[tuple[Blend, ...], float, float, float]
+"""A hand-over computed on its own: (its blends on an undelayed timeline, the end of
+``a``'s window, the start of ``b``'s, the delay it adds [s])."""
+
+
+def _handover_key(ctx: _Context, a: int, b: int, win: _Windows) -> tuple:
+    """Everything :func:`_handover` reads about the pair (besides the context's limits,
+    parameters and clearance, which one memo shares)."""
+    ga, gb = ctx.gestures[a], ctx.gestures[b]
+    return (ctx.motion(a), ctx.motion(b), win.end[a], win.end_min[a], win.start[b], win.start_max[b],
+            ga.start_s, ga.end_s, ga.duration_s, ga.label, gb.start_s, gb.end_s, gb.duration_s, gb.label)
+
+
+def _local_handover(ctx: _Context, a: int, b: int, win: _Windows) -> _Handover:
+    """The hand-over from ``a`` to ``b`` on a timeline without the delays before it.
+
+    A hand-over reads only its own two windows and the time between them, so it is the
+    same wherever the delays of earlier hand-overs put it: computed once per pair
+    (memoized across recompositions), and shifted by the delay so far when it is laid."""
+    key = _handover_key(ctx, a, b, win)
+    hit = ctx.memo.handovers.get(key)
+    if hit is None:
+        local = _Windows({b: win.start[b]}, {a: win.end[a]}, {b: win.start_max[b]}, {a: win.end_min[a]})
+        delays = _Delays({a: 0.0}, [0.0] * (b + 1))
+        blends = _handover(ctx, a, b, local, delays)
+        hit = (tuple(blends), local.end[a], local.start[b], delays.total)
+        ctx.memo.handovers[key] = hit
+    return hit
+
+
 def _blends(ctx: _Context, plan: Plan, played: Sequence[int], win: _Windows, delays: _Delays) -> list[Blend]:
     """Every blend, left to right (schedule timeline plus the delays; ``win`` and
-    ``delays`` are updated): rest -> first gesture, each hand-over, last gesture -> rest."""
+    ``delays`` are updated): rest -> first gesture, each hand-over, last gesture -> rest.
+
+    The hand-overs are independent of each other (each reads its own two windows), so
+    a long dialogue's are computed side by side first (forked workers) and then laid
+    left to right, each shifted by the delays before it."""
     if not played:
         return []
+    pairs = list(zip(played[:-1], played[1:]))
+    todo = [(a, b) for a, b in pairs if _handover_key(ctx, a, b, win) not in ctx.memo.handovers]
+    if len(todo) >= _PARALLEL_HANDOVERS:
+        done = fork_map(lambda i: _local_handover(ctx, *todo[i], win), len(todo),
+                        min_items_per_worker=_PARALLEL_HANDOVERS // 2)
+        for (a, b), hit in zip(todo, done):
+            ctx.memo.handovers.setdefault(_handover_key(ctx, a, b, win), hit)
     blends = [_start_blend(ctx, plan, played[0], win)]
-    for a, b in zip(played[:-1], played[1:]):
+    for a, b in pairs:
         delays.reach(a + 1, b + 1)
-        blends += _handover(ctx, a, b, win, delays)
+        local, win.end[a], win.start[b], extra = _local_handover(ctx, a, b, win)
+        shift = delays.total
+        if extra > 0:
+            delays.add(b, extra)
+        # (a memo's blends may come from a composition that numbered the gestures otherwise)
+        blends += [replace(bl, t0_s=bl.t0_s + shift, before=None if bl.before is None else a,
+                           after=None if bl.after is None else b) for bl in local]
     delays.reach(played[-1] + 1, len(ctx.gestures))
     blends.append(_end_blend(ctx, played[-1], win, delays))
     return blends
