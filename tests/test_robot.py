@@ -138,12 +138,14 @@ def test_shipped_collision_pairs_match_a_fresh_curation(g1, talos):
     """robots/collision_pairs/ spares a fresh machine the curation; it must not be stale."""
     import json
 
-    from wavesync_motion.robot import SHIPPED_PAIRS_FOLDER, curate_collision_pairs
+    from wavesync_motion.robot import SHIPPED_PAIRS_FOLDER, CollisionCuration, curate_collision_pairs
 
     for robot in (g1, talos):
         shipped = robot.profile.path.parent / SHIPPED_PAIRS_FOLDER / robot.collision_pairs_file_name
         assert shipped.is_file(), f"run tools/curate_collision_pairs.py --robot {robot.name}"
-        assert [tuple(p) for p in json.loads(shipped.read_text())] == curate_collision_pairs(robot)
+        recorded = CollisionCuration.from_json(json.loads(shipped.read_text()))
+        assert recorded == curate_collision_pairs(robot)
+        assert recorded.dropped, "the shipped file records the dropped pairs"
 
 
 def test_style_offset_moves_the_hands_as_mirror_images(g1, talos):

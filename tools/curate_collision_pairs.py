@@ -3,7 +3,9 @@
 ``python tools/curate_collision_pairs.py --robot g1`` runs the profile's curation
 rules (docs/retargeting.md, "Collision pairs") and writes
 ``robots/collision_pairs/collision_pairs_<robot>_<key>.json``, so a fresh machine
-does not pay the ~2 s curation on its first run. The key hashes the profile, the URDF
+does not pay the ~2 s curation on its first run. The file records the kept pairs and
+every dropped one with its distance and reason; the pairs dropped at the neutral pose
+and any left/right asymmetry are printed. The key hashes the profile, the URDF
 and the settings: after editing either, run this again (a test checks the shipped
 files against a fresh curation).
 """
@@ -14,7 +16,7 @@ import sys
 
 from wavesync_motion._errors import WavesyncError
 from wavesync_motion._io import write_json_atomic
-from wavesync_motion.robot import SHIPPED_PAIRS_FOLDER, Robot, curate_collision_pairs
+from wavesync_motion.robot import DROP_NEUTRAL_CLEARANCE, SHIPPED_PAIRS_FOLDER, Robot, curate_collision_pairs
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -24,15 +26,22 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for name in args.robot or ["g1", "talos"]:
             robot = Robot.load(name)
-            pairs = curate_collision_pairs(robot)
+            curation = curate_collision_pairs(robot)
             folder = robot.profile.path.parent / SHIPPED_PAIRS_FOLDER
             stale = sorted(folder.glob(f"collision_pairs_{robot.name}_*.json"))
             path = folder / robot.collision_pairs_file_name
-            write_json_atomic(path, [list(p) for p in pairs])
+            write_json_atomic(path, curation.to_json())
             for old in stale:
                 if old != path:
                     old.unlink()
-            print(f"{robot.name}: {len(pairs)} pairs -> {path}")
+            near = sum(d.reason == DROP_NEUTRAL_CLEARANCE for d in curation.dropped)
+            print(f"{robot.name}: {len(curation.pairs)} pairs -> {path} ({near} dropped at the neutral pose, "
+                  f"{len(curation.dropped) - near} out of reach, {len(curation.asymmetric)} asymmetric)")
+            for d in curation.dropped:
+                if d.reason == DROP_NEUTRAL_CLEARANCE:
+                    print(f"  dropped: {d.describe()}")
+            for a in curation.asymmetric:
+                print(f"  warning: {a.describe()}")
     except WavesyncError as exc:
         print(f"curate_collision_pairs: error: {exc}", file=sys.stderr)
         return 2

@@ -656,18 +656,28 @@ class Robot:
         ``tools/curate_collision_pairs.py``), by a key of the profile, URDF and
         curation settings; a curation is cached in the former.
         """
+        return self.collision_curation.pairs
+
+    @functools.cached_property
+    def collision_curation(self) -> CollisionCuration:
+        """The curated pairs with the dropped ones and their distances, from the
+        curated-pairs file (see :attr:`collision_pairs`) or a fresh curation.
+
+        A format-1 file (a bare list of pairs, as shipped before the dropped pairs
+        were recorded) is still read; its ``dropped`` is empty.
+        """
         name = self.collision_pairs_file_name
         for folder in (_cache_dir(), self.profile.path.parent / SHIPPED_PAIRS_FOLDER):
             try:
-                return tuple(tuple(p) for p in json.loads(_paths.child(folder, name).read_text()))
-            except (OSError, ValueError, TypeError, RecursionError):  # missing or damaged: curate again
+                return CollisionCuration.from_json(json.loads(_paths.child(folder, name).read_text()))
+            except (OSError, ValueError, TypeError, KeyError, RecursionError):  # missing or damaged: curate again
                 continue
-        pairs = tuple(curate_collision_pairs(self))
+        curation = curate_collision_pairs(self)
         try:
-            write_json_atomic(_paths.child(_cache_dir(), name), [list(p) for p in pairs])
+            write_json_atomic(_paths.child(_cache_dir(), name), curation.to_json())
         except OSError as exc:  # a read-only cache is not an error
             logger.debug("cannot cache collision pairs: %s", exc)
-        return pairs
+        return curation
 
     @property
     def collision_pairs_file_name(self) -> str:
@@ -744,13 +754,229 @@ def _link_of(model, geom_obj) -> str:
     return model.frames[geom_obj.parentFrame].name
 
 
-def curate_collision_pairs(robot: Robot) -> list[tuple[str, str]]:
-    """Link pairs worth checking for self-collision.
+#: Version of the curated-pairs file written by :meth:`CollisionCuration.to_json`.
+#: Version 1 files (a bare JSON list of ``[link, link]`` pairs) are still read.
+PAIRS_FILE_FORMAT = 2
+
+#: Why a candidate pair was dropped (``DroppedPair.reason``).
+DROP_NEUTRAL_CLEARANCE = "neutral_clearance"   # closer than neutral_clearance_m at the neutral pose
+DROP_OUT_OF_REACH = "out_of_reach"             # never within reach_threshold_m in the samples
+
+#: Left/right naming conventions, tried in order on a link name: each is a regex and a
+#: swap table. A swap counts only when the swapped name is itself a link, so a
+#: ``left`` inside an unrelated word never pairs up with anything.
+_MIRROR_RULES: tuple[tuple[re.Pattern[str], Mapping[str, str]], ...] = (
+    # left_elbow, arm_left_1_link, LeftArm, LEFT_HAND
+    (re.compile(r"left|right|Left|Right|LEFT|RIGHT"),
+     {"left": "right", "right": "left", "Left": "Right", "Right": "Left", "LEFT": "RIGHT", "RIGHT": "LEFT"}),
+    # l_shoulder_1, shoulder_l, hand.R: a one-letter token
+    (re.compile(r"(?<![A-Za-z0-9])[lrLR](?![A-Za-z0-9])"), {"l": "r", "r": "l", "L": "R", "R": "L"}),
+    # LShoulderPitch, RElbow: an upper-case prefix before a capitalised word
+    (re.compile(r"(?<![A-Za-z])[LR](?=[A-Z][a-z])"), {"L": "R", "R": "L"}),
+)
+
+
+def mirror_link(name: str, links: Sequence[str] | set[str]) -> str | None:
+    """The left/right mirror of a link name among ``links``, or None.
+
+    The first naming convention of :data:`_MIRROR_RULES` whose swap (every match in the
+    name swapped at once) is another link of ``links`` wins: ``left_elbow_link`` ->
+    ``right_elbow_link``, ``arm_left_2_link`` -> ``arm_right_2_link``, ``l_forearm``
+    -> ``r_forearm``, ``LElbow`` -> ``RElbow``. A central link (``torso_link``) has no
+    mirror.
+    """
+    for pattern, swap in _MIRROR_RULES:
+        other = pattern.sub(lambda m, swap=swap: swap[m.group(0)], name)  # type: ignore[misc]
+        if other != name and other in links:
+            return other
+    return None
+
+
+@dataclasses.dataclass(frozen=True)
+class DroppedPair:
+    """A candidate link pair the curation leaves out.
+
+    Attributes:
+        links: the two link names (sorted).
+        reason: :data:`DROP_NEUTRAL_CLEARANCE` or :data:`DROP_OUT_OF_REACH`.
+        distance_m: the distance that decided it [m]: at the neutral pose for
+            ``neutral_clearance``, the closest over the reach samples for
+            ``out_of_reach``.
+        neutral_distance_m: the distance at the neutral pose [m] (both reasons).
+    """
+
+    links: tuple[str, str]
+    reason: str
+    distance_m: float
+    neutral_distance_m: float
+
+    def describe(self) -> str:
+        """``a-b 5.0 mm apart at the neutral pose`` (one line, mm)."""
+        a, b = self.links
+        if self.reason == DROP_NEUTRAL_CLEARANCE:
+            return f"{a}-{b} {self.distance_m * 1e3:.1f} mm apart at the neutral pose"
+        return f"{a}-{b} never closer than {self.distance_m * 1e3:.1f} mm"
+
+
+@dataclasses.dataclass(frozen=True)
+class AsymmetricPair:
+    """A dropped pair whose left/right mirror is kept.
+
+    Attributes:
+        dropped: the dropped pair.
+        mirror: the mirrored pair (kept), link names sorted.
+        mirror_distance_m: the mirror's distance by the same measure as
+            ``dropped.distance_m`` [m].
+        advice: what to change in the profile to make the two sides agree.
+    """
+
+    dropped: DroppedPair
+    mirror: tuple[str, str]
+    mirror_distance_m: float
+    advice: str
+
+    def describe(self) -> str:
+        """One line: the two pairs, their distances and the advice."""
+        a, b = self.mirror
+        return (f"asymmetric collision pairs: {self.dropped.describe()} is dropped ({self.dropped.reason}) "
+                f"but its mirror {a}-{b} ({self.mirror_distance_m * 1e3:.1f} mm) is kept; {self.advice}")
+
+
+@dataclasses.dataclass(frozen=True)
+class CollisionCuration:
+    """The result of :func:`curate_collision_pairs`, as recorded in the curated-pairs file.
+
+    Attributes:
+        pairs: the kept link pairs (each sorted, in sorted order).
+        dropped: the candidates left out by distance, with their distances.
+        excluded: the pairs the profile's ``collisions.exclude`` removes.
+        asymmetric: dropped pairs whose mirror is kept (a warning each).
+    """
+
+    pairs: tuple[tuple[str, str], ...]
+    dropped: tuple[DroppedPair, ...] = ()
+    excluded: tuple[tuple[str, str], ...] = ()
+    asymmetric: tuple[AsymmetricPair, ...] = ()
+
+    def to_json(self) -> dict[str, Any]:
+        """The curated-pairs file (format :data:`PAIRS_FILE_FORMAT`); distances in m."""
+        def drop(d: DroppedPair) -> dict[str, Any]:
+            return {"links": list(d.links), "reason": d.reason, "distance_m": round(d.distance_m, 6),
+                    "neutral_distance_m": round(d.neutral_distance_m, 6)}
+        return {
+            "format": PAIRS_FILE_FORMAT,
+            "pairs": [list(p) for p in self.pairs],
+            "dropped": [drop(d) for d in self.dropped],
+            "excluded": [list(p) for p in self.excluded],
+            "asymmetric": [{"dropped": list(a.dropped.links), "reason": a.dropped.reason,
+                            "distance_m": round(a.dropped.distance_m, 6), "mirror": list(a.mirror),
+                            "mirror_distance_m": round(a.mirror_distance_m, 6), "advice": a.advice}
+                           for a in self.asymmetric],
+        }
+
+    @classmethod
+    def from_json(cls, raw: Any) -> CollisionCuration:
+        """Read a curated-pairs file: format 2 (this class) or format 1 (a bare list of
+        pairs, without the dropped ones).
+
+        Raises:
+            ValueError: the data is neither.
+        """
+        def pair(p: Any) -> tuple[str, str]:
+            if not (isinstance(p, list) and len(p) == 2 and all(isinstance(x, str) for x in p)):
+                raise ValueError(f"expected [link, link], got {p!r:.80}")
+            return (p[0], p[1])
+
+        if isinstance(raw, list):
+            return cls(tuple(pair(p) for p in raw))
+        if not isinstance(raw, dict) or raw.get("format") != PAIRS_FILE_FORMAT:
+            raise ValueError("not a curated collision-pairs file")
+        dropped = tuple(DroppedPair(pair(d["links"]), str(d["reason"]), float(d["distance_m"]),
+                                    float(d["neutral_distance_m"])) for d in raw.get("dropped", []))
+        by_links = {d.links: d for d in dropped}
+        asymmetric = tuple(AsymmetricPair(by_links[pair(a["dropped"])], pair(a["mirror"]),
+                                          float(a["mirror_distance_m"]), str(a["advice"]))
+                           for a in raw.get("asymmetric", []))
+        return cls(tuple(pair(p) for p in raw["pairs"]), dropped,
+                   tuple(pair(p) for p in raw.get("excluded", [])), asymmetric)
+
+    def log(self, robot_name: str) -> None:
+        """Report the curation: a summary and every pair dropped at the neutral pose at
+        info level, the out-of-reach ones at debug level, each asymmetry as a warning."""
+        near = [d for d in self.dropped if d.reason == DROP_NEUTRAL_CLEARANCE]
+        far = [d for d in self.dropped if d.reason == DROP_OUT_OF_REACH]
+        logger.info("%s: %d collision pairs kept; dropped %d in contact at the neutral pose, %d out of reach, "
+                    "%d excluded by the profile", robot_name, len(self.pairs), len(near), len(far),
+                    len(self.excluded))
+        for d in near:
+            logger.info("%s: collision pair dropped: %s (under collisions.neutral_clearance_m)", robot_name,
+                        d.describe())
+        for d in far:
+            logger.debug("%s: collision pair dropped: %s", robot_name, d.describe())
+        # At the neutral pose an asymmetry is one measured fact (the pose or the URDF is
+        # not mirror-symmetric): a warning each. Out of reach, it is usually the random
+        # sampling finding one side close and not the other: one warning for all.
+        for a in self.asymmetric:
+            if a.dropped.reason == DROP_NEUTRAL_CLEARANCE:
+                logger.warning("%s: %s", robot_name, a.describe())
+            else:
+                logger.info("%s: %s", robot_name, a.describe())
+        reach = [a for a in self.asymmetric if a.dropped.reason == DROP_OUT_OF_REACH]
+        if reach:
+            logger.warning("%s: %d collision pair(s) dropped out of reach while their left/right mirror is kept "
+                           "(e.g. %s); more collisions.reach_samples or a larger collisions.reach_threshold_m "
+                           "checks both sides; the curated-pairs file lists them", robot_name, len(reach),
+                           reach[0].describe().split(": ", 1)[1].split("; ", 1)[0])
+
+
+def _asymmetries(robot: Robot, curation_pairs: Sequence[tuple[str, str]], dropped: Sequence[DroppedPair],
+                 distance_of: Mapping[tuple[str, str], tuple[float, float]],
+                 links: Sequence[str]) -> list[AsymmetricPair]:
+    """Dropped pairs whose mirror (both links swapped left/right) is kept.
+
+    ``distance_of`` maps a candidate pair to (distance at neutral, closest in the
+    reach samples) [m]. A pair that is its own mirror (left elbow vs right elbow) and
+    a pair with no mirrored link are skipped.
+    """
+    settings = robot.profile.collisions
+    kept = set(curation_pairs)
+    out = []
+    for d in dropped:
+        a, b = d.links
+        ma, mb = mirror_link(a, links) or a, mirror_link(b, links) or b
+        mirror = tuple(sorted((ma, mb)))
+        if mirror == d.links or (ma == a and mb == b) or mirror not in kept:
+            continue
+        neutral_m, closest_m = distance_of[mirror]
+        if d.reason == DROP_NEUTRAL_CLEARANCE:
+            other = neutral_m
+            low = min(d.distance_m, other)
+            advice = (f"to check both, set collisions.neutral_clearance_m below {low:.4f} m (now "
+                      f"{settings.neutral_clearance_m} m) or move the neutral pose apart; to drop both, add "
+                      f"{list(mirror)} to collisions.exclude")
+        else:
+            other = closest_m
+            advice = (f"to check both, raise collisions.reach_threshold_m above {d.distance_m:.4f} m (now "
+                      f"{settings.reach_threshold_m} m) or collisions.reach_samples; to drop both, add "
+                      f"{list(mirror)} to collisions.exclude")
+        out.append(AsymmetricPair(d, mirror, other, advice))
+    return out
+
+
+def curate_collision_pairs(robot: Robot) -> CollisionCuration:
+    """Link pairs worth checking for self-collision, and the ones left out.
 
     A pair is kept when the links can move relative to each other under the
     controlled joints, are more than ``adjacent_depth`` joints apart, are not
-    excluded by the profile, and are at least ``neutral_clearance_m`` apart at the
-    neutral pose (closer ones touch by design, e.g. a shoulder bracket on the torso).
+    excluded by the profile, are at least ``neutral_clearance_m`` apart at the
+    neutral pose (closer ones touch by design, e.g. a shoulder bracket on the torso)
+    and come within ``reach_threshold_m`` of each other in some reach sample.
+
+    Every pair dropped by distance is returned with that distance (and logged, see
+    :meth:`CollisionCuration.log`); a dropped pair whose left/right mirror
+    (:func:`mirror_link`) is kept is reported as asymmetric, with what to change in
+    the profile. The rule stays per pair: the curation does not silently resolve an
+    asymmetry either way (see docs/retargeting.md, "Collision pairs").
     """
     import pinocchio as pin
 
@@ -817,12 +1043,20 @@ def curate_collision_pairs(robot: Robot) -> list[tuple[str, str]]:
     for _ in range(settings.reach_samples):
         q_full[robot.q_index] = rng.uniform(robot.lower, robot.upper)
         closest = np.minimum(closest, pair_distances(q_full))
-    kept = []
+    kept: list[tuple[str, str]] = []
+    dropped: list[DroppedPair] = []
+    # distances recorded to the micrometre, so the curated-pairs file reads back equal
+    neutral_um, closest_um = np.round(at_neutral, 6), np.round(closest, 6)
     for k, pair in enumerate(candidates):
         if at_neutral[k] < settings.neutral_clearance_m:
-            logger.debug("collision pair %s-%s dropped: %.4f m apart at neutral", *pair, at_neutral[k])
+            dropped.append(DroppedPair(pair, DROP_NEUTRAL_CLEARANCE, float(neutral_um[k]), float(neutral_um[k])))
         elif closest[k] > settings.reach_threshold_m:
-            logger.debug("collision pair %s-%s dropped: never closer than %.3f m", *pair, closest[k])
+            dropped.append(DroppedPair(pair, DROP_OUT_OF_REACH, float(closest_um[k]), float(neutral_um[k])))
         else:
             kept.append(pair)
-    return kept
+    distance_of = {pair: (float(neutral_um[k]), float(closest_um[k])) for k, pair in enumerate(candidates)}
+    excluded_pairs = sorted(tuple(sorted(p)) for p in excluded)
+    curation = CollisionCuration(tuple(kept), tuple(dropped), tuple(excluded_pairs),  # type: ignore[arg-type]
+                                 tuple(_asymmetries(robot, kept, dropped, distance_of, list(links))))
+    curation.log(robot.name)
+    return curation

@@ -1,0 +1,167 @@
+"""Any robot: the collision-pair curation reports what it drops (tiny URDFs made here)."""
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+
+import pytest
+
+from wavesync_motion.robot import (
+    DROP_NEUTRAL_CLEARANCE,
+    PAIRS_FILE_FORMAT,
+    SHIPPED_PAIRS_FOLDER,
+    CollisionCuration,
+    Robot,
+    curate_collision_pairs,
+    mirror_link,
+)
+
+#: Shoulder-roll angles of the neutral pose [rad]: the forearms hang by the thighs,
+#: the left one ~4.6 mm from its thigh, the right one ~5.6 mm (clearance: 5 mm).
+LEFT_ROLL, RIGHT_ROLL = 0.0132, -0.0160
+
+
+def _box(name: str, size: tuple[float, float, float], xyz: tuple[float, float, float]) -> str:
+    s, p = " ".join(map(str, size)), " ".join(map(str, xyz))
+    return (f'<link name="{name}"><collision><origin xyz="{p}"/><geometry><box size="{s}"/></geometry>'
+            f'</collision><visual><origin xyz="{p}"/><geometry><box size="{s}"/></geometry></visual></link>')
+
+
+def _urdf() -> str:
+    """A torso, two thighs fixed to it and two arms (shoulder roll about x, elbow pitch
+    about y) hanging straight down at zero, each forearm touching its thigh's outer face."""
+    parts = [_box("torso", (0.2, 0.3, 0.4), (0.0, 0.0, 0.4))]
+    for side, sign in (("left", 1), ("right", -1)):
+        parts += [
+            _box(f"{side}_thigh", (0.1, 0.06, 0.3), (0.0, sign * 0.15, 0.0)),
+            f'<joint name="{side}_hip_fixed" type="fixed"><parent link="torso"/><child link="{side}_thigh"/>'
+            '</joint>',
+            _box(f"{side}_upper_arm", (0.04, 0.04, 0.2), (0.0, 0.0, -0.125)),
+            f'<joint name="{side}_shoulder_roll_joint" type="revolute"><parent link="torso"/>'
+            f'<child link="{side}_upper_arm"/><origin xyz="0 {sign * 0.2} 0.5"/><axis xyz="1 0 0"/>'
+            '<limit lower="-1.0" upper="1.0" velocity="5" effort="10"/></joint>',
+            _box(f"{side}_forearm", (0.04, 0.04, 0.25), (0.0, 0.0, -0.125)),
+            f'<joint name="{side}_elbow_joint" type="revolute"><parent link="{side}_upper_arm"/>'
+            f'<child link="{side}_forearm"/><origin xyz="0 0 -0.25"/><axis xyz="0 1 0"/>'
+            '<limit lower="-0.5" upper="1.5" velocity="5" effort="10"/></joint>',
+        ]
+    return '<?xml version="1.0"?>\n<robot name="twin">' + "".join(parts) + "</robot>\n"
+
+
+def _profile(folder: Path, extra_collisions: str = "") -> Path:
+    (folder / "twin.urdf").write_text(_urdf())
+    path = folder / "twin.toml"
+    path.write_text(f"""
+name = "twin"
+[urdf]
+file = "twin.urdf"
+[base]
+frame = "torso"
+[joints]
+controlled = ["left_shoulder_roll_joint", "left_elbow_joint", "right_shoulder_roll_joint", "right_elbow_joint"]
+[neutral]
+left_shoulder_roll_joint = {LEFT_ROLL}
+right_shoulder_roll_joint = {RIGHT_ROLL}
+[limits.velocity]
+default = 4.0
+[limits.acceleration]
+default = 50.0
+[[keypoints]]
+human = "left_wrist"
+robot = "left_forearm"
+position_weight = 1.0
+[collisions]
+adjacent_depth = 1
+neutral_clearance_m = 0.005
+reach_samples = 50
+{extra_collisions}
+""")
+    return path
+
+
+@pytest.fixture
+def twin(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    return Robot.load(_profile(tmp_path))
+
+
+def _near(curation: CollisionCuration):
+    return {d.links: d for d in curation.dropped if d.reason == DROP_NEUTRAL_CLEARANCE}
+
+
+def test_the_dropped_pair_is_reported_with_its_distance_and_the_asymmetry_warned(twin, caplog):
+    with caplog.at_level(logging.INFO, logger="wavesync_motion.robot"):
+        curation = curate_collision_pairs(twin)
+    near = _near(curation)
+    assert set(near) == {("left_forearm", "left_thigh")}
+    d = near[("left_forearm", "left_thigh")]
+    assert 0.004 < d.distance_m < 0.005 and d.neutral_distance_m == d.distance_m
+    assert ("right_forearm", "right_thigh") in curation.pairs
+    [asym] = [a for a in curation.asymmetric if a.dropped.reason == DROP_NEUTRAL_CLEARANCE]
+    assert asym.mirror == ("right_forearm", "right_thigh") and 0.005 < asym.mirror_distance_m < 0.006
+    info = [r.getMessage() for r in caplog.records if r.levelno == logging.INFO]
+    assert any("left_forearm-left_thigh 4." in m and "mm apart at the neutral pose" in m for m in info)
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    [warning] = [m for m in warnings if "right_forearm-right_thigh" in m]
+    assert "asymmetric" in warning and "neutral_clearance_m below 0.004" in warning
+    assert "collisions.exclude" in warning
+
+
+def test_the_curated_file_records_the_dropped_pairs_and_old_files_stay_readable(twin, tmp_path):
+    pairs = twin.collision_pairs                      # curates and caches
+    cached = tmp_path / "cache" / "wavesync-motion" / twin.collision_pairs_file_name
+    raw = json.loads(cached.read_text())
+    assert raw["format"] == PAIRS_FILE_FORMAT and [tuple(p) for p in raw["pairs"]] == list(pairs)
+    [rec] = [d for d in raw["dropped"] if d["reason"] == DROP_NEUTRAL_CLEARANCE]
+    assert rec["links"] == ["left_forearm", "left_thigh"] and 0.004 < rec["distance_m"] < 0.005
+    assert any(a["dropped"] == ["left_forearm", "left_thigh"] and a["mirror"] == ["right_forearm", "right_thigh"]
+               for a in raw["asymmetric"])
+    again = CollisionCuration.from_json(raw)
+    assert again == twin.collision_curation
+    # a format-1 file (a bare list of pairs) is still read, with nothing dropped recorded
+    old = CollisionCuration.from_json([list(p) for p in pairs])
+    assert old.pairs == pairs and old.dropped == ()
+    shipped = tmp_path / SHIPPED_PAIRS_FOLDER
+    shipped.mkdir()
+    (shipped / twin.collision_pairs_file_name).write_text(json.dumps([["left_forearm", "right_forearm"]]))
+    cached.unlink()
+    fresh = Robot(twin.profile)                       # not the loader's cache: reads the files again
+    assert fresh.collision_pairs == (("left_forearm", "right_forearm"),)
+    with pytest.raises(ValueError):
+        CollisionCuration.from_json({"format": 99, "pairs": []})
+
+
+def test_an_exclude_of_the_mirror_makes_the_sides_agree(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    robot = Robot.load(_profile(tmp_path, 'exclude = [["right_forearm", "right_thigh"]]'))
+    curation = curate_collision_pairs(robot)
+    assert ("right_forearm", "right_thigh") not in curation.pairs
+    assert ("right_forearm", "right_thigh") in curation.excluded
+    assert not [a for a in curation.asymmetric if a.dropped.reason == DROP_NEUTRAL_CLEARANCE]
+
+
+def test_a_lower_clearance_keeps_both(tmp_path, monkeypatch):
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    text = _profile(tmp_path).read_text().replace("neutral_clearance_m = 0.005", "neutral_clearance_m = 0.004")
+    (tmp_path / "twin.toml").write_text(text)
+    curation = curate_collision_pairs(Robot.load(tmp_path / "twin.toml"))
+    assert {("left_forearm", "left_thigh"), ("right_forearm", "right_thigh")} <= set(curation.pairs)
+    assert not _near(curation)
+
+
+@pytest.mark.parametrize(("name", "mirror"), [
+    ("left_elbow_link", "right_elbow_link"),        # G1
+    ("arm_right_4_link", "arm_left_4_link"),        # TALOS
+    ("l_forearm", "r_forearm"),                     # iCub
+    ("wrist_L", "wrist_R"),
+    ("LElbow", "RElbow"),                           # NAO
+    ("LeftHand", "RightHand"),
+    ("torso_link", None),                           # central: no mirror
+    ("cleft_link", None),                           # no link 'cright_link'
+])
+def test_mirror_link_finds_the_naming_convention(name, mirror):
+    links = {"left_elbow_link", "right_elbow_link", "arm_left_4_link", "arm_right_4_link", "l_forearm",
+             "r_forearm", "wrist_L", "wrist_R", "LElbow", "RElbow", "LeftHand", "RightHand", "torso_link",
+             "cleft_link"}
+    assert mirror_link(name, links) == mirror
