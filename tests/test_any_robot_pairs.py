@@ -5,6 +5,7 @@ import json
 import logging
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from wavesync_motion.robot import (
@@ -165,3 +166,76 @@ def test_mirror_link_finds_the_naming_convention(name, mirror):
              "r_forearm", "wrist_L", "wrist_R", "LElbow", "RElbow", "LeftHand", "RightHand", "torso_link",
              "cleft_link"}
     assert mirror_link(name, links) == mirror
+
+
+# ----------------------------------------------------------------- audit counts
+
+FPS = 30.0
+
+
+def _clip_with_failures(tmp_path, g1, monkeypatch):
+    """A robot-space clip 3 frames above a position limit, with a one-frame 0.4 rad
+    jump on 12 joints (velocity spikes) and 96 penetrating frames in 24 runs of 4
+    (self-collision distances planted)."""
+    from wavesync_motion import audit
+
+    n = 200
+    q = np.tile(np.asarray(g1.neutral), (n, 1))
+    j = g1.joint_names.index("left_elbow_joint")
+    q[20:23, j] = g1.upper[j] + 0.05
+    for k in range(12):
+        i = 3 + k
+        step = 0.4 if g1.upper[i] - q[0, i] > 0.45 else -0.4
+        q[60 + 5 * k, i] += step
+    pen = np.zeros(n, bool)
+    for r in range(24):
+        pen[2 + 8 * r: 2 + 8 * r + 4] = True
+    distances = np.where(pen, -0.01, 0.02)
+    monkeypatch.setattr(audit, "self_collision_distances", lambda robot, q, stride=1: distances[::stride])
+    path = tmp_path / "bad.npz"
+    np.savez(path, joint_names=np.array(g1.joint_names), q=q, fps=np.float64(FPS))
+    return path
+
+
+def test_audit_counts_failed_checks_with_the_frames_they_affect(tmp_path, g1, monkeypatch, capsys):
+    from wavesync_motion import audit
+
+    path = _clip_with_failures(tmp_path, g1, monkeypatch)
+    res = audit.audit(path, "g1")
+    failed = {f.check: f for f in res["findings"] if f.violated}
+    assert res["violations"] == len(failed)                   # one count: failed checks, not frames
+    assert {"position_margin_rad", "velocity_ratio", "self_distance_m"} <= set(failed)
+    assert failed["position_margin_rad"].frames == 3
+    assert failed["self_distance_m"].frames == 96
+    assert failed["velocity_ratio"].frames >= 12
+    pen = [e for e in res["excursions"] if e.kind == "penetration"]
+    assert len(pen) == 24 and all(e.last_frame - e.first_frame == 3 for e in pen)   # runs, not frames
+
+    assert audit.main([str(path), "--robot", "g1"]) == 1
+    out = capsys.readouterr().out.splitlines()
+    assert len(out) <= audit.SCREEN_LINES
+    last = out[-1]
+    assert last.startswith(f"{len(failed)} violation(s) (failed checks): ")
+    assert "position_margin_rad (3 frame(s))" in last and "self_distance_m (96 frame(s))" in last
+    assert any("more run(s)" in line and "--all" in line for line in out)
+
+    assert audit.main([str(path), "--robot", "g1", "--all"]) == 1
+    full = capsys.readouterr().out.splitlines()
+    assert len(full) > len(out) and not any("more run(s)" in line for line in full)
+    assert sum("penetration" in line for line in full) == 24
+
+
+def test_audit_table_keeps_one_screen_worst_first():
+    from wavesync_motion import audit
+
+    findings = [audit.Finding(f"clip{i}", "identity", f"check{k}", 0.5, 1.0, audit.OK)
+                for i in range(30) for k in range(14)]
+    findings[200] = audit.Finding("clip14", "sad:low", "check4", 1.7, 1.0, audit.VIOLATION, "x @ frame 3", 5)
+    findings[300] = audit.Finding("clip21", "identity", "check6", 1.2, 1.0, audit.BINDING, "")
+    short = audit.table(findings, per_subject_worst=True, max_rows=audit.TABLE_ROWS).splitlines()
+    assert len(short) == 2 + audit.TABLE_ROWS + 1
+    assert "VIOLATION" in short[2] and " 5 " in short[2] and "binding" in short[3]
+    assert short[-1].startswith(f"... {len(findings) - audit.TABLE_ROWS} more row(s)")
+    assert len(audit.table(findings, per_subject_worst=True).splitlines()) == 2 + len(findings)
+    res = {"findings": findings, "violations": 1}
+    assert audit.summary(res) == "1 violation(s) (failed checks): check4 (5 frame(s)); 1 binding, 418 ok of 420 check(s)"

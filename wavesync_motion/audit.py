@@ -31,7 +31,12 @@ profile's position margin, profile velocity/acceleration limits):
   acceleration; self-collision by frame).
 
 A table goes to stdout, JSON with every finding on request, per-joint plots on
-request. Exit code 1 when anything is violated, 0 otherwise (2 on bad input).
+request. Violations are counted one way: one per failed check (per case for library
+styles), each check over sampled frames saying how many frames fail it; the last line
+sums them up by check. By default the output fits one screen (at most
+``TABLE_ROWS`` findings and ``EXCURSION_ROWS`` excursion runs, the worst first, then
+the summary line); ``--all`` prints every row (for a library, every case). Exit code
+1 when anything is violated, 0 otherwise (2 on bad input).
 """
 from __future__ import annotations
 
@@ -100,6 +105,8 @@ class Finding:
         limit: what it is compared with.
         status: ``ok``, ``VIOLATION``, ``binding`` or ``ablation`` (informative).
         where: joint/frame or gesture of the worst sample.
+        frames: for a check over sampled frames (limits, self-collision), the number of
+            samples that fail it (any joint); None for a check on one number.
     """
 
     subject: str
@@ -109,6 +116,7 @@ class Finding:
     limit: float
     status: str
     where: str = ""
+    frames: int | None = None
 
     @property
     def violated(self) -> bool:
@@ -116,8 +124,10 @@ class Finding:
         return self.status == VIOLATION
 
 
-def _f(subject, case, check, value, limit, ok: bool, where: str = "", soft: str | None = None) -> Finding:
-    return Finding(subject, case, check, float(value), float(limit), OK if ok else (soft or VIOLATION), where)
+def _f(subject, case, check, value, limit, ok: bool, where: str = "", soft: str | None = None,
+       frames: int | None = None) -> Finding:
+    return Finding(subject, case, check, float(value), float(limit), OK if ok else (soft or VIOLATION), where,
+                   frames)
 
 
 def _limit_findings(robot, t: np.ndarray, q: np.ndarray, subject: str, case: str,
@@ -129,14 +139,27 @@ def _limit_findings(robot, t: np.ndarray, q: np.ndarray, subject: str, case: str
     f_, j_ = np.unravel_index(int(np.argmin(margin)), margin.shape)
     wv = max(rep.joints, key=lambda j: j.velocity_ratio)
     wa = max(rep.joints, key=lambda j: j.acceleration_ratio)
+    frames = _failing_frames(robot, t, q)
     return [
         _f(subject, case, "position_margin_rad" + suffix, margin[f_, j_], 0.0, margin[f_, j_] >= -1e-9,
-           f"{robot.joint_names[j_]} @ frame {f_}"),
+           f"{robot.joint_names[j_]} @ frame {f_}", frames=frames[0]),
         _f(subject, case, "velocity_ratio" + suffix, rep.max_velocity_ratio, 1.0,
-           rep.max_velocity_ratio <= 1.0 + RATIO_TOL, f"{wv.name} @ frame {wv.velocity_frame}"),
+           rep.max_velocity_ratio <= 1.0 + RATIO_TOL, f"{wv.name} @ frame {wv.velocity_frame}", frames=frames[1]),
         _f(subject, case, "acceleration_ratio" + suffix, rep.max_acceleration_ratio, 1.0,
-           rep.max_acceleration_ratio <= 1.0 + RATIO_TOL, f"{wa.name} @ frame {wa.acceleration_frame}"),
+           rep.max_acceleration_ratio <= 1.0 + RATIO_TOL, f"{wa.name} @ frame {wa.acceleration_frame}",
+           frames=frames[2]),
     ]
+
+
+def _failing_frames(robot, t: np.ndarray, q: np.ndarray) -> tuple[int, int, int]:
+    """Samples of ``q`` (shape (T, n) [rad] at times ``t`` [s]) outside a position limit,
+    over a velocity limit (intervals) and over an acceleration limit (second
+    differences), each counted once whatever the number of joints."""
+    pos = (q > robot.upper + 1e-9) | (q < robot.lower - 1e-9)
+    vel, acc = _differences(t, q)
+    over_v = np.abs(vel) / robot.velocity_limit > 1.0 + RATIO_TOL
+    over_a = np.abs(acc) / robot.acceleration_limit > 1.0 + RATIO_TOL
+    return int(pos.any(axis=1).sum()), int(over_v.any(axis=1).sum()), int(over_a.any(axis=1).sum())
 
 
 def _self_distances(robot, q: np.ndarray, stride: int = COLLISION_STRIDE) -> tuple[np.ndarray, np.ndarray]:
@@ -150,7 +173,8 @@ def _self_distances(robot, q: np.ndarray, stride: int = COLLISION_STRIDE) -> tup
 def _collision_finding(robot, q: np.ndarray, subject: str, case: str) -> Finding:
     idx, d = _self_distances(robot, q)
     k = int(np.argmin(d))
-    return _f(subject, case, "self_distance_m", d[k], 0.0, d[k] >= 0.0, f"frame {idx[k]}")
+    return _f(subject, case, "self_distance_m", d[k], 0.0, d[k] >= 0.0, f"frame {idx[k]}",
+              frames=int(np.sum(d < 0.0)))
 
 
 # --------------------------------------------------------------------------- library
@@ -404,13 +428,21 @@ def audit_robot_clip(path: Path, robot, collisions: bool = True) -> tuple[list[F
     if collisions:
         idx, d = _self_distances(robot, q, stride=1)
         k = int(np.argmin(d))
-        findings.append(_f(subject, "clip", "self_distance_m", d[k], 0.0, d[k] >= 0, f"frame {idx[k]}"))
-        exc += [Excursion("(self-collision)", "penetration", int(i), int(i), int(i), float(-di))
-                for i, di in zip(idx, d) if di < 0]
+        findings.append(_f(subject, "clip", "self_distance_m", d[k], 0.0, d[k] >= 0, f"frame {idx[k]}",
+                           frames=int(np.sum(d < 0.0))))
+        exc += _runs(d < 0.0, -d, "(self-collision)", "penetration")   # stride 1: index = frame
     return findings, exc, {"t": t, "q": q, "case": "clip"}
 
 
 # --------------------------------------------------------------------------- output
+
+#: Rows of the findings table and of the excursion table printed by default (the
+#: worst first); with the header, the elisions and the summary the default output of
+#: any target stays within :data:`SCREEN_LINES` lines. ``--all`` prints every row.
+TABLE_ROWS = 25
+EXCURSION_ROWS = 20
+SCREEN_LINES = 40
+
 
 def _fmt(x: float) -> str:
     if not math.isfinite(x):
@@ -418,8 +450,12 @@ def _fmt(x: float) -> str:
     return f"{x:.4g}"
 
 
-def table(findings: Sequence[Finding], per_subject_worst: bool) -> str:
-    """A plain-text table; for libraries one row per (clip, check) with the worst case."""
+def table(findings: Sequence[Finding], per_subject_worst: bool, max_rows: int | None = None) -> str:
+    """A plain-text table; for libraries one row per (clip, check) with the worst case.
+
+    With ``max_rows``, only the ``max_rows`` most critical rows (:func:`worst_first`)
+    are printed, followed by one line saying how many were left out.
+    """
     rows = list(findings)
     if per_subject_worst:
         best: dict[tuple[str, str], Finding] = {}
@@ -429,12 +465,62 @@ def table(findings: Sequence[Finding], per_subject_worst: bool) -> str:
             if cur is None or _worse(f, cur):
                 best[key] = f
         rows = list(best.values())
-    head = ("subject", "case", "check", "value", "limit", "status", "where")
-    body = [(f.subject, f.case, f.check, _fmt(f.value), _fmt(f.limit), f.status, f.where) for f in rows]
+    left_out = 0
+    if max_rows is not None and len(rows) > max_rows:
+        rows = worst_first(rows)
+        left_out, rows = len(rows) - max_rows, rows[:max_rows]
+    head = ("subject", "case", "check", "value", "limit", "status", "frames", "where")
+    body = [(f.subject, f.case, f.check, _fmt(f.value), _fmt(f.limit), f.status,
+             "" if f.frames is None else str(f.frames), f.where) for f in rows]
     widths = [max(len(h), *(len(r[i]) for r in body)) if body else len(h) for i, h in enumerate(head)]
     lines = ["  ".join(h.ljust(w) for h, w in zip(head, widths)), "  ".join("-" * w for w in widths)]
     lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in body]
+    if left_out:
+        lines.append(f"... {left_out} more row(s), less critical (--all prints every row)")
     return "\n".join(lines)
+
+
+def worst_first(findings: Sequence[Finding]) -> list[Finding]:
+    """Findings ordered violations first, then binding, ablation, ok; within a status
+    by check (in order of first appearance) and, within a check, the worst first
+    (:func:`_worse`)."""
+    order: dict[str, int] = {}
+    for f in findings:
+        order.setdefault(f.check, len(order))
+
+    def severity(f: Finding) -> float:
+        if not math.isfinite(f.value):
+            return -math.inf
+        if f.check.startswith(("position_margin", "self_distance")):
+            return -f.value
+        return f.value / (f.limit or 1)
+
+    return sorted(findings, key=lambda f: (-_RANK[f.status], order[f.check], -severity(f)))
+
+
+def summary(res: dict[str, Any]) -> str:
+    """One line: the violations (failed checks) by check, with the frames they affect.
+
+    ``4 violation(s) (failed checks): position_margin_rad (3 frames), velocity_ratio
+    (2 frames), self_distance_m (96 frames), ...; 2 binding, 10 ok``. A check that
+    fails in several cases (library styles) is counted once per case: ``velocity_ratio@D0
+    x3 (41 frames)``.
+    """
+    by_check: dict[str, list[Finding]] = {}
+    for f in res["findings"]:
+        if f.violated:
+            by_check.setdefault(f.check, []).append(f)
+    parts = []
+    for check, fs in by_check.items():
+        frames = [f.frames for f in fs if f.frames is not None]
+        times = f" x{len(fs)}" if len(fs) > 1 else ""
+        parts.append(check + times + (f" ({sum(frames)} frame(s))" if frames else ""))
+    n_binding = sum(f.status == BINDING for f in res["findings"])
+    n_ok = sum(f.status == OK for f in res["findings"])
+    head = f"{res['violations']} violation(s)"
+    if parts:
+        head += " (failed checks): " + ", ".join(parts)
+    return f"{head}; {n_binding} binding, {n_ok} ok of {len(res['findings'])} check(s)"
 
 
 _RANK = {VIOLATION: 3, BINDING: 2, ABLATION: 1, OK: 0}
@@ -450,13 +536,33 @@ def _worse(a: Finding, b: Finding) -> bool:
     return a.value < b.value if lower_is_worse else a.value / (a.limit or 1) > b.value / (b.limit or 1)
 
 
-def excursion_table(exc: Sequence[Excursion]) -> str:
+def excursion_table(exc: Sequence[Excursion], max_rows: int | None = None) -> str:
+    """The excursions (runs of frames), in order; with ``max_rows``, at most that many:
+    taken in turn from each kind (position, velocity, acceleration, penetration), the
+    longest runs (then the largest excess) of each first, so every kind of failure
+    shows, and one line for the ones left out."""
     if not exc:
         return "no limit excursions"
+    rows = list(exc)
+    left_out = 0
+    if max_rows is not None and len(rows) > max_rows:
+        by_kind: dict[str, list[Excursion]] = {}
+        for e in sorted(rows, key=lambda e: (-(e.last_frame - e.first_frame), -e.worst)):
+            by_kind.setdefault(e.kind, []).append(e)
+        queues = list(by_kind.values())
+        chosen: list[Excursion] = []
+        while len(chosen) < max_rows:
+            for queue in queues:
+                if queue and len(chosen) < max_rows:
+                    chosen.append(queue.pop(0))
+        kept = {id(e) for e in chosen}
+        left_out, rows = len(rows) - len(chosen), [e for e in rows if id(e) in kept]
     lines = [f"{'joint':<28} {'kind':<13} {'frames':<12} {'worst frame':<11} worst"]
-    for e in exc:
+    for e in rows:
         lines.append(f"{e.joint:<28} {e.kind:<13} {f'{e.first_frame}-{e.last_frame}':<12} {e.worst_frame:<11} "
                      f"{_fmt(e.worst)}")
+    if left_out:
+        lines.append(f"... {left_out} more run(s) (--all prints every run)")
     return "\n".join(lines)
 
 
@@ -496,8 +602,9 @@ def audit(target: str | Path, robot_name: str | None = None, *, rho_D: float = D
         raise InputError(str(p), "", "expected a library folder (manifest.json), a clip .json, an output folder "
                             "(schedule.json + trajectory.npz) or a robot-space clip .npz")
     res["robot"] = robot
-    res["violations"] = sum(f.violated for f in res["findings"]) + sum(
-        1 for e in res["excursions"] if e.kind == "penetration")
+    # one count: failed checks (a check over frames says how many in Finding.frames;
+    # the excursions detail the same failures by joint and run, and are not added)
+    res["violations"] = sum(f.violated for f in res["findings"])
     return res
 
 
@@ -523,11 +630,12 @@ def run(a: argparse.Namespace) -> int:
     except (KeyError, json.JSONDecodeError) as exc:
         raise InputError(str(a.target), str(exc), "malformed input") from None
     print(f"{res['kind']} {res['target']} on {res['robot'].name}")
-    print(table(res["findings"], per_subject_worst=res["kind"] == "library" and not a.all))
+    print(table(res["findings"], per_subject_worst=res["kind"] == "library" and not a.all,
+                max_rows=None if a.all else TABLE_ROWS))
     if res["kind"] == "clip":
         print()
-        print(excursion_table(res["excursions"]))
-    print(f"\n{res['violations']} violation(s)")
+        print(excursion_table(res["excursions"], max_rows=None if a.all else EXCURSION_ROWS))
+    print(f"\n{summary(res)}")
     if a.json_path:
         write_text_atomic(Path(a.json_path), json.dumps(to_json(res), indent=1) + "\n")
     if a.plots:

@@ -24,7 +24,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--rho-d", type=float, default=DEFAULT_RHO_D, help="maximum compression ratio rho_D (Eq. 7)")
     ap.add_argument("--no-emotions", action="store_true", help="library: identity and max amplitude only")
     ap.add_argument("--no-collisions", action="store_true", help="skip the self-collision distances")
-    ap.add_argument("--all", action="store_true", help="library: print every case, not the worst per check")
+    ap.add_argument("--all", action="store_true",
+                    help="print every row (library: every case, not the worst per check); "
+                         "default: the worst rows, one screen")
 
 
 def run(args: argparse.Namespace) -> int:
