@@ -239,3 +239,57 @@ def test_audit_table_keeps_one_screen_worst_first():
     assert len(audit.table(findings, per_subject_worst=True).splitlines()) == 2 + len(findings)
     res = {"findings": findings, "violations": 1}
     assert audit.summary(res) == "1 violation(s) (failed checks): check4 (5 frame(s)); 1 binding, 418 ok of 420 check(s)"
+
+
+# ----------------------------------------------------------------- fallbacks within type
+
+@pytest.fixture(scope="module")
+def g1_without_beat_and_our(g1):
+    """The shipped G1 library minus ``beat`` (its only beat) and ``our`` (a deictic)."""
+    from wavesync_motion.library import GestureLibrary
+
+    shipped = GestureLibrary.default("g1")
+    return GestureLibrary(g1, [c for c in shipped if c.label not in ("beat", "our")])
+
+
+def test_find_falls_back_within_type_or_to_no_gesture(g1_without_beat_and_our):
+    from wavesync_motion.library import GestureLibrary
+
+    lib = g1_without_beat_and_our
+    assert lib.default_label is None                       # no beat: no default, not an iconic
+    assert lib.find("beat") == (None, "none")
+    clip, how = lib.find("our")                            # a deictic the library lacks
+    assert how == "type" and clip is not None and clip.type == "deictic" and clip.label == "everyone"
+    assert lib.find("deictic")[0].type == "deictic"
+    assert lib.find("banana") == (None, "none")            # unknown word, no beat to fall back on
+    assert lib.find("small")[1] == "label"
+    without_small = GestureLibrary(lib.robot, [c for c in lib if c.label != "small"])
+    assert without_small.find("small") == (None, "none")   # an iconic has no stand-in
+    # the shipped library is unchanged: an unknown word gets its beat
+    shipped = GestureLibrary.default("g1")
+    assert shipped.default_label == "beat" and shipped.find("banana")[0].label == "beat"
+    assert shipped.find("banana")[1] == "fallback"
+
+
+def test_say_summary_reports_the_fallbacks(g1_without_beat_and_our, tmp_path, capsys):
+    from wavesync_motion.cli import main
+
+    folder = tmp_path / "lib"
+    g1_without_beat_and_our.save(folder)
+    script = tmp_path / "script.json"
+    script.write_text(json.dumps({"sequence": [
+        {"text": "Our issue", "emphasized_word": "issue", "body_language": {"action": "our"}},
+        {"text": "is really quite", "emphasized_word": "really", "body_language": {"action": "beat"}},
+        {"text": "small.", "emphasized_word": "small", "body_language": {"action": "small"}},
+    ]}))
+    out = tmp_path / "out"
+    assert main(["say", "--script", str(script), "--library", str(folder), "--out", str(out), "--no-preview",
+                 "-q"]) == 0
+    printed = capsys.readouterr().out
+    assert "our          (segment 0) replaced by everyone: the g1 library has no 'our' gesture; " \
+           "'everyone' is another deictic" in printed
+    assert "beat         (segment 1) dropped: the g1 library has no 'beat' gesture and no other beat" in printed
+    schedule = json.loads((out / "schedule.json").read_text())
+    labels = [g["label"] for g in schedule["gestures"]]
+    assert "small" in labels and "beat" not in labels and "attention" not in labels
+    assert {(d["segment"], d["action"]) for d in schedule["dropped"]} >= {(0, "replaced"), (1, "dropped")}

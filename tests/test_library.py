@@ -85,7 +85,8 @@ def test_fallback_is_logged_and_get_is_exact(g1_library, caplog):
 
 def test_fallback_without_a_beat_label(g1_library, g1):
     lib = GestureLibrary(g1, [g1_library.get("point"), g1_library.get("hello")])
-    assert lib.find("nothing like it") == (lib.get("hello"), "fallback")   # no beat: the first label
+    assert lib.find("nothing like it") == (None, "none")    # no beat: no gesture, not another type
+    assert lib.default_label is None
 
 
 def test_normalization():

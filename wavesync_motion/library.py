@@ -98,8 +98,35 @@ MANIFEST = "manifest.json"
 
 GESTURE_TYPES = ("beat", "deictic", "iconic", "metaphoric")
 HANDS = ("left", "right", "both")
-#: Label of the fallback gesture (else the first clip of type ``beat``, else the first label).
+#: Label of the fallback gesture (else the first clip of type ``beat``, else none).
 DEFAULT_LABEL = "beat"
+
+#: Gesture types whose clips may stand in for each other when the library lacks the
+#: requested one: any beat marks the rhythm, any deictic points. An iconic or
+#: metaphoric clip carries its own meaning (``small`` vs ``big``, ``stop`` vs
+#: ``hello``): a missing one is no gesture, not another of its type.
+SAME_TYPE_FALLBACK = ("beat", "deictic")
+
+#: How :meth:`GestureLibrary.find` found a clip: the first three retrieve the word;
+#: ``fallback`` is the default beat for a word naming no known gesture; ``type`` is
+#: another clip of the type of a known gesture the library lacks; ``none`` means no
+#: gesture (the clip is None).
+FIND_LEVELS = ("label", "synonym", "tag", "fallback", "type", "none")
+
+
+def requested_type(word: str | None) -> str | None:
+    """The gesture type a script's action asks for, when it names a known gesture: a
+    type name itself (``"deictic"``) or a label of the default vocabulary
+    (:data:`~wavesync_motion.scripter.DEFAULT_TYPES`: ``"point"`` -> ``"deictic"``,
+    ``"beat"`` -> ``"beat"``); None for any other word."""
+    from .scripter import DEFAULT_TYPES
+
+    if word is None:
+        return None
+    key = str(word).strip().lower()
+    if key in GESTURE_TYPES:
+        return key
+    return DEFAULT_TYPES.get(key)
 
 SIGNIFICANT_DIGITS = 9
 """Floats are rounded to this many significant digits before they are written, so
@@ -960,26 +987,46 @@ class GestureLibrary:
         return index
 
     @property
-    def default_label(self) -> str:
-        """The fallback gesture: ``beat``, else the first clip of type beat, else the first label."""
+    def default_label(self) -> str | None:
+        """The fallback gesture: ``beat``, else the first clip of type beat, else None
+        (a gesture of another type would say something the speech does not: no gesture)."""
         if not self._clips:
             raise UnknownGesture(DEFAULT_LABEL, ())
-        if DEFAULT_LABEL in self._clips:
-            return DEFAULT_LABEL
-        beats = [c.label for c in self if c.type == "beat"]
-        return beats[0] if beats else self.labels[0]
+        return self.first_of_type("beat")
 
-    def find(self, word: str | None) -> tuple[Clip, str]:
+    def first_of_type(self, kind: str) -> str | None:
+        """The label standing in for a missing gesture of type ``kind``: for beats
+        :data:`DEFAULT_LABEL` if present, else the first label (sorted) of that type;
+        None when the library has none of that type."""
+        if kind == "beat" and DEFAULT_LABEL in self._clips and self._clips[DEFAULT_LABEL].type == "beat":
+            return DEFAULT_LABEL
+        of_type = [c.label for c in self if c.type == kind]
+        return of_type[0] if of_type else None
+
+    def find(self, word: str | None) -> tuple[Clip | None, str]:
         """Retrieve a clip for a script's action word or phrase; never raises for a word.
 
-        Order: exact label, synonym, tag, then the default beat gesture (logged).
+        Order: exact label, synonym, tag; then, when nothing matches, a fallback that
+        keeps the gesture's meaning (logged at info level; the pipeline records it in
+        ``Plan.dropped`` and ``say``'s summary prints it):
+
+        * a word naming a known gesture (:func:`requested_type`: ``"point"``,
+          ``"deictic"``, ``"beat"``, ``"small"``) of a type in
+          :data:`SAME_TYPE_FALLBACK` gets another clip of that type
+          (:meth:`first_of_type`, ``how = "type"``), or no gesture if the library has
+          none of that type (``(None, "none")``); a missing iconic or metaphoric
+          gesture is no gesture. A missing beat is never replaced by an iconic
+          gesture;
+        * any other word gets the default beat (:attr:`default_label`,
+          ``how = "fallback"``), or no gesture in a library without beats.
+
         At each level the unstemmed spelling is tried before the stemmed one, and the
         whole phrase before its single words, e.g.
         ``"Safety lines"`` → ``safety_line`` (label), ``"point at them"`` → ``point``.
 
         Returns:
-            ``(clip, how)`` with ``how`` in ``"label"``, ``"synonym"``, ``"tag"``,
-            ``"fallback"``.
+            ``(clip, how)`` with ``how`` in :data:`FIND_LEVELS`; ``clip`` is None only
+            with ``how == "none"``.
         """
         if word is not None and not isinstance(word, str):
             word = str(word)
@@ -995,7 +1042,18 @@ class GestureLibrary:
                 for cand in [key] + (tokens if len(tokens) > 1 else []):
                     if cand in table:
                         return self._clips[table[cand]], how
+        kind = requested_type(word)
+        if kind is not None:
+            other = self.first_of_type(kind) if kind in SAME_TYPE_FALLBACK else None
+            if other is None:
+                logger.info("no gesture for %r (%s) in the library: no gesture", word, kind)
+                return None, "none"
+            logger.info("no gesture for %r; using %r, another %s", word, other, kind)
+            return self._clips[other], "type"
         fallback = self.default_label
+        if fallback is None:
+            logger.info("no gesture for %r and no beat in the library: no gesture", word)
+            return None, "none"
         logger.info("no gesture for %r; using the default %r", word, fallback)
         return self._clips[fallback], "fallback"
 

@@ -510,13 +510,19 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
     requests: list[GestureRequest] = []
     spans = script.emphasis_spans
     picked = []
+    missing: list[DroppedGesture] = []     # gestures the library lacks (replaced within type, or none)
     for j, seg in enumerate(script.segments):
         if seg.action is None:
             continue
         found = library.find(seg.action)
         clip, how = found if isinstance(found, tuple) else (found, "label")
+        if clip is None and how == "none":
+            missing.append(_missing_gesture(j, seg.action, None, robot.name))
+            continue
         if clip is None:
             raise InputError("library", seg.action, f"no clip for the action of segment {j}")
+        if how == "type":
+            missing.append(_missing_gesture(j, seg.action, clip, robot.name))
         picked.append((j, seg, clip, str(how), _segment_seed(seed, j)))
     # one beat per emotion (its style drawn from the dialogue's seed), prepared once and
     # shared by every segment: a fallback is small, and most are never played
@@ -571,8 +577,8 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
             extra_dropped.append(note)
             if note.action == "replaced":
                 chosen[note.segment] = (cast(SegmentGesture, chosen[note.segment][1]), None)
-    if extra_dropped:
-        merged = tuple(sorted(comp.plan.dropped + tuple(extra_dropped), key=lambda d: d.segment))
+    if extra_dropped or missing:
+        merged = tuple(sorted(tuple(missing) + comp.plan.dropped + tuple(extra_dropped), key=lambda d: d.segment))
         comp = replace(comp, plan=replace(comp.plan, dropped=merged))
     emphasized = [script.segments[g.segment].emphasized_word for g in comp.plan.gestures]
 
@@ -599,14 +605,37 @@ def _played_as(pair: tuple[SegmentGesture, SegmentGesture | None], fallback: boo
     return pair[1]
 
 
+def _missing_gesture(segment: int, action: str, clip: Any, robot_name: str) -> DroppedGesture:
+    """The record of a gesture the library lacks: replaced by ``clip``, another of its
+    type (``library.find``'s ``"type"``), or dropped when ``clip`` is None."""
+    from .library import SAME_TYPE_FALLBACK, requested_type
+
+    kind = requested_type(action)
+    if clip is None:
+        if kind is None:
+            why = f"no gesture for {action!r} and no beat to fall back on"
+        elif kind in SAME_TYPE_FALLBACK:
+            why = f"no {action!r} gesture and no other {kind}"
+        else:
+            why = f"no {action!r} gesture (a missing {kind} gesture has no stand-in)"
+        return DroppedGesture(segment, action, "dropped", None, f"the {robot_name} library has {why}")
+    return DroppedGesture(segment, action, "replaced", str(clip.label),
+                          f"the {robot_name} library has no {action!r} gesture; {clip.label!r} is another {kind}")
+
+
 def _fallback_clip(library) -> Any:
-    """The library's :data:`FALLBACK_LABEL` clip (found by its exact label), or None."""
+    """The clip the ``fluent`` mode falls back on: the library's :data:`FALLBACK_LABEL`
+    clip, else another clip of type beat; None when the library has no beat (the
+    gesture is then dropped rather than replaced by a gesture of another type)."""
     try:
         found = library.find(FALLBACK_LABEL)
     except InputError:
         return None
     clip, how = found if isinstance(found, tuple) else (found, "label")
-    return clip if clip is not None and str(getattr(clip, "label", "")) == FALLBACK_LABEL else None
+    if clip is None:
+        return None
+    is_beat = str(getattr(clip, "label", "")) == FALLBACK_LABEL or getattr(clip, "type", None) == "beat"
+    return clip if is_beat else None
 
 
 def _request(pg: SegmentGesture, span: tuple[int, int] | None, target_s: float | None,
