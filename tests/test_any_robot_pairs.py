@@ -133,6 +133,26 @@ def test_the_curated_file_records_the_dropped_pairs_and_old_files_stay_readable(
         CollisionCuration.from_json({"format": 99, "pairs": []})
 
 
+def test_the_curation_tool_prints_and_records_the_dropped_pair(tmp_path, monkeypatch, capsys):
+    import importlib.util
+
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("curate_tool", root / "tools" / "curate_collision_pairs.py")
+    assert spec is not None and spec.loader is not None
+    tool = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(tool)
+    profile = _profile(tmp_path)
+    assert tool.main(["--robot", str(profile)]) == 0
+    out = capsys.readouterr().out
+    assert "1 dropped at the neutral pose" in out
+    assert "dropped: left_forearm-left_thigh 4.6 mm apart at the neutral pose" in out
+    assert "warning: asymmetric collision pairs" in out
+    [written] = (tmp_path / SHIPPED_PAIRS_FOLDER).glob("collision_pairs_twin_*.json")
+    assert [d["links"] for d in json.loads(written.read_text())["dropped"]
+            if d["reason"] == DROP_NEUTRAL_CLEARANCE] == [["left_forearm", "left_thigh"]]
+
+
 def test_an_exclude_of_the_mirror_makes_the_sides_agree(tmp_path, monkeypatch):
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     robot = Robot.load(_profile(tmp_path, 'exclude = [["right_forearm", "right_thigh"]]'))

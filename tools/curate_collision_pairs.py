@@ -41,7 +41,13 @@ def main(argv: list[str] | None = None) -> int:
                 if d.reason == DROP_NEUTRAL_CLEARANCE:
                     print(f"  dropped: {d.describe()}")
             for a in curation.asymmetric:
-                print(f"  warning: {a.describe()}")
+                if a.dropped.reason == DROP_NEUTRAL_CLEARANCE:
+                    print(f"  warning: {a.describe()}")
+            reach = len(curation.asymmetric) - sum(a.dropped.reason == DROP_NEUTRAL_CLEARANCE
+                                                   for a in curation.asymmetric)
+            if reach:
+                print(f"  warning: {reach} pair(s) dropped out of reach while their left/right mirror is kept "
+                      "(more collisions.reach_samples checks both sides); listed in the file under 'asymmetric'")
     except WavesyncError as exc:
         print(f"curate_collision_pairs: error: {exc}", file=sys.stderr)
         return 2

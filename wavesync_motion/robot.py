@@ -923,10 +923,12 @@ class CollisionCuration:
                 logger.info("%s: %s", robot_name, a.describe())
         reach = [a for a in self.asymmetric if a.dropped.reason == DROP_OUT_OF_REACH]
         if reach:
+            first = reach[0]
             logger.warning("%s: %d collision pair(s) dropped out of reach while their left/right mirror is kept "
-                           "(e.g. %s); more collisions.reach_samples or a larger collisions.reach_threshold_m "
-                           "checks both sides; the curated-pairs file lists them", robot_name, len(reach),
-                           reach[0].describe().split(": ", 1)[1].split("; ", 1)[0])
+                           "(e.g. %s, mirror %s at %.1f mm); more collisions.reach_samples or a larger "
+                           "collisions.reach_threshold_m checks both sides; the curated-pairs file lists them",
+                           robot_name, len(reach), first.dropped.describe(), "-".join(first.mirror),
+                           first.mirror_distance_m * 1e3)
 
 
 def _asymmetries(robot: Robot, curation_pairs: Sequence[tuple[str, str]], dropped: Sequence[DroppedPair],
