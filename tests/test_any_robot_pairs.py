@@ -298,7 +298,7 @@ def test_say_summary_reports_the_fallbacks(g1_without_beat_and_our, tmp_path, ca
     g1_without_beat_and_our.save(folder)
     script = tmp_path / "script.json"
     script.write_text(json.dumps({"sequence": [
-        {"text": "Our issue", "emphasized_word": "issue", "body_language": {"action": "our"}},
+        {"text": "Our idea", "emphasized_word": "idea", "body_language": {"action": "our"}},
         {"text": "is really quite", "emphasized_word": "really", "body_language": {"action": "beat"}},
         {"text": "small.", "emphasized_word": "small", "body_language": {"action": "small"}},
     ]}))

@@ -15,7 +15,7 @@ import argparse
 import sys
 
 from wavesync_motion._errors import WavesyncError
-from wavesync_motion._io import write_json_atomic
+from wavesync_motion._io import write_text_atomic
 from wavesync_motion.robot import DROP_NEUTRAL_CLEARANCE, SHIPPED_PAIRS_FOLDER, Robot, curate_collision_pairs
 
 
@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> int:
             folder = robot.profile.path.parent / SHIPPED_PAIRS_FOLDER
             stale = sorted(folder.glob(f"collision_pairs_{robot.name}_*.json"))
             path = folder / robot.collision_pairs_file_name
-            write_json_atomic(path, curation.to_json())
+            write_text_atomic(path, curation.to_text())
             for old in stale:
                 if old != path:
                     old.unlink()

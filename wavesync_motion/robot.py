@@ -28,7 +28,7 @@ import numpy as np
 
 from . import _paths
 from ._errors import InputError, ProfileError, WavesyncError
-from ._io import captured_native_stderr, native_excerpt, write_json_atomic
+from ._io import captured_native_stderr, native_excerpt, write_text_atomic
 from .feasibility import position_report
 from .smpl import JOINT_INDEX as SMPL_JOINT_INDEX
 
@@ -674,7 +674,7 @@ class Robot:
                 continue
         curation = curate_collision_pairs(self)
         try:
-            write_json_atomic(_paths.child(_cache_dir(), name), curation.to_json())
+            write_text_atomic(_paths.child(_cache_dir(), name), curation.to_text())
         except OSError as exc:  # a read-only cache is not an error
             logger.debug("cannot cache collision pairs: %s", exc)
         return curation
@@ -873,6 +873,21 @@ class CollisionCuration:
                             "mirror_distance_m": round(a.mirror_distance_m, 6), "advice": a.advice}
                            for a in self.asymmetric],
         }
+
+    def to_text(self) -> str:
+        """:meth:`to_json` as the file's text: one pair or record per line (a
+        reviewable diff when a profile changes), deterministic bytes."""
+        lines = ["{"]
+        items = list(self.to_json().items())
+        for n, (key, value) in enumerate(items):
+            end = "," if n < len(items) - 1 else ""
+            if isinstance(value, list) and value:
+                rows = [json.dumps(v, sort_keys=True, allow_nan=False) for v in value]
+                lines.append(f"  {json.dumps(key)}: [")
+                lines += [f"    {r}," for r in rows[:-1]] + [f"    {rows[-1]}", f"  ]{end}"]
+            else:
+                lines.append(f"  {json.dumps(key)}: {json.dumps(value, allow_nan=False)}{end}")
+        return "\n".join(lines + ["}"]) + "\n"
 
     @classmethod
     def from_json(cls, raw: Any) -> CollisionCuration:
