@@ -53,8 +53,8 @@ from ._errors import InputError, OutputError
 from ._io import read_json, write_text_atomic
 from .trajectory import TRAJECTORY_FILE, Trajectory, load_trajectory
 
-__all__ = ["AUDIO_CHUNK_S", "DEFAULT_START_NS", "BagSummary", "PlanFiles", "check_bag_target", "derivatives", "full_state",
-           "joint_trajectory_yaml", "parse_start_time", "read_output", "sample_offsets_ns", "write_bag",
+__all__ = ["AUDIO_CHUNK_S", "DEFAULT_START_NS", "BagSummary", "PlanFiles", "check_bag_target", "derivatives",
+           "full_state", "joint_trajectory_yaml", "parse_start_time", "read_output", "sample_offsets_ns", "write_bag",
            "write_yaml"]
 
 DEFAULT_START_NS = 0

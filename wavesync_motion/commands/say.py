@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 from . import add_deprecated_alias
+from .export import add_ros2_options
 
 EXIT_AUDIT_FAILED = 1
 
@@ -60,6 +61,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--llm-fallback", action="store_true", help="use the offline scripter if the LLM fails")
     p.add_argument("--no-preview", action="store_true", help="skip preview.html")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress lines")
+    add_ros2_options(p)
     p.set_defaults(func=run)
 
 
@@ -98,13 +100,21 @@ def run(args: argparse.Namespace) -> int:
         from ..llm import LLMConfig
 
         llm = LLMConfig.from_env(args.llm_url, args.llm_model, timeout_s=args.llm_timeout)
+    robot = args.robot
+    ros2 = args.ros2_bag is not None or args.ros2_yaml is not None
+    if ros2:                  # before the slow stages: a bad bag folder or start time fails fast
+        from ..robot import Robot
+        from .export import check_ros2_options
+
+        start_ns = check_ros2_options(args, out)
+        robot = Robot.load(args.robot)
     started = time.perf_counter()
 
     def progress(stage: str) -> None:
         if not args.quiet:
             print(f"  [{time.perf_counter() - started:5.2f} s] {_STAGE_TEXT.get(stage, stage)}", file=sys.stderr)
 
-    result = say(args.text, script=args.script, robot=args.robot, library=args.library, out_dir=out,
+    result = say(args.text, script=args.script, robot=robot, library=args.library, out_dir=out,
                  mode=args.mode, alignment=args.alignment, seed=args.seed, voice=args.voice,
                  rate_wpm=args.rate_wpm, llm=llm, llm_fallback=args.llm_fallback, preview=not args.no_preview,
                  progress=progress)
@@ -137,4 +147,12 @@ def run(args: argparse.Namespace) -> int:
           f"velocity ratio {audit.max_velocity_ratio:.2f}, acceleration ratio {audit.max_acceleration_ratio:.2f}"
           f"{jerk}, min self-distance {audit.min_self_distance_m * 1000:.0f} mm")
     print(f"  wrote {len(result.files)} files to {out}/: {', '.join(f.name for f in result.files)}")
+    if ros2:
+        from .export import write_ros2_outputs
+
+        if not audit.ok:
+            print("  no ROS 2 outputs: the audit is not ok (wavesync export writes them anyway)", file=sys.stderr)
+        else:
+            for line in write_ros2_outputs(args, out, robot, start_ns):
+                print(f"  {line}")
     return 0 if audit.ok else EXIT_AUDIT_FAILED

@@ -10,9 +10,11 @@ error (nothing is written).
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from . import add_deprecated_alias
+from .export import add_ros2_options
 
 EXIT_AUDIT_FAILED = 1
 
@@ -37,6 +39,7 @@ def register(subparsers) -> None:
                    help=f"control rate of the trajectory [Hz] (default: {DEFAULT_RATE_HZ:g})")
     add_deprecated_alias(p, "--rate", "--rate-hz", dest="rate_hz", type=float)
     p.add_argument("--out", type=Path, required=True, help="output folder")
+    add_ros2_options(p)
     p.set_defaults(func=run)
 
 
@@ -47,6 +50,11 @@ def run(args: argparse.Namespace) -> int:
     from ..speech import load_timings, read_wav
 
     check_output_folder(args.out)        # before the work: an --out that cannot be written fails fast
+    ros2 = args.ros2_bag is not None or args.ros2_yaml is not None
+    if ros2:
+        from .export import check_ros2_options
+
+        start_ns = check_ros2_options(args, args.out)
     robot = Robot.load(args.robot)
     audio = sr = None
     if args.audio is not None:
@@ -61,4 +69,12 @@ def run(args: argparse.Namespace) -> int:
           f"{result.trajectory.rate_hz:g} Hz, total delay {1e3 * result.plan.total_delay_s:.0f} ms; audit "
           f"{'ok' if a.ok else 'NOT ok'} (velocity {a.max_velocity_ratio:.2f}, acceleration "
           f"{a.max_acceleration_ratio:.2f}, crossover violations {a.crossover_violations})")
+    if ros2:
+        from .export import write_ros2_outputs
+
+        if not a.ok:
+            print("no ROS 2 outputs: the audit is not ok (wavesync export writes them anyway)", file=sys.stderr)
+        else:
+            for line in write_ros2_outputs(args, args.out, robot, start_ns):
+                print(line)
     return 0 if a.ok else EXIT_AUDIT_FAILED
