@@ -45,7 +45,7 @@ import wave
 from collections.abc import Iterator
 from fractions import Fraction
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -73,7 +73,7 @@ TOPIC_SCHEDULE = "/wavesync/schedule"
 TOPIC_AUDIO = "/wavesync/audio"
 TOPIC_AUDIO_INFO = "/wavesync/audio_info"
 
-BAG_VERSION = 9
+BAG_VERSION: Literal[9] = 9
 """rosbag2 metadata version written (``metadata.yaml``)."""
 
 SCHEDULE_FILE = "schedule.json"
@@ -140,9 +140,11 @@ def derivatives(q: np.ndarray, rate_hz: float) -> tuple[np.ndarray, np.ndarray]:
     if len(q) < 2:
         return np.zeros_like(q), np.zeros_like(q)
     h = 1.0 / rate_hz
-    order = 2 if len(q) >= 3 else 1
-    qd = np.gradient(q, h, axis=0, edge_order=order)
-    qdd = np.gradient(qd, h, axis=0, edge_order=order)
+    if len(q) >= 3:
+        qd = np.gradient(q, h, axis=0, edge_order=2)
+        return qd, np.gradient(qd, h, axis=0, edge_order=2)
+    qd = np.gradient(q, h, axis=0, edge_order=1)
+    qdd = np.gradient(qd, h, axis=0, edge_order=1)
     return qd, qdd
 
 
@@ -161,14 +163,15 @@ def read_output(out_dir: str | os.PathLike) -> PlanFiles:
     if not npz.is_file():
         raise InputError(folder, TRAJECTORY_FILE, "missing (not a complete output folder)")
     tr = load_trajectory(npz)
-    offsets = sample_offsets_ns(len(tr.t), tr.rate_hz)
+    rate = float(tr.rate_hz or 0.0)          # always set after validation
+    offsets = sample_offsets_ns(len(tr.t), rate)
     expected = tr.t[0] + offsets / _NS
     err = np.abs(np.asarray(tr.t) - expected)
     if err.size and float(err.max()) > TIME_TOLERANCE_S:
         k = int(np.argmax(err))
-        raise InputError(npz, "t", f"not sampled at the rate {tr.rate_hz:g} Hz (sample {k} at {tr.t[k]:.9g} s, "
+        raise InputError(npz, "t", f"not sampled at the rate {rate:g} Hz (sample {k} at {tr.t[k]:.9g} s, "
                                    f"expected {expected[k]:.9g} s)")
-    qd, qdd = derivatives(tr.q, tr.rate_hz)
+    qd, qdd = derivatives(tr.q, rate)
     schedule_text = None
     sched = folder / SCHEDULE_FILE
     if sched.is_file():
