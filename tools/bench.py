@@ -19,6 +19,9 @@ Sections (each a median of repeated runs; the machine is recorded):
 * ``say``       -- a cold ``wavesync say`` of 10 words as a subprocess;
 * ``long``      -- a 1,800-word ``wavesync say`` as a subprocess (wall time, peak RSS of
   the child, preview size) and a 10 MB script's rejection time (skipped by ``--quick``);
+* ``ros2``      -- ``wavesync export OUT --ros2-bag DIR`` of the quick-start sentence's
+  output folder, in process with the robot loaded: reading the folder and writing
+  the bag (median, and the first call with the ``rosbags`` import), and the YAML;
 * ``fluency``   -- ``fluent`` and ``full`` side by side on the five scenes and the
   sentences and dialogues of ``scenarios/texts.json`` (``--quick``: S1, S5 and three
   sentences): inserted silence, gestures performed, sync, peak jerk, run time
@@ -52,10 +55,13 @@ if str(TOOLS) not in sys.path:
 
 from bench_timing import median_seconds  # noqa: E402  (tools/ is on the path now)
 
-SECTIONS = ("retarget", "dmp", "scheduler", "speech", "library", "pipeline", "say", "long", "fluency")
+SECTIONS = ("retarget", "dmp", "scheduler", "speech", "library", "pipeline", "say", "long", "fluency", "ros2")
 
 SENTENCE_10 = "Hello everyone, welcome to our research space and the big screen."
 """The 10-word sentence of the ``wavesync say`` / warm API targets."""
+
+QUICKSTART = "Hello everyone, welcome to our research space."
+"""The README's quick-start sentence (the ROS 2 bag target)."""
 
 #: Speed targets: (section, description, path into the results, comparison, value).
 TARGETS: tuple[tuple[str, str, tuple, str, float], ...] = (
@@ -84,6 +90,7 @@ TARGETS: tuple[tuple[str, str, tuple, str, float], ...] = (
     ("fluency", "fluent: sync p90 [ms]", ("fluency", "modes", "fluent", "sync_p90_ms"), "<=", 80.0),
     ("fluency", "fluent: peak joint jerk / limit", ("fluency", "modes", "fluent", "max_joint_jerk_ratio"),
      "<=", 1.0),
+    ("ros2", "ROS 2 bag of the quick-start sentence, warm [ms]", ("ros2", "bag_ms"), "<", 200.0),
 )
 
 
@@ -236,6 +243,40 @@ def bench_say_section(quick: bool) -> dict[str, Any]:
     return out
 
 
+def bench_ros2_section(quick: bool) -> dict[str, Any]:
+    """The ROS 2 outputs of the quick-start sentence: read the output folder + write the bag."""
+    from wavesync_motion import ros2
+    from wavesync_motion.dialogue import say
+    from wavesync_motion.robot import Robot
+
+    tmp = Path(tempfile.mkdtemp(prefix="wavesync-ros2-"))
+    try:
+        t0 = time.perf_counter()
+        robot = Robot.load("g1")
+        robot_s = time.perf_counter() - t0
+        out = tmp / "out"
+        say(QUICKSTART, robot=robot, out_dir=out, preview=False)
+        n = [0]
+
+        def bag() -> None:
+            n[0] += 1
+            ros2.write_bag(out, tmp / f"bag{n[0]}", robot)
+
+        t0 = time.perf_counter()
+        bag()                                  # the first: imports rosbags, builds its type store
+        first_s = time.perf_counter() - t0
+        bag_s = _median_time(bag, 3 if quick else 10)
+        yaml_s = _median_time(lambda: ros2.write_yaml(out, tmp / "t.yaml"), 3 if quick else 10)
+        plan = ros2.read_output(out)
+        mcap = next((tmp / "bag1").glob("*.mcap"))
+        return {"bag_ms": 1e3 * bag_s, "first_bag_ms": 1e3 * first_s, "yaml_ms": 1e3 * yaml_s,
+                "robot_load_ms": 1e3 * robot_s, "points": len(plan.trajectory.t),
+                "duration_s": plan.trajectory.duration_s, "mcap_kb": mcap.stat().st_size / 1e3,
+                "sentence": QUICKSTART}
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
 def _long_text(n_words: int) -> str:
     """``n_words`` words of the fluency texts, repeated (ends with a full stop)."""
     from wavesync_motion._paths import data_dir
@@ -316,6 +357,7 @@ def run(quick: bool = False, skip: Sequence[str] = ()) -> dict[str, Any]:
         "say": lambda: bench_say_section(quick),
         "long": lambda: bench_long_section(quick),
         "fluency": lambda: bench_fluency_section(quick),
+        "ros2": lambda: bench_ros2_section(quick),
     }
     res: dict[str, Any] = {"quick": quick, "machine": machine(), "command": "python tools/bench.py"
                            + (" --quick" if quick else ""), "sections_s": {}}
@@ -437,6 +479,12 @@ def rows(res: dict[str, Any]) -> list[tuple[str, str]]:
         r.append((f"{mode}: run time, all items [s]", _fmt(m["seconds"], 3)))
     if fl.get("time_ratio") is not None:
         r.append(("fluent / full run time [x]", _fmt(fl["time_ratio"], 3)))
+    ro = res.get("ros2", {})
+    if "bag_ms" in ro:
+        r.append((f"ROS 2 bag, quick-start sentence ({ro['points']} points, {ro['duration_s']:.2f} s, "
+                  f"{ro['mcap_kb']:.0f} kB): read folder + write bag, warm [ms]", _fmt(ro["bag_ms"], 3)))
+        r.append(("  the first bag of the process (rosbags import, type store) [ms]", _fmt(ro["first_bag_ms"], 3)))
+        r.append(("  JointTrajectory YAML [ms]", _fmt(ro["yaml_ms"], 3)))
     return r
 
 

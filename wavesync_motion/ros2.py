@@ -37,6 +37,7 @@ import contextlib
 import dataclasses
 import datetime as _dt
 import decimal
+import functools
 import io
 import os
 import shutil
@@ -311,7 +312,10 @@ def check_bag_target(bag_dir: str | os.PathLike) -> None:
         raise InputError(bag.absolute().parent, "", "cannot create the bag folder here (not a writable folder)")
 
 
+@functools.lru_cache(maxsize=1)
 def _typestore() -> Any:
+    """The ROS 2 (Jazzy) type store with ``audio_common_msgs`` registered; built once
+    (its compiled serializers are reused by every bag of the process)."""
     try:
         from rosbags.typesys import Stores, get_types_from_msg, get_typestore
     except ImportError:
