@@ -48,6 +48,7 @@ def test_quick_bench_measures_every_figure(quick):
     assert set(fl) == {"fluent", "full"} and fl["fluent"]["requested"] == fl["full"]["requested"] > 0
     assert fl["fluent"]["silence_pct_total"] < fl["full"]["silence_pct_total"]
     assert res["fluency"]["time_ratio"] > 0
+    assert 0 < res["ros2"]["bag_ms"] <= res["ros2"]["first_bag_ms"] and res["ros2"]["points"] > 0
     names = [t["target"] for t in res["targets"]]
     assert len(names) == len(bench.TARGETS) + 1
     for t in res["targets"]:

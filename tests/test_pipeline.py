@@ -90,9 +90,11 @@ def test_files_are_complete_and_consistent(tmp_path, g1, g1_library, speeches):
         assert g["lower_bound_s"] >= g["retimed_min_duration_s"] - 1e-12
         assert g["retimed_min_duration_s"] <= g["uniform_min_duration_s"] + 1e-12
     npz = np.load(tmp_path / "trajectory.npz")
-    assert set(npz.files) == {"t", "q", "joint_names", "rate"}
+    assert set(npz.files) == {"t", "q", "joint_names", "rate", "qd", "qdd"}    # the composer's derivatives
     assert tuple(npz["joint_names"]) == g1.joint_names and float(npz["rate"]) == 100.0
     np.testing.assert_array_equal(npz["q"], res.trajectory.q)
+    np.testing.assert_array_equal(npz["qd"], res.trajectory.qd)
+    np.testing.assert_array_equal(npz["qdd"], res.trajectory.qdd)
     csv = (tmp_path / "trajectory.csv").read_text().splitlines()
     assert csv[0].split(",") == ["t", *g1.joint_names] and len(csv) == len(res.trajectory.t) + 1
     timings = json.loads((tmp_path / "timings.json").read_text())

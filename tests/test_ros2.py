@@ -19,7 +19,7 @@ from ruamel.yaml import YAML  # noqa: E402  (a dependency of rosbags)
 from wavesync_motion import ros2  # noqa: E402
 from wavesync_motion.cli import main  # noqa: E402
 
-TEXT = "Wait a moment."
+TEXT = "Hello everyone, welcome to our research space."   # the quick-start sentence: two gestures
 NS = 10**9
 
 
@@ -60,6 +60,7 @@ def test_bag_contents_match_the_output_folder(said, g1):
     npz = np.load(out / "trajectory.npz")
     t, q, names, rate = npz["t"], npz["q"], [str(n) for n in npz["joint_names"]], float(npz["rate"])
     T = len(t)
+    assert np.ptp(q) > 0.1                          # the plan gestures
     topics = read_bag(bag)
     types = {topic: {m[1] for m in msgs} for topic, msgs in topics.items()}
     assert types == {"/joint_trajectory": {"trajectory_msgs/msg/JointTrajectory"},
@@ -88,9 +89,10 @@ def test_bag_contents_match_the_output_folder(said, g1):
         assert stamp_ns(p.time_from_start) == round(Fraction(k) * NS / Fraction(rate))
     assert stamp_ns(traj.points[-1].time_from_start) == round((T - 1) * NS / rate)
     assert abs(stamp_ns(traj.points[-1].time_from_start) / NS - t[-1]) < 1e-9
-    vel = np.array([p.velocities for p in traj.points])
-    np.testing.assert_allclose(vel, np.gradient(q, 1 / rate, axis=0, edge_order=2), rtol=0, atol=1e-12)
-    assert np.max(np.abs(vel) / g1.velocity_limit) < 1.0     # finite differences of an audited plan
+    # the composer's analytic derivatives, as trajectory.npz stores them
+    np.testing.assert_array_equal(np.array([p.velocities for p in traj.points]), npz["qd"])
+    np.testing.assert_array_equal(np.array([p.accelerations for p in traj.points]), npz["qdd"])
+    assert np.max(np.abs(npz["qd"]) / g1.velocity_limit) <= 1.0
 
     # the joint states: every 1-DoF joint of the model, non-controlled ones at neutral
     states = topics["/joint_states"]
@@ -131,6 +133,7 @@ def test_metadata_yaml_is_what_ros2_bag_play_reads(said):
     assert counts == {k: len(v) for k, v in read_bag(bag).items()}
     assert meta["message_count"] == sum(counts.values())
     assert meta["starting_time"]["nanoseconds_since_epoch"] == ros2.DEFAULT_START_NS
+    assert meta["custom_data"] == {"wavesync.derivatives": "analytic", "wavesync.rate_hz": "100.0"}
     assert sorted(p.name for p in bag.iterdir()) == sorted(["metadata.yaml", "speech.wav", *mcap])
 
 
@@ -189,10 +192,20 @@ def test_a_bag_without_speech_or_schedule(said, tmp_path):
     out, _, _ = said
     bare = tmp_path / "bare"
     bare.mkdir()
-    (bare / "trajectory.npz").write_bytes((out / "trajectory.npz").read_bytes())
+    npz = np.load(out / "trajectory.npz")        # positions only: derivatives by finite differences
+    np.savez(bare / "trajectory.npz", **{k: npz[k] for k in ("t", "q", "joint_names", "rate")})
     assert main(["export", str(bare), "--ros2-bag", str(tmp_path / "b"), "--robot", "g1"]) == 0
-    assert set(read_bag(tmp_path / "b")) == {"/joint_trajectory", "/joint_states"}
+    topics = read_bag(tmp_path / "b")
+    assert set(topics) == {"/joint_trajectory", "/joint_states"}
     assert sorted(p.name for p in (tmp_path / "b").iterdir()) == ["b.mcap", "metadata.yaml"]
+    (_, _, traj), = topics["/joint_trajectory"]
+    qd, qdd = ros2.derivatives(npz["q"], float(npz["rate"]))
+    np.testing.assert_array_equal(np.array([p.velocities for p in traj.points]), qd)
+    np.testing.assert_array_equal(np.array([p.accelerations for p in traj.points]), qdd)
+    # close to the composer's analytic ones (they differ most where the jerk is high)
+    assert 0 < np.max(np.abs(qd - npz["qd"])) < 0.05 * np.max(np.abs(npz["qd"]))
+    meta = YAML(typ="safe").load((tmp_path / "b" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert meta["custom_data"]["wavesync.derivatives"] == "finite_differences"
 
 
 @pytest.mark.parametrize("case", ["no_folder", "no_npz", "bad_npz", "foreign_target", "file_target", "same_as_out",

@@ -408,8 +408,9 @@ class DialogueResult:
         """Write the output files into an existing (staging) ``folder``; their names, sorted."""
         tr = self.trajectory
         write_json_atomic(folder / "schedule.json", self.schedule_json())
+        derivatives = {k: np.asarray(v) for k, v in (("qd", tr.qd), ("qdd", tr.qdd)) if v is not None}
         write_npz_atomic(folder / "trajectory.npz", t=np.asarray(tr.t), q=np.asarray(tr.q),
-                         joint_names=np.array(tr.joint_names), rate=np.float64(tr.rate_hz))
+                         joint_names=np.array(tr.joint_names), rate=np.float64(tr.rate_hz), **derivatives)
         write_text_atomic(folder / "trajectory.csv", trajectory_csv(tr))
         write_json_atomic(folder / "timings.json", self.timings_json())
         if self.audio is not None and self.sample_rate:

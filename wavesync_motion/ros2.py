@@ -23,8 +23,10 @@ Topics (docs/ros2.md has the layout of every message):
   ``/wavesync/audio_info`` (``audio_common_msgs/msg/AudioInfo``).
 * ``/wavesync/schedule`` (``std_msgs/msg/String``): the text of ``schedule.json``.
 
-Velocities and accelerations are the second-order central differences of the
-positions (:func:`derivatives`), computed from ``trajectory.npz`` alone, so the bag of
+Velocities and accelerations are the composer's analytic ones, stored in
+``trajectory.npz`` (``qd``, ``qdd``); a file without them (older, or written by other
+tools) gets the second-order central differences of its positions
+(:func:`derivatives`). Everything comes from the folder's files, so the bag of
 ``wavesync export`` equals the one ``wavesync say --ros2-bag`` writes.
 
 Every stamp (message header and bag log time) is ``start_ns`` plus an integer offset;
@@ -102,8 +104,9 @@ class PlanFiles:
         folder: the output folder.
         trajectory: ``trajectory.npz`` (t (T,) [s], q (T, n) [rad]).
         offsets_ns: (T,) int64, ``k / rate`` of every sample [ns], exact.
-        qd: (T, n) velocities [rad/s] (:func:`derivatives`).
-        qdd: (T, n) accelerations [rad/s^2].
+        qd: (T, n) velocities [rad/s]: the file's, else :func:`derivatives`.
+        qdd: (T, n) accelerations [rad/s^2]: the file's, else :func:`derivatives`.
+        derivatives: ``"analytic"`` (from the file) or ``"finite_differences"``.
         schedule_text: the text of ``schedule.json``, or None when there is none.
         wav_bytes: the bytes of ``speech.wav``, or None.
         pcm: the PCM bytes of its data chunk (interleaved little-endian int16), or b"".
@@ -116,6 +119,7 @@ class PlanFiles:
     offsets_ns: np.ndarray
     qd: np.ndarray
     qdd: np.ndarray
+    derivatives: str
     schedule_text: str | None
     wav_bytes: bytes | None
     pcm: bytes
@@ -172,7 +176,10 @@ def read_output(out_dir: str | os.PathLike) -> PlanFiles:
         k = int(np.argmax(err))
         raise InputError(npz, "t", f"not sampled at the rate {rate:g} Hz (sample {k} at {tr.t[k]:.9g} s, "
                                    f"expected {expected[k]:.9g} s)")
-    qd, qdd = derivatives(tr.q, rate)
+    if tr.qd is not None and tr.qdd is not None:
+        qd, qdd, how = np.asarray(tr.qd), np.asarray(tr.qdd), "analytic"
+    else:
+        (qd, qdd), how = derivatives(tr.q, rate), "finite_differences"
     schedule_text = None
     sched = folder / SCHEDULE_FILE
     if sched.is_file():
@@ -188,7 +195,7 @@ def read_output(out_dir: str | os.PathLike) -> PlanFiles:
         with wave.open(io.BytesIO(wav_bytes), "rb") as wf:
             sr, ch = wf.getframerate(), wf.getnchannels()
             pcm = wf.readframes(wf.getnframes())
-    return PlanFiles(folder, tr, offsets, qd, qdd, schedule_text, wav_bytes, pcm, sr, ch)
+    return PlanFiles(folder, tr, offsets, qd, qdd, how, schedule_text, wav_bytes, pcm, sr, ch)
 
 
 # --------------------------------------------------------------------------- start time
@@ -434,6 +441,8 @@ def write_bag(out_dir: str | os.PathLike | PlanFiles, bag_dir: str | os.PathLike
     last = start_ns + int(plan.offsets_ns[-1])
     with _staged_bag(bag) as path:
         with Writer(path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP) as w:
+            w.set_custom_data("wavesync.derivatives", plan.derivatives)
+            w.set_custom_data("wavesync.rate_hz", repr(float(tr.rate_hz or 0.0)))
             def conn(topic: str, msgtype: str) -> Any:
                 counts[topic] = 0
                 return w.add_connection(topic, msgtype, typestore=store)

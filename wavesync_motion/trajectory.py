@@ -2,9 +2,10 @@
 
 A :class:`Trajectory` holds joint positions sampled over time (and, when they are
 known, their analytic derivatives).  ``trajectory.npz`` stores ``t`` (T,) [s], ``q``
-(T, n_joints) [rad], ``joint_names`` (n_joints,) and ``rate`` [Hz]; :func:`load_trajectory`
-reads it (or an output folder holding it, or a mapping of the same arrays) and
-validates every field.  This module depends on numpy only.
+(T, n_joints) [rad], ``joint_names`` (n_joints,) and ``rate`` [Hz], and, when the
+composer wrote it, ``qd`` (T, n_joints) [rad/s] and ``qdd`` (T, n_joints) [rad/s^2];
+:func:`load_trajectory` reads it (or an output folder holding it, or a mapping of the
+same arrays) and validates every field.  This module depends on numpy only.
 """
 from __future__ import annotations
 
@@ -43,7 +44,7 @@ class Trajectory:
         rate_hz: nominal sample rate in [Hz] (> 0); when not given, one over the
             median time step (:data:`SINGLE_SAMPLE_RATE_HZ` for one sample).
         qd: velocities in [rad/s], shape (T, n_joints), or None when not known (a
-            trajectory read from a file).  The composer's are analytic.
+            file without them).  The composer's are analytic.
         qdd: accelerations in [rad/s^2], shape (T, n_joints), or None.
         source: where it came from (a file path, or ``"<arrays>"``), named in errors.
 
@@ -95,6 +96,9 @@ class Trajectory:
                 a = np.array(a, dtype=float)
                 if a.shape != q.shape:
                     raise InputError(source, name, f"expected shape {q.shape} (that of q), got {a.shape}")
+                if not np.all(np.isfinite(a)):
+                    frame = int(np.argwhere(~np.isfinite(a))[0, 0])
+                    raise InputError(source, name, f"non-finite values (first at frame {frame})")
                 a.setflags(write=False)
             derivatives[name] = a
         t.setflags(write=False)
@@ -114,11 +118,12 @@ def load_trajectory(source: str | os.PathLike | Mapping[str, Any] | Trajectory) 
     Args:
         source: a ``trajectory.npz`` path, an output folder holding one, a mapping
             with ``t`` (T,) [s], ``q`` (T, n) [rad], ``joint_names`` (n,) and optionally
-            ``rate`` [Hz], or a :class:`Trajectory` (returned as is).
+            ``rate`` [Hz], ``qd`` (T, n) [rad/s] and ``qdd`` (T, n) [rad/s^2], or a
+            :class:`Trajectory` (returned as is).
 
     Returns:
-        the :class:`Trajectory` (``qd``/``qdd`` None; ``source`` the file's path or
-        ``"<arrays>"``).
+        the :class:`Trajectory` (``qd``/``qdd`` None when the file has none;
+        ``source`` the file's path or ``"<arrays>"``).
 
     Raises:
         InputError: naming the file and the field that is missing or malformed.
@@ -146,7 +151,8 @@ def _from_arrays(raw: Mapping[str, Any], source: str) -> Trajectory:
     for key in ("t", "q", "joint_names"):
         if key not in raw:
             raise InputError(source, key, f"missing (has: {', '.join(sorted(raw)) or 'nothing'})")
-    traj = Trajectory(t=raw["t"], q=raw["q"], joint_names=raw["joint_names"], source=source)
+    derivatives = {k: raw[k] for k in ("qd", "qdd") if k in raw}
+    traj = Trajectory(t=raw["t"], q=raw["q"], joint_names=raw["joint_names"], source=source, **derivatives)
     if "rate" in raw:
         traj = dataclasses.replace(traj, rate_hz=_positive_rate(raw["rate"], source, "rate"))
     return traj
