@@ -188,6 +188,25 @@ def test_schedule_writes_a_bag(said, tmp_path):
     assert topics["/wavesync/schedule"][0][2].data == (sched / "schedule.json").read_text()
 
 
+def test_no_ros2_outputs_when_the_audit_fails(said, tmp_path, capsys):
+    out, _, _ = said
+    sched, bag, yml = tmp_path / "nw", tmp_path / "nwb", tmp_path / "nw.yaml"
+    assert main(["schedule", str(out / "script.json"), "--timings", str(out / "timings.json"), "--out", str(sched),
+                 "--mode", "no_wavefront", "--ros2-bag", str(bag), "--ros2-yaml", str(yml)]) == 1
+    assert "no ROS 2 outputs: the audit is not ok" in capsys.readouterr().err
+    assert not bag.exists() and not yml.exists() and (sched / "trajectory.npz").is_file()
+    assert main(["export", str(sched), "--ros2-bag", str(bag)]) == 0        # on request, with a warning
+    assert "warning" in capsys.readouterr().err and (bag / "metadata.yaml").is_file()
+
+
+def test_rosbags_missing_is_one_line(monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "rosbags.typesys", None)
+    with pytest.raises(ros2.InputError, match=r"needs the rosbags package: pip install 'wavesync-motion\[ros2\]'"):
+        ros2._typestore.__wrapped__()
+
+
 def test_a_bag_without_speech_or_schedule(said, tmp_path):
     out, _, _ = said
     bare = tmp_path / "bare"

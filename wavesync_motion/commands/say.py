@@ -2,8 +2,10 @@
 
 Offline scripter (or an LLM with ``--llm``), eSpeak NG speech, SIW, Wavefront
 schedule, composition, audit and preview, written to ``--out`` (default
-``out/<slug>``). Exit code 0 when the audit is ok, 1 when it is not (the files are
-written), 2 on bad input (nothing is written).
+``out/<slug>``). ``--ros2-bag DIR`` / ``--ros2-yaml FILE`` also write a ROS 2
+bag / a ``JointTrajectory`` YAML of the outputs (when the audit is ok; see
+:mod:`wavesync_motion.commands.export`). Exit code 0 when the audit is ok, 1 when
+it is not (the files are written), 2 on bad input (nothing is written).
 """
 from __future__ import annotations
 
@@ -101,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
 
         llm = LLMConfig.from_env(args.llm_url, args.llm_model, timeout_s=args.llm_timeout)
     robot = args.robot
-    ros2 = args.ros2_bag is not None or args.ros2_yaml is not None
+    ros2 = any(x is not None for x in (args.ros2_bag, args.ros2_yaml, args.ros2_start_time))
     if ros2:                  # before the slow stages: a bad bag folder or start time fails fast
         from ..robot import Robot
         from .export import check_ros2_options

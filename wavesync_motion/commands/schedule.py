@@ -3,6 +3,8 @@
 Writes ``DIR/schedule.json``, ``trajectory.npz``, ``trajectory.csv``, ``timings.json``
 (with the inserted pauses), ``speech.wav`` (with ``--audio``), ``audit.json`` and
 ``pulses.png``; a thin wrapper over :func:`wavesync_motion.pipeline.plan_dialogue`.
+``--ros2-bag DIR`` / ``--ros2-yaml FILE`` also write a ROS 2 bag / a
+``JointTrajectory`` YAML of them when the audit is ok.
 Exit code 0 when the audit is ok, 1 when the files were written but the audit is
 not ok (e.g. the ``no_wavefront`` ablation breaks the crossover rule), 2 on a user
 error (nothing is written).
@@ -50,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     from ..speech import load_timings, read_wav
 
     check_output_folder(args.out)        # before the work: an --out that cannot be written fails fast
-    ros2 = args.ros2_bag is not None or args.ros2_yaml is not None
+    ros2 = any(x is not None for x in (args.ros2_bag, args.ros2_yaml, args.ros2_start_time))
     if ros2:
         from .export import check_ros2_options
 
