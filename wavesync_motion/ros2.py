@@ -41,6 +41,7 @@ import datetime as _dt
 import decimal
 import functools
 import io
+import json
 import os
 import shutil
 import tempfile
@@ -253,7 +254,8 @@ def joint_trajectory_yaml(plan: PlanFiles) -> str:
     with the shortest repr that reads back exactly; deterministic text."""
     tr = plan.trajectory
     lines = ["header:", "  stamp: {sec: 0, nanosec: 0}", "  frame_id: ''",
-             "joint_names: [" + ", ".join(tr.joint_names) + "]", "points:"]
+             # double-quoted (JSON strings are YAML): a name such as "on" or "a: b" stays a string
+             "joint_names: [" + ", ".join(json.dumps(n) for n in tr.joint_names) + "]", "points:"]
     for k, off in enumerate(plan.offsets_ns.tolist()):
         lines += [f"- positions: {_row(tr.q[k])}",
                   f"  velocities: {_row(plan.qd[k])}",
