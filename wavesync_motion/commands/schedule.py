@@ -3,6 +3,8 @@
 Writes ``DIR/schedule.json``, ``trajectory.npz``, ``trajectory.csv``, ``timings.json``
 (with the inserted pauses), ``speech.wav`` (with ``--audio``), ``audit.json`` and
 ``pulses.png``; a thin wrapper over :func:`wavesync_motion.pipeline.plan_dialogue`.
+``--ros2-bag DIR`` / ``--ros2-yaml FILE`` also write a ROS 2 bag / a
+``JointTrajectory`` YAML of them when the audit is ok.
 Exit code 0 when the audit is ok, 1 when the files were written but the audit is
 not ok (e.g. the ``no_wavefront`` ablation breaks the crossover rule), 2 on a user
 error (nothing is written).
@@ -10,9 +12,11 @@ error (nothing is written).
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from . import add_deprecated_alias
+from .export import add_ros2_options
 
 EXIT_AUDIT_FAILED = 1
 
@@ -37,6 +41,7 @@ def register(subparsers) -> None:
                    help=f"control rate of the trajectory [Hz] (default: {DEFAULT_RATE_HZ:g})")
     add_deprecated_alias(p, "--rate", "--rate-hz", dest="rate_hz", type=float)
     p.add_argument("--out", type=Path, required=True, help="output folder")
+    add_ros2_options(p)
     p.set_defaults(func=run)
 
 
@@ -47,6 +52,11 @@ def run(args: argparse.Namespace) -> int:
     from ..speech import load_timings, read_wav
 
     check_output_folder(args.out)        # before the work: an --out that cannot be written fails fast
+    ros2 = any(x is not None for x in (args.ros2_bag, args.ros2_yaml, args.ros2_start_time))
+    if ros2:
+        from .export import check_ros2_options
+
+        start_ns = check_ros2_options(args, args.out)
     robot = Robot.load(args.robot)
     audio = sr = None
     if args.audio is not None:
@@ -61,4 +71,12 @@ def run(args: argparse.Namespace) -> int:
           f"{result.trajectory.rate_hz:g} Hz, total delay {1e3 * result.plan.total_delay_s:.0f} ms; audit "
           f"{'ok' if a.ok else 'NOT ok'} (velocity {a.max_velocity_ratio:.2f}, acceleration "
           f"{a.max_acceleration_ratio:.2f}, crossover violations {a.crossover_violations})")
+    if ros2:
+        from .export import write_ros2_outputs
+
+        if not a.ok:
+            print("no ROS 2 outputs: the audit is not ok (wavesync export writes them anyway)", file=sys.stderr)
+        else:
+            for line in write_ros2_outputs(args, args.out, robot, start_ns):
+                print(line)
     return 0 if a.ok else EXIT_AUDIT_FAILED
