@@ -43,9 +43,9 @@ import fast_simplification
 import numpy as np
 import umsgpack
 
-from ._errors import InputError
+from ._errors import InputError, ProfileError
 from ._io import captured_native_stderr, native_excerpt, write_npz_atomic, write_text_atomic
-from .robot import _package_dirs
+from .robot import resolve_mesh
 from .trajectory import Trajectory, load_trajectory
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -214,7 +214,7 @@ def preview_visuals(robot: Robot, max_faces: int = DEFAULT_MAX_FACES,
             if shape is None:
                 raise InputError(str(urdf), where, "no <geometry>")
             if shape.tag == "mesh":
-                mesh_path = _resolve_uri(shape.get("filename", ""), urdf, _package_dirs(), where)
+                mesh_path = _resolve_uri(shape.get("filename", ""), urdf, where)
                 scale = _floats(shape.get("scale", "1 1 1"), 3, urdf, f"{where}: mesh scale")
                 vertices, faces = _preview_mesh(mesh_path, scale, max_faces, root / "meshes", where)
                 out.append(Visual(kind="mesh", vertices=vertices, faces=faces, **common))
@@ -261,18 +261,18 @@ def _origin(element, urdf: Path, where: str) -> np.ndarray:
     return T
 
 
-def _resolve_uri(uri: str, urdf: Path, package_dirs: Sequence[str], where: str) -> Path:
-    """``package://pkg/path`` (searched in ``package_dirs``), ``file://`` or a path relative to the URDF."""
-    if uri.startswith("package://"):
-        rel = uri[len("package://"):]
-        for base in package_dirs:
-            if (Path(base) / rel).is_file():
-                return Path(base) / rel
-        raise InputError(str(urdf), f"{where}: mesh", f"{uri} not found in {', '.join(package_dirs)}")
-    path = Path(uri[len("file://"):] if uri.startswith("file://") else uri)
-    path = path if path.is_absolute() else urdf.parent / path
-    if not path.is_file():
-        raise InputError(str(urdf), f"{where}: mesh", f"{uri} not found ({path})")
+def _resolve_uri(uri: str, urdf: Path, where: str) -> Path:
+    """The mesh file ``uri`` names: :func:`~.robot.resolve_mesh`, the resolver the IK and
+    the collision model use (relative to the URDF, ``package://`` in the ROS search).
+
+    Raises:
+        ProfileError: not found, naming the URDF, the link and the path (as
+            :func:`~.robot.urdf_meshes` does).
+    """
+    path, tried = resolve_mesh(uri, urdf)
+    if path is None:
+        looked = ", ".join(str(t) for t in tried[:6]) or "no package folder of that name found"
+        raise ProfileError(str(urdf), f"{where}: mesh", f"{uri[:300]!r} not found (looked for {looked})")
     return path
 
 

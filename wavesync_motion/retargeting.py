@@ -36,7 +36,6 @@ from typing import Any
 
 import numpy as np
 
-from . import _paths
 from ._errors import InputError
 from ._io import atomic_path, write_json_atomic, write_npz_atomic
 from .feasibility import check_limits
@@ -256,14 +255,6 @@ def compute_targets(positions: np.ndarray, rotations: np.ndarray, skeleton: Skel
     return Targets(out_pos, out_rot, torso)
 
 
-def _ensure_package_path() -> None:
-    """PlaCo resolves ``package://`` mesh paths through ``ROS_PACKAGE_PATH``."""
-    share = str(_paths.cmeel_share())
-    current = os.environ.get("ROS_PACKAGE_PATH", "")
-    if share not in current.split(os.pathsep):
-        os.environ["ROS_PACKAGE_PATH"] = os.pathsep.join(p for p in (share, current) if p)
-
-
 @contextlib.contextmanager
 def _quiet_native_output():
     """Silence what C++ code writes to stdout/stderr (file descriptors 1 and 2)."""
@@ -294,10 +285,13 @@ class Retargeter:
 
         self.robot = robot
         self.options = options
-        _ensure_package_path()
+        # PlaCo reads the URDF with every mesh path made absolute by the shared resolver
+        # (robot.resolve_mesh), so it finds the same files as the collision model and
+        # the preview; a missing mesh is a one-line ProfileError before PlaCo runs.
+        urdf_text = robot.resolved_urdf
         with native_loading(robot.profile.path, "urdf", f"PlaCo cannot load {robot.urdf_path}"), \
                 _quiet_native_output():  # PlaCo prints its all-pairs neutral contacts
-            self.wrapper = placo.RobotWrapper(str(robot.urdf_path))
+            self.wrapper = placo.RobotWrapper(str(robot.urdf_path), 0, urdf_text)
         w = self.wrapper
         model = w.model
         self._idx = np.array([model.joints[model.getJointId(n)].idx_q for n in robot.joint_names])

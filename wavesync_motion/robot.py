@@ -349,7 +349,131 @@ def _cache_dir() -> Path:
 
 
 def _package_dirs() -> list[str]:
+    """Pinocchio's ``package_dirs`` for a URDF already rewritten by
+    :func:`urdf_with_resolved_meshes` (every mesh absolute, so none is searched)."""
     return [str(_paths.cmeel_share())]
+
+
+# ------------------------------------------------------------ mesh resolution
+#: URI schemes naming a file inside a package (``model://`` is Gazebo's spelling;
+#: Pinocchio reads it like ``package://``).
+PACKAGE_SCHEMES = ("package://", "model://")
+
+_FILENAME_ATTRIBUTE = re.compile(r"""(\bfilename\s*=\s*)(["'])(.*?)\2""", re.DOTALL)
+
+
+def package_roots(package: str, urdf_path: str | os.PathLike) -> list[Path]:
+    """Candidate folders of the package ``package``, in search order.
+
+    1. the URDF's ancestors, nearest first: an ancestor named ``package``, or an
+       ancestor's sub-folder named ``package`` (a package beside the description);
+    2. each entry of ``ROS_PACKAGE_PATH`` (``os.pathsep``-separated): the entry
+       itself when named ``package``, else ``entry/package``;
+    3. each prefix of ``AMENT_PREFIX_PATH`` (ROS 2): ``prefix/share/package``;
+    4. example-robot-data's ``cmeel.prefix/share/package``.
+
+    Only folders that exist are returned.
+    """
+    out: list[Path] = []
+
+    def add(folder: Path) -> None:
+        if folder not in out and folder.is_dir():
+            out.append(folder)
+
+    for folder in [*Path(urdf_path).resolve().parents,
+                   *map(Path, filter(None, os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep)))]:
+        add(folder if folder.name == package else folder / package)
+    for prefix in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
+        add(Path(prefix) / "share" / package)
+    with contextlib.suppress(InputError):   # example-robot-data missing: the other roots still count
+        add(_paths.cmeel_share() / package)
+    return out
+
+
+def resolve_mesh(uri: str, urdf_path: str | os.PathLike) -> tuple[Path | None, list[Path]]:
+    """The file a URDF ``<mesh filename>`` names, and the paths tried.
+
+    ``package://pkg/rel`` (or ``model://``) is ``root/rel`` for the first root of
+    :func:`package_roots` that has the file; ``file:///abs`` and absolute paths are
+    themselves; any other path is relative to the URDF's own folder (where a URDF
+    with ``./meshes/x.stl`` keeps its meshes).
+
+    Returns:
+        ``(path, tried)``: the resolved absolute path, or None when no candidate is a
+        file; ``tried`` lists every candidate looked at, in order.
+    """
+    urdf = Path(urdf_path).resolve()
+    for scheme in PACKAGE_SCHEMES:
+        if uri.startswith(scheme):
+            package, _, rel = uri[len(scheme):].partition("/")
+            tried = [root / rel for root in package_roots(package, urdf)] if package and rel else []
+            return next((p.resolve() for p in tried if p.is_file()), None), tried
+    path = Path(uri[len("file://"):] if uri.startswith("file://") else uri)
+    path = path if path.is_absolute() else urdf.parent / path
+    return (path.resolve() if path.is_file() else None), [path]
+
+
+def urdf_meshes(urdf_path: str | os.PathLike) -> dict[str, Path]:
+    """Every ``<mesh filename>`` of a URDF (visual and collision) → its file.
+
+    Raises:
+        ProfileError: one line naming the URDF, the link and the mesh path, with the
+            places looked in, for the first mesh that cannot be found (or a URDF
+            that is not XML).
+    """
+    import xml.etree.ElementTree as ET
+
+    urdf = Path(urdf_path)
+    try:
+        root = ET.parse(urdf).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise ProfileError(urdf, "", f"cannot parse the URDF ({exc})") from None
+    found: dict[str, Path] = {}
+    for link in root.iter("link"):
+        for kind in ("visual", "collision"):
+            for k, element in enumerate(link.findall(kind)):
+                for mesh in element.iter("mesh"):
+                    uri = mesh.get("filename", "")
+                    if uri in found:
+                        continue
+                    path, tried = resolve_mesh(uri, urdf)
+                    if path is None:
+                        where = ", ".join(str(t) for t in tried[:6]) + (" ..." if len(tried) > 6 else "")
+                        hint = f"looked for {where}" if tried else "no package folder of that name found"
+                        if not uri:
+                            hint = "empty filename"
+                        raise ProfileError(urdf, f"link {link.get('name', '')}: {kind}[{k}]",
+                                           f"mesh {uri[:300]!r} not found ({hint}; paths are relative to the "
+                                           "URDF's folder, package:// is searched in the URDF's ancestors, "
+                                           "ROS_PACKAGE_PATH and example-robot-data)")
+                    found[uri] = path
+    return found
+
+
+def urdf_with_resolved_meshes(urdf_path: str | os.PathLike) -> str:
+    """The URDF's text with every mesh filename replaced by its absolute path.
+
+    This is what every native loader (Pinocchio's geometry, PlaCo) reads, so meshes
+    are resolved once, by :func:`resolve_mesh`, the same way for the IK, the
+    collision model and the preview; nothing else of the file changes.
+
+    Raises:
+        ProfileError: a mesh that cannot be found (see :func:`urdf_meshes`).
+    """
+    from html import unescape
+    from xml.sax.saxutils import quoteattr
+
+    meshes = urdf_meshes(urdf_path)
+    try:
+        text = Path(urdf_path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ProfileError(urdf_path, "", f"cannot read the URDF ({exc})") from None
+
+    def absolute(match: re.Match) -> str:
+        path = meshes.get(unescape(match.group(3)))
+        return match.group(0) if path is None else match.group(1) + quoteattr(str(path))
+
+    return _FILENAME_ATTRIBUTE.sub(absolute, text)
 
 
 @contextlib.contextmanager
@@ -558,6 +682,16 @@ class Robot:
         """The URDF the profile names."""
         return self.profile.urdf_path
 
+    @functools.cached_property
+    def resolved_urdf(self) -> str:
+        """The URDF's text with every mesh path absolute (:func:`urdf_with_resolved_meshes`):
+        what the native mesh loaders read.
+
+        Raises:
+            ProfileError: a mesh that cannot be found, naming the URDF, the link and the path.
+        """
+        return urdf_with_resolved_meshes(self.urdf_path)
+
     def full_configuration(self, q: np.ndarray) -> np.ndarray:
         """Controlled joints (n,) → full Pinocchio configuration (model.nq,), others neutral."""
         q_full = np.array(self.neutral_full)
@@ -727,15 +861,19 @@ def build_collision_model(robot: Robot):
     Meshes are replaced by their (simplified) convex hulls, which makes distance
     queries GJK-fast and is conservative up to the decimation.
 
+    Meshes are found by :func:`resolve_mesh` (relative to the URDF, ``package://``
+    in the usual ROS search).
+
     Raises:
-        ProfileError: a mesh that cannot be read or has no 3-D hull, in one line
-            (see :func:`native_loading`).
+        ProfileError: a mesh that cannot be found (naming the URDF, the link and the
+            path), read, or has no 3-D hull, in one line (see :func:`native_loading`).
     """
     import pinocchio as pin
 
+    text = robot.resolved_urdf   # a missing mesh is our one-line error, before the native loader runs
     with native_loading(robot.profile.path, "urdf", f"cannot load the collision meshes of {robot.urdf_path}"):
-        geom = pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.COLLISION,
-                                     package_dirs=_package_dirs())
+        geom = pin.buildGeomFromUrdfString(robot.model, text, pin.GeometryType.COLLISION,
+                                           package_dirs=_package_dirs())
         use_convex_hulls(geom)
     return geom
 
