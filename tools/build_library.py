@@ -2,7 +2,12 @@
 
     python tools/build_library.py --robot g1 [--demos retarget/demos] [--out library/g1]
                                   [--jobs N] [--allow-rejects] [--log PATH]
+    python tools/build_library.py --robot path/to/myrobot.toml [--out DIR]
     python tools/build_library.py --robot g1 --check [--rebuild]
+
+``--out`` defaults to the robot's library folder: ``library/<name>/`` of the project
+for a profile in ``robots/``, else ``library/<name>/`` next to the profile file
+(where ``wavesync say --robot PROFILE`` looks without ``--library``).
 
 ``--check`` writes nothing: it compares the library's recorded build inputs (build
 version, profile + URDF, settings, every demonstration and sidecar) with the current
@@ -40,6 +45,7 @@ from wavesync_motion.library import (
     GestureLibrary,
     build_library,
     compare_libraries,
+    default_folder,
     library_staleness,
     stale_message,
 )
@@ -83,7 +89,7 @@ def check(args: argparse.Namespace) -> int:
         from wavesync_motion.robot import Robot
 
         robot = Robot.load(args.robot)
-        out = Path(args.out) if args.out else _paths.data_dir("library") / robot.name
+        out = Path(args.out) if args.out else default_folder(robot)
         reasons = library_staleness(out, robot, args.demos)
         if not reasons and args.rebuild:
             fresh = build_library(robot.profile.path, args.demos, jobs=args.jobs).library
@@ -92,7 +98,7 @@ def check(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     if reasons:
-        print(stale_message(out, args.robot, reasons), file=sys.stderr)
+        print(stale_message(out, robot, reasons), file=sys.stderr)
         return 1
     print(f"{out}: up to date")
     return 0
@@ -100,9 +106,10 @@ def check(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--robot", default="g1", help="robot name (g1, talos) or profile .toml (default: g1)")
+    p.add_argument("--robot", default="g1", help="robot name (g1, talos) or profile .toml path (default: g1)")
     p.add_argument("--demos", help="folder of demonstrations (default: retarget/demos)")
-    p.add_argument("--out", help="output folder (default: library/<robot>)")
+    p.add_argument("--out", help="output folder (default: library/<name>/ of the project for a profile in robots/, "
+                                 "else library/<name>/ next to the profile)")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: os.cpu_count())")
     p.add_argument("--allow-rejects", action="store_true", help="exit 0 even if demonstrations were rejected")
     p.add_argument("--log", help="build log with timings (default: OUT/build.log)")
@@ -115,6 +122,12 @@ def main(argv: list[str] | None = None) -> int:
         return check(args)
 
     try:
+        from wavesync_motion._io import check_output_folder
+        from wavesync_motion.robot import Robot
+
+        robot = Robot.load(args.robot)     # a bad profile or an unwritable --out fails before any IK
+        out = Path(args.out) if args.out else default_folder(robot)
+        check_output_folder(out)
         demos = Path(args.demos) if args.demos else _paths.data_dir("retarget") / "demos"
         n_demos = len(list(demos.glob("*.npz"))) if demos.is_dir() else 1
         from tqdm import tqdm
@@ -127,11 +140,9 @@ def main(argv: list[str] | None = None) -> int:
             bar.update(1)
 
         try:
-            result = build_library(args.robot, demos, jobs=args.jobs, progress=progress)
+            result = build_library(robot.profile.path, demos, jobs=args.jobs, progress=progress)
         finally:
             bar.close()
-        robot = result.library.robot
-        out = Path(args.out) if args.out else _paths.data_dir("library") / robot.name
         if len(result.library) == 0:
             for r in result.rejections:
                 print(f"REJECTED [{r.kind}] {r.message}")

@@ -274,7 +274,7 @@ def evaluate(out_dir: Path, annotations: Path | None = None, *, robot_name: str 
              library_dir: Path | None = None) -> dict[str, Any]:
     """Run everything; returns the ``results.json`` object (also written with ``jerk.png``)."""
     robot = Robot.load(robot_name)
-    library = GestureLibrary.load(library_dir, robot) if library_dir else GestureLibrary.default(robot.name)
+    library = GestureLibrary.load(library_dir, robot) if library_dir else GestureLibrary.for_robot(robot)
     scen = load_scenarios(scenarios_dir or data_dir("scenarios"), QUICK_SCENARIOS if quick else None)
     if quick:
         alignments = alignments[:1]

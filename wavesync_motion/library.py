@@ -76,7 +76,9 @@ __all__ = [
     "build_clip",
     "build_inputs",
     "build_library",
+    "build_command",
     "compare_libraries",
+    "default_folder",
     "library_staleness",
     "retrieval_key",
     "stale_message",
@@ -1072,7 +1074,8 @@ class GestureLibrary:
         folder = path.parent if path.is_file() else path
         mpath = folder / MANIFEST
         if not mpath.is_file():
-            raise InputError(str(mpath), "", "library manifest not found (build it with tools/build_library.py)")
+            how = f"`{build_command(robot, folder)}`" if isinstance(robot, Robot) else "tools/build_library.py"
+            raise InputError(str(mpath), "", f"library manifest not found (build it with {how})")
         manifest = read_json(mpath)
         if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
             got = manifest.get("format") if isinstance(manifest, dict) else None
@@ -1119,6 +1122,21 @@ class GestureLibrary:
         return cls(robot, clips, settings=manifest.get("settings"), inputs=inputs if isinstance(inputs, dict) else None)
 
     @classmethod
+    def for_robot(cls, robot: Robot) -> GestureLibrary:
+        """The library at ``robot``'s :func:`default_folder`.
+
+        Raises:
+            InputError: no library there, naming the folder tried, how to build it and
+                ``--library`` for a library elsewhere.
+        """
+        folder = default_folder(robot)
+        if not (folder / MANIFEST).is_file():
+            raise InputError(str(folder), "", f"no gesture library for {robot.name!r} here (the default for "
+                                              f"{robot.profile.path}); build it with `{build_command(robot, folder)}`"
+                                              " or pass --library DIR")
+        return cls.load(folder, robot)
+
+    @classmethod
     def default(cls, robot: str = "g1") -> GestureLibrary:
         """The shipped library ``library/<robot>/`` (``robot`` is a robot name).
 
@@ -1132,6 +1150,47 @@ class GestureLibrary:
             raise InputError(name[:80], "robot", "not a valid robot name (lower-case letters, digits, '_', '-'); "
                                                  "pass --library DIR for a library elsewhere")
         return cls.load(_paths.child(_paths.data_dir("library"), name, what="robot"))
+
+
+def default_folder(robot: Robot) -> Path:
+    """Where ``robot``'s gesture library is by default (``build_library.py --out``'s and
+    ``say``/``schedule --library``'s default).
+
+    A profile in the project's ``robots/`` folder (a built-in robot, or one added
+    there) has its library in the project's ``library/<name>/``; a profile anywhere
+    else has it in ``library/<name>/`` next to the profile file, so a robot kept
+    outside the checkout (its profile, URDF, curated pairs and library in one folder)
+    never writes into the checkout, and two robots in one folder do not collide.
+    """
+    profile_dir = robot.profile.path.resolve().parent
+    try:
+        in_project = profile_dir == _paths.data_dir("robots").resolve()
+    except InputError:  # no checkout and no $WAVESYNC_DATA: every profile is "elsewhere"
+        in_project = False
+    if in_project:
+        return _paths.child(_paths.data_dir("library"), robot.name, what="robot")
+    return profile_dir / "library" / robot.name
+
+
+def build_command(robot: Robot, folder: str | os.PathLike | None = None) -> str:
+    """The ``tools/build_library.py`` command line that (re)builds ``robot``'s library
+    into ``folder`` (default :func:`default_folder`); a built-in robot is named, any
+    other profile given by its path with an explicit ``--out``."""
+    from .robot import BUILTIN_ROBOTS
+
+    builtin = robot.name in BUILTIN_ROBOTS and _is_builtin_profile(robot)
+    command = f"python tools/build_library.py --robot {robot.name if builtin else robot.profile.path}"
+    folder = default_folder(robot) if folder is None else Path(folder)
+    if not builtin or folder.resolve() != default_folder(robot).resolve():
+        command += f" --out {folder}"
+    return command
+
+
+def _is_builtin_profile(robot: Robot) -> bool:
+    try:
+        return robot.profile.path.resolve() == (_paths.data_dir("robots") / f"{robot.name}.toml").resolve()
+    except InputError:
+        return False
 
 
 # --------------------------------------------------------------------------- parallel build
@@ -1338,10 +1397,13 @@ def library_staleness(folder: str | os.PathLike, robot=None,
     return reasons
 
 
-def stale_message(folder: str | os.PathLike, robot: str, reasons: Sequence[str]) -> str:
-    """The one-line message of a stale library: where, why (the first reasons), how to rebuild."""
+def stale_message(folder: str | os.PathLike, robot: str | Robot, reasons: Sequence[str]) -> str:
+    """The one-line message of a stale library: where, why (the first reasons), how to
+    rebuild (``robot``: a :class:`Robot` gives the exact :func:`build_command`)."""
     shown = "; ".join(reasons[:5]) + (f"; and {len(reasons) - 5} more" if len(reasons) > 5 else "")
-    return f"{folder} is stale ({shown}): rerun python tools/build_library.py --robot {robot}"
+    command = build_command(robot, folder) if isinstance(robot, Robot) else \
+        f"python tools/build_library.py --robot {robot}"
+    return f"{folder} is stale ({shown}): rerun {command}"
 
 
 def _compare_dmps(a: Mapping[str, Any], b: Mapping[str, Any], path: str) -> list[str]:

@@ -144,13 +144,15 @@ class ClipLike(Protocol):
 
 
 def load_library(robot, path: str | os.PathLike | None = None):
-    """The gesture library of ``robot`` (``library/<robot>/``) or at ``path``.
+    """The gesture library at ``path``, or at ``robot``'s default folder
+    (:func:`~.library.default_folder`: ``library/<name>/`` of the project for a
+    profile in ``robots/``, else next to the profile).
 
     Raises:
-        InputError: no library there.
+        InputError: no library there, naming the folder and how to build it.
     """
     if path is None:
-        return GestureLibrary.default(robot.name)
+        return GestureLibrary.for_robot(robot)
     return GestureLibrary.load(path, robot)
 
 

@@ -644,23 +644,28 @@ class Robot:
         """The robot an output folder records (``schedule.json``: ``robot``,
         ``robot_profile``, ``profile_hash``), loaded only when it is what was recorded.
 
-        A built-in name loads the built-in robot (its hash must match when one is
-        recorded). Anything else needs the recorded profile path to be a file whose
-        profile + URDF hash equals the recorded one: an output folder is data, and a
-        profile is code-like input, so a folder cannot make a reader load an arbitrary
-        or changed profile.
+        In order: a built-in name whose built-in profile has the recorded hash (or no
+        hash is recorded) is the built-in robot; else the recorded profile path, when
+        it is a file whose profile + URDF hash equals the recorded one (a profile
+        anywhere, e.g. a copy of a built-in one with the same name). An output folder
+        is data, and a profile is code-like input, so a folder cannot make a reader
+        load an arbitrary or changed profile.
 
         Raises:
             InputError: naming ``source`` and the field, with what to pass instead
-                (``--robot``).
+                (``--robot``): no usable record, the recorded profile is not a file,
+                or it (or its URDF) changed since (both hashes shown).
         """
         hint = "pass the robot explicitly (--robot NAME_OR_PROFILE)"
+        recorded = isinstance(profile, str) and bool(profile) and isinstance(profile_hash, str) and bool(profile_hash)
+        builtin = None
         if isinstance(name, str) and name in BUILTIN_ROBOTS:
-            robot = cls.load(name)
-            if profile_hash is not None and profile_hash != robot.profile_hash:
+            builtin = cls.load(name)
+            if profile_hash is None or profile_hash == builtin.profile_hash:
+                return builtin
+        if not recorded:
+            if builtin is not None:
                 raise InputError(source, "profile_hash", f"recorded for a different {name!r} profile; {hint}")
-            return robot
-        if not (isinstance(profile, str) and profile and isinstance(profile_hash, str) and profile_hash):
             raise InputError(source, "robot", f"{str(name)[:80]!r} is not a built-in robot and no profile with "
                                               f"its hash is recorded; {hint}")
         path = Path(profile)
@@ -668,8 +673,9 @@ class Robot:
             raise InputError(source, "robot_profile", f"the recorded profile {profile[:200]} is not a file; {hint}")
         robot = cls.load(path)
         if robot.profile_hash != profile_hash:
-            raise InputError(source, "profile_hash", f"the profile {profile[:200]} (or its URDF) changed since "
-                                                     f"the outputs were written; {hint}")
+            raise InputError(source, "profile_hash", f"the profile {profile[:200]} (or its URDF) changed since the "
+                                                     f"outputs were written (recorded hash {profile_hash[:12]}, now "
+                                                     f"{robot.profile_hash[:12]}); {hint}, or write them again")
         return robot
 
     @property

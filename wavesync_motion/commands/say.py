@@ -40,8 +40,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description=__doc__.splitlines()[0])
     p.add_argument("text", nargs="?", help="what the robot says")
     p.add_argument("--script", type=Path, help="a script JSON file instead of a text (scene-file format)")
-    p.add_argument("--robot", default="g1", help="robot name or profile .toml (default: g1)")
-    p.add_argument("--library", type=Path, default=None, help="gesture library folder (default: the robot's)")
+    p.add_argument("--robot", default="g1", help="robot name or profile .toml path (default: g1)")
+    p.add_argument("--library", type=Path, default=None,
+                   help="gesture library folder (default: library/<name>/ of the project for a robot in robots/, "
+                        "else library/<name>/ next to the --robot profile)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: out/<slug of the text>)")
     p.add_argument("--mode", choices=MODES, default="fluent",
                    help="fluent (speech first, the default), full (the paper) or an ablation")

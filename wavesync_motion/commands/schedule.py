@@ -27,8 +27,10 @@ def register(subparsers) -> None:
     p.add_argument("--timings", type=Path, required=True,
                    help="word timings: Whisper JSON, [{word,start,end}] JSON, timings.json or CSV")
     p.add_argument("--audio", type=Path, default=None, help="16-bit PCM WAV of the speech (pauses are inserted)")
-    p.add_argument("--robot", default="g1", help="robot name or profile .toml (default: g1)")
-    p.add_argument("--library", type=Path, default=None, help="gesture library folder (default: the robot's)")
+    p.add_argument("--robot", default="g1", help="robot name or profile .toml path (default: g1)")
+    p.add_argument("--library", type=Path, default=None,
+                   help="gesture library folder (default: library/<name>/ of the project for a robot in robots/, "
+                        "else library/<name>/ next to the --robot profile)")
     p.add_argument("--mode", choices=MODES, default="fluent",
                    help="fluent (speech first, the default), full (the paper) or an ablation")
     p.add_argument("--alignment", choices=ALIGNMENTS, default="stroke", help="peak alignment (default: stroke)")
