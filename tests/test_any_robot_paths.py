@@ -1,0 +1,276 @@
+"""A robot anywhere: relative and package:// meshes, a profile outside the checkout
+through retarget, build_library.py, say, schedule, preview and the audit, and outputs
+that remember the profile (with a hash that must still match)."""
+from __future__ import annotations
+
+import importlib.util
+import json
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+from wavesync_motion import _paths
+from wavesync_motion._errors import InputError, ProfileError
+from wavesync_motion.cli import main
+from wavesync_motion.library import build_command, default_folder
+from wavesync_motion.robot import Robot, build_collision_model, resolve_mesh, urdf_meshes, urdf_with_resolved_meshes
+
+ROOT = Path(__file__).resolve().parents[1]
+DEMOS = ROOT / "retarget" / "demos"
+G1_DESCRIPTION = "package://example-robot-data/robots/g1_description/"
+G1_URDF = "robots/g1_description/urdf/g1_29dof_rev_1_0.urdf"
+TEXT = "Hello everyone, please stop."
+
+
+def _g1_share() -> Path:
+    return _paths.cmeel_share() / "example-robot-data"
+
+
+def _tool(name: str):
+    spec = importlib.util.spec_from_file_location(f"{name}_tool", ROOT / "tools" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _one_line(code: int, err: str, *needles: str) -> str:
+    lines = err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, err
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in lines[0], (needle, lines[0])
+    return lines[0]
+
+
+def _profile(folder: Path, name: str, urdf: str | None = None, extra: str = "") -> Path:
+    """A copy of robots/g1.toml named ``name`` in ``folder``; ``urdf`` (relative to the
+    profile) replaces the example-robot-data URDF."""
+    text = (ROOT / "robots" / "g1.toml").read_text()
+    text = text.replace('name = "g1"', f'name = "{name}"', 1)
+    if urdf is not None:
+        text, n = re.subn(r'package = "example-robot-data"\npath = "[^"]*"', f'file = "{urdf}"', text)
+        assert n == 1
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / f"{name}.toml"
+    path.write_text(text + extra)
+    return path
+
+
+def _g1_urdf_with(folder: Path, prefix: str, name: str = "g1.urdf") -> Path:
+    """The G1 URDF written to ``folder`` with its mesh folder spelled ``prefix``."""
+    text = (_g1_share() / G1_URDF).read_text()
+    assert G1_DESCRIPTION + "meshes/" in text
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / name
+    path.write_text(text.replace(G1_DESCRIPTION + "meshes/", prefix))
+    return path
+
+
+def _tiny_urdf(path: Path, filename: str, link: str = "hand") -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(f"""<?xml version="1.0"?>
+<robot name="tiny">
+  <link name="base"/>
+  <link name="{link}">
+    <visual><geometry><mesh filename="{filename}"/></geometry></visual>
+    <collision><geometry><mesh filename="{filename}"/></geometry></collision>
+  </link>
+  <joint name="j" type="revolute"><parent link="base"/><child link="{link}"/>
+    <axis xyz="0 0 1"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+</robot>
+""")
+    return path
+
+
+def _stl(path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copy(_g1_share() / "robots/g1_description/meshes/left_rubber_hand.STL", path)
+    return path
+
+
+# --------------------------------------------------------------------------- the resolver
+
+def test_relative_meshes_resolve_against_the_urdf_folder(tmp_path):
+    mesh = _stl(tmp_path / "robot" / "meshes" / "hand.STL")
+    for spelling in ("./meshes/hand.STL", "meshes/hand.STL", "file://" + str(mesh), str(mesh)):
+        urdf = _tiny_urdf(tmp_path / "robot" / "r.urdf", spelling)
+        assert resolve_mesh(spelling, urdf)[0] == mesh.resolve()
+        assert urdf_meshes(urdf) == {spelling: mesh.resolve()}
+    # the URDF one folder down: "../meshes"
+    urdf = _tiny_urdf(tmp_path / "robot" / "urdf" / "r.urdf", "../meshes/hand.STL")
+    text = urdf_with_resolved_meshes(urdf)
+    assert f'filename="{mesh.resolve()}"' in text and "../meshes" not in text
+    # the working directory plays no part
+    assert resolve_mesh("./meshes/hand.STL", tmp_path / "elsewhere" / "r.urdf")[0] is None
+
+
+def test_package_uris_are_found_in_the_urdf_ancestors(tmp_path, monkeypatch):
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
+    mesh = _stl(tmp_path / "mypkg" / "meshes" / "hand.STL")
+    uri = "package://mypkg/meshes/hand.STL"
+    # inside the package (the ROS layout) ...
+    assert resolve_mesh(uri, _tiny_urdf(tmp_path / "mypkg" / "urdf" / "r.urdf", uri))[0] == mesh.resolve()
+    # ... or beside it (a package next to an ancestor of the URDF)
+    assert resolve_mesh(uri, _tiny_urdf(tmp_path / "desc" / "urdf" / "r.urdf", uri))[0] == mesh.resolve()
+    assert resolve_mesh("model://mypkg/meshes/hand.STL", tmp_path / "mypkg" / "r.urdf")[0] == mesh.resolve()
+    # example-robot-data is a package like any other
+    g1_mesh = G1_DESCRIPTION + "meshes/left_rubber_hand.STL"
+    assert resolve_mesh(g1_mesh, tmp_path / "r.urdf")[0] == \
+        (_g1_share() / "robots/g1_description/meshes/left_rubber_hand.STL").resolve()
+
+
+def test_package_uris_are_found_in_ros_package_path(tmp_path, monkeypatch):
+    monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
+    mesh = _stl(tmp_path / "ws" / "src" / "mypkg" / "meshes" / "hand.STL")
+    uri = "package://mypkg/meshes/hand.STL"
+    urdf = _tiny_urdf(tmp_path / "elsewhere" / "r.urdf", uri)
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    assert resolve_mesh(uri, urdf)[0] is None
+    with pytest.raises(ProfileError) as err:
+        urdf_meshes(urdf)
+    assert "link hand" in str(err.value) and uri in str(err.value) and "\n" not in str(err.value)
+    # an entry holding the package, or the package folder itself
+    for entry in (tmp_path / "ws" / "src", tmp_path / "ws" / "src" / "mypkg"):
+        monkeypatch.setenv("ROS_PACKAGE_PATH", f"{tmp_path / 'nothing'}:{entry}")
+        assert resolve_mesh(uri, urdf)[0] == mesh.resolve()
+        assert urdf_meshes(urdf) == {uri: mesh.resolve()}
+    # ROS 2: <prefix>/share/<package>
+    monkeypatch.delenv("ROS_PACKAGE_PATH")
+    mesh2 = _stl(tmp_path / "install" / "share" / "mypkg" / "meshes" / "hand.STL")
+    monkeypatch.setenv("AMENT_PREFIX_PATH", str(tmp_path / "install"))
+    assert resolve_mesh(uri, urdf)[0] == mesh2.resolve()
+
+
+def test_a_missing_mesh_is_one_line_naming_the_urdf_link_and_path(tmp_path, capfd):
+    urdf = _g1_urdf_with(tmp_path / "robot", "./meshes/")   # no meshes folder copied
+    profile = _profile(tmp_path / "robot", "nomesh", urdf="g1.urdf")
+    robot = Robot.load(profile)    # the kinematic model needs no mesh
+    for call in (lambda: urdf_meshes(urdf), lambda: build_collision_model(robot)):
+        with pytest.raises(ProfileError) as err:
+            call()
+        msg = str(err.value)
+        assert msg.startswith(f"{urdf}: link ") and "./meshes/" in msg and "not found" in msg and "\n" not in msg
+    from wavesync_motion.preview import preview_visuals
+
+    with pytest.raises(ProfileError) as err:
+        preview_visuals(robot, cache_dir=tmp_path / "cache")
+    assert str(err.value).startswith(f"{urdf}: link ") and "./meshes/" in str(err.value)
+    # through the CLI, before PlaCo or Pinocchio print anything
+    capfd.readouterr()
+    out = tmp_path / "x.npz"
+    code = main(["retarget", str(DEMOS / "beat.npz"), "--robot", str(profile), "--out", str(out)])
+    _one_line(code, capfd.readouterr().err, str(urdf), "link ", "./meshes/", "not found")
+    assert not out.exists()
+
+
+def test_relative_meshes_through_retarget_and_preview(tmp_path, capfd):
+    folder = tmp_path / "robot"
+    shutil.copytree(_g1_share() / "robots/g1_description/meshes", folder / "meshes")
+    urdf = _g1_urdf_with(folder, "./meshes/")
+    profile = _profile(folder, "relmesh", urdf="g1.urdf")
+    robot = Robot.load(profile)
+    assert all(p.parent == (folder / "meshes").resolve() for p in urdf_meshes(urdf).values())
+    assert len(build_collision_model(robot).geometryObjects) == \
+        len(build_collision_model(Robot.load("g1")).geometryObjects)
+    out = tmp_path / "x.npz"
+    assert main(["retarget", str(DEMOS / "beat.npz"), "--robot", str(profile), "--out", str(out)]) == 0, \
+        capfd.readouterr().err
+    assert out.is_file()
+    from wavesync_motion.preview import preview_visuals
+
+    visuals = preview_visuals(robot)
+    assert len([v for v in visuals if v.kind == "mesh"]) == len(preview_visuals(Robot.load("g1")))
+
+
+# --------------------------------------------------------------------------- a profile outside the checkout
+
+def test_default_library_folder(tmp_path, g1):
+    assert default_folder(g1) == (ROOT / "library" / "g1").resolve()
+    assert build_command(g1) == "python tools/build_library.py --robot g1"
+    mine = Robot.load(_profile(tmp_path / "bot", "mybot"))
+    assert default_folder(mine) == (tmp_path / "bot" / "library" / "mybot").resolve()
+    assert build_command(mine) == (f"python tools/build_library.py --robot {mine.profile.path} "
+                                   f"--out {default_folder(mine)}")
+
+
+def test_a_missing_library_names_the_folder_and_the_ways_out(tmp_path, capfd):
+    profile = _profile(tmp_path / "bot", "nolib")
+    out = tmp_path / "out"
+    code = main(["say", TEXT, "--robot", str(profile), "--out", str(out), "-q", "--no-preview"])
+    line = _one_line(code, capfd.readouterr().err, str(tmp_path / "bot" / "library" / "nolib"), "--library",
+                     f"build_library.py --robot {profile}")
+    assert "--out" in line and not out.exists()
+    code = main(["say", TEXT, "--robot", str(profile), "--library", str(tmp_path / "none"), "--out", str(out),
+                 "-q", "--no-preview"])
+    _one_line(code, capfd.readouterr().err, str(tmp_path / "none"), "manifest not found", f"--robot {profile}")
+
+
+def test_a_profile_outside_the_checkout_end_to_end(tmp_path, capfd):
+    """build_library.py --robot PATH --out DIR, say --robot PATH --library DIR,
+    schedule with the default library, then preview and the audit with no --robot,
+    and a changed profile refused by both."""
+    bot = tmp_path / "bot"
+    profile = _profile(bot, "mybot")
+    demos = tmp_path / "demos"
+    demos.mkdir()
+    for label in ("beat", "hello", "stop"):
+        for suffix in (".npz", ".toml"):
+            shutil.copy(DEMOS / f"{label}{suffix}", demos / f"{label}{suffix}")
+    lib = tmp_path / "libs" / "mybot"
+    build = _tool("build_library")
+    assert build.main(["--robot", str(profile), "--demos", str(demos), "--out", str(lib), "--jobs", "1",
+                       "--no-progress"]) == 0, capfd.readouterr().err
+    assert json.loads((lib / "manifest.json").read_text())["robot"] == "mybot"
+    assert not (ROOT / "library" / "mybot").exists() and not (bot / "library").exists()
+    assert build.main(["--robot", str(profile), "--demos", str(demos), "--out", str(lib), "--check"]) == 0
+
+    out = tmp_path / "out"
+    code = main(["say", TEXT, "--robot", str(profile), "--library", str(lib), "--out", str(out), "-q",
+                 "--no-preview"])
+    assert code == 0, capfd.readouterr().err
+    schedule = json.loads((out / "schedule.json").read_text())
+    assert schedule["robot"] == "mybot" and schedule["robot_profile"] == str(profile.resolve())
+
+    # the default library of a profile outside the checkout: library/<name>/ next to it
+    shutil.copytree(lib, bot / "library" / "mybot")
+    out2 = tmp_path / "out2"
+    assert main(["schedule", str(out / "script.json"), "--timings", str(out / "timings.json"), "--robot",
+                 str(profile), "--out", str(out2)]) == 0, capfd.readouterr().err
+
+    # the outputs remember the profile: no --robot needed
+    capfd.readouterr()
+    assert main(["preview", str(out)]) == 0, capfd.readouterr().err
+    assert "on mybot" in capfd.readouterr().out and (out / "preview.html").is_file()
+    assert main(["audit", str(out2), "--no-collisions"]) == 0, capfd.readouterr().err
+    audit = _tool("audit_feasibility")
+    monkey_argv = ["audit_feasibility.py", str(out), "--no-collisions"]
+    import sys
+
+    saved, sys.argv = sys.argv, monkey_argv
+    try:
+        assert audit.main() == 0, capfd.readouterr().err
+    finally:
+        sys.argv = saved
+
+    # a profile changed since: one line naming the record and both hashes
+    profile.write_text(profile.read_text() + "\n# edited\n")
+    capfd.readouterr()
+    for argv in (["preview", str(out)], ["audit", str(out)]):
+        line = _one_line(main(argv), capfd.readouterr().err, "schedule.json: profile_hash:", str(profile.resolve()),
+                         "changed since", "--robot")
+        assert re.search(r"recorded hash [0-9a-f]{12}, now [0-9a-f]{12}", line)
+
+
+def test_a_recorded_copy_of_a_builtin_profile_is_not_taken_for_the_builtin(tmp_path, g1):
+    """A profile outside the checkout keeping the name "g1" (a copy being edited) loads
+    from its recorded path, not as the built-in G1."""
+    copy = _profile(tmp_path / "bot", "g1", extra="\n# my copy\n")
+    mine = Robot.load(copy)
+    assert mine.profile_hash != g1.profile_hash
+    assert Robot.from_record("g1", str(copy.resolve()), mine.profile_hash).profile.path == copy.resolve()
+    assert Robot.from_record("g1", str(g1.profile.path), g1.profile_hash) is g1
+    with pytest.raises(InputError, match="changed since"):
+        Robot.from_record("g1", str(copy.resolve()), "0" * 64, source="OUT/schedule.json")
