@@ -240,20 +240,19 @@ def test_a_profile_outside_the_checkout_end_to_end(tmp_path, capfd):
     assert main(["schedule", str(out / "script.json"), "--timings", str(out / "timings.json"), "--robot",
                  str(profile), "--out", str(out2)]) == 0, capfd.readouterr().err
 
+    # a library in its default folder finds its profile (same hash); elsewhere it needs --robot
+    assert main(["audit", str(bot / "library" / "mybot"), "--no-collisions", "--no-emotions"]) == 0, \
+        capfd.readouterr().err
+    capfd.readouterr()
+    _one_line(main(["audit", str(lib), "--no-collisions", "--no-emotions"]), capfd.readouterr().err,
+              str(lib / "manifest.json"), "'mybot'", "--robot")
+
     # the outputs remember the profile: no --robot needed
     capfd.readouterr()
     assert main(["preview", str(out)]) == 0, capfd.readouterr().err
     assert "on mybot" in capfd.readouterr().out and (out / "preview.html").is_file()
     assert main(["audit", str(out2), "--no-collisions"]) == 0, capfd.readouterr().err
-    audit = _tool("audit_feasibility")
-    monkey_argv = ["audit_feasibility.py", str(out), "--no-collisions"]
-    import sys
-
-    saved, sys.argv = sys.argv, monkey_argv
-    try:
-        assert audit.main() == 0, capfd.readouterr().err
-    finally:
-        sys.argv = saved
+    assert _tool("audit_feasibility").main([str(out), "--no-collisions"]) == 0, capfd.readouterr().err
 
     # a profile changed since: one line naming the record and both hashes
     profile.write_text(profile.read_text() + "\n# edited\n")

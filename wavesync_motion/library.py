@@ -1067,8 +1067,9 @@ class GestureLibrary:
         """Load a library folder (or its ``manifest.json``).
 
         Validates the format version, the robot (name and joint names against
-        ``robot``, loaded from the manifest's name when None; a different profile
-        hash is a warning: the library may be stale) and each clip file's sha256.
+        ``robot``; when None, the manifest's built-in robot, or the profile beside a
+        library in its :func:`default_folder` with the manifest's hash; a different
+        profile hash is a warning: the library may be stale) and each clip file's sha256.
         """
         path = Path(path)
         folder = path.parent if path.is_file() else path
@@ -1086,7 +1087,7 @@ class GestureLibrary:
             if not isinstance(manifest[key], kind):
                 raise InputError(str(mpath), key, f"expected a {kind.__name__}, got {type(manifest[key]).__name__}")
         if robot is None:
-            robot = Robot.load(manifest["robot"])
+            robot = _manifest_robot(folder, manifest, mpath)
         elif isinstance(robot, (str, os.PathLike)):
             robot = Robot.load(robot)
         if manifest["robot"] != robot.name:
@@ -1170,6 +1171,38 @@ def default_folder(robot: Robot) -> Path:
     if in_project:
         return _paths.child(_paths.data_dir("library"), robot.name, what="robot")
     return profile_dir / "library" / robot.name
+
+
+def _manifest_robot(folder: Path, manifest: Mapping[str, Any], mpath: Path) -> Robot:
+    """The robot a library names, when none is given: a built-in robot, or the profile
+    the library sits beside in its :func:`default_folder` (``X/library/<name>/`` of a
+    profile ``X/*.toml`` named ``<name>`` whose profile + URDF hash is the manifest's;
+    only that one is loaded).
+
+    Raises:
+        InputError: naming the manifest, with ``--robot`` to pass.
+    """
+    from .robot import BUILTIN_ROBOTS, RobotProfile, profile_digest
+
+    name, recorded = manifest["robot"], manifest.get("profile_hash")
+    builtin = Robot.load(name) if name in BUILTIN_ROBOTS else None
+    if builtin is not None and builtin.profile_hash == recorded:
+        return builtin
+    here = folder.resolve()
+    if here.name == name and here.parent.name == "library" and isinstance(recorded, str):
+        for candidate in sorted(here.parent.parent.glob("*.toml")):
+            try:
+                profile = RobotProfile.from_file(candidate)
+                digest = profile_digest(profile)
+            except (WavesyncError, OSError):
+                continue
+            if profile.name == name and digest == recorded:
+                return Robot.load(candidate)
+    if builtin is not None:   # a stale built-in library: load() warns about the hash
+        return builtin
+    raise InputError(str(mpath), "robot", f"built for {str(name)[:80]!r}, which is not a built-in robot and has no "
+                                          "profile with the library's hash beside it; pass its profile "
+                                          "(--robot PROFILE.toml)")
 
 
 def build_command(robot: Robot, folder: str | os.PathLike | None = None) -> str:

@@ -343,6 +343,12 @@ def resolve_profile_path(name_or_path: str | os.PathLike) -> Path:
     return path
 
 
+def profile_digest(profile: RobotProfile) -> str:
+    """sha256 (hex) of the profile file's bytes followed by its URDF's: a robot's
+    :attr:`Robot.profile_hash`, computed without building the model."""
+    return hashlib.sha256(profile.path.read_bytes() + profile.urdf_path.read_bytes()).hexdigest()
+
+
 def _cache_dir() -> Path:
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "wavesync-motion"
@@ -624,7 +630,7 @@ class Robot:
         direction = np.array([profile.posture_direction.get(n, 0.0) for n in self.joint_names])
         norm = np.linalg.norm(direction)
         self.posture_direction = _readonly(direction / norm if norm > 0 else direction)
-        self.profile_hash = hashlib.sha256(profile.path.read_bytes() + profile.urdf_path.read_bytes()).hexdigest()
+        self.profile_hash = profile_digest(profile)
         self._data = model.createData()
 
     # ----------------------------------------------------------------- loading
