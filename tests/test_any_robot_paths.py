@@ -144,6 +144,27 @@ def test_package_uris_are_found_in_ros_package_path(tmp_path, monkeypatch):
     assert resolve_mesh(uri, urdf)[0] == mesh2.resolve()
 
 
+def test_a_ros_package_layout_profile_urdf_and_meshes(tmp_path, monkeypatch):
+    """[urdf] package = "mypkg" finds the URDF like package:// meshes (here: the
+    profile's ancestors), and the URDF's package://mypkg meshes resolve too."""
+    monkeypatch.delenv("ROS_PACKAGE_PATH", raising=False)
+    pkg = tmp_path / "mypkg"
+    (pkg).mkdir()
+    (pkg / "meshes").symlink_to(_g1_share() / "robots/g1_description/meshes")
+    _g1_urdf_with(pkg / "urdf", "package://mypkg/meshes/")
+    profile = _profile(pkg / "config", "rospkg")
+    profile.write_text(profile.read_text().replace('package = "example-robot-data"\npath = "' + G1_URDF,
+                                                   'package = "mypkg"\npath = "urdf/g1.urdf'))
+    robot = Robot.load(profile)
+    assert robot.urdf_path == (pkg / "urdf" / "g1.urdf").resolve()
+    assert len(build_collision_model(robot).geometryObjects) == \
+        len(build_collision_model(Robot.load("g1")).geometryObjects)
+    profile.write_text(profile.read_text().replace('package = "mypkg"', 'package = "otherpkg"'))
+    with pytest.raises(ProfileError) as err:
+        Robot.load(profile)
+    assert "urdf.package" in str(err.value) and "otherpkg" in str(err.value) and "\n" not in str(err.value)
+
+
 def test_a_missing_mesh_is_one_line_naming_the_urdf_link_and_path(tmp_path, capfd):
     urdf = _g1_urdf_with(tmp_path / "robot", "./meshes/")   # no meshes folder copied
     profile = _profile(tmp_path / "robot", "nomesh", urdf="g1.urdf")

@@ -177,9 +177,16 @@ class RobotProfile:
             urdf_path = (path.parent / rel).resolve()
         elif package == "example-robot-data":
             urdf_path = _paths.cmeel_share() / "example-robot-data" / rel
-        else:
-            raise ProfileError(path, "urdf.package", f"unknown package {package!r} (only 'example-robot-data'; "
-                                                     "use urdf.file for a path)")
+        else:  # any other package: the search package:// meshes get (package_roots, from the profile)
+            roots = package_roots(package, path) if package and "/" not in package else []
+            found = next((root / rel for root in roots if (root / rel).is_file()), None)
+            if found is None:
+                looked = ", ".join(str(root / rel) for root in roots[:6]) or "no folder of that name found"
+                raise ProfileError(path, "urdf.package", f"{rel} of package {package[:80]!r} not found ({looked}; "
+                                                         "packages are searched in the profile's ancestors, "
+                                                         "ROS_PACKAGE_PATH, AMENT_PREFIX_PATH and example-robot-data;"
+                                                         " use urdf.file for a path)")
+            urdf_path = found.resolve()
         if not urdf_path.is_file():
             raise ProfileError(path, "urdf", f"URDF not found: {urdf_path}")
         base = r.table("base")
