@@ -240,13 +240,20 @@ def test_a_profile_outside_the_checkout_end_to_end(tmp_path, capfd):
     for label in ("beat", "hello", "stop"):
         for suffix in (".npz", ".toml"):
             shutil.copy(DEMOS / f"{label}{suffix}", demos / f"{label}{suffix}")
-    lib = tmp_path / "libs" / "mybot"
     build = _tool("build_library")
-    assert build.main(["--robot", str(profile), "--demos", str(demos), "--out", str(lib), "--jobs", "1",
-                       "--no-progress"]) == 0, capfd.readouterr().err
-    assert json.loads((lib / "manifest.json").read_text())["robot"] == "mybot"
-    assert not (ROOT / "library" / "mybot").exists() and not (bot / "library").exists()
+    capfd.readouterr()
+    # no --out: library/<name>/ next to the profile, never the checkout's library/
+    assert build.main(["--robot", str(profile), "--demos", str(demos), "--jobs", "1", "--no-progress"]) == 0, \
+        capfd.readouterr().err
+    default = bot / "library" / "mybot"
+    assert f"-> {default.resolve()}" in capfd.readouterr().out
+    assert json.loads((default / "manifest.json").read_text())["robot"] == "mybot"
+    assert (default / "build.log").is_file() and not (ROOT / "library" / "mybot").exists()
+    # --out DIR: a library anywhere (a copy here: one build is enough for the test)
+    lib = tmp_path / "libs" / "mybot"
+    shutil.copytree(default, lib)
     assert build.main(["--robot", str(profile), "--demos", str(demos), "--out", str(lib), "--check"]) == 0
+    assert build.main(["--robot", str(profile), "--demos", str(demos), "--check"]) == 0
 
     out = tmp_path / "out"
     code = main(["say", TEXT, "--robot", str(profile), "--library", str(lib), "--out", str(out), "-q",
@@ -256,7 +263,6 @@ def test_a_profile_outside_the_checkout_end_to_end(tmp_path, capfd):
     assert schedule["robot"] == "mybot" and schedule["robot_profile"] == str(profile.resolve())
 
     # the default library of a profile outside the checkout: library/<name>/ next to it
-    shutil.copytree(lib, bot / "library" / "mybot")
     out2 = tmp_path / "out2"
     assert main(["schedule", str(out / "script.json"), "--timings", str(out / "timings.json"), "--robot",
                  str(profile), "--out", str(out2)]) == 0, capfd.readouterr().err

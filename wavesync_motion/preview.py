@@ -45,7 +45,7 @@ import umsgpack
 
 from ._errors import InputError, ProfileError
 from ._io import captured_native_stderr, native_excerpt, write_npz_atomic, write_text_atomic
-from .robot import resolve_mesh
+from .robot import mesh_not_found, resolve_mesh
 from .trajectory import Trajectory, load_trajectory
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -271,8 +271,7 @@ def _resolve_uri(uri: str, urdf: Path, where: str) -> Path:
     """
     path, tried = resolve_mesh(uri, urdf)
     if path is None:
-        looked = ", ".join(str(t) for t in tried[:6]) or "no package folder of that name found"
-        raise ProfileError(str(urdf), f"{where}: mesh", f"{uri[:300]!r} not found (looked for {looked})")
+        raise ProfileError(str(urdf), where, mesh_not_found(uri, tried))
     return path
 
 

@@ -451,16 +451,26 @@ def urdf_meshes(urdf_path: str | os.PathLike) -> dict[str, Path]:
                         continue
                     path, tried = resolve_mesh(uri, urdf)
                     if path is None:
-                        where = ", ".join(str(t) for t in tried[:6]) + (" ..." if len(tried) > 6 else "")
-                        hint = f"looked for {where}" if tried else "no package folder of that name found"
-                        if not uri:
-                            hint = "empty filename"
                         raise ProfileError(urdf, f"link {link.get('name', '')}: {kind}[{k}]",
-                                           f"mesh {uri[:300]!r} not found ({hint}; paths are relative to the "
-                                           "URDF's folder, package:// is searched in the URDF's ancestors, "
-                                           "ROS_PACKAGE_PATH and example-robot-data)")
+                                           mesh_not_found(uri, tried))
                     found[uri] = path
     return found
+
+
+def mesh_not_found(uri: str, tried: Sequence[Path]) -> str:
+    """The message (one line) of a mesh :func:`resolve_mesh` did not find: where it looked, and
+    the rule, so that the fix (the filename, the file, or a package path) is clear."""
+    if not uri:
+        return "mesh has an empty filename"
+    looked = ", ".join(str(t) for t in tried[:4]) + (f" and {len(tried) - 4} more" if len(tried) > 4 else "")
+    if uri.startswith(PACKAGE_SCHEMES):
+        where = f"looked for {looked}" if tried else "no folder of that package name found"
+        rule = ("package:// is searched in the URDF's ancestors, ROS_PACKAGE_PATH, AMENT_PREFIX_PATH and "
+                "example-robot-data")
+    else:
+        where = f"looked for {looked}"
+        rule = "a relative path is read from the URDF's own folder"
+    return f"mesh {uri[:300]!r} not found ({where}; {rule}): fix the filename or add the file"
 
 
 def urdf_with_resolved_meshes(urdf_path: str | os.PathLike) -> str:
