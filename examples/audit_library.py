@@ -17,17 +17,20 @@ import sys
 import tempfile
 from pathlib import Path
 
-from wavesync_motion import _paths, audit
+from wavesync_motion import audit
+from wavesync_motion.library import default_folder
+from wavesync_motion.robot import Robot
 
 
 def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("out", nargs="?", type=Path, help="output folder (default: a temporary one)")
-    parser.add_argument("--library", type=Path, help="library folder (default: the robot's shipped one)")
+    parser.add_argument("--library", type=Path, help="library folder (default: the robot's, library/<name>/ of the "
+                                                     "project or next to its profile)")
     parser.add_argument("--robot", default="g1", help="robot name or profile .toml (default: g1)")
     parser.add_argument("--all-emotions", action="store_true", help="also every emotion's style corners")
     args = parser.parse_args(argv)
-    folder = args.library or _paths.data_dir("library") / args.robot
+    folder = args.library or default_folder(Robot.load(args.robot))
 
     # One finding per checked quantity: subject (clip), case (style), check, value, limit, status.
     result = audit.audit(folder, args.robot, emotions=args.all_emotions, collisions=True)
