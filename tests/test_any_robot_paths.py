@@ -122,6 +122,23 @@ def test_package_uris_are_found_in_the_urdf_ancestors(tmp_path, monkeypatch):
         (_g1_share() / "robots/g1_description/meshes/left_rubber_hand.STL").resolve()
 
 
+def test_an_extra_slash_after_package_is_read_like_pinocchio_does(tmp_path):
+    uri = "package:///example-robot-data/robots/g1_description/meshes/left_rubber_hand.STL"
+    assert resolve_mesh(uri, tmp_path / "r.urdf")[0] == \
+        (_g1_share() / "robots/g1_description/meshes/left_rubber_hand.STL").resolve()
+
+
+def test_the_collision_model_needs_only_the_collision_meshes(tmp_path):
+    mesh = _stl(tmp_path / "robot" / "meshes" / "hand.STL")
+    urdf = _tiny_urdf(tmp_path / "robot" / "r.urdf", "meshes/hand.STL")
+    urdf.write_text(urdf.read_text().replace('<visual><geometry><mesh filename="meshes/hand.STL"/>',
+                                             '<visual><geometry><mesh filename="meshes/gone.STL"/>'))
+    assert urdf_meshes(urdf, ("collision",)) == {"meshes/hand.STL": mesh.resolve()}
+    assert "meshes/gone.STL" in urdf_with_resolved_meshes(urdf, ("collision",))
+    with pytest.raises(ProfileError, match=r"link hand: visual\[0\]: mesh 'meshes/gone.STL' not found"):
+        urdf_meshes(urdf)
+
+
 def test_package_uris_are_found_in_ros_package_path(tmp_path, monkeypatch):
     monkeypatch.delenv("AMENT_PREFIX_PATH", raising=False)
     mesh = _stl(tmp_path / "ws" / "src" / "mypkg" / "meshes" / "hand.STL")

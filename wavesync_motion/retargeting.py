@@ -288,7 +288,7 @@ class Retargeter:
         # PlaCo reads the URDF with every mesh path made absolute by the shared resolver
         # (robot.resolve_mesh), so it finds the same files as the collision model and
         # the preview; a missing mesh is a one-line ProfileError before PlaCo runs.
-        urdf_text = robot.resolved_urdf
+        urdf_text = robot.resolved_urdf()
         with native_loading(robot.profile.path, "urdf", f"PlaCo cannot load {robot.urdf_path}"), \
                 _quiet_native_output():  # PlaCo prints its all-pairs neutral contacts
             self.wrapper = placo.RobotWrapper(str(robot.urdf_path), 0, urdf_text)

@@ -368,6 +368,9 @@ def _package_dirs() -> list[str]:
 
 
 # ------------------------------------------------------------ mesh resolution
+#: The URDF geometry elements that hold meshes.
+MESH_KINDS = ("visual", "collision")
+
 #: URI schemes naming a file inside a package (``model://`` is Gazebo's spelling;
 #: Pinocchio reads it like ``package://``).
 PACKAGE_SCHEMES = ("package://", "model://")
@@ -418,7 +421,8 @@ def resolve_mesh(uri: str, urdf_path: str | os.PathLike) -> tuple[Path | None, l
     urdf = Path(urdf_path).resolve()
     for scheme in PACKAGE_SCHEMES:
         if uri.startswith(scheme):
-            package, _, rel = uri[len(scheme):].partition("/")
+            # "package:///pkg/..." (an extra slash, seen in example-robot-data) reads like "package://pkg/..."
+            package, _, rel = uri[len(scheme):].lstrip("/").partition("/")
             tried = [root / rel for root in package_roots(package, urdf)] if package and rel else []
             return next((p.resolve() for p in tried if p.is_file()), None), tried
     path = Path(uri[len("file://"):] if uri.startswith("file://") else uri)
@@ -426,13 +430,19 @@ def resolve_mesh(uri: str, urdf_path: str | os.PathLike) -> tuple[Path | None, l
     return (path.resolve() if path.is_file() else None), [path]
 
 
-def urdf_meshes(urdf_path: str | os.PathLike) -> dict[str, Path]:
-    """Every ``<mesh filename>`` of a URDF (visual and collision) → its file.
+def urdf_meshes(urdf_path: str | os.PathLike, kinds: Sequence[str] = MESH_KINDS) -> dict[str, Path]:
+    """The ``<mesh filename>`` values of a URDF that resolve → their files.
+
+    Args:
+        urdf_path: the URDF file.
+        kinds: the geometry (``"visual"``, ``"collision"``) whose meshes must all be
+            found; a missing mesh of another kind is left out (the collision model
+            does not need the visual meshes).
 
     Raises:
         ProfileError: one line naming the URDF, the link and the mesh path, with the
-            places looked in, for the first mesh that cannot be found (or a URDF
-            that is not XML).
+            places looked in, for the first mesh of ``kinds`` that cannot be found
+            (or a URDF that is not XML).
     """
     import xml.etree.ElementTree as ET
 
@@ -443,17 +453,18 @@ def urdf_meshes(urdf_path: str | os.PathLike) -> dict[str, Path]:
         raise ProfileError(urdf, "", f"cannot parse the URDF ({exc})") from None
     found: dict[str, Path] = {}
     for link in root.iter("link"):
-        for kind in ("visual", "collision"):
+        for kind in MESH_KINDS:
             for k, element in enumerate(link.findall(kind)):
                 for mesh in element.iter("mesh"):
                     uri = mesh.get("filename", "")
                     if uri in found:
                         continue
                     path, tried = resolve_mesh(uri, urdf)
-                    if path is None:
+                    if path is not None:
+                        found[uri] = path
+                    elif kind in kinds:
                         raise ProfileError(urdf, f"link {link.get('name', '')}: {kind}[{k}]",
                                            mesh_not_found(uri, tried))
-                    found[uri] = path
     return found
 
 
@@ -473,20 +484,20 @@ def mesh_not_found(uri: str, tried: Sequence[Path]) -> str:
     return f"mesh {uri[:300]!r} not found ({where}; {rule}): fix the filename or add the file"
 
 
-def urdf_with_resolved_meshes(urdf_path: str | os.PathLike) -> str:
-    """The URDF's text with every mesh filename replaced by its absolute path.
+def urdf_with_resolved_meshes(urdf_path: str | os.PathLike, kinds: Sequence[str] = MESH_KINDS) -> str:
+    """The URDF's text with every mesh filename that resolves replaced by its absolute path.
 
     This is what every native loader (Pinocchio's geometry, PlaCo) reads, so meshes
     are resolved once, by :func:`resolve_mesh`, the same way for the IK, the
     collision model and the preview; nothing else of the file changes.
 
     Raises:
-        ProfileError: a mesh that cannot be found (see :func:`urdf_meshes`).
+        ProfileError: a mesh of ``kinds`` that cannot be found (see :func:`urdf_meshes`).
     """
     from html import unescape
     from xml.sax.saxutils import quoteattr
 
-    meshes = urdf_meshes(urdf_path)
+    meshes = urdf_meshes(urdf_path, kinds)
     try:
         text = Path(urdf_path).read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
@@ -711,15 +722,26 @@ class Robot:
         """The URDF the profile names."""
         return self.profile.urdf_path
 
-    @functools.cached_property
-    def resolved_urdf(self) -> str:
-        """The URDF's text with every mesh path absolute (:func:`urdf_with_resolved_meshes`):
-        what the native mesh loaders read.
+    def resolved_urdf(self, kinds: Sequence[str] = MESH_KINDS) -> str:
+        """The URDF's text with its mesh paths absolute (:func:`urdf_with_resolved_meshes`):
+        what the native mesh loaders read; computed once per ``kinds``.
+
+        Args:
+            kinds: the geometry that must be complete: ``("collision",)`` for the
+                collision model, both for PlaCo (it loads the visuals too).
 
         Raises:
-            ProfileError: a mesh that cannot be found, naming the URDF, the link and the path.
+            ProfileError: a mesh of ``kinds`` that cannot be found, naming the URDF,
+                the link and the path.
         """
-        return urdf_with_resolved_meshes(self.urdf_path)
+        key = tuple(kinds)
+        if key not in self._resolved_urdfs:
+            self._resolved_urdfs[key] = urdf_with_resolved_meshes(self.urdf_path, key)
+        return self._resolved_urdfs[key]
+
+    @functools.cached_property
+    def _resolved_urdfs(self) -> dict[tuple[str, ...], str]:
+        return {}
 
     def full_configuration(self, q: np.ndarray) -> np.ndarray:
         """Controlled joints (n,) → full Pinocchio configuration (model.nq,), others neutral."""
@@ -899,7 +921,7 @@ def build_collision_model(robot: Robot):
     """
     import pinocchio as pin
 
-    text = robot.resolved_urdf   # a missing mesh is our one-line error, before the native loader runs
+    text = robot.resolved_urdf(("collision",))   # a missing mesh: our one-line error, before the native loader
     with native_loading(robot.profile.path, "urdf", f"cannot load the collision meshes of {robot.urdf_path}"):
         geom = pin.buildGeomFromUrdfString(robot.model, text, pin.GeometryType.COLLISION,
                                            package_dirs=_package_dirs())
