@@ -1207,19 +1207,18 @@ def _manifest_robot(folder: Path, manifest: Mapping[str, Any], mpath: Path) -> R
 
 def build_command(robot: Robot, folder: str | os.PathLike | None = None) -> str:
     """The ``tools/build_library.py`` command line that (re)builds ``robot``'s library
-    into ``folder`` (default :func:`default_folder`); a built-in robot is named, any
-    other profile given by its path with an explicit ``--out``."""
-    from .robot import BUILTIN_ROBOTS
-
-    builtin = robot.name in BUILTIN_ROBOTS and _is_builtin_profile(robot)
-    command = f"python tools/build_library.py --robot {robot.name if builtin else robot.profile.path}"
+    into ``folder`` (default :func:`default_folder`): a profile ``robots/<name>.toml``
+    is named (``--robot g1``), any other is given by its path with an explicit ``--out``."""
+    by_name = _is_project_profile(robot)
+    command = f"python tools/build_library.py --robot {robot.name if by_name else robot.profile.path}"
     folder = default_folder(robot) if folder is None else Path(folder)
-    if not builtin or folder.resolve() != default_folder(robot).resolve():
+    if not by_name or folder.resolve() != default_folder(robot).resolve():
         command += f" --out {folder}"
     return command
 
 
-def _is_builtin_profile(robot: Robot) -> bool:
+def _is_project_profile(robot: Robot) -> bool:
+    """Whether ``--robot <name>`` loads ``robot``'s profile (it is ``robots/<name>.toml``)."""
     try:
         return robot.profile.path.resolve() == (_paths.data_dir("robots") / f"{robot.name}.toml").resolve()
     except InputError:
