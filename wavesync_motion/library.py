@@ -76,7 +76,9 @@ __all__ = [
     "build_clip",
     "build_inputs",
     "build_library",
+    "build_command",
     "compare_libraries",
+    "default_folder",
     "library_staleness",
     "retrieval_key",
     "stale_message",
@@ -1123,14 +1125,16 @@ class GestureLibrary:
         """Load a library folder (or its ``manifest.json``).
 
         Validates the format version, the robot (name and joint names against
-        ``robot``, loaded from the manifest's name when None; a different profile
-        hash is a warning: the library may be stale) and each clip file's sha256.
+        ``robot``; when None, the manifest's built-in robot, or the profile beside a
+        library in its :func:`default_folder` with the manifest's hash; a different
+        profile hash is a warning: the library may be stale) and each clip file's sha256.
         """
         path = Path(path)
         folder = path.parent if path.is_file() else path
         mpath = folder / MANIFEST
         if not mpath.is_file():
-            raise InputError(str(mpath), "", "library manifest not found (build it with tools/build_library.py)")
+            how = f"`{build_command(robot, folder)}`" if isinstance(robot, Robot) else "tools/build_library.py"
+            raise InputError(str(mpath), "", f"library manifest not found (build it with {how})")
         manifest = read_json(mpath)
         if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
             got = manifest.get("format") if isinstance(manifest, dict) else None
@@ -1141,7 +1145,7 @@ class GestureLibrary:
             if not isinstance(manifest[key], kind):
                 raise InputError(str(mpath), key, f"expected a {kind.__name__}, got {type(manifest[key]).__name__}")
         if robot is None:
-            robot = Robot.load(manifest["robot"])
+            robot = _manifest_robot(folder, manifest, mpath)
         elif isinstance(robot, (str, os.PathLike)):
             robot = Robot.load(robot)
         if manifest["robot"] != robot.name:
@@ -1177,6 +1181,21 @@ class GestureLibrary:
         return cls(robot, clips, settings=manifest.get("settings"), inputs=inputs if isinstance(inputs, dict) else None)
 
     @classmethod
+    def for_robot(cls, robot: Robot) -> GestureLibrary:
+        """The library at ``robot``'s :func:`default_folder`.
+
+        Raises:
+            InputError: no library there, naming the folder tried, how to build it and
+                ``--library`` for a library elsewhere.
+        """
+        folder = default_folder(robot)
+        if not (folder / MANIFEST).is_file():
+            raise InputError(str(folder), "", f"no gesture library for {robot.name!r} here (the default for "
+                                              f"{robot.profile.path}); build it with `{build_command(robot, folder)}`"
+                                              " or pass --library DIR")
+        return cls.load(folder, robot)
+
+    @classmethod
     def default(cls, robot: str = "g1") -> GestureLibrary:
         """The shipped library ``library/<robot>/`` (``robot`` is a robot name).
 
@@ -1190,6 +1209,78 @@ class GestureLibrary:
             raise InputError(name[:80], "robot", "not a valid robot name (lower-case letters, digits, '_', '-'); "
                                                  "pass --library DIR for a library elsewhere")
         return cls.load(_paths.child(_paths.data_dir("library"), name, what="robot"))
+
+
+def default_folder(robot: Robot) -> Path:
+    """Where ``robot``'s gesture library is by default (``build_library.py --out``'s and
+    ``say``/``schedule --library``'s default).
+
+    A profile in the project's ``robots/`` folder (a built-in robot, or one added
+    there) has its library in the project's ``library/<name>/``; a profile anywhere
+    else has it in ``library/<name>/`` next to the profile file, so a robot kept
+    outside the checkout (its profile, URDF, curated pairs and library in one folder)
+    never writes into the checkout, and two robots in one folder do not collide.
+    """
+    profile_dir = robot.profile.path.resolve().parent
+    try:
+        in_project = profile_dir == _paths.data_dir("robots").resolve()
+    except InputError:  # no checkout and no $WAVESYNC_DATA: every profile is "elsewhere"
+        in_project = False
+    if in_project:
+        return _paths.child(_paths.data_dir("library"), robot.name, what="robot")
+    return profile_dir / "library" / robot.name
+
+
+def _manifest_robot(folder: Path, manifest: Mapping[str, Any], mpath: Path) -> Robot:
+    """The robot a library names, when none is given: a built-in robot, or the profile
+    the library sits beside in its :func:`default_folder` (``X/library/<name>/`` of a
+    profile ``X/*.toml`` named ``<name>`` whose profile + URDF hash is the manifest's;
+    only that one is loaded).
+
+    Raises:
+        InputError: naming the manifest, with ``--robot`` to pass.
+    """
+    from .robot import BUILTIN_ROBOTS, RobotProfile, profile_digest
+
+    name, recorded = manifest["robot"], manifest.get("profile_hash")
+    builtin = Robot.load(name) if name in BUILTIN_ROBOTS else None
+    if builtin is not None and builtin.profile_hash == recorded:
+        return builtin
+    here = folder.resolve()
+    if here.name == name and here.parent.name == "library" and isinstance(recorded, str):
+        for candidate in sorted(here.parent.parent.glob("*.toml")):
+            try:
+                profile = RobotProfile.from_file(candidate)
+                digest = profile_digest(profile)
+            except (WavesyncError, OSError):
+                continue
+            if profile.name == name and digest == recorded:
+                return Robot.load(candidate)
+    if builtin is not None:   # a stale built-in library: load() warns about the hash
+        return builtin
+    raise InputError(str(mpath), "robot", f"built for {str(name)[:80]!r}, which is not a built-in robot and has no "
+                                          "profile with the library's hash beside it; pass its profile "
+                                          "(--robot PROFILE.toml)")
+
+
+def build_command(robot: Robot, folder: str | os.PathLike | None = None) -> str:
+    """The ``tools/build_library.py`` command line that (re)builds ``robot``'s library
+    into ``folder`` (default :func:`default_folder`): a profile ``robots/<name>.toml``
+    is named (``--robot g1``), any other is given by its path with an explicit ``--out``."""
+    by_name = _is_project_profile(robot)
+    command = f"python tools/build_library.py --robot {robot.name if by_name else robot.profile.path}"
+    folder = default_folder(robot) if folder is None else Path(folder)
+    if not by_name or folder.resolve() != default_folder(robot).resolve():
+        command += f" --out {folder}"
+    return command
+
+
+def _is_project_profile(robot: Robot) -> bool:
+    """Whether ``--robot <name>`` loads ``robot``'s profile (it is ``robots/<name>.toml``)."""
+    try:
+        return robot.profile.path.resolve() == (_paths.data_dir("robots") / f"{robot.name}.toml").resolve()
+    except InputError:
+        return False
 
 
 # --------------------------------------------------------------------------- parallel build
@@ -1396,10 +1487,13 @@ def library_staleness(folder: str | os.PathLike, robot=None,
     return reasons
 
 
-def stale_message(folder: str | os.PathLike, robot: str, reasons: Sequence[str]) -> str:
-    """The one-line message of a stale library: where, why (the first reasons), how to rebuild."""
+def stale_message(folder: str | os.PathLike, robot: str | Robot, reasons: Sequence[str]) -> str:
+    """The one-line message of a stale library: where, why (the first reasons), how to
+    rebuild (``robot``: a :class:`Robot` gives the exact :func:`build_command`)."""
     shown = "; ".join(reasons[:5]) + (f"; and {len(reasons) - 5} more" if len(reasons) > 5 else "")
-    return f"{folder} is stale ({shown}): rerun python tools/build_library.py --robot {robot}"
+    command = build_command(robot, folder) if isinstance(robot, Robot) else \
+        f"python tools/build_library.py --robot {robot}"
+    return f"{folder} is stale ({shown}): rerun {command}"
 
 
 def _compare_dmps(a: Mapping[str, Any], b: Mapping[str, Any], path: str) -> list[str]:

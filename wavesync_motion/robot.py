@@ -177,9 +177,16 @@ class RobotProfile:
             urdf_path = (path.parent / rel).resolve()
         elif package == "example-robot-data":
             urdf_path = _paths.cmeel_share() / "example-robot-data" / rel
-        else:
-            raise ProfileError(path, "urdf.package", f"unknown package {package!r} (only 'example-robot-data'; "
-                                                     "use urdf.file for a path)")
+        else:  # any other package: the search package:// meshes get (package_roots, from the profile)
+            roots = package_roots(package, path) if package and "/" not in package else []
+            found = next((root / rel for root in roots if (root / rel).is_file()), None)
+            if found is None:
+                looked = ", ".join(str(root / rel) for root in roots[:6]) or "no folder of that name found"
+                raise ProfileError(path, "urdf.package", f"{rel} of package {package[:80]!r} not found ({looked}; "
+                                                         "packages are searched in the profile's ancestors, "
+                                                         "ROS_PACKAGE_PATH, AMENT_PREFIX_PATH and example-robot-data;"
+                                                         " use urdf.file for a path)")
+            urdf_path = found.resolve()
         if not urdf_path.is_file():
             raise ProfileError(path, "urdf", f"URDF not found: {urdf_path}")
         base = r.table("base")
@@ -343,13 +350,164 @@ def resolve_profile_path(name_or_path: str | os.PathLike) -> Path:
     return path
 
 
+def profile_digest(profile: RobotProfile) -> str:
+    """sha256 (hex) of the profile file's bytes followed by its URDF's: a robot's
+    :attr:`Robot.profile_hash`, computed without building the model."""
+    return hashlib.sha256(profile.path.read_bytes() + profile.urdf_path.read_bytes()).hexdigest()
+
+
 def _cache_dir() -> Path:
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return Path(base) / "wavesync-motion"
 
 
 def _package_dirs() -> list[str]:
+    """Pinocchio's ``package_dirs`` for a URDF already rewritten by
+    :func:`urdf_with_resolved_meshes` (every mesh absolute, so none is searched)."""
     return [str(_paths.cmeel_share())]
+
+
+# ------------------------------------------------------------ mesh resolution
+#: The URDF geometry elements that hold meshes.
+MESH_KINDS = ("visual", "collision")
+
+#: URI schemes naming a file inside a package (``model://`` is Gazebo's spelling;
+#: Pinocchio reads it like ``package://``).
+PACKAGE_SCHEMES = ("package://", "model://")
+
+_FILENAME_ATTRIBUTE = re.compile(r"""(\bfilename\s*=\s*)(["'])(.*?)\2""", re.DOTALL)
+
+
+def package_roots(package: str, urdf_path: str | os.PathLike) -> list[Path]:
+    """Candidate folders of the package ``package``, in search order.
+
+    1. the URDF's ancestors, nearest first: an ancestor named ``package``, or an
+       ancestor's sub-folder named ``package`` (a package beside the description);
+    2. each entry of ``ROS_PACKAGE_PATH`` (``os.pathsep``-separated): the entry
+       itself when named ``package``, else ``entry/package``;
+    3. each prefix of ``AMENT_PREFIX_PATH`` (ROS 2): ``prefix/share/package``;
+    4. example-robot-data's ``cmeel.prefix/share/package``.
+
+    Only folders that exist are returned.
+    """
+    out: list[Path] = []
+
+    def add(folder: Path) -> None:
+        if folder not in out and folder.is_dir():
+            out.append(folder)
+
+    for folder in [*Path(urdf_path).resolve().parents,
+                   *map(Path, filter(None, os.environ.get("ROS_PACKAGE_PATH", "").split(os.pathsep)))]:
+        add(folder if folder.name == package else folder / package)
+    for prefix in filter(None, os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep)):
+        add(Path(prefix) / "share" / package)
+    with contextlib.suppress(InputError):   # example-robot-data missing: the other roots still count
+        add(_paths.cmeel_share() / package)
+    return out
+
+
+def resolve_mesh(uri: str, urdf_path: str | os.PathLike) -> tuple[Path | None, list[Path]]:
+    """The file a URDF ``<mesh filename>`` names, and the paths tried.
+
+    ``package://pkg/rel`` (or ``model://``) is ``root/rel`` for the first root of
+    :func:`package_roots` that has the file; ``file:///abs`` and absolute paths are
+    themselves; any other path is relative to the URDF's own folder (where a URDF
+    with ``./meshes/x.stl`` keeps its meshes).
+
+    Returns:
+        ``(path, tried)``: the resolved absolute path, or None when no candidate is a
+        file; ``tried`` lists every candidate looked at, in order.
+    """
+    urdf = Path(urdf_path).resolve()
+    for scheme in PACKAGE_SCHEMES:
+        if uri.startswith(scheme):
+            # "package:///pkg/..." (an extra slash, seen in example-robot-data) reads like "package://pkg/..."
+            package, _, rel = uri[len(scheme):].lstrip("/").partition("/")
+            tried = [root / rel for root in package_roots(package, urdf)] if package and rel else []
+            return next((p.resolve() for p in tried if p.is_file()), None), tried
+    path = Path(uri[len("file://"):] if uri.startswith("file://") else uri)
+    path = path if path.is_absolute() else urdf.parent / path
+    return (path.resolve() if path.is_file() else None), [path]
+
+
+def urdf_meshes(urdf_path: str | os.PathLike, kinds: Sequence[str] = MESH_KINDS) -> dict[str, Path]:
+    """The ``<mesh filename>`` values of a URDF that resolve → their files.
+
+    Args:
+        urdf_path: the URDF file.
+        kinds: the geometry (``"visual"``, ``"collision"``) whose meshes must all be
+            found; a missing mesh of another kind is left out (the collision model
+            does not need the visual meshes).
+
+    Raises:
+        ProfileError: one line naming the URDF, the link and the mesh path, with the
+            places looked in, for the first mesh of ``kinds`` that cannot be found
+            (or a URDF that is not XML).
+    """
+    import xml.etree.ElementTree as ET
+
+    urdf = Path(urdf_path)
+    try:
+        root = ET.parse(urdf).getroot()
+    except (OSError, ET.ParseError) as exc:
+        raise ProfileError(urdf, "", f"cannot parse the URDF ({exc})") from None
+    found: dict[str, Path] = {}
+    for link in root.iter("link"):
+        for kind in MESH_KINDS:
+            for k, element in enumerate(link.findall(kind)):
+                for mesh in element.iter("mesh"):
+                    uri = mesh.get("filename", "")
+                    if uri in found:
+                        continue
+                    path, tried = resolve_mesh(uri, urdf)
+                    if path is not None:
+                        found[uri] = path
+                    elif kind in kinds:
+                        raise ProfileError(urdf, f"link {link.get('name', '')}: {kind}[{k}]",
+                                           mesh_not_found(uri, tried))
+    return found
+
+
+def mesh_not_found(uri: str, tried: Sequence[Path]) -> str:
+    """The message (one line) of a mesh :func:`resolve_mesh` did not find: where it looked, and
+    the rule, so that the fix (the filename, the file, or a package path) is clear."""
+    if not uri:
+        return "mesh has an empty filename"
+    looked = ", ".join(str(t) for t in tried[:4]) + (f" and {len(tried) - 4} more" if len(tried) > 4 else "")
+    if uri.startswith(PACKAGE_SCHEMES):
+        where = f"looked for {looked}" if tried else "no folder of that package name found"
+        rule = ("package:// is searched in the URDF's ancestors, ROS_PACKAGE_PATH, AMENT_PREFIX_PATH and "
+                "example-robot-data")
+    else:
+        where = f"looked for {looked}"
+        rule = "a relative path is read from the URDF's own folder"
+    return f"mesh {uri[:300]!r} not found ({where}; {rule}): fix the filename or add the file"
+
+
+def urdf_with_resolved_meshes(urdf_path: str | os.PathLike, kinds: Sequence[str] = MESH_KINDS) -> str:
+    """The URDF's text with every mesh filename that resolves replaced by its absolute path.
+
+    This is what every native loader (Pinocchio's geometry, PlaCo) reads, so meshes
+    are resolved once, by :func:`resolve_mesh`, the same way for the IK, the
+    collision model and the preview; nothing else of the file changes.
+
+    Raises:
+        ProfileError: a mesh of ``kinds`` that cannot be found (see :func:`urdf_meshes`).
+    """
+    from html import unescape
+    from xml.sax.saxutils import quoteattr
+
+    meshes = urdf_meshes(urdf_path, kinds)
+    try:
+        text = Path(urdf_path).read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ProfileError(urdf_path, "", f"cannot read the URDF ({exc})") from None
+
+    def absolute(match: re.Match) -> str:
+        path = meshes.get(unescape(match.group(3)))
+        return match.group(0) if path is None else match.group(1) + quoteattr(str(path))
+
+    return _FILENAME_ATTRIBUTE.sub(absolute, text)
 
 
 @contextlib.contextmanager
@@ -500,7 +658,7 @@ class Robot:
         direction = np.array([profile.posture_direction.get(n, 0.0) for n in self.joint_names])
         norm = np.linalg.norm(direction)
         self.posture_direction = _readonly(direction / norm if norm > 0 else direction)
-        self.profile_hash = hashlib.sha256(profile.path.read_bytes() + profile.urdf_path.read_bytes()).hexdigest()
+        self.profile_hash = profile_digest(profile)
         self._data = model.createData()
 
     # ----------------------------------------------------------------- loading
@@ -520,23 +678,28 @@ class Robot:
         """The robot an output folder records (``schedule.json``: ``robot``,
         ``robot_profile``, ``profile_hash``), loaded only when it is what was recorded.
 
-        A built-in name loads the built-in robot (its hash must match when one is
-        recorded). Anything else needs the recorded profile path to be a file whose
-        profile + URDF hash equals the recorded one: an output folder is data, and a
-        profile is code-like input, so a folder cannot make a reader load an arbitrary
-        or changed profile.
+        In order: a built-in name whose built-in profile has the recorded hash (or no
+        hash is recorded) is the built-in robot; else the recorded profile path, when
+        it is a file whose profile + URDF hash equals the recorded one (a profile
+        anywhere, e.g. a copy of a built-in one with the same name). An output folder
+        is data, and a profile is code-like input, so a folder cannot make a reader
+        load an arbitrary or changed profile.
 
         Raises:
             InputError: naming ``source`` and the field, with what to pass instead
-                (``--robot``).
+                (``--robot``): no usable record, the recorded profile is not a file,
+                or it (or its URDF) changed since (both hashes shown).
         """
         hint = "pass the robot explicitly (--robot NAME_OR_PROFILE)"
+        recorded = isinstance(profile, str) and bool(profile) and isinstance(profile_hash, str) and bool(profile_hash)
+        builtin = None
         if isinstance(name, str) and name in BUILTIN_ROBOTS:
-            robot = cls.load(name)
-            if profile_hash is not None and profile_hash != robot.profile_hash:
+            builtin = cls.load(name)
+            if profile_hash is None or profile_hash == builtin.profile_hash:
+                return builtin
+        if not recorded:
+            if builtin is not None:
                 raise InputError(source, "profile_hash", f"recorded for a different {name!r} profile; {hint}")
-            return robot
-        if not (isinstance(profile, str) and profile and isinstance(profile_hash, str) and profile_hash):
             raise InputError(source, "robot", f"{str(name)[:80]!r} is not a built-in robot and no profile with "
                                               f"its hash is recorded; {hint}")
         path = Path(profile)
@@ -544,8 +707,9 @@ class Robot:
             raise InputError(source, "robot_profile", f"the recorded profile {profile[:200]} is not a file; {hint}")
         robot = cls.load(path)
         if robot.profile_hash != profile_hash:
-            raise InputError(source, "profile_hash", f"the profile {profile[:200]} (or its URDF) changed since "
-                                                     f"the outputs were written; {hint}")
+            raise InputError(source, "profile_hash", f"the profile {profile[:200]} (or its URDF) changed since the "
+                                                     f"outputs were written (recorded hash {profile_hash[:12]}, now "
+                                                     f"{robot.profile_hash[:12]}); {hint}, or write them again")
         return robot
 
     @property
@@ -557,6 +721,27 @@ class Robot:
     def urdf_path(self) -> Path:
         """The URDF the profile names."""
         return self.profile.urdf_path
+
+    def resolved_urdf(self, kinds: Sequence[str] = MESH_KINDS) -> str:
+        """The URDF's text with its mesh paths absolute (:func:`urdf_with_resolved_meshes`):
+        what the native mesh loaders read; computed once per ``kinds``.
+
+        Args:
+            kinds: the geometry that must be complete: ``("collision",)`` for the
+                collision model, both for PlaCo (it loads the visuals too).
+
+        Raises:
+            ProfileError: a mesh of ``kinds`` that cannot be found, naming the URDF,
+                the link and the path.
+        """
+        key = tuple(kinds)
+        if key not in self._resolved_urdfs:
+            self._resolved_urdfs[key] = urdf_with_resolved_meshes(self.urdf_path, key)
+        return self._resolved_urdfs[key]
+
+    @functools.cached_property
+    def _resolved_urdfs(self) -> dict[tuple[str, ...], str]:
+        return {}
 
     def full_configuration(self, q: np.ndarray) -> np.ndarray:
         """Controlled joints (n,) → full Pinocchio configuration (model.nq,), others neutral."""
@@ -737,15 +922,19 @@ def build_collision_model(robot: Robot):
     Meshes are replaced by their (simplified) convex hulls, which makes distance
     queries GJK-fast and is conservative up to the decimation.
 
+    Meshes are found by :func:`resolve_mesh` (relative to the URDF, ``package://``
+    in the usual ROS search).
+
     Raises:
-        ProfileError: a mesh that cannot be read or has no 3-D hull, in one line
-            (see :func:`native_loading`).
+        ProfileError: a mesh that cannot be found (naming the URDF, the link and the
+            path), read, or has no 3-D hull, in one line (see :func:`native_loading`).
     """
     import pinocchio as pin
 
+    text = robot.resolved_urdf(("collision",))   # a missing mesh: our one-line error, before the native loader
     with native_loading(robot.profile.path, "urdf", f"cannot load the collision meshes of {robot.urdf_path}"):
-        geom = pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.COLLISION,
-                                     package_dirs=_package_dirs())
+        geom = pin.buildGeomFromUrdfString(robot.model, text, pin.GeometryType.COLLISION,
+                                           package_dirs=_package_dirs())
         use_convex_hulls(geom)
     return geom
 
