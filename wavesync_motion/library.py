@@ -11,7 +11,9 @@ Building a clip (:func:`build_clip`):
 1. the sidecar ``<demo>.toml`` is validated (:class:`Sidecar`);
 2. an SMPL demonstration is retargeted with PlaCo IK (a robot-space clip is loaded
    as is); a hand error above :data:`UNREACHABLE_HAND_ERROR_FRACTION` of the arm
-   length, a joint-limit excursion or a self-collision rejects it;
+   length, a joint-limit excursion or a self-collision rejects it (on a robot
+   retargeted to its reach, after scaling the gesture down, and also a hand-path
+   similarity below :data:`MIN_SIMILARITY`);
 3. a DMP is fitted to the joint trajectory (:meth:`~.dmp.DMP.fit`);
 4. φ is detected as the frame of greatest hand excursion from the first (rest)
    frame, unless the sidecar's ``stroke_s`` overrides it;
@@ -53,7 +55,20 @@ from .dmp import DMP, SMOOTH_FIT_N_BASIS, SMOOTH_FIT_RIDGE_RANGE, Modulation
 from .feasibility import DEFAULT_LIMIT_MARGIN, position_report
 from .gesture import POSITION_MARGIN_RAD, PreparedGesture, cap_style, path_bounds, prepare, resolve_style
 from .numerics import ATOL, ROLLOUT_ATOL_RAD, close, compare_records
-from .retargeting import Retargeter, RetargetOptions, RobotMotion, load_robot_motion, motion_limits
+from .retargeting import (
+    REACH_REPORT_FIELDS,
+    WORKSPACE_SCALES,
+    Retargeter,
+    RetargetOptions,
+    RobotMotion,
+    arm_length,
+    describe_limits,
+    fits_to_reach,
+    load_robot_motion,
+    motion_limits,
+    size_scaling,
+)
+from .retargeting import UNREACHABLE_HAND_ERROR_FRACTION as _UNREACHABLE_FRACTION
 from .robot import Robot
 from .smpl import is_robot_motion_file, load_amass
 from .style import Style
@@ -106,11 +121,18 @@ SIGNIFICANT_DIGITS = 9
 BLAS/platform noise in the last bits does not change the files (float64 carries
 ~16; 9 keep sub-nanoradian angles)."""
 
-UNREACHABLE_HAND_ERROR_FRACTION = 0.15
+UNREACHABLE_HAND_ERROR_FRACTION = _UNREACHABLE_FRACTION
 """A demonstration is unreachable when the 95th percentile of the IK hand position
 error exceeds this fraction of the robot's arm length (shoulder to hand at the
-T-pose): 61 mm on the G1 (0.41 m arm), 95 mm on Talos (0.63 m). Above it the hand
-misses the gesture's shape (e.g. ``think`` on Talos ends 16 cm from the chin)."""
+T-pose): 61 mm on the G1 (0.41 m arm), 95 mm on Talos (0.63 m), 44 mm on iCub
+(0.29 m). Above it the hand misses the gesture's shape (e.g. ``think`` on Talos ends
+16 cm from the chin). On a robot retargeted to its reach the error is against the
+scaled-down targets (:data:`~.retargeting.WORKSPACE_SCALES`)."""
+
+MIN_SIMILARITY = 0.8
+"""On a robot retargeted to its reach, a clip whose hand paths correlate with the
+demonstration's less than this (:func:`~.retargeting.path_similarity`) is rejected as
+``dissimilar``: its shape is not the gesture's any more."""
 
 NOMINAL_DURATION_MARGIN = 0.05
 """Relative margin on the feasibility bounds when a clip is too fast for the robot
@@ -166,7 +188,7 @@ class DemoRejected(InputError):
         field: the field at fault (``"label"``, ``"stroke_s"``, ``"motion"``, ...).
         message: why.
         kind: ``"sidecar"``, ``"duplicate"``, ``"load"``, ``"unreachable"``,
-            ``"limits"``, ``"collision"`` or ``"infeasible"``.
+            ``"dissimilar"``, ``"limits"``, ``"collision"`` or ``"infeasible"``.
     """
 
     def __init__(self, source: str, field: str, message: str, kind: str):
@@ -618,15 +640,8 @@ def detect_stroke_phase(robot, q: np.ndarray, hands: str) -> float:
 
 
 def _arm_length(robot) -> float:
-    """Shoulder-to-hand distance [m] at the T-pose, mean over the arms with keypoints."""
-    by_human = {kp.human: kp.robot for kp in robot.profile.keypoints}
-    q_t = np.asarray(robot.tpose_full)[robot.q_index]
-    lengths = []
-    for side in ("left", "right"):
-        if f"{side}_shoulder" in by_human and f"{side}_wrist" in by_human:
-            p, _ = robot.frame_placements(q_t, [by_human[f"{side}_shoulder"], by_human[f"{side}_wrist"]])
-            lengths.append(float(np.linalg.norm(p[1] - p[0])))
-    return float(np.mean(lengths)) if lengths else float("inf")
+    """Shoulder-to-hand distance [m] at the T-pose (:func:`~.retargeting.arm_length`)."""
+    return arm_length(robot)
 
 
 #: Required reproduction: RMS error / range of motion, per joint.
@@ -669,7 +684,21 @@ def build_settings(robot, retarget_options=None) -> dict[str, Any]:
         "arm_length_m": arm,
         "significant_digits": SIGNIFICANT_DIGITS,
         "retarget_options": dataclasses.asdict(opts),
+        **_reach_settings(robot, arm),
     }
+
+
+def _reach_settings(robot, arm: float) -> dict[str, Any]:
+    """The settings of retargeting to the robot's reach, for robots retargeted so
+    (empty for the others, so their libraries' recorded settings do not change)."""
+    if not fits_to_reach(robot):
+        return {}
+    scaling = size_scaling(arm)
+    return {"fit_to_reach": {"reference_arm_length_m": arm * scaling.factor if scaling.small else None,
+                             "size_factor": scaling.factor,
+                             "position_weight_factor": scaling.position_weight_factor,
+                             "workspace_scales": list(WORKSPACE_SCALES), "min_similarity": MIN_SIMILARITY,
+                             "calibration": robot.calibration.to_json()}}
 
 
 def _motion_report(robot, q: np.ndarray, fps: float) -> dict[str, Any]:
@@ -720,6 +749,11 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
             rep = report.to_json()
             timings["ik_frames_per_s"] = float(rep.pop("solve_fps"))
             rep.pop("source", None)
+            if not retargeter.fit_to_reach:   # recorded for robots retargeted to their reach only
+                for key in REACH_REPORT_FIELDS:
+                    rep.pop(key, None)
+            else:
+                rep.pop("calibration", None)   # one per robot: in the manifest's settings
             source["kind"] = "smpl"
         else:
             if motion is None:
@@ -750,9 +784,20 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
     if hand is not None:
         threshold = UNREACHABLE_HAND_ERROR_FRACTION * _arm_length(robot) * 1000.0
         if hand["p95"] > threshold:
+            if "workspace_scale" in rep:
+                raise DemoRejected(src, "motion", f"unreachable on {robot.name} even with the gesture scaled to "
+                                                  f"{rep['workspace_scale']:.0%}: hand error p95 {hand['p95']:.0f} mm"
+                                                  f" > {threshold:.0f} mm ({UNREACHABLE_HAND_ERROR_FRACTION:.0%} of "
+                                                  f"the arm); {describe_limits(rep['limiting_joints'])}",
+                                   "unreachable")
             raise DemoRejected(src, "motion", f"unreachable on {robot.name}: hand error p95 {hand['p95']:.0f} mm > "
                                               f"{threshold:.0f} mm ({UNREACHABLE_HAND_ERROR_FRACTION:.0%} of the arm)",
                                "unreachable")
+    if "similarity" in rep and rep["similarity"] < MIN_SIMILARITY:
+        raise DemoRejected(src, "motion", f"the gesture's shape is lost on {robot.name}: hand-path similarity "
+                                          f"{rep['similarity']:.2f} < {MIN_SIMILARITY} (scaled to "
+                                          f"{rep['workspace_scale']:.0%}); {describe_limits(rep['limiting_joints'])}",
+                           "dissimilar")
     if rep.get("self_collision_frames"):
         raise DemoRejected(src, "motion", f"{rep['self_collision_frames']} frames in self-collision on {robot.name} "
                                           f"(min distance {rep['min_self_distance_m'] * 1000:.1f} mm)", "collision")
@@ -1019,6 +1064,10 @@ class GestureLibrary:
                                  "type": clip.type, "hands": clip.hands, "tags": list(clip.tags),
                                  "synonyms": list(clip.synonyms), "nominal_duration_s": clip.nominal_duration_s,
                                  "stroke_phase": clip.stroke_phase}
+            retarget = clip.record.get("retarget") or {}
+            if "similarity" in retarget:   # robots retargeted to their reach
+                clips[clip.label]["similarity"] = retarget["similarity"]
+                clips[clip.label]["workspace_scale"] = retarget["workspace_scale"]
         return {"format": FORMAT, "robot": self.robot.name, "profile_hash": self.robot.profile_hash,
                 "joint_names": list(self.robot.joint_names), "default_label": self.default_label if clips else None,
                 "settings": self.settings, "inputs": self.inputs, "clips": clips}

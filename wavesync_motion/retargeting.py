@@ -16,6 +16,13 @@ Pipeline per clip:
    warm-started from the previous frame and iterated until converged or
    :attr:`RetargetOptions.max_iterations`.
 
+4. On a robot retargeted *to its reach* (smaller than the reference size, or the
+   profile's ``retarget.fit_to_reach``), a clip whose hands miss their targets by more
+   than :data:`UNREACHABLE_HAND_ERROR_FRACTION` of the arm is solved again with the
+   gesture's excursions from its first frame scaled down (:data:`WORKSPACE_SCALES`)
+   until the hands can follow; the report gives the scale and the similarity of the
+   robot's hand paths to the demonstration's (:func:`path_similarity`).
+
 The velocity limit holds across a whole frame, not just one iteration: the solver's
 ``dt`` is ``1 / (fps · max_iterations)``, so the iterations of one frame together
 move each joint at most ``v_max / fps``.
@@ -58,6 +65,187 @@ logger = logging.getLogger(__name__)
 
 #: Format tag of robot motion files written by this module.
 MOTION_FORMAT = "wavesync-robot-motion/1"
+
+#: Arm length [m] (shoulder to hand at the T-pose) that profile task weights and the
+#: reach thresholds are written for: about the G1's (0.41 m). Robots with shorter arms
+#: have their position weights scaled up (:func:`size_scaling`) and, by default, are
+#: retargeted to their reach.
+REFERENCE_ARM_LENGTH_M = 0.40
+
+#: A clip's hands miss their targets when the 95th percentile of the IK hand position
+#: error exceeds this fraction of the robot's arm length (61 mm on the G1, 95 mm on
+#: TALOS, 44 mm on iCub). The gesture library rejects such a clip as unreachable; a
+#: robot retargeted to its reach first scales the gesture down.
+UNREACHABLE_HAND_ERROR_FRACTION = 0.15
+
+#: Amplitude scales tried in turn on a robot retargeted to its reach: the keypoint
+#: targets' excursions from their first frame (the rest pose the clip starts from)
+#: are multiplied by the scale. The first scale whose hand error p95 is within the
+#: unreachable threshold is kept.
+WORKSPACE_SCALES = (1.0, 0.85, 0.7, 0.55, 0.4)
+
+#: A joint is "at its limit" in a frame when within this distance [rad] of an
+#: effective limit (the report's ``limiting_joints``).
+AT_LIMIT_RAD = 0.01
+
+#: A joint is reported as limiting when it sits at a limit in at least this fraction
+#: of the frames.
+LIMITING_FRAME_FRACTION = 0.05
+
+#: Report fields of the reach-aware retargeting, recorded in a library only for robots
+#: retargeted to their reach (so the G1 and TALOS libraries built before them stay
+#: current).
+REACH_REPORT_FIELDS = ("similarity", "amplitude_ratio", "workspace_scale", "limiting_joints", "calibration")
+
+
+@dataclasses.dataclass(frozen=True)
+class SizeScaling:
+    """How a robot's size scales the retargeting's tasks and thresholds.
+
+    Attributes:
+        arm_length_m: shoulder-to-hand distance at the T-pose [m].
+        factor: ``max(1, REFERENCE_ARM_LENGTH_M / arm_length_m)`` (1 for the G1 and
+            larger robots).
+        unreachable_hand_error_m: the hand error p95 above which the hands miss
+            their targets, ``UNREACHABLE_HAND_ERROR_FRACTION * arm_length_m`` [m].
+    """
+
+    arm_length_m: float
+    factor: float
+    unreachable_hand_error_m: float
+
+    @property
+    def position_weight_factor(self) -> float:
+        """Multiplier of the profile's position weights [1/m]: ``factor ** 2``.
+
+        PlaCo weighs a soft task's squared residual, so a weight w on a robot whose arm
+        is k times shorter than the reference's, times k², makes an error of one
+        percent of the arm cost what it costs on the reference robot (relative to the
+        orientation [1/rad] and posture tasks, which do not depend on size).
+        """
+        return self.factor ** 2
+
+    @property
+    def small(self) -> bool:
+        """True for robots with arms shorter than :data:`REFERENCE_ARM_LENGTH_M`."""
+        return self.factor > 1.0
+
+
+def size_scaling(arm_length_m: float, fraction: float = UNREACHABLE_HAND_ERROR_FRACTION) -> SizeScaling:
+    """The :class:`SizeScaling` of a robot whose arm is ``arm_length_m`` [m] long.
+
+    Raises:
+        ValueError: a non-positive or non-finite arm length.
+    """
+    if not (np.isfinite(arm_length_m) and arm_length_m > 0):
+        raise ValueError(f"arm length must be a positive length [m], got {arm_length_m}")
+    factor = max(1.0, REFERENCE_ARM_LENGTH_M / float(arm_length_m))
+    return SizeScaling(float(arm_length_m), float(factor), float(fraction * arm_length_m))
+
+
+def arm_length(robot: Robot) -> float:
+    """Shoulder-to-hand distance [m] at the T-pose, mean over the arms with keypoints
+    (``inf`` without shoulder and wrist keypoints)."""
+    by_human = {kp.human: kp.robot for kp in robot.profile.keypoints}
+    q_t = np.asarray(robot.tpose_full)[robot.q_index]
+    lengths = []
+    for side in ("left", "right"):
+        if f"{side}_shoulder" in by_human and f"{side}_wrist" in by_human:
+            p, _ = robot.frame_placements(q_t, [by_human[f"{side}_shoulder"], by_human[f"{side}_wrist"]])
+            lengths.append(float(np.linalg.norm(p[1] - p[0])))
+    return float(np.mean(lengths)) if lengths else float("inf")
+
+
+def fits_to_reach(robot: Robot) -> bool:
+    """Whether ``robot`` is retargeted to its reach: the profile's
+    ``retarget.fit_to_reach`` when set, else True for robots smaller than the reference."""
+    setting = robot.profile.fit_to_reach
+    if setting is not None:
+        return bool(setting)
+    length = arm_length(robot)
+    return bool(np.isfinite(length) and size_scaling(length).small)
+
+
+def path_similarity(demo: Mapping[str, np.ndarray], reached: Mapping[str, np.ndarray]) -> float:
+    """Similarity of the robot's hand paths to the demonstration's, in [-1, 1].
+
+    The correlation of the centred paths: with ``a`` the demonstration's hand
+    positions minus their mean over the clip and ``b`` the reached ones (each of shape
+    (n_frames, 3) [m] per hand, hands concatenated), ``Σ a·b / (|a| |b|)``. It does
+    not change when the robot's path is shifted or uniformly scaled (a smaller copy of
+    the gesture scores 1) and falls as the shape departs; hands weigh by how much
+    they move. 1 for a demonstration that does not move.
+
+    Args:
+        demo, reached: per hand frame, shape (n_frames, 3) [m], the same keys.
+    """
+    a = np.concatenate([demo[k] - demo[k].mean(axis=0) for k in demo])
+    b = np.concatenate([reached[k] - reached[k].mean(axis=0) for k in demo])
+    na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+    if na < 1e-9:
+        return 1.0
+    if nb < 1e-12:
+        return 0.0
+    return float(np.sum(a * b) / (na * nb))
+
+
+#: Seeded random configurations used to measure each arm's reach (:func:`arm_reach`).
+REACH_SAMPLES = 4000
+#: Hand targets are kept this far inside the measured reach shell (fraction of its
+#: inner and outer radius).
+REACH_SHELL_MARGIN = 0.03
+
+
+def arm_reach(robot: Robot, samples: int = REACH_SAMPLES, seed: int = 0) -> dict[str, tuple[str, float, float]]:
+    """Per hand frame, ``(shoulder frame, r_min, r_max)``: the closest and farthest the
+    hand comes to its shoulder [m] over ``samples`` seeded random configurations of the
+    controlled joints within their effective limits (an elbow that stops at 106° keeps
+    the hand 0.17 m from an iCub shoulder). Deterministic."""
+    by_human = {kp.human: kp.robot for kp in robot.profile.keypoints}
+    pairs = [(by_human[f"{side}_wrist"], by_human[f"{side}_shoulder"]) for side in ("left", "right")
+             if f"{side}_wrist" in by_human and f"{side}_shoulder" in by_human]
+    if not pairs:
+        return {}
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(robot.lower, robot.upper, size=(samples, robot.n_joints))
+    frames = [f for pair in pairs for f in pair]
+    pos, _ = robot.frame_placements(q, frames)
+    out = {}
+    for k, (hand, shoulder) in enumerate(pairs):
+        r = np.linalg.norm(pos[:, 2 * k] - pos[:, 2 * k + 1], axis=1)
+        out[hand] = (shoulder, float(r.min()), float(r.max()))
+    return out
+
+
+def clamp_to_reach(targets: Targets, reach: Mapping[str, tuple[str, float, float]],
+                   margin: float = REACH_SHELL_MARGIN) -> Targets:
+    """``targets`` with each hand's distance from its shoulder target kept inside the
+    arm's reach shell ``[r_min (1 + margin), r_max (1 - margin)]``, direction kept.
+
+    Args:
+        reach: per hand frame ``(shoulder frame, r_min, r_max)`` [m] (:func:`arm_reach`).
+    """
+    positions = dict(targets.positions)
+    for hand, (shoulder, r_min, r_max) in reach.items():
+        if hand not in positions or shoulder not in positions:
+            continue
+        d = positions[hand] - positions[shoulder]
+        r = np.linalg.norm(d, axis=1, keepdims=True)
+        r_c = np.clip(r, r_min * (1 + margin), r_max * (1 - margin))
+        positions[hand] = positions[shoulder] + d * (r_c / np.maximum(r, 1e-12))
+    return Targets(positions, targets.rotations, targets.torso)
+
+
+def scale_targets(targets: Targets, scale: float) -> Targets:
+    """``targets`` with every keypoint's excursion from its first frame times ``scale``.
+
+    Positions become ``p[0] + scale * (p[t] - p[0])``; orientations and the torso are
+    unchanged (the hands keep their attitude, the gesture shrinks toward its rest).
+    """
+    if scale == 1.0:
+        return targets
+    positions = {k: v[:1] + scale * (v - v[:1]) for k, v in targets.positions.items()}
+    return Targets(positions, targets.rotations, targets.torso)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,7 +314,15 @@ class RobotMotion:
 class RetargetReport:
     """Quality of one retargeted clip (what ``--report`` writes).
 
-    Errors in mm, distances in m, ratios against the robot's effective limits.
+    Errors in mm, distances in m, ratios against the robot's effective limits. The
+    hand and elbow errors are against the targets the IK tracked (scaled by
+    ``workspace_scale`` on a robot retargeted to its reach); ``similarity``
+    (:func:`path_similarity`) and ``amplitude_ratio`` (RMS excursion of the reached
+    hand paths over the demonstration's, both at robot scale) compare with the
+    unscaled demonstration. ``limiting_joints``: joint → ``{"limit": "lower"|"upper",
+    "frames_fraction"}`` for joints at a limit in at least
+    :data:`LIMITING_FRAME_FRACTION` of the frames. ``calibration``: what the T-pose
+    calibration did (:meth:`~.robot.TposeCalibration.to_json`).
     """
 
     frames: int
@@ -140,6 +336,11 @@ class RetargetReport:
     self_collision_frames: int | None
     source: str = ""
     robot: str = ""
+    similarity: float = 1.0
+    amplitude_ratio: float = 1.0
+    workspace_scale: float = 1.0
+    limiting_joints: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    calibration: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     def to_json(self) -> dict[str, Any]:
         """The report as a JSON-ready dict."""
@@ -314,6 +515,13 @@ class Retargeter:
                 pairs_file.write_text(json.dumps([list(p) for p in self._collision_pairs]))
                 w.load_collision_pairs(str(pairs_file))
         self._full_names = [model.names[i] for i in range(2, model.njoints)]  # skip universe + floating base
+        length = arm_length(robot)
+        #: How the robot's size scales weights and thresholds (see :func:`size_scaling`).
+        self.scaling = size_scaling(length) if np.isfinite(length) else SizeScaling(length, 1.0, float("inf"))
+        #: Whether clips are retargeted to the robot's reach (see :func:`fits_to_reach`).
+        self.fit_to_reach = fits_to_reach(robot)
+        #: Per hand frame ``(shoulder frame, r_min, r_max)`` [m] (:func:`arm_reach`), when fitting.
+        self.reach = arm_reach(robot) if self.fit_to_reach else {}
         self._build_solver()
 
     def _reset_state(self) -> None:
@@ -341,16 +549,17 @@ class Retargeter:
         solver.enable_velocity_limits(True)
         self.T_world_base = np.array(w.get_T_world_frame(profile.base_frame))
         self.tasks: dict[str, Any] = {}
+        k = self.scaling.position_weight_factor   # 1 for robots at or above the reference size
         for kp in profile.keypoints:
             if kp.position_weight <= 0 and kp.orientation_weight <= 0:
                 continue
             T = np.array(w.get_T_world_frame(kp.robot))
             if kp.orientation_weight > 0:
                 task = solver.add_frame_task(kp.robot, T)
-                task.configure(kp.robot, "soft", kp.position_weight, kp.orientation_weight)
+                task.configure(kp.robot, "soft", kp.position_weight * k, kp.orientation_weight)
             else:
                 task = solver.add_position_task(kp.robot, T[:3, 3])
-                task.configure(kp.robot, "soft", kp.position_weight)
+                task.configure(kp.robot, "soft", kp.position_weight * k)
             self.tasks[kp.robot] = task
         self.torso_task = None
         if profile.torso is not None and profile.torso.orientation_weight > 0:
@@ -384,12 +593,55 @@ class Retargeter:
         return compute_targets(positions, rotations, skeleton, self.robot, motion.source)
 
     def retarget(self, motion: HumanMotion) -> tuple[RobotMotion, RetargetReport]:
-        """Retarget one human motion; returns the joint trajectory and its report."""
+        """Retarget one human motion; returns the joint trajectory and its report.
+
+        On a robot retargeted to its reach (:attr:`fit_to_reach`), a clip whose hand
+        error p95 exceeds the unreachable threshold is solved again with its targets
+        scaled by each of :data:`WORKSPACE_SCALES` in turn (:func:`scale_targets`);
+        the first scale within the threshold is kept, else the one with the smallest
+        hand error (the library then rejects it, naming the joints at their limits).
+        """
         targets = self.targets(motion)
-        q, reached, target_world, elapsed = self.solve_targets(targets, motion.fps)
+        demo_world = self._world_positions(targets)
+        if not self.fit_to_reach:
+            q, reached, target_world, elapsed = self.solve_targets(targets, motion.fps)
+        scale = 1.0
+        if self.fit_to_reach:
+            q, reached, target_world, elapsed = self.solve_targets(clamp_to_reach(targets, self.reach), motion.fps)
+            best = (self._hand_p95(reached, target_world), 1.0, q, reached, target_world)
+            for s in WORKSPACE_SCALES:
+                if best[0] <= self.scaling.unreachable_hand_error_m:
+                    break
+                if s >= 1.0:
+                    continue
+                q_s, reached_s, world_s, el = self.solve_targets(clamp_to_reach(scale_targets(targets, s),
+                                                                                self.reach), motion.fps)
+                elapsed += el
+                err = self._hand_p95(reached_s, world_s)
+                logger.debug("%s: workspace scale %.2f: hand p95 %.1f mm", motion.source, s, err * 1000)
+                if err < best[0]:
+                    best = (err, s, q_s, reached_s, world_s)
+            _, scale, q, reached, target_world = best
         result = RobotMotion(self.robot.joint_names, q, motion.fps, source=motion.source,
                              profile_hash=self.robot.profile_hash)
-        return result, self._report(result, target_world, reached, elapsed, motion.source)
+        return result, self._report(result, target_world, reached, elapsed, motion.source, demo_world, scale)
+
+    def _world_positions(self, targets: Targets) -> dict[str, np.ndarray]:
+        """The task frames' target positions in PlaCo's world frame, (n_frames, 3) [m]."""
+        R_wb, p_wb = self.T_world_base[:3, :3], self.T_world_base[:3, 3]
+        return {k: targets.positions[k] @ R_wb.T + p_wb for k in self.tasks}
+
+    def _hand_frames(self) -> list[str]:
+        return [kp.robot for kp in self.robot.profile.keypoints
+                if kp.human.endswith("wrist") and kp.robot in self.tasks]
+
+    def _hand_p95(self, reached, target_world) -> float:
+        """95th percentile of the hand position error over hands and frames [m]."""
+        hands = self._hand_frames()
+        if not hands:
+            return 0.0
+        return float(np.percentile(np.concatenate([np.linalg.norm(reached[f] - target_world[f], axis=1)
+                                                   for f in hands]), 95))
 
     def solve_targets(self, targets: Targets, fps: float):
         """Track keypoint targets (robot base frame) frame by frame.
@@ -440,8 +692,10 @@ class Retargeter:
         elapsed = time.perf_counter() - t0
         return q_out, reached, {k: pos_world[k] for k in self.tasks}, elapsed
 
-    def _report(self, result: RobotMotion, pos_world, reached, elapsed: float, source: str) -> RetargetReport:
+    def _report(self, result: RobotMotion, pos_world, reached, elapsed: float, source: str,
+                demo_world=None, scale: float = 1.0) -> RetargetReport:
         robot = self.robot
+        demo_world = pos_world if demo_world is None else demo_world
         hands = [kp.robot for kp in robot.profile.keypoints if kp.human.endswith("wrist") and kp.robot in reached]
         elbows = [kp.robot for kp in robot.profile.keypoints if kp.human.endswith("elbow") and kp.robot in reached]
 
@@ -471,7 +725,48 @@ class Retargeter:
             self_collision_frames=colliding,
             source=source,
             robot=robot.name,
+            similarity=path_similarity({f: demo_world[f] for f in hands}, {f: reached[f] for f in hands})
+            if hands else 1.0,
+            amplitude_ratio=_amplitude_ratio({f: demo_world[f] for f in hands}, {f: reached[f] for f in hands}),
+            workspace_scale=float(scale),
+            limiting_joints=limiting_joints(robot, result.q),
+            calibration=robot.calibration.to_json(),
         )
+
+
+def _amplitude_ratio(demo: Mapping[str, np.ndarray], reached: Mapping[str, np.ndarray]) -> float:
+    """RMS excursion (about the mean) of the reached hand paths over the demonstration's."""
+    if not demo:
+        return 1.0
+    na = float(np.linalg.norm(np.concatenate([v - v.mean(axis=0) for v in demo.values()])))
+    nb = float(np.linalg.norm(np.concatenate([reached[k] - reached[k].mean(axis=0) for k in demo])))
+    return nb / na if na > 1e-9 else 1.0
+
+
+def limiting_joints(robot: Robot, q: np.ndarray) -> dict[str, dict[str, Any]]:
+    """Joints that sit at an effective position limit (within :data:`AT_LIMIT_RAD`) in
+    at least :data:`LIMITING_FRAME_FRACTION` of the frames of ``q`` (n_frames, n) [rad].
+
+    Returns:
+        ``{joint: {"limit": "lower"|"upper", "frames_fraction": f}}``, most limited first.
+    """
+    q = np.asarray(q, dtype=float)
+    low = np.mean(q <= robot.lower + AT_LIMIT_RAD, axis=0)
+    high = np.mean(q >= robot.upper - AT_LIMIT_RAD, axis=0)
+    out = []
+    for k, name in enumerate(robot.joint_names):
+        side, frac = ("upper", high[k]) if high[k] >= low[k] else ("lower", low[k])
+        if frac >= LIMITING_FRAME_FRACTION:
+            out.append((-float(frac), name, side))
+    return {name: {"limit": side, "frames_fraction": -f} for f, name, side in sorted(out)}
+
+
+def describe_limits(limiting: Mapping[str, Mapping[str, Any]], n: int = 3) -> str:
+    """``"l_elbow at its upper limit in 40% of the frames, ..."`` (the ``n`` most limited)."""
+    parts = [f"{name} at its {v['limit']} limit in {v['frames_fraction']:.0%} of the frames"
+             for name, v in list(limiting.items())[:n]]
+    return ", ".join(parts) if parts else "no joint at its limits (the IK trades the hand target for the " \
+                                          "other tasks and self-collision avoidance)"
 
 
 def motion_limits(q: np.ndarray, fps: float, robot: Robot):

@@ -43,7 +43,7 @@ logger = logging.getLogger(__name__)
 SHIPPED_PAIRS_FOLDER = "collision_pairs"
 
 #: Built-in robot names (profiles shipped in ``robots/``).
-BUILTIN_ROBOTS = ("g1", "talos")
+BUILTIN_ROBOTS = ("g1", "talos", "icub")
 DEFAULT_ROBOT = "g1"
 
 #: A robot's name: it names files and folders (``library/<name>/``, caches), so it is
@@ -64,6 +64,61 @@ def _valid_name(name: str, path: Path) -> str:
 #: peaks in jerk at 60 h / T^3 with h = A T^2 / 5.7735, i.e. 10.39 A / T; for a
 #: 0.5 s move (a brisk gesture stroke) that is 20.8 A, rounded down to 20 A.
 JERK_PER_ACCELERATION_HZ = 20.0
+
+
+#: Largest magnitude [rad] of a ``[tpose]`` angle: a T-pose angle may lie outside the
+#: joint limits (a virtual calibration pose), but not outside one turn either way;
+#: larger values are almost always degrees.
+TPOSE_MAX_ABS_RAD = 2.0 * np.pi
+
+
+@dataclasses.dataclass(frozen=True)
+class TposeCalibration:
+    """How the profile's ``[tpose]`` relates to what the robot can reach.
+
+    The T-pose calibrates hand orientations and limb lengths through forward
+    kinematics only, so it may be a *virtual* pose outside the joint limits (a robot
+    whose shoulder roll stops at 76° still has a well-defined hand orientation at
+    90°). ``joints`` lists every controlled joint whose T-pose angle (listed, or the
+    URDF zero when unlisted) lies outside the effective limits.
+
+    Attributes:
+        joints: per joint ``(tpose angle, nearest reachable angle)`` [rad].
+    """
+
+    joints: Mapping[str, tuple[float, float]] = dataclasses.field(default_factory=dict)
+
+    @property
+    def virtual(self) -> bool:
+        """True when the robot cannot take its T-pose (some joint is out of its limits)."""
+        return bool(self.joints)
+
+    @property
+    def max_difference_rad(self) -> float:
+        """Largest |T-pose angle - reachable angle| [rad] (0 when reachable)."""
+        return max((abs(t - r) for t, r in self.joints.values()), default=0.0)
+
+    def to_json(self) -> dict[str, Any]:
+        """``{"tpose": "reachable"|"virtual", "unreachable_joints": {joint: {...}}}``."""
+        return {"tpose": "virtual" if self.virtual else "reachable",
+                "unreachable_joints": {n: {"tpose_rad": t, "reachable_rad": r, "difference_rad": t - r}
+                                       for n, (t, r) in self.joints.items()}}
+
+    def summary(self) -> str:
+        """One line: what the calibration did."""
+        if not self.virtual:
+            return "T-pose reachable: calibrated on it"
+        parts = ", ".join(f"{n} {t:.3f} (reachable {r:.3f})" for n, (t, r) in self.joints.items())
+        return (f"T-pose outside the joint limits: calibrated on it as a virtual pose (forward kinematics only; "
+                f"the robot never takes it), the closest reachable pose differs in {parts} rad")
+
+
+def _tpose_calibration(robot: Robot, q_tpose_full: np.ndarray) -> TposeCalibration:
+    """The controlled joints whose T-pose angle lies outside the effective limits."""
+    q = np.asarray(q_tpose_full)[robot.q_index]
+    reach = np.clip(q, robot.lower, robot.upper)
+    return TposeCalibration({n: (float(a), float(b)) for n, a, b in zip(robot.joint_names, q, reach)
+                             if abs(a - b) > 1e-12})
 
 
 def _readonly(a: Any) -> np.ndarray:
@@ -153,6 +208,9 @@ class RobotProfile:
     collisions: CollisionSettings
     posture_direction: Mapping[str, float]
     description: str = ""
+    #: ``[retarget] fit_to_reach``: True/False, or None ("auto": robots with arms
+    #: shorter than the reference are retargeted to their reach).
+    fit_to_reach: bool | None = None
 
     @classmethod
     def from_file(cls, path: str | os.PathLike) -> RobotProfile:
@@ -218,6 +276,10 @@ class RobotProfile:
                 raise ProfileError(path, f"collisions.exclude[{i}]", f"expected [link, link], got {pair!r}")
             exclude.append((pair[0], pair[1]))
         style = r.sub(raw, "style", required=False)
+        retarget = r.sub(raw, "retarget", required=False)
+        fit = retarget.get("fit_to_reach", "auto")
+        if not (isinstance(fit, bool) or fit == "auto"):
+            raise ProfileError(path, "retarget.fit_to_reach", f"expected true, false or \"auto\", got {fit!r}")
         forward, up = r.vec3(base, "base.forward", (1.0, 0.0, 0.0)), r.vec3(base, "base.up", (0.0, 0.0, 1.0))
         if abs(float(np.dot(forward, up))) > 0.99:
             raise ProfileError(path, "base.forward", f"{list(forward)} is (nearly) parallel to base.up {list(up)}")
@@ -254,6 +316,7 @@ class RobotProfile:
                 reach_seed=int(r.number(coll, "collisions.reach_seed", 0, lo=0)),
             ),
             posture_direction=r.joint_map(style, "posture_direction", prefix="style.posture_direction"),
+            fit_to_reach=None if fit == "auto" else bool(fit),
         )
 
 
@@ -485,18 +548,26 @@ class Robot:
             raise ProfileError(path, f"neutral.{self.joint_names[k]}",
                                f"{self.neutral[k]:.4f} is outside the effective limits [{self.lower[k]:.4f}, "
                                f"{self.upper[k]:.4f}] (URDF minus limits.position.margin)")
-        for field, pose in (("neutral", profile.neutral), ("tpose", profile.tpose)):
-            for name, value in pose.items():
-                j = model.getJointId(name)
-                i = model.joints[j].idx_q
-                if not model.lowerPositionLimit[i] <= value <= model.upperPositionLimit[i]:
-                    raise ProfileError(path, f"{field}.{name}",
-                                       f"{value} outside the URDF limits [{model.lowerPositionLimit[i]:.3f}, "
-                                       f"{model.upperPositionLimit[i]:.3f}]")
+        for name, value in profile.neutral.items():
+            j = model.getJointId(name)
+            i = model.joints[j].idx_q
+            if not model.lowerPositionLimit[i] <= value <= model.upperPositionLimit[i]:
+                raise ProfileError(path, f"neutral.{name}",
+                                   f"{value} outside the URDF limits [{model.lowerPositionLimit[i]:.3f}, "
+                                   f"{model.upperPositionLimit[i]:.3f}]")
+        for name, value in profile.tpose.items():
+            if abs(value) > TPOSE_MAX_ABS_RAD:
+                raise ProfileError(path, f"tpose.{name}",
+                                   f"{value} is not an angle in radians within [-2π, 2π] (degrees? write "
+                                   f"{np.deg2rad(value) if abs(value) <= 360 else 0.0:.4f}); the T-pose may lie "
+                                   "outside the joint limits, it is only used through forward kinematics")
         q_t = pin.neutral(model)  # the URDF zero, not the relaxed neutral: only the listed joints move
         for name, value in profile.tpose.items():
             q_t[model.joints[model.getJointId(name)].idx_q] = value
         self.tpose_full = _readonly(q_t)
+        self.calibration = _tpose_calibration(self, q_t)
+        if self.calibration.virtual:
+            logger.info("%s: %s", path, self.calibration.summary())
         direction = np.array([profile.posture_direction.get(n, 0.0) for n in self.joint_names])
         norm = np.linalg.norm(direction)
         self.posture_direction = _readonly(direction / norm if norm > 0 else direction)
