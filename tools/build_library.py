@@ -17,7 +17,8 @@ process pool; the output is deterministic (same inputs → byte-identical files)
 
 Prints one table row per clip: frames, IK frames/s, hand error p95, DMP RMS %
 (worst joint, of its range), nominal duration, TOPP-RA minimum of the nominal path,
-stroke phase φ, limit violations (IK frames / DMP). Rejected demonstrations are listed
+stroke phase φ, limit violations (IK frames / DMP) and, for a robot retargeted to its
+reach, the hand-path similarity and the workspace scale. Rejected demonstrations are listed
 with a one-line reason; the exit code is 1 when any was rejected, unless
 ``--allow-rejects``. Timings go to the table and to the build log (default
 ``OUT/build.log``, git-ignored), never into the library files. When no clip is built
@@ -49,6 +50,8 @@ def table(result: BuildResult) -> list[str]:
     """The per-clip table rows (with header) of a build."""
     head = (f"{'label':<12} {'frames':>6} {'IK f/s':>7} {'hand p95':>8} {'DMP RMS':>7} {'demo':>5} {'nominal':>7} "
             f"{'TOPP-RA':>7} {'phi':>5} {'src':>4} {'viol IK/DMP':>11}")
+    if any("similarity" in clip.record["retarget"] for clip in result.library):
+        head += f" {'sim':>5} {'scale':>5}"
     rows = [head, "-" * len(head)]
     for clip in result.library:
         rec = clip.record
@@ -64,6 +67,8 @@ def table(result: BuildResult) -> list[str]:
             f"{clip.demo_duration_s:>5.2f} {clip.nominal_duration_s:>6.2f}s {clip.topp_min_duration_s:>6.2f}s "
             f"{clip.stroke_phase:>5.2f} {'sc' if clip.stroke_source == 'sidecar' else 'det':>4} "
             f"{rep['joint_limit_violations']:>5}/{dmp_viol:<5}")
+        if "similarity" in rep:   # robots retargeted to their reach
+            rows[-1] += f" {rep['similarity']:>5.3f} {rep['workspace_scale']:>5.2f}"
     return rows
 
 

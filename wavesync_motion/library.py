@@ -785,10 +785,11 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
         threshold = UNREACHABLE_HAND_ERROR_FRACTION * _arm_length(robot) * 1000.0
         if hand["p95"] > threshold:
             if "workspace_scale" in rep:
-                raise DemoRejected(src, "motion", f"unreachable on {robot.name} even with the gesture scaled to "
-                                                  f"{rep['workspace_scale']:.0%}: hand error p95 {hand['p95']:.0f} mm"
-                                                  f" > {threshold:.0f} mm ({UNREACHABLE_HAND_ERROR_FRACTION:.0%} of "
-                                                  f"the arm); {describe_limits(rep['limiting_joints'])}",
+                raise DemoRejected(src, "motion", f"unreachable on {robot.name}: hand error p95 {hand['p95']:.0f} mm "
+                                                  f"> {threshold:.0f} mm ({UNREACHABLE_HAND_ERROR_FRACTION:.0%} of "
+                                                  f"the arm) at every workspace scale down to "
+                                                  f"{min(WORKSPACE_SCALES):.0%} (best at "
+                                                  f"{rep['workspace_scale']:.0%}); {_reach_reason(robot, rep)}",
                                    "unreachable")
             raise DemoRejected(src, "motion", f"unreachable on {robot.name}: hand error p95 {hand['p95']:.0f} mm > "
                                               f"{threshold:.0f} mm ({UNREACHABLE_HAND_ERROR_FRACTION:.0%} of the arm)",
@@ -796,7 +797,7 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
     if "similarity" in rep and rep["similarity"] < MIN_SIMILARITY:
         raise DemoRejected(src, "motion", f"the gesture's shape is lost on {robot.name}: hand-path similarity "
                                           f"{rep['similarity']:.2f} < {MIN_SIMILARITY} (scaled to "
-                                          f"{rep['workspace_scale']:.0%}); {describe_limits(rep['limiting_joints'])}",
+                                          f"{rep['workspace_scale']:.0%}); {_reach_reason(robot, rep)}",
                            "dissimilar")
     if rep.get("self_collision_frames"):
         raise DemoRejected(src, "motion", f"{rep['self_collision_frames']} frames in self-collision on {robot.name} "
@@ -863,6 +864,19 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
     clip = Clip(_round(record), robot, source=src)
     timings["build_s"] = time.perf_counter() - t0
     return clip, timings
+
+
+def _reach_reason(robot, rep: Mapping[str, Any]) -> str:
+    """What keeps a robot's hands off a clip's targets, from its retarget report: the
+    body (self-collision avoidance holding the hands off it) and the joints at their limits."""
+    parts = []
+    d = rep.get("min_self_distance_m")
+    if d is not None and d < 2.0 * robot.profile.collisions.margin_m:
+        touching = f", {rep['self_collision_frames']} frames in contact" if rep.get("self_collision_frames") else ""
+        parts.append(f"the body is in the way (the targets lie in or against it: the hands come within "
+                     f"{d * 1000:.1f} mm of it{touching})")
+    parts.append(describe_limits(rep.get("limiting_joints") or {}))
+    return "; ".join(parts)
 
 
 def _complete_motion(motion, robot, src: str):

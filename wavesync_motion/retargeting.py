@@ -78,11 +78,19 @@ REFERENCE_ARM_LENGTH_M = 0.40
 #: robot retargeted to its reach first scales the gesture down.
 UNREACHABLE_HAND_ERROR_FRACTION = 0.15
 
-#: Amplitude scales tried in turn on a robot retargeted to its reach: the keypoint
-#: targets' excursions from their first frame (the rest pose the clip starts from)
-#: are multiplied by the scale. The first scale whose hand error p95 is within the
-#: unreachable threshold is kept.
+#: Amplitude scales tried in turn on a robot retargeted to its reach, without the hand
+#: orientation tasks (a small robot's wrist ranges are the first to run out, and the
+#: IK then trades hand position for hand attitude): the keypoint targets' excursions
+#: from their first frame (the rest pose the clip starts from) are multiplied by the
+#: scale. The first scale whose hand error p95 is within the unreachable threshold is
+#: kept.
 WORKSPACE_SCALES = (1.0, 0.85, 0.7, 0.55, 0.4)
+
+#: A robot retargeted to its reach is held this far [rad] inside its effective limits:
+#: its joints sit at their limits for whole clips (an idle iCub arm on its shoulder
+#: pitch stop), and a DMP whose start lies on a limit, once its 9 stored digits round
+#: it a hair outside, leaves no room for a style (every rollout is infeasible).
+LIMIT_HOLD_OFF_RAD = 1e-3
 
 #: A joint is "at its limit" in a frame when within this distance [rad] of an
 #: effective limit (the report's ``limiting_joints``).
@@ -95,7 +103,8 @@ LIMITING_FRAME_FRACTION = 0.05
 #: Report fields of the reach-aware retargeting, recorded in a library only for robots
 #: retargeted to their reach (so the G1 and TALOS libraries built before them stay
 #: current).
-REACH_REPORT_FIELDS = ("similarity", "amplitude_ratio", "workspace_scale", "limiting_joints", "calibration")
+REACH_REPORT_FIELDS = ("similarity", "amplitude_ratio", "workspace_scale", "hand_orientation", "limiting_joints",
+                       "calibration")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -321,7 +330,8 @@ class RetargetReport:
     hand paths over the demonstration's, both at robot scale) compare with the
     unscaled demonstration. ``limiting_joints``: joint → ``{"limit": "lower"|"upper",
     "frames_fraction"}`` for joints at a limit in at least
-    :data:`LIMITING_FRAME_FRACTION` of the frames. ``calibration``: what the T-pose
+    :data:`LIMITING_FRAME_FRACTION` of the frames. ``hand_orientation``: false when
+    the hand orientation tasks were given up. ``calibration``: what the T-pose
     calibration did (:meth:`~.robot.TposeCalibration.to_json`).
     """
 
@@ -339,6 +349,7 @@ class RetargetReport:
     similarity: float = 1.0
     amplitude_ratio: float = 1.0
     workspace_scale: float = 1.0
+    hand_orientation: bool = True
     limiting_joints: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     calibration: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
@@ -502,8 +513,11 @@ class Retargeter:
         w = self.wrapper
         model = w.model
         self._idx = np.array([model.joints[model.getJointId(n)].idx_q for n in robot.joint_names])
+        #: Whether clips are retargeted to the robot's reach (see :func:`fits_to_reach`).
+        self.fit_to_reach = fits_to_reach(robot)
+        hold = LIMIT_HOLD_OFF_RAD if self.fit_to_reach else 0.0
         for name, lo, hi, v in zip(robot.joint_names, robot.lower, robot.upper, robot.velocity_limit):
-            w.set_joint_limits(name, float(lo), float(hi))
+            w.set_joint_limits(name, float(lo) + hold, float(hi) - hold)
             w.set_velocity_limit(name, float(v))
         self._collision_pairs: tuple[tuple[str, str], ...] = ()
         if options.self_collision:
@@ -518,8 +532,6 @@ class Retargeter:
         length = arm_length(robot)
         #: How the robot's size scales weights and thresholds (see :func:`size_scaling`).
         self.scaling = size_scaling(length) if np.isfinite(length) else SizeScaling(length, 1.0, float("inf"))
-        #: Whether clips are retargeted to the robot's reach (see :func:`fits_to_reach`).
-        self.fit_to_reach = fits_to_reach(robot)
         #: Per hand frame ``(shoulder frame, r_min, r_max)`` [m] (:func:`arm_reach`), when fitting.
         self.reach = arm_reach(robot) if self.fit_to_reach else {}
         self._build_solver()
@@ -606,25 +618,37 @@ class Retargeter:
         if not self.fit_to_reach:
             q, reached, target_world, elapsed = self.solve_targets(targets, motion.fps)
         scale = 1.0
+        hand_orientation = True
         if self.fit_to_reach:
             q, reached, target_world, elapsed = self.solve_targets(clamp_to_reach(targets, self.reach), motion.fps)
-            best = (self._hand_p95(reached, target_world), 1.0, q, reached, target_world)
-            for s in WORKSPACE_SCALES:
-                if best[0] <= self.scaling.unreachable_hand_error_m:
-                    break
-                if s >= 1.0:
-                    continue
-                q_s, reached_s, world_s, el = self.solve_targets(clamp_to_reach(scale_targets(targets, s),
-                                                                                self.reach), motion.fps)
-                elapsed += el
-                err = self._hand_p95(reached_s, world_s)
-                logger.debug("%s: workspace scale %.2f: hand p95 %.1f mm", motion.source, s, err * 1000)
-                if err < best[0]:
-                    best = (err, s, q_s, reached_s, world_s)
-            _, scale, q, reached, target_world = best
+            best = (self._hand_p95(reached, target_world), 1.0, True, q, reached, target_world)
+            try:
+                for s in WORKSPACE_SCALES:   # the hand attitude goes first, then the amplitude
+                    if best[0] <= self.scaling.unreachable_hand_error_m:
+                        break
+                    self._hand_orientation_tasks(False)
+                    q_s, reached_s, world_s, el = self.solve_targets(clamp_to_reach(scale_targets(targets, s),
+                                                                                    self.reach), motion.fps)
+                    elapsed += el
+                    err = self._hand_p95(reached_s, world_s)
+                    logger.debug("%s: workspace scale %.2f: hand p95 %.1f mm", motion.source, s, err * 1000)
+                    if err < best[0]:
+                        best = (err, s, False, q_s, reached_s, world_s)
+            finally:
+                self._hand_orientation_tasks(True)
+            _, scale, hand_orientation, q, reached, target_world = best
         result = RobotMotion(self.robot.joint_names, q, motion.fps, source=motion.source,
                              profile_hash=self.robot.profile_hash)
-        return result, self._report(result, target_world, reached, elapsed, motion.source, demo_world, scale)
+        return result, self._report(result, target_world, reached, elapsed, motion.source, demo_world, scale,
+                                    hand_orientation)
+
+    def _hand_orientation_tasks(self, on: bool) -> None:
+        """Switch the orientation part of the hand frame tasks on (profile weights) or off."""
+        k = self.scaling.position_weight_factor
+        for kp in self.robot.profile.keypoints:
+            if kp.orientation_weight > 0 and kp.robot in self.tasks:
+                self.tasks[kp.robot].configure(kp.robot, "soft", kp.position_weight * k,
+                                               kp.orientation_weight if on else 0.0)
 
     def _world_positions(self, targets: Targets) -> dict[str, np.ndarray]:
         """The task frames' target positions in PlaCo's world frame, (n_frames, 3) [m]."""
@@ -693,7 +717,7 @@ class Retargeter:
         return q_out, reached, {k: pos_world[k] for k in self.tasks}, elapsed
 
     def _report(self, result: RobotMotion, pos_world, reached, elapsed: float, source: str,
-                demo_world=None, scale: float = 1.0) -> RetargetReport:
+                demo_world=None, scale: float = 1.0, hand_orientation: bool = True) -> RetargetReport:
         robot = self.robot
         demo_world = pos_world if demo_world is None else demo_world
         hands = [kp.robot for kp in robot.profile.keypoints if kp.human.endswith("wrist") and kp.robot in reached]
@@ -729,6 +753,7 @@ class Retargeter:
             if hands else 1.0,
             amplitude_ratio=_amplitude_ratio({f: demo_world[f] for f in hands}, {f: reached[f] for f in hands}),
             workspace_scale=float(scale),
+            hand_orientation=bool(hand_orientation),
             limiting_joints=limiting_joints(robot, result.q),
             calibration=robot.calibration.to_json(),
         )
