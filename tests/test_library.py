@@ -36,6 +36,9 @@ DEMOS = _paths.data_dir("retarget") / "demos"
 LIBRARY = _paths.data_dir("library")
 #: Demonstrations the Talos build rejects (hand error p95 above 15 % of its arm).
 TALOS_REJECTED = {"attention", "our", "stop", "tall", "think"}
+#: Demonstrations a shipped library lacks, per robot (iCub: both hands on the chest
+#: lie inside its body).
+REJECTED = {"talos": TALOS_REJECTED, "icub": {"our"}}
 
 
 @pytest.fixture(scope="module")
@@ -372,7 +375,7 @@ def test_sidecar_validation():
 
 
 @pytest.mark.numerics
-@pytest.mark.parametrize("robot", ["g1", "talos"])
+@pytest.mark.parametrize("robot", ["g1", "talos", "icub"])
 def test_committed_library_is_current_and_matches_a_fresh_build(robot):
     """Staleness is decided by the build's inputs (hashes of demonstrations, sidecars,
     profile, settings, build version), and the fresh build, under whatever BLAS kernel
@@ -381,7 +384,7 @@ def test_committed_library_is_current_and_matches_a_fresh_build(robot):
     reasons = library_staleness(folder, robot, DEMOS)
     assert not reasons, stale_message(folder, robot, reasons)
     result = build_library(robot, DEMOS, jobs=2)
-    assert {Path(r.source).stem for r in result.rejections} == (TALOS_REJECTED if robot == "talos" else set())
+    assert {Path(r.source).stem for r in result.rejections} == REJECTED.get(robot, set())
     differences = compare_libraries(GestureLibrary.load(folder), result.library)
     assert not differences, stale_message(folder, robot, differences)
 

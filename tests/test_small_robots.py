@@ -224,3 +224,13 @@ def test_icub_ships_its_curated_collision_pairs(tmp_path, monkeypatch):
     assert shipped.is_file(), "run tools/curate_collision_pairs.py --robot icub"
     assert list(icub.collision_pairs) == curate_collision_pairs(icub)
     assert not list(tmp_path.iterdir())                      # read, not curated again
+
+
+def test_icub_says_a_sentence_within_its_limits(tmp_path, capsys):
+    from wavesync_motion.cli import main
+
+    out = tmp_path / "say"
+    assert main(["say", "Hello everyone, welcome to our research space. Think about it, this is big.",
+                 "--robot", "icub", "--out", str(out), "--no-preview"]) == 0
+    audit = json.loads((out / "audit.json").read_text())
+    assert audit["ok"], audit

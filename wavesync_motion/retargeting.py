@@ -88,9 +88,11 @@ WORKSPACE_SCALES = (1.0, 0.85, 0.7, 0.55, 0.4)
 
 #: A robot retargeted to its reach is held this far [rad] inside its effective limits:
 #: its joints sit at their limits for whole clips (an idle iCub arm on its shoulder
-#: pitch stop), and a DMP whose start lies on a limit, once its 9 stored digits round
-#: it a hair outside, leaves no room for a style (every rollout is infeasible).
-LIMIT_HOLD_OFF_RAD = 1e-3
+#: pitch stop). A DMP whose start lies on a limit, once its 9 stored digits round it a
+#: hair outside, leaves no room for a style (every rollout is infeasible), and one
+#: that ripples along a limit (it reproduces the clip to ~1 % of the joint's range)
+#: leaves the composer none: 0.02 rad is about that ripple on a 2 rad range.
+LIMIT_HOLD_OFF_RAD = 0.02
 
 #: A joint is "at its limit" in a frame when within this distance [rad] of an
 #: effective limit (the report's ``limiting_joints``).
@@ -515,8 +517,11 @@ class Retargeter:
         self._idx = np.array([model.joints[model.getJointId(n)].idx_q for n in robot.joint_names])
         #: Whether clips are retargeted to the robot's reach (see :func:`fits_to_reach`).
         self.fit_to_reach = fits_to_reach(robot)
-        hold = LIMIT_HOLD_OFF_RAD if self.fit_to_reach else 0.0
+        #: How far [rad] the IK keeps inside the effective limits (:data:`LIMIT_HOLD_OFF_RAD`
+        #: on a robot retargeted to its reach, else 0), at most a quarter of a joint's range.
+        self.hold_off_rad = LIMIT_HOLD_OFF_RAD if self.fit_to_reach else 0.0
         for name, lo, hi, v in zip(robot.joint_names, robot.lower, robot.upper, robot.velocity_limit):
+            hold = min(self.hold_off_rad, 0.25 * float(hi - lo))
             w.set_joint_limits(name, float(lo) + hold, float(hi) - hold)
             w.set_velocity_limit(name, float(v))
         self._collision_pairs: tuple[tuple[str, str], ...] = ()
@@ -754,7 +759,7 @@ class Retargeter:
             amplitude_ratio=_amplitude_ratio({f: demo_world[f] for f in hands}, {f: reached[f] for f in hands}),
             workspace_scale=float(scale),
             hand_orientation=bool(hand_orientation),
-            limiting_joints=limiting_joints(robot, result.q),
+            limiting_joints=limiting_joints(robot, result.q, self.hold_off_rad),
             calibration=robot.calibration.to_json(),
         )
 
@@ -768,16 +773,18 @@ def _amplitude_ratio(demo: Mapping[str, np.ndarray], reached: Mapping[str, np.nd
     return nb / na if na > 1e-9 else 1.0
 
 
-def limiting_joints(robot: Robot, q: np.ndarray) -> dict[str, dict[str, Any]]:
-    """Joints that sit at an effective position limit (within :data:`AT_LIMIT_RAD`) in
-    at least :data:`LIMITING_FRAME_FRACTION` of the frames of ``q`` (n_frames, n) [rad].
+def limiting_joints(robot: Robot, q: np.ndarray, hold_off_rad: float = 0.0) -> dict[str, dict[str, Any]]:
+    """Joints that sit at an effective position limit (within :data:`AT_LIMIT_RAD` of
+    the limit moved ``hold_off_rad`` [rad] inside) in at least
+    :data:`LIMITING_FRAME_FRACTION` of the frames of ``q`` (n_frames, n) [rad].
 
     Returns:
         ``{joint: {"limit": "lower"|"upper", "frames_fraction": f}}``, most limited first.
     """
     q = np.asarray(q, dtype=float)
-    low = np.mean(q <= robot.lower + AT_LIMIT_RAD, axis=0)
-    high = np.mean(q >= robot.upper - AT_LIMIT_RAD, axis=0)
+    near = AT_LIMIT_RAD + hold_off_rad
+    low = np.mean(q <= robot.lower + near, axis=0)
+    high = np.mean(q >= robot.upper - near, axis=0)
     out = []
     for k, name in enumerate(robot.joint_names):
         side, frac = ("upper", high[k]) if high[k] >= low[k] else ("lower", low[k])
