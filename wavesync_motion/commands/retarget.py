@@ -40,5 +40,11 @@ def run(args: argparse.Namespace) -> int:
     print(f"  joint-limit violations {report.joint_limit_violations}, velocity ratio {report.max_velocity_ratio:.2f}, "
           f"acceleration ratio {report.max_acceleration_ratio:.2f}")
     print(f"  self-collision: {coll}")
+    print(f"  similarity to the demonstration {report.similarity:.3f} (hand paths), amplitude "
+          f"{report.amplitude_ratio:.2f}" + (f", gesture scaled to {report.workspace_scale:.0%} to fit "
+                                             f"{robot.name}'s reach" if report.workspace_scale < 1.0 else "")
+          + ("" if report.hand_orientation else ", hand orientation given up"))
+    if robot.calibration.virtual:
+        print(f"  calibration: {robot.calibration.summary()}")
     print(f"  wrote {out} and {report_path}")
     return 0
