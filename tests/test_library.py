@@ -37,8 +37,9 @@ LIBRARY = _paths.data_dir("library")
 #: Demonstrations the Talos build rejects (hand error p95 above 15 % of its arm).
 TALOS_REJECTED = {"attention", "our", "stop", "tall", "think"}
 #: Demonstrations a shipped library lacks, per robot (iCub: both hands on the chest
-#: lie inside its body).
-REJECTED = {"talos": TALOS_REJECTED, "icub": {"our"}}
+#: lie inside its body; Baxter: a hand on the chin is out of reach, two DMPs cut into
+#: the body).
+REJECTED = {"talos": TALOS_REJECTED, "icub": {"our"}, "baxter": {"present", "think", "welcome"}}
 
 
 @pytest.fixture(scope="module")
@@ -375,7 +376,7 @@ def test_sidecar_validation():
 
 
 @pytest.mark.numerics
-@pytest.mark.parametrize("robot", ["g1", "talos", "icub"])
+@pytest.mark.parametrize("robot", ["g1", "talos", "icub", "baxter"])
 def test_committed_library_is_current_and_matches_a_fresh_build(robot):
     """Staleness is decided by the build's inputs (hashes of demonstrations, sidecars,
     profile, settings, build version), and the fresh build, under whatever BLAS kernel

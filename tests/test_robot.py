@@ -96,7 +96,7 @@ def test_broken_profiles(tmp_path, edit, field):
 
 
 def test_unknown_robot_name():
-    with pytest.raises(ProfileError, match="known robots: g1, icub, talos"):
+    with pytest.raises(ProfileError, match="known robots: baxter, g1, icub, talos"):
         Robot.load("nao")
 
 

@@ -226,11 +226,38 @@ def test_icub_ships_its_curated_collision_pairs(tmp_path, monkeypatch):
     assert not list(tmp_path.iterdir())                      # read, not curated again
 
 
-def test_icub_says_a_sentence_within_its_limits(tmp_path, capsys):
+@pytest.mark.parametrize("robot", ["icub", "baxter"])
+def test_a_new_robot_says_a_sentence_within_its_limits(tmp_path, capsys, robot):
     from wavesync_motion.cli import main
 
     out = tmp_path / "say"
     assert main(["say", "Hello everyone, welcome to our research space. Think about it, this is big.",
-                 "--robot", "icub", "--out", str(out), "--no-preview"]) == 0
+                 "--robot", robot, "--out", str(out), "--no-preview"]) == 0
     audit = json.loads((out / "audit.json").read_text())
     assert audit["ok"], audit
+
+
+# ------------------------------------------------------------------ Baxter (arms, no legs, no waist)
+
+
+def test_baxter_profile_loads_and_follows_the_path_faster_than_its_limits():
+    baxter = Robot.load("baxter")
+    assert baxter.n_joints == 14 and baxter.profile.torso is None and not baxter.calibration.virtual
+    assert baxter.profile.velocity_stretch == 5.0 and baxter.profile.fit_to_reach is True
+    rt = Retargeter(baxter, RetargetOptions(self_collision=False))
+    assert rt.fit_to_reach and not rt.scaling.small          # a large robot, retargeted to its reach by its profile
+    motion, report = rt.retarget(arm_demo(n=30))
+    v = np.abs(np.diff(motion.q, axis=0)) * 30.0
+    assert np.all(v <= 5.0 * baxter.velocity_limit * (1 + 1e-6))
+    assert report.similarity > 0.9
+
+
+def test_baxter_ships_a_current_library_of_at_least_18_clips():
+    from wavesync_motion.library import GestureLibrary, library_staleness
+
+    folder = LIBRARY / "baxter"
+    assert not library_staleness(folder, "baxter", DEMOS)
+    library = GestureLibrary.load(folder)
+    assert len(library) >= 18
+    for clip in library:   # slowed to Baxter's 1.5 rad/s: longer than the demonstrations
+        assert clip.nominal_duration_s >= clip.demo_duration_s

@@ -25,7 +25,9 @@ Pipeline per clip:
 
 The velocity limit holds across a whole frame, not just one iteration: the solver's
 ``dt`` is ``1 / (fps · max_iterations)``, so the iterations of one frame together
-move each joint at most ``v_max / fps``.
+move each joint at most ``v_max / fps`` (times the profile's
+``retarget.velocity_stretch`` for a robot too slow to follow a human at the
+demonstration's speed; the library then slows the clip to its limits).
 """
 from __future__ import annotations
 
@@ -523,7 +525,7 @@ class Retargeter:
         for name, lo, hi, v in zip(robot.joint_names, robot.lower, robot.upper, robot.velocity_limit):
             hold = min(self.hold_off_rad, 0.25 * float(hi - lo))
             w.set_joint_limits(name, float(lo) + hold, float(hi) - hold)
-            w.set_velocity_limit(name, float(v))
+            w.set_velocity_limit(name, float(v) * robot.profile.velocity_stretch)
         self._collision_pairs: tuple[tuple[str, str], ...] = ()
         if options.self_collision:
             self._collision_pairs = robot.collision_pairs

@@ -43,7 +43,7 @@ logger = logging.getLogger(__name__)
 SHIPPED_PAIRS_FOLDER = "collision_pairs"
 
 #: Built-in robot names (profiles shipped in ``robots/``).
-BUILTIN_ROBOTS = ("g1", "talos", "icub")
+BUILTIN_ROBOTS = ("g1", "talos", "icub", "baxter")
 DEFAULT_ROBOT = "g1"
 
 #: A robot's name: it names files and folders (``library/<name>/``, caches), so it is
@@ -211,6 +211,10 @@ class RobotProfile:
     #: ``[retarget] fit_to_reach``: True/False, or None ("auto": robots with arms
     #: shorter than the reference are retargeted to their reach).
     fit_to_reach: bool | None = None
+    #: ``[retarget] velocity_stretch`` (>= 1): the IK may move the joints this many times
+    #: faster than their velocity limits at the demonstration's speed (a slow robot
+    #: follows the gesture's path; the library then slows the clip to its limits).
+    velocity_stretch: float = 1.0
 
     @classmethod
     def from_file(cls, path: str | os.PathLike) -> RobotProfile:
@@ -317,6 +321,7 @@ class RobotProfile:
             ),
             posture_direction=r.joint_map(style, "posture_direction", prefix="style.posture_direction"),
             fit_to_reach=None if fit == "auto" else bool(fit),
+            velocity_stretch=r.number(retarget, "retarget.velocity_stretch", 1.0, lo=1.0),
         )
 
 
