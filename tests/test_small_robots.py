@@ -261,3 +261,15 @@ def test_baxter_ships_a_current_library_of_at_least_18_clips():
     assert len(library) >= 18
     for clip in library:   # slowed to Baxter's 1.5 rad/s: longer than the demonstrations
         assert clip.nominal_duration_s >= clip.demo_duration_s
+
+
+@pytest.mark.parametrize("table, field", [('fit_to_reach = "yes"', "retarget.fit_to_reach"),
+                                          ("velocity_stretch = 0.5", "retarget.velocity_stretch")])
+def test_bad_retarget_settings_are_one_line_errors(tmp_path, table, field):
+    from wavesync_motion.robot import RobotProfile
+
+    profile = tmp_path / "bad.toml"
+    profile.write_text(G1_PROFILE.read_text() + f"\n[retarget]\n{table}\n")
+    with pytest.raises(ProfileError, match=rf"bad\.toml: {re.escape(field)}: expected") as info:
+        RobotProfile.from_file(profile)
+    assert "\n" not in str(info.value)

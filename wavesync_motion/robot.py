@@ -463,6 +463,10 @@ class Robot:
         urdf_velocity_limit: the URDF's own velocity limits, shape (n,) [rad/s].
         posture_direction: unit joint-space direction of the style offset, shape (n,).
         profile_hash: sha256 of the profile and URDF bytes (recorded in outputs).
+        tpose_full: the T-pose as a full configuration (model.nq,) [rad], possibly
+            outside the limits (a virtual calibration pose).
+        calibration: the :class:`TposeCalibration` (which joints the T-pose puts out
+            of reach).
     """
 
     def __init__(self, profile: RobotProfile):
@@ -562,10 +566,10 @@ class Robot:
                                    f"{model.upperPositionLimit[i]:.3f}]")
         for name, value in profile.tpose.items():
             if abs(value) > TPOSE_MAX_ABS_RAD:
+                hint = f"degrees? write {np.deg2rad(value):.4f}" if abs(value) <= 360 else "degrees?"
                 raise ProfileError(path, f"tpose.{name}",
-                                   f"{value} is not an angle in radians within [-2π, 2π] (degrees? write "
-                                   f"{np.deg2rad(value) if abs(value) <= 360 else 0.0:.4f}); the T-pose may lie "
-                                   "outside the joint limits, it is only used through forward kinematics")
+                                   f"{value} is not an angle in radians within [-2π, 2π] ({hint}); the T-pose "
+                                   "may lie outside the joint limits, it is only used through forward kinematics")
         q_t = pin.neutral(model)  # the URDF zero, not the relaxed neutral: only the listed joints move
         for name, value in profile.tpose.items():
             q_t[model.joints[model.getJointId(name)].idx_q] = value
