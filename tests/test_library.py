@@ -36,10 +36,6 @@ DEMOS = _paths.data_dir("retarget") / "demos"
 LIBRARY = _paths.data_dir("library")
 #: Demonstrations the Talos build rejects (hand error p95 above 15 % of its arm).
 TALOS_REJECTED = {"attention", "our", "stop", "tall", "think"}
-#: Demonstrations a shipped library lacks, per robot (iCub: both hands on the chest
-#: lie inside its body; Baxter: a hand on the chin is out of reach, two DMPs cut into
-#: the body).
-REJECTED = {"talos": TALOS_REJECTED, "icub": {"our"}, "baxter": {"present", "think", "welcome"}}
 
 
 @pytest.fixture(scope="module")
@@ -376,7 +372,10 @@ def test_sidecar_validation():
 
 
 @pytest.mark.numerics
-@pytest.mark.parametrize("robot", ["g1", "talos", "icub", "baxter"])
+# iCub and Baxter are not here: their builds differ across BLAS kernels by more than the
+# tolerance (docs/determinism.md, "Small and slow robots"); tests/test_small_robots.py
+# checks that their libraries are current.
+@pytest.mark.parametrize("robot", ["g1", "talos"])
 def test_committed_library_is_current_and_matches_a_fresh_build(robot):
     """Staleness is decided by the build's inputs (hashes of demonstrations, sidecars,
     profile, settings, build version), and the fresh build, under whatever BLAS kernel
@@ -385,7 +384,7 @@ def test_committed_library_is_current_and_matches_a_fresh_build(robot):
     reasons = library_staleness(folder, robot, DEMOS)
     assert not reasons, stale_message(folder, robot, reasons)
     result = build_library(robot, DEMOS, jobs=2)
-    assert {Path(r.source).stem for r in result.rejections} == REJECTED.get(robot, set())
+    assert {Path(r.source).stem for r in result.rejections} == (TALOS_REJECTED if robot == "talos" else set())
     differences = compare_libraries(GestureLibrary.load(folder), result.library)
     assert not differences, stale_message(folder, robot, differences)
 
