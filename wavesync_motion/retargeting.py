@@ -614,19 +614,21 @@ class Retargeter:
     def retarget(self, motion: HumanMotion) -> tuple[RobotMotion, RetargetReport]:
         """Retarget one human motion; returns the joint trajectory and its report.
 
-        On a robot retargeted to its reach (:attr:`fit_to_reach`), a clip whose hand
-        error p95 exceeds the unreachable threshold is solved again with its targets
-        scaled by each of :data:`WORKSPACE_SCALES` in turn (:func:`scale_targets`);
-        the first scale within the threshold is kept, else the one with the smallest
-        hand error (the library then rejects it, naming the joints at their limits).
+        On a robot retargeted to its reach (:attr:`fit_to_reach`), the hand targets
+        are kept in the arm's reach shell (:func:`clamp_to_reach`); a clip whose hand
+        error p95 then exceeds the unreachable threshold is solved again without the
+        hand orientation tasks, with its targets scaled by each of
+        :data:`WORKSPACE_SCALES` in turn (:func:`scale_targets`); the first solve
+        within the threshold is kept, else the one with the smallest hand error (the
+        library then rejects it, naming what stops the hands).
         """
         targets = self.targets(motion)
         demo_world = self._world_positions(targets)
-        if not self.fit_to_reach:
-            q, reached, target_world, elapsed = self.solve_targets(targets, motion.fps)
         scale = 1.0
         hand_orientation = True
-        if self.fit_to_reach:
+        if not self.fit_to_reach:
+            q, reached, target_world, elapsed = self.solve_targets(targets, motion.fps)
+        else:
             q, reached, target_world, elapsed = self.solve_targets(clamp_to_reach(targets, self.reach), motion.fps)
             best = (self._hand_p95(reached, target_world), 1.0, True, q, reached, target_world)
             try:
