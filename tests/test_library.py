@@ -373,6 +373,9 @@ def test_sidecar_validation():
 
 
 @pytest.mark.numerics
+# iCub and Baxter are not here: their builds differ across BLAS kernels by more than the
+# tolerance (docs/determinism.md, "Small and slow robots"); tests/test_small_robots.py
+# checks that their libraries are current.
 @pytest.mark.parametrize("robot", ["g1", "talos"])
 def test_committed_library_is_current_and_matches_a_fresh_build(robot):
     """Staleness is decided by the build's inputs (hashes of demonstrations, sidecars,
