@@ -222,7 +222,7 @@ def test_icub_ships_its_curated_collision_pairs(tmp_path, monkeypatch):
     icub = Robot(Robot.load("icub").profile)
     shipped = icub.profile.path.parent / SHIPPED_PAIRS_FOLDER / icub.collision_pairs_file_name
     assert shipped.is_file(), "run tools/curate_collision_pairs.py --robot icub"
-    assert list(icub.collision_pairs) == curate_collision_pairs(icub)
+    assert list(icub.collision_pairs) == list(curate_collision_pairs(icub).pairs)
     assert not list(tmp_path.iterdir())                      # read, not curated again
 
 
