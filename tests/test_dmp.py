@@ -321,3 +321,22 @@ def test_fit_rejects_bad_input():
         Modulation(offset=0.1)
     with pytest.raises(InputError, match="stroke_phase"):
         Modulation(stroke_phase=1.0)
+
+
+def test_basis_responses_on_a_grid_are_kept_and_are_the_computed_ones(clip):
+    """A grid asked for again is answered from the basis's cache (the same read-only
+    array), equal to computing it; short queries and many grids stay bounded."""
+    from wavesync_motion import dmp as dmp_mod
+
+    Y, dt, _ = clip
+    basis = DMP.fit(Y, dt, n_basis=40)._basis
+    grid = np.linspace(0.0, 1.0, 300)
+    first = basis.evaluate(grid, 2)
+    assert basis.evaluate(grid.copy(), 2) is first and not first.flags.writeable
+    assert np.array_equal(first, basis._evaluate(grid, 2))
+    assert basis.evaluate(grid, 0) is not first                      # another order, another entry
+    few = np.linspace(0.0, 1.0, dmp_mod._GRID_CACHE_MIN_POINTS - 1)
+    assert basis.evaluate(few, 0) is not basis.evaluate(few, 0)      # short queries are not kept
+    for n in range(400, 400 + 2 * dmp_mod._GRID_CACHE_ENTRIES):
+        basis.evaluate(np.linspace(0.0, 1.0, n), 0)
+    assert len(basis.__dict__["_grid_cache"]) == dmp_mod._GRID_CACHE_ENTRIES

@@ -34,6 +34,7 @@ Angles are in [rad] (or whatever unit the demonstration uses), times in [s].
 from __future__ import annotations
 
 import functools
+import hashlib
 import logging
 import math
 from collections.abc import Mapping
@@ -106,6 +107,13 @@ FORMAT = "wavesync-dmp/1"
 
 _SOURCE = "dmp"
 
+_GRID_CACHE_MIN_POINTS = 64
+"""Phase grids from this length on have their basis responses kept (:meth:`_Basis.evaluate`)."""
+
+_GRID_CACHE_ENTRIES = 6
+"""Grids kept per basis, the least recently used dropped first (a grid of 2,049 phases
+takes 3 MB at 200 bases, its second derivatives included 10 MB)."""
+
 
 # --------------------------------------------------------------------------- basis
 
@@ -143,9 +151,29 @@ class _Basis:
     def evaluate(self, s: np.ndarray, order: int) -> np.ndarray:
         """Basis responses and derivatives at phases ``s`` in [0, 1].
 
+        Responses on grids of :data:`_GRID_CACHE_MIN_POINTS` phases or more are kept
+        (at most :data:`_GRID_CACHE_ENTRIES` grids per basis, read-only): every styling
+        of a clip asks for them again on the same grids (the position cap's, the
+        retiming's, the clearance check's), and they do not depend on the style.
+
         Returns:
             array, shape (len(s), order + 1, n_basis): d^r R / ds^r for r = 0..order.
         """
+        s = np.asarray(s, dtype=float)
+        if len(s) < _GRID_CACHE_MIN_POINTS:
+            return self._evaluate(s, order)
+        key = (hashlib.blake2b(np.ascontiguousarray(s).tobytes(), digest_size=16).digest(), int(order))
+        cache: dict = self.__dict__.setdefault("_grid_cache", {})
+        hit = cache.pop(key, None)           # (re)inserted last: the least recently used goes first
+        if hit is None:
+            hit = self._evaluate(s, order)
+            hit.setflags(write=False)
+            if len(cache) >= _GRID_CACHE_ENTRIES:
+                cache.pop(next(iter(cache)))
+        cache[key] = hit
+        return hit
+
+    def _evaluate(self, s: np.ndarray, order: int) -> np.ndarray:
         M = len(self.s)
         ds = 1.0 / (M - 1)
         x = s * (M - 1)
