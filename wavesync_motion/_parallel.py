@@ -120,7 +120,8 @@ def _run(i: int) -> tuple[bytes | None, list[logging.LogRecord]]:
 
 
 def fork_map(fn: Callable[[int], Any], n_items: int, *, shared: Sequence[object] = (),
-             n_workers: int | None = None, min_items_per_worker: int = MIN_ITEMS_PER_WORKER) -> list[Any]:
+             n_workers: int | None = None, min_items_per_worker: int = MIN_ITEMS_PER_WORKER,
+             warm_first: bool = True) -> list[Any]:
     """``[fn(i) for i in range(n_items)]``, in forked workers when that pays (module doc).
 
     Args:
@@ -132,6 +133,8 @@ def fork_map(fn: Callable[[int], Any], n_items: int, *, shared: Sequence[object]
         n_workers: workers to use (default :func:`workers`).
         min_items_per_worker: fewer items per worker run serially (default
             :data:`MIN_ITEMS_PER_WORKER`; 1 for a few long, independent tasks).
+        warm_first: run item 0 here before forking (what it builds lazily, the workers
+            inherit); False for a few long tasks that should all run side by side.
     """
     n = workers() if n_workers is None else max(1, int(n_workers))
     n = min(n, n_items // max(1, int(min_items_per_worker)))
@@ -140,17 +143,18 @@ def fork_map(fn: Callable[[int], Any], n_items: int, *, shared: Sequence[object]
     global _TASK
     # the first item here: whatever it builds lazily (collision models, imports) the
     # workers then inherit instead of building it each
-    out = [fn(0)]
+    out = [fn(0)] if warm_first else []
+    first = len(out)
     _TASK = (fn, {id(obj): k for k, obj in enumerate(shared)})
     try:
         with multiprocessing.get_context("fork").Pool(n, initializer=_init_worker) as pool:
-            replies = pool.map(_run, range(1, n_items), chunksize=max(1, (n_items - 1) // (32 * n)))
+            replies = pool.map(_run, range(first, n_items), chunksize=max(1, (n_items - first) // (32 * n)))
     except OSError as exc:       # no resources for a process: serially
         logger.debug("fork_map: no worker pool (%s); running serially", exc)
-        return out + [fn(i) for i in range(1, n_items)]
+        return out + [fn(i) for i in range(first, n_items)]
     finally:
         _TASK = None
-    for i, (payload, records) in enumerate(replies, start=1):
+    for i, (payload, records) in enumerate(replies, start=first):
         if payload is None:       # it raised in the worker: again here, logging and raising as it does
             out.append(fn(i))
             continue

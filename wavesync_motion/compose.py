@@ -49,6 +49,7 @@ __all__ = [
     "DEFAULT_MIN_BLEND_S",
     "DEFAULT_RATE_HZ",
     "FINE_TRIM_STEPS",
+    "HANDOVER_KEY_S",
     "MAX_BLEND_S",
     "MAX_TRIM_FRACTION",
     "Blend",
@@ -95,6 +96,12 @@ FINE_TRIM_STEPS = tuple(float(x) for x in np.round(np.linspace(0.0625, 1.0, 16),
 
 BLEND_COLLISION_RATE_HZ = 50.0
 """Rate [Hz] at which candidate blends are sampled for the ``clearance`` check."""
+
+HANDOVER_KEY_S = 1e-9
+"""Resolution [s] of the times a memoized hand-over is looked up by (relative to its
+first gesture's start). A pause earlier in the speech moves a pair by a float sum, which
+changes its relative times by rounding (~1e-15 s); the memo answers it with the
+hand-over computed before, whose inputs differed by at most this much."""
 
 _PARALLEL_HANDOVERS = 64
 """Hand-overs to compute from which they are computed in forked workers (a hand-over
@@ -676,11 +683,13 @@ class ComposeMemo:
         states: ``(motion, t_local [s], duration [s]) -> State``.
         blends: ``(state bytes, gap [s], params) -> (T [s], blend) | None``.
         handovers: a hand-over's inputs -> its blends, trimmed windows and delay.
+        windows: the played windows found within the limits (motion, edges, duration).
     """
 
     states: dict[tuple, State] = field(default_factory=dict)
     blends: dict[tuple, tuple[float, Any] | None] = field(default_factory=dict)
     handovers: dict[tuple, Any] = field(default_factory=dict)
+    windows: set[tuple] = field(default_factory=set)
     limits: JointLimits | None = None
 
 
@@ -893,6 +902,11 @@ def _check_windows(ctx: _Context, played: Sequence[int], win: _Windows) -> None:
     lim = ctx.limits
     for j in played:
         g = ctx.gestures[j]
+        # the same window of the same motion, checked by an earlier composition, is not checked again
+        key = (ctx.motion(j), round((win.start[j] - g.start_s) / HANDOVER_KEY_S),
+               round((win.end[j] - g.start_s) / HANDOVER_KEY_S), round(g.duration_s / HANDOVER_KEY_S))
+        if key in ctx.memo.windows:
+            continue
         k = max(2, int(math.ceil((win.end[j] - win.start[j]) * GESTURE_CHECK_RATE_HZ)) + 1)
         q, qd, qdd = ctx.motion(j).sample(np.linspace(win.start[j], win.end[j], k) - g.start_s, g.duration_s)
         rv = float(np.max(np.abs(qd) / lim.velocity))
@@ -907,6 +921,7 @@ def _check_windows(ctx: _Context, played: Sequence[int], win: _Windows) -> None:
                                              f"{rv:.3f}, acceleration ratio {ra:.3f}"
                                              + (f", jerk ratio {rj:.3f}" if lim.jerk is not None else "")
                                              + (", outside the position limits" if outside else ""))
+        ctx.memo.windows.add(key)
 
 
 def _start_blend(ctx: _Context, plan: Plan, j0: int, win: _Windows) -> Blend:
@@ -1113,32 +1128,45 @@ def _end_blend(ctx: _Context, jl: int, win: _Windows, delays: _Delays) -> Blend:
     return Blend(t0, T, c, "end", jl, None)
 
 
-_Handover = tuple[tuple[Blend, ...], float, float, float]
-"""A hand-over computed on its own: (its blends on an undelayed timeline, the end of
-``a``'s window, the start of ``b``'s, the delay it adds [s])."""
+_Handover = tuple[tuple[Blend, ...], float | None, float | None, float, float]
+"""A hand-over computed on its own (:func:`_local_handover`)."""
 
 
 def _handover_key(ctx: _Context, a: int, b: int, win: _Windows) -> tuple:
-    """Everything :func:`_handover` reads about the pair (besides the context's limits,
-    parameters and clearance, which one memo shares)."""
+    """Everything :func:`_handover` reads about the pair, in times relative to ``a``'s
+    start (besides the context's limits, parameters and clearance, which one memo
+    shares): a pause earlier in the speech moves the pair, not its hand-over."""
     ga, gb = ctx.gestures[a], ctx.gestures[b]
-    return (ctx.motion(a), ctx.motion(b), win.end[a], win.end_min[a], win.start[b], win.start_max[b],
-            ga.start_s, ga.end_s, ga.duration_s, ga.label, gb.start_s, gb.end_s, gb.duration_s, gb.label)
+    r = ga.start_s
+    times = (win.end[a], win.end_min[a], win.start[b], win.start_max[b], ga.end_s, gb.start_s, gb.end_s)
+    # relative times rounded to HANDOVER_KEY_S: moving the pair by a pause changes them by rounding only
+    rel = tuple(round((t - r) / HANDOVER_KEY_S) for t in times)
+    return (ctx.motion(a), ctx.motion(b), rel, round(ga.duration_s / HANDOVER_KEY_S),
+            round(gb.duration_s / HANDOVER_KEY_S), ga.label, gb.label)
 
 
 def _local_handover(ctx: _Context, a: int, b: int, win: _Windows) -> _Handover:
-    """The hand-over from ``a`` to ``b`` on a timeline without the delays before it.
+    """The hand-over from ``a`` to ``b``, computed on its own: on the schedule's timeline
+    without the delays before it.
 
-    A hand-over reads only its own two windows and the time between them, so it is the
-    same wherever the delays of earlier hand-overs put it: computed once per pair
-    (memoized across recompositions), and shifted by the delay so far when it is laid."""
+    A hand-over reads only its own two windows and the times of its two gestures, so it
+    is the same wherever the speech and earlier delays put the pair: computed once per
+    pair (memoized across recompositions, looked up by the pair's relative times) and
+    moved into place when it is laid.
+
+    Returns:
+        (blends; ``a``'s window end and ``b``'s window start, each None when the
+        hand-over left it as it was; the delay it adds [s]; ``a``'s start when it was
+        computed [s], the origin of those times).
+    """
     key = _handover_key(ctx, a, b, win)
     hit = ctx.memo.handovers.get(key)
     if hit is None:
         local = _Windows({b: win.start[b]}, {a: win.end[a]}, {b: win.start_max[b]}, {a: win.end_min[a]})
         delays = _Delays({a: 0.0}, [0.0] * (b + 1))
         blends = _handover(ctx, a, b, local, delays)
-        hit = (tuple(blends), local.end[a], local.start[b], delays.total)
+        hit = (tuple(blends), None if local.end[a] == win.end[a] else local.end[a],
+               None if local.start[b] == win.start[b] else local.start[b], delays.total, ctx.gestures[a].start_s)
         ctx.memo.handovers[key] = hit
     return hit
 
@@ -1162,12 +1190,17 @@ def _blends(ctx: _Context, plan: Plan, played: Sequence[int], win: _Windows, del
     blends = [_start_blend(ctx, plan, played[0], win)]
     for a, b in pairs:
         delays.reach(a + 1, b + 1)
-        local, win.end[a], win.start[b], extra = _local_handover(ctx, a, b, win)
+        local, end_a, start_b, extra, origin = _local_handover(ctx, a, b, win)
+        moved = ctx.gestures[a].start_s - origin        # 0.0 unless a memo answered for a moved pair
+        if end_a is not None:             # trimmed (an untrimmed edge keeps its exact value)
+            win.end[a] = end_a + moved
+        if start_b is not None:
+            win.start[b] = start_b + moved
         shift = delays.total
         if extra > 0:
             delays.add(b, extra)
         # (a memo's blends may come from a composition that numbered the gestures otherwise)
-        blends += [replace(bl, t0_s=bl.t0_s + shift, before=None if bl.before is None else a,
+        blends += [replace(bl, t0_s=bl.t0_s + moved + shift, before=None if bl.before is None else a,
                            after=None if bl.after is None else b) for bl in local]
     delays.reach(played[-1] + 1, len(ctx.gestures))
     blends.append(_end_blend(ctx, played[-1], win, delays))

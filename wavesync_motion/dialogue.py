@@ -182,9 +182,9 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
             if preview:
                 stage("preview")
                 stage_hook("preview")
-                drawings.append(lambda: export_html(staging, robot, staging / "preview.html",
-                                                    audio=staging / "speech.wav"))
-            fork_map(lambda i: drawings[i](), len(drawings), min_items_per_worker=1)
+                drawings.insert(0, lambda: export_html(staging, robot, staging / "preview.html",   # the longest first
+                                                       audio=staging / "speech.wav"))
+            fork_map(lambda i: drawings[i](), len(drawings), min_items_per_worker=1, warm_first=False)
             names = sorted(f.name for f in staging.iterdir() if f.is_file())
     stage(None)
     files = tuple(out / n for n in names) if out is not None else ()
