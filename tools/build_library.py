@@ -111,7 +111,8 @@ def check(args: argparse.Namespace) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--robot", default="g1", help="robot name (g1, talos) or profile .toml path (default: g1)")
+    p.add_argument("--robot", default="g1",
+                   help="a built-in robot (g1, talos, icub, baxter) or a profile .toml path (default: g1)")
     p.add_argument("--demos", help="folder of demonstrations (default: retarget/demos)")
     p.add_argument("--out", help="output folder (default: library/<name>/ of the project for a profile in robots/, "
                                  "else library/<name>/ next to the profile)")

@@ -28,7 +28,8 @@ def register(subparsers) -> None:
     p.add_argument("--serve", action="store_true", help="start a live Meshcat viewer, print its URL and play "
                                                         "the trajectory in real time until Ctrl-C")
     p.add_argument("--once", action="store_true", help="with --serve: play once, then exit")
-    p.add_argument("--robot", help="robot name (g1, talos) or profile .toml (default: the trajectory's "
+    p.add_argument("--robot", help="a built-in robot (g1, talos, icub, baxter) or a profile .toml "
+                                   "(default: the trajectory's "
                                    "or schedule.json's robot, else g1)")
     p.add_argument("--no-audio", action="store_true", help="do not embed speech.wav in the HTML")
     p.add_argument("--fps", type=float, default=DEFAULT_FPS,

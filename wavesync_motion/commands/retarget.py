@@ -10,7 +10,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Retarget an AMASS/SMPL demonstration (.npz) onto a robot with PlaCo IK; "
                                    "writes the robot motion .npz and a quality report JSON.")
     p.add_argument("demo", help="AMASS .npz demonstration (poses, trans, betas, mocap_framerate)")
-    p.add_argument("--robot", default="g1", help="robot name (g1, talos) or profile .toml (default: g1)")
+    p.add_argument("--robot", default="g1",
+                   help="a built-in robot (g1, talos, icub, baxter) or a profile .toml (default: g1)")
     p.add_argument("--out", required=True, help="output robot motion .npz")
     p.add_argument("--report", help="report JSON (default: OUT with .report.json)")
     p.add_argument("--no-self-collision", action="store_true", help="disable self-collision avoidance")
