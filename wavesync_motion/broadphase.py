@@ -31,13 +31,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from .kinematics import joint_kind
+
 __all__ = ["lever_arms"]
 
 LEVER_PAD = 1.0 + 1e-9
 """Relative slack on the lever arms (rounding of the link lengths)."""
-
-_REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
-
 
 def _extent(geometry, placement) -> float:
     """Largest distance [m] of the geometry's points from its parent joint's origin."""
@@ -81,7 +80,8 @@ def lever_arms(model, geom, joint_ids) -> np.ndarray | None:
                 if j in common:
                     break
                 if j in column:
-                    if model.joints[j].shortname() not in _REVOLUTE:
+                    kind = joint_kind(model.joints[j])
+                    if kind is None or kind[0] != "revolute":
                         return None
                     W[k, column[j]] += reach * LEVER_PAD
                 reach += link[j]              # joint j's origin sits this far from its parent's

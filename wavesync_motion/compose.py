@@ -23,6 +23,7 @@ Design notes and measurements: ``docs/composition.md``.
 """
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 from collections.abc import Callable, Sequence
@@ -674,20 +675,27 @@ class ComposeMemo:
     """What the composer computed, kept for a later composition of the same gestures.
 
     A long dialogue is composed again after some gestures give way (the fluent pass);
-    most hand-overs are then asked the same questions. Answers are looked up by their
-    exact inputs, so a memo never changes a result: gesture states by (motion, local
-    time, duration), blends by (end states, gap length, composer parameters). Pass one
-    memo to every :func:`compose` of one set of motions; it holds them alive.
+    most hand-overs are then asked the same questions. Gesture states, blends and
+    clearance answers are looked up by their exact inputs. Hand-overs and window checks
+    are looked up by their times relative to the pair (or the gesture), rounded to
+    :data:`HANDOVER_KEY_S`: a pause earlier in the speech moves them by a float sum,
+    and the memo then answers with what it computed for inputs that differ by rounding
+    (the result differs from recomputing it by rounding too). The same plan composed
+    twice with one memo gives the same composition. Pass one memo to every
+    :func:`compose` of one set of motions and limits; it holds them alive.
 
     Attributes:
         states: ``(motion, t_local [s], duration [s]) -> State``.
         blends: ``(state bytes, gap [s], params) -> (T [s], blend) | None``.
+        clearances: per clearance function, the digest of a blend's sampled
+            configurations -> its clearance [m].
         handovers: a hand-over's inputs -> its blends, trimmed windows and delay.
         windows: the played windows found within the limits (motion, edges, duration).
     """
 
     states: dict[tuple, State] = field(default_factory=dict)
     blends: dict[tuple, tuple[float, Any] | None] = field(default_factory=dict)
+    clearances: dict[Callable[[np.ndarray], float], dict[bytes, float]] = field(default_factory=dict)
     handovers: dict[tuple, Any] = field(default_factory=dict)
     windows: set[tuple] = field(default_factory=set)
     limits: JointLimits | None = None
@@ -749,7 +757,12 @@ class _Context:
             return True
         T, c = blend
         u = np.linspace(0.0, 1.0, max(3, int(math.ceil(T * BLEND_COLLISION_RATE_HZ)) + 1))
-        return self.clearance(_evaluate_blend(c, u * T, T, order=0)[:, 0]) >= 0.0
+        q = np.ascontiguousarray(_evaluate_blend(c, u * T, T, order=0)[:, 0])
+        key = hashlib.blake2b(q.tobytes(), digest_size=16).digest()
+        answers = self.memo.clearances.setdefault(self.clearance, {})
+        if key not in answers:       # a recomposition asks again about the blends it did not change
+            answers[key] = self.clearance(q)
+        return answers[key] >= 0.0
 
     def shortest(self, gap: _Gap) -> tuple[float, Any] | None:
         """The shortest blend over at least ``gap`` within the limits (see :func:`_shortest_quintic`
@@ -1145,7 +1158,7 @@ def _handover_key(ctx: _Context, a: int, b: int, win: _Windows) -> tuple:
             round(gb.duration_s / HANDOVER_KEY_S), ga.label, gb.label)
 
 
-def _local_handover(ctx: _Context, a: int, b: int, win: _Windows) -> _Handover:
+def _local_handover(ctx: _Context, a: int, b: int, win: _Windows, key: tuple) -> _Handover:
     """The hand-over from ``a`` to ``b``, computed on its own: on the schedule's timeline
     without the delays before it.
 
@@ -1157,9 +1170,8 @@ def _local_handover(ctx: _Context, a: int, b: int, win: _Windows) -> _Handover:
     Returns:
         (blends; ``a``'s window end and ``b``'s window start, each None when the
         hand-over left it as it was; the delay it adds [s]; ``a``'s start when it was
-        computed [s], the origin of those times).
+        computed [s], the origin of those times). ``key`` is :func:`_handover_key`.
     """
-    key = _handover_key(ctx, a, b, win)
     hit = ctx.memo.handovers.get(key)
     if hit is None:
         local = _Windows({b: win.start[b]}, {a: win.end[a]}, {b: win.start_max[b]}, {a: win.end_min[a]})
@@ -1181,16 +1193,18 @@ def _blends(ctx: _Context, plan: Plan, played: Sequence[int], win: _Windows, del
     if not played:
         return []
     pairs = list(zip(played[:-1], played[1:]))
-    todo = [(a, b) for a, b in pairs if _handover_key(ctx, a, b, win) not in ctx.memo.handovers]
+    # a pair's key reads its own window edges, which no other hand-over trims
+    keys = [_handover_key(ctx, a, b, win) for a, b in pairs]
+    todo = [k for k, key in enumerate(keys) if key not in ctx.memo.handovers]
     if len(todo) >= _PARALLEL_HANDOVERS:
-        done = fork_map(lambda i: _local_handover(ctx, *todo[i], win), len(todo),
+        done = fork_map(lambda i: _local_handover(ctx, *pairs[todo[i]], win, keys[todo[i]]), len(todo),
                         min_items_per_worker=_PARALLEL_HANDOVERS // 2)
-        for (a, b), hit in zip(todo, done):
-            ctx.memo.handovers.setdefault(_handover_key(ctx, a, b, win), hit)
+        for k, hit in zip(todo, done):
+            ctx.memo.handovers.setdefault(keys[k], hit)
     blends = [_start_blend(ctx, plan, played[0], win)]
-    for a, b in pairs:
+    for (a, b), key in zip(pairs, keys):
         delays.reach(a + 1, b + 1)
-        local, end_a, start_b, extra, origin = _local_handover(ctx, a, b, win)
+        local, end_a, start_b, extra, origin = _local_handover(ctx, a, b, win, key)
         moved = ctx.gestures[a].start_s - origin        # 0.0 unless a memo answered for a moved pair
         if end_a is not None:             # trimmed (an untrimmed edge keeps its exact value)
             win.end[a] = end_a + moved
@@ -1265,7 +1279,8 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
             chosen among alternatives must keep it >= 0 (sampled at
             :data:`BLEND_COLLISION_RATE_HZ`). None: blends are not collision-checked.
         memo: a :class:`ComposeMemo` shared with earlier compositions of the same
-            motions and limits (their answers are reused; the result is the same).
+            motions and limits (their answers are reused; see the class
+            for when a reused answer differs from a recomputed one by rounding).
 
     Returns:
         A :class:`Composition` whose plan carries the composer's extra delays.

@@ -142,17 +142,16 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
         check_output_folder(out)
     stage("script")
     stage_hook("script")
-    notes: tuple[str, ...] = ()   # a given script is spoken as written: nothing to report
-    if script is not None:
-        script = script if isinstance(script, Script) else Script.from_json(script)
-    elif text is None:  # not reached: exactly one of text and script is given (checked above)
-        raise InputError("say", "text", "give exactly one of a text and a script")
-    elif llm is not None:
-        script = script_from_llm(text, llm, library.vocabulary(), fallback=llm_fallback, types=_types(library))
-    else:
-        script = script_from_text(text, library.vocabulary(), _types(library))
-    if text is not None:
-        notes = tuple(grounding_notes(script, _types(library)))
+    notes: tuple[str, ...] = ()   # a given script (parsed above) is spoken as written: nothing to report
+    if script is None:
+        if text is None:  # not reached: exactly one of text and script is given (checked above)
+            raise InputError("say", "text", "give exactly one of a text and a script")
+        types = library.types()
+        if llm is not None:
+            script = script_from_llm(text, llm, library.vocabulary(), fallback=llm_fallback, types=types)
+        else:
+            script = script_from_text(text, library.vocabulary(), types)
+        notes = tuple(grounding_notes(script, types))
     stage("speech")
     stage_hook("speech")
     kwargs = {} if rate_wpm is None else {"rate_wpm": rate_wpm}
@@ -190,7 +189,3 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
     files = tuple(out / n for n in names) if out is not None else ()
     return SayResult(script, spoken, dialogue, out, files, dict(times), notes)
 
-
-def _types(library: Any) -> dict[str, str]:
-    """Label -> gesture type of a library's clips."""
-    return {clip.label: clip.type for clip in library}

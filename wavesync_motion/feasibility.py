@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._errors import InfeasibleGesture, InputError
-from ._parallel import fork_map, workers
+from ._parallel import MIN_ITEMS_PER_WORKER, fork_map, workers
 from .broadphase import lever_arms
 
 logger = logging.getLogger(__name__)
@@ -511,8 +511,6 @@ _DENSE_QUERY_FRACTION = 0.3
 queried in one Pinocchio call (its C++ loop beats a Python loop over most pairs)."""
 
 
-
-
 def _collision_setup(robot, pairs: Sequence[Sequence[str]]) -> tuple:
     """(geometry model with the pairs' geometry pairs, geometry data, model data, broad
     phase or None), cached per (profile hash, pairs): building the convex hulls takes
@@ -604,11 +602,12 @@ def self_collision_distances(robot, q: np.ndarray, pairs=None, stride: int = 1, 
         return out
     ceiling = np.inf if exact_below is None else float(exact_below)
     qs = q[idx]
-    n_chunks = 8 * workers() if idx.size >= _PARALLEL_MIN_FRAMES else 1
-    if n_chunks <= 8:
+    n_workers = workers()
+    if idx.size < _PARALLEL_MIN_FRAMES or n_workers < 2:
         return _bounded_distances(robot, geom, gdata, data, lever, qs, q_full, ceiling)
     # a long trajectory (an audit): chunks in forked workers; distances are history-free,
     # so the result is the serial one
+    n_chunks = MIN_ITEMS_PER_WORKER * n_workers
     cuts = np.linspace(0, idx.size, n_chunks + 1).round().astype(int)
     parts = fork_map(lambda c: _bounded_distances(robot, geom, gdata, data, lever, qs[cuts[c]:cuts[c + 1]],
                                                   q_full[cuts[c]:cuts[c + 1]], ceiling), n_chunks)

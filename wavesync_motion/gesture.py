@@ -322,7 +322,7 @@ def prepare(clip: Any, style: Style | str | None, robot: Robot, *, seed: int = 0
     limits = JointLimits.from_robot(robot)
     if raw:
         prepared = _prepare_raw(clip, limits)
-    elif key[3]:
+    elif retime:
         assert resolved is not None
         prepared = _prepare_retimed(clip, resolved, robot, collisions)
     else:
@@ -341,19 +341,18 @@ def prepare_many(jobs: Sequence[tuple[Any, Style | str | None, int]], robot: Rob
     Returns:
         the prepared gestures, in the order of ``jobs``.
     """
-    todo: dict[tuple[int, tuple], tuple[Any, Style | str | None, int]] = {}
+    todo: dict[tuple[int, tuple], tuple[Any, Style | str | None, int, dict, tuple]] = {}
     for clip, style, seed in jobs:
         cache, key, _ = _cache_slot(clip, style, robot, seed, raw, collisions, retime)
         if cache is not None and key not in cache:
-            todo.setdefault((id(clip), key), (clip, style, seed))
+            todo.setdefault((id(clip), key), (clip, style, seed, cache, key))
     if todo:
         items = list(todo.values())
-        parts = (getattr(clip, name, None) for clip, _, _ in items for name in ("dmp", "keyframes"))
+        parts = (getattr(item[0], name, None) for item in items for name in ("dmp", "keyframes"))
         shared = list({id(o): o for o in parts if o is not None}.values())
         done = fork_map(lambda i: prepare(items[i][0], items[i][1], robot, seed=items[i][2], raw=raw,
                                           collisions=collisions, retime=retime), len(items), shared=shared)
-        for (clip, style, seed), prepared in zip(items, done):
-            cache, key, _ = _cache_slot(clip, style, robot, seed, raw, collisions, retime)
+        for (_, _, _, cache, key), prepared in zip(items, done):
             if prepared.stroke_pose is not None:
                 prepared.stroke_pose.setflags(write=False)
             _cache_put(cache, key, prepared)

@@ -14,13 +14,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["joint_placements"]
+__all__ = ["joint_kind", "joint_placements"]
 
 _AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
 
 
-def _kind_axis(jmodel) -> tuple[str, np.ndarray] | None:
-    """("revolute" | "prismatic", unit axis) of a Pinocchio joint model, or None."""
+def joint_kind(jmodel) -> tuple[str, np.ndarray] | None:
+    """("revolute" | "prismatic", unit axis) of a Pinocchio joint model, or None for any
+    other joint type (or an unaligned joint without a usable axis)."""
     name = jmodel.shortname()
     table = {f"JointModelR{a}": ("revolute", a) for a in _AXES} | {f"JointModelP{a}": ("prismatic", a) for a in _AXES}
     if name in table:
@@ -57,7 +58,7 @@ def joint_placements(model, q_full: np.ndarray, joint_ids: Sequence[int]) -> np.
     R: dict[int, np.ndarray] = {0: np.broadcast_to(np.eye(3), (F, 3, 3))}
     p: dict[int, np.ndarray] = {0: np.zeros((F, 3))}
     for j in sorted(needed):                       # parents are numbered before their children
-        kind_axis = _kind_axis(model.joints[j])
+        kind_axis = joint_kind(model.joints[j])
         if kind_axis is None:
             return None
         kind, axis = kind_axis

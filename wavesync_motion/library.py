@@ -1118,6 +1118,10 @@ class GestureLibrary:
         logger.info("no gesture for %r; using the default %r", word, fallback)
         return self._clips[fallback], "fallback"
 
+    def types(self) -> dict[str, str]:
+        """``{label: gesture type}`` (``beat``, ``deictic``, ``iconic``, ``metaphoric``) for the scripter."""
+        return {clip.label: clip.type for clip in self}
+
     def vocabulary(self) -> dict[str, list[str]]:
         """``{label: synonyms + tags}`` (order kept, duplicates dropped) for the offline scripter."""
         out = {}

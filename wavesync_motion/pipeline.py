@@ -41,7 +41,6 @@ raw ``keyframes`` (n_frames, n_joints) at ``fps`` (see :class:`ClipLike`).
 """
 from __future__ import annotations
 
-import hashlib
 import io
 import logging
 import math
@@ -549,16 +548,8 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
     seg_of = script.segment_of_word
     words = [replace(w, alpha=a, segment=s) for w, a, s in zip(timings.words, script.weights, seg_of)]
 
-    checked: dict[bytes, float] = {}
-
     def clearance(q: np.ndarray) -> float:   # blends keep the same clearance as styled gestures
-        # a recomposition after a gesture gave way asks again about the blends it did not
-        # change: the answer is looked up by the samples themselves
-        key = hashlib.blake2b(np.ascontiguousarray(q).tobytes(), digest_size=16).digest()
-        if key not in checked:
-            d = self_collision_distances(robot, q, exact_below=STYLE_CLEARANCE_M)
-            checked[key] = float(np.min(d)) - STYLE_CLEARANCE_M
-        return checked[key]
+        return float(np.min(self_collision_distances(robot, q, exact_below=STYLE_CLEARANCE_M))) - STYLE_CLEARANCE_M
 
     transition = _transition(robot, limits, cp) if fluent else None
     memo = ComposeMemo()        # a recomposition reuses what the earlier ones computed

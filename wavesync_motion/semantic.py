@@ -34,7 +34,7 @@ __all__ = ["GroundingStats", "LabeledStats", "grounding_stats", "labeled_stats",
 
 def library_lexicon(library: Any) -> tuple[dict[str, list[str]], dict[str, str]]:
     """``(vocabulary, types)`` of a gesture library, as :func:`script_from_text` takes them."""
-    return library.vocabulary(), {clip.label: clip.type for clip in library}
+    return library.vocabulary(), library.types()
 
 
 @dataclass
@@ -57,7 +57,7 @@ class GroundingStats:
 
 def grounding_stats(scripts: Iterable[Script], library: Any) -> GroundingStats:
     """Affiliate rate and function-word ends of ``scripts`` against ``library``."""
-    types = {clip.label: clip.type for clip in library}
+    types = library.types()
     st = GroundingStats()
     for script in scripts:
         segs = script.segments
