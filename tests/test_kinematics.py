@@ -7,11 +7,13 @@ import pytest
 from wavesync_motion.kinematics import joint_placements
 
 
-@pytest.mark.parametrize("name", ["g1", "talos"])
-def test_joint_placements_match_pinocchio(name, request):
+@pytest.mark.parametrize("name", ["g1", "talos", "icub"])      # iCub: unaligned revolute joints
+def test_joint_placements_match_pinocchio(name):
     import pinocchio as pin
 
-    robot = request.getfixturevalue(name)
+    from wavesync_motion.robot import Robot
+
+    robot = Robot.load(name)
     model, data = robot.model, robot.model.createData()
     rng = np.random.default_rng(4)
     q_full = np.tile(np.asarray(robot.neutral_full, dtype=float), (25, 1))

@@ -28,7 +28,8 @@ def joint_kind(jmodel) -> tuple[str, np.ndarray] | None:
         kind, a = table[name]
         return kind, np.array(_AXES[a])
     if name in ("JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"):
-        axis = np.asarray(jmodel.axis, dtype=float).reshape(3)
+        concrete = jmodel if hasattr(jmodel, "axis") else jmodel.extract()   # the model's variant has no axis
+        axis = np.asarray(concrete.axis, dtype=float).reshape(3)
         norm = float(np.linalg.norm(axis))
         if not np.isfinite(norm) or norm == 0.0:
             return None
