@@ -9,6 +9,7 @@ import re
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from wavesync_motion import _paths
@@ -221,6 +222,14 @@ def test_relative_meshes_through_retarget_and_preview(tmp_path, capfd):
 
     visuals = preview_visuals(robot)
     assert len([v for v in visuals if v.kind == "mesh"]) == len(preview_visuals(Robot.load("g1")))
+    # the clip records its profile: preview and audit need no --robot
+    with np.load(out) as npz:
+        assert str(npz["robot"]) == "relmesh" and str(npz["robot_profile"]) == str(profile.resolve())
+    capfd.readouterr()
+    assert main(["preview", str(out), "--html", str(tmp_path / "x.html")]) == 0, capfd.readouterr().err
+    assert "on relmesh" in capfd.readouterr().out
+    assert main(["audit", str(out), "--no-collisions"]) in (0, 1)
+    assert "relmesh" in capfd.readouterr().out
 
 
 # --------------------------------------------------------------------------- a profile outside the checkout

@@ -32,6 +32,7 @@ from wavesync_motion.library import (
 from wavesync_motion.retargeting import RobotMotion
 from wavesync_motion.style import EMOTION_RANGES, Style
 
+ROOT = Path(__file__).resolve().parents[1]
 DEMOS = _paths.data_dir("retarget") / "demos"
 LIBRARY = _paths.data_dir("library")
 #: Demonstrations the Talos build rejects (hand error p95 above 15 % of its arm).
@@ -372,21 +373,36 @@ def test_sidecar_validation():
 # --------------------------------------------------------------------------- committed libraries
 
 
+#: The demonstrations each shipped library rejects (docs/robots.md says why).
+REJECTED = {"g1": set(), "talos": TALOS_REJECTED, "icub": {"our"}, "baxter": {"present", "think", "welcome"}}
+
+
 @pytest.mark.numerics
-# iCub and Baxter are not here: their builds differ across BLAS kernels by more than the
-# tolerance (docs/determinism.md, "Small and slow robots"); tests/test_small_robots.py
-# checks that their libraries are current.
-@pytest.mark.parametrize("robot", ["g1", "talos"])
-def test_committed_library_is_current_and_matches_a_fresh_build(robot):
+@pytest.mark.parametrize("robot", sorted(REJECTED))
+def test_committed_library_is_current_and_matches_a_fresh_build(robot, tmp_path):
     """Staleness is decided by the build's inputs (hashes of demonstrations, sidecars,
-    profile, settings, build version), and the fresh build, under whatever BLAS kernel
-    this process runs, equals the committed files within the cross-CPU tolerance."""
+    profile, settings, build version), and a fresh build, under whatever BLAS kernel
+    this process runs, equals the committed files within the cross-CPU tolerance.
+
+    The build runs as the command a user runs, in its own process: in a process that
+    has already made self-distance queries (as this test session has), PlaCo's IK can
+    come out differently on robots whose hands work near the body
+    (docs/determinism.md, "In-process history")."""
+    import os
+    import subprocess
+    import sys
+
     folder = LIBRARY / robot
     reasons = library_staleness(folder, robot, DEMOS)
     assert not reasons, stale_message(folder, robot, reasons)
-    result = build_library(robot, DEMOS, jobs=2)
-    assert {Path(r.source).stem for r in result.rejections} == (TALOS_REJECTED if robot == "talos" else set())
-    differences = compare_libraries(GestureLibrary.load(folder), result.library)
+    out = tmp_path / robot
+    done = subprocess.run([sys.executable, str(ROOT / "tools" / "build_library.py"), "--robot", robot, "--out",
+                           str(out), "--allow-rejects", "--no-progress", "--jobs", "2"], capture_output=True,
+                          text=True, env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    assert done.returncode == 0, done.stderr
+    fresh = GestureLibrary.load(out)
+    assert {c.label for c in fresh} == {p.stem for p in DEMOS.glob("*.npz")} - REJECTED[robot]
+    differences = compare_libraries(GestureLibrary.load(folder), fresh)
     assert not differences, stale_message(folder, robot, differences)
 
 

@@ -346,3 +346,47 @@ def test_no_exported_name_is_shadowed_by_a_submodule():
 
     modules = {m.name for m in pkgutil.iter_modules(speech_pkg.__path__)}
     assert modules and not modules & set(speech_pkg.__all__)
+
+
+# --------------------------------------------------------------------------- synthesis from a fresh state
+
+#: Texts that, in one long-lived eSpeak NG engine, came out differently depending on
+#: what was spoken before (the casual scene alternated between two versions).
+HISTORY_TEXTS = ("This issue may seem small, but if overlooked, it leaves significant consequences.",
+                 "On your left, this is the science hall, and that tall building is the library.")
+
+
+def test_synthesis_does_not_depend_on_what_was_spoken_before():
+    first = [synthesize(t) for t in HISTORY_TEXTS]
+    for before in ("Hello.", HISTORY_TEXTS[1], "A" * 300, HISTORY_TEXTS[0]):
+        synthesize(before)
+        for text, ref in zip(HISTORY_TEXTS, first):
+            again = synthesize(text)
+            assert np.array_equal(again.audio, ref.audio), (text, before)
+            assert again.timings.words == ref.timings.words
+
+
+def test_synthesis_in_a_forked_worker_equals_the_parent():
+    from wavesync_motion._parallel import fork_map
+
+    texts = list(HISTORY_TEXTS) * 2
+    here = [synthesize(t).audio for t in texts]
+    there = fork_map(lambda i: synthesize(texts[i]).audio, len(texts), n_workers=2, min_items_per_worker=1)
+    assert all(np.array_equal(a, b) for a, b in zip(here, there))
+
+
+def test_synthesis_falls_back_to_this_process_without_the_helper(monkeypatch):
+    from wavesync_motion.speech import _espeak
+
+    ref = synthesize(SENTENCE)
+    monkeypatch.setattr(_espeak, "_zygote", lambda: None)
+    inprocess = synthesize(SENTENCE)
+    assert inprocess.sample_rate == ref.sample_rate
+    assert [w.text for w in inprocess.timings.words] == [w.text for w in ref.timings.words]
+    assert abs(len(inprocess.audio) - len(ref.audio)) < 0.01 * len(ref.audio)
+
+
+def test_unknown_voice_is_reported_through_the_helper():
+    with pytest.raises(InputError, match="voice"):
+        synthesize(SENTENCE, voice="klingon-xx")
+    assert len(synthesize(SENTENCE).timings.words) == 4     # the helper still serves

@@ -60,7 +60,7 @@ from .gesture import IDENTITY_STYLE, PreparedGesture, prepare
 from .library import Clip, GestureLibrary
 from .plots import plot_joints
 from .retargeting import load_robot_motion
-from .robot import Robot
+from .robot import Robot, recorded_robot
 from .style import EMOTION_RANGES, Style
 from .trajectory import load_trajectory as read_trajectory
 from .wavefront import DEFAULT_RHO_D, crossover_height, crossover_time
@@ -595,7 +595,7 @@ def audit(target: str | Path, robot_name: str | None = None, *, rho_D: float = D
             res["findings"] += f
             res["traces"][clip.label] = worst
     elif p.suffix == ".npz":
-        robot = Robot.load(robot_name or "g1")
+        robot = Robot.load(robot_name) if robot_name else (recorded_robot(p) or Robot.load("g1"))
         res["kind"] = "clip"
         res["findings"], res["excursions"], res["traces"][p.stem] = audit_robot_clip(p, robot, collisions)
     else:

@@ -21,9 +21,10 @@ import numpy as np
 __all__ = ["ATOL", "RTOL", "ROLLOUT_ATOL_RAD", "close", "compare_records"]
 
 #: Absolute tolerance, in the unit of the field: [rad] for joint angles (measured worst
-#: difference between kernels 3.9e-6 rad, from the self-collision distance queries in
-#: the IK), [s] for durations, dimensionless for ratios. 1e-5 rad is 40x below the
-#: resolution of a 14-bit joint encoder (3.8e-4 rad).
+#: difference between kernels: keyframes equal, DMP rollouts 1.3e-8 rad; a target at a
+#: grid midpoint of the IK could bring back ~4e-6 rad, docs/determinism.md), [s] for
+#: durations, dimensionless for ratios. 1e-5 rad is 40x below the resolution of a
+#: 14-bit joint encoder (3.8e-4 rad).
 ATOL = 1e-5
 #: Relative tolerance: for fields whose scale is large (errors in [mm], weights).
 RTOL = 1e-5

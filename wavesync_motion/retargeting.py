@@ -296,6 +296,10 @@ class RobotMotion:
         fps: frame rate [Hz].
         source: the demonstration it came from.
         profile_hash: hash of the robot profile and URDF it was made for.
+        robot: the robot's name ("" when unknown).
+        robot_profile: the path of its profile ("" when unknown); with the hash, it
+            lets a reader of the saved file load the robot without being told
+            (:func:`~wavesync_motion.robot.recorded_robot`).
     """
 
     joint_names: tuple[str, ...]
@@ -303,6 +307,8 @@ class RobotMotion:
     fps: float
     source: str = ""
     profile_hash: str = ""
+    robot: str = ""
+    robot_profile: str = ""
 
     def __post_init__(self):
         q = np.array(self.q, dtype=float)
@@ -319,6 +325,7 @@ class RobotMotion:
         """Write the motion ``.npz`` atomically (deterministic bytes)."""
         write_npz_atomic(path, joint_names=np.array(self.joint_names), q=self.q, fps=np.float64(self.fps),
                          source=np.array(self.source), profile_hash=np.array(self.profile_hash),
+                         robot=np.array(self.robot), robot_profile=np.array(self.robot_profile),
                          format=np.array(MOTION_FORMAT))
 
 
@@ -469,6 +476,27 @@ def compute_targets(positions: np.ndarray, rotations: np.ndarray, skeleton: Skel
             out_rot[kp.robot] = q_orient[:, JOINT_INDEX[kp.human]] @ rot_of[kp.robot]
     torso = torso_rot @ rot_of[torso_frame] if torso_rot is not None and torso_frame is not None else None
     return Targets(out_pos, out_rot, torso)
+
+
+#: IK targets are rounded to multiples of this before PlaCo sees them [m, or unit-free
+#: for rotation-matrix entries]: 2**-30, about 0.93 nm.
+TARGET_GRID = 2.0 ** -30
+
+
+def on_target_grid(x: np.ndarray) -> np.ndarray:
+    """``x`` rounded to the nearest multiple of :data:`TARGET_GRID` (any shape).
+
+    The targets come out of numpy products whose last bit depends on the BLAS
+    kernel (OpenBLAS picks it by CPU), and PlaCo's self-collision constraint can
+    amplify a last-bit difference into 1e-3 rad on a robot whose hands work near its
+    body. On the grid, two kernels' targets are the same numbers unless a value lies
+    within a rounding error of a grid midpoint (about one value in 10**7), so the
+    IK, which runs in PlaCo's own code, gives the same joint angles. Multiplying by a
+    power of two is exact, so the rounding itself is the same everywhere; the
+    change it makes (< 0.5 nm, < 5e-10 in a rotation entry) is far below anything
+    the IK resolves.
+    """
+    return np.round(np.asarray(x, dtype=float) / TARGET_GRID) * TARGET_GRID
 
 
 @contextlib.contextmanager
@@ -641,7 +669,8 @@ class Retargeter:
                 self._hand_orientation_tasks(True)
             _, scale, hand_orientation, q, reached, target_world = best
         result = RobotMotion(self.robot.joint_names, q, motion.fps, source=motion.source,
-                             profile_hash=self.robot.profile_hash)
+                             profile_hash=self.robot.profile_hash, robot=self.robot.name,
+                             robot_profile=str(self.robot.profile.path))
         return result, self._report(result, target_world, reached, elapsed, motion.source, demo_world, scale,
                                     hand_orientation)
 
@@ -685,9 +714,11 @@ class Retargeter:
         robot, w, solver, opt = self.robot, self.wrapper, self.solver, self.options
         n = len(next(iter(targets.positions.values())))
         R_wb, p_wb = self.T_world_base[:3, :3], self.T_world_base[:3, 3]
-        pos_world = {k: v @ R_wb.T + p_wb for k, v in targets.positions.items()}
-        rot_world = {k: np.einsum("ij,tjk->tik", R_wb, v) for k, v in targets.rotations.items()}
-        torso_world = np.einsum("ij,tjk->tik", R_wb, targets.torso) if targets.torso is not None else None
+        # on a fixed grid: PlaCo then receives the same numbers on any BLAS kernel (see on_target_grid)
+        pos_world = {k: on_target_grid(v @ R_wb.T + p_wb) for k, v in targets.positions.items()}
+        rot_world = {k: on_target_grid(np.einsum("ij,tjk->tik", R_wb, v)) for k, v in targets.rotations.items()}
+        torso_world = (on_target_grid(np.einsum("ij,tjk->tik", R_wb, targets.torso)) if targets.torso is not None
+                       else None)
         if self.torso_task is not None and torso_world is None:
             raise InputError("targets", "torso",
                              "the robot profile has a torso task but the targets have no torso rotation")

@@ -28,7 +28,7 @@ import numpy as np
 
 from . import _paths
 from ._errors import InputError, ProfileError, WavesyncError
-from ._io import captured_native_stderr, native_excerpt, write_text_atomic
+from ._io import captured_native_stderr, native_excerpt, read_json, write_text_atomic
 from .feasibility import position_report
 from .smpl import JOINT_INDEX as SMPL_JOINT_INDEX
 
@@ -1346,3 +1346,41 @@ def curate_collision_pairs(robot: Robot) -> CollisionCuration:
                                  tuple(_asymmetries(robot, kept, dropped, distance_of, list(links))))
     curation.log(robot.name)
     return curation
+
+
+def recorded_robot(path: str | os.PathLike) -> Robot | None:
+    """The robot recorded with a trajectory or robot-space clip ``.npz`` (its ``robot``,
+    ``robot_profile`` and ``profile_hash`` entries, else the ``schedule.json`` beside
+    it), or None when neither records one.
+
+    Loaded through :meth:`Robot.from_record`: a built-in name, or a recorded profile
+    path whose profile + URDF hash matches the recorded one. An unreadable file gives
+    None (its reader reports it properly).
+
+    Raises:
+        InputError: a record that names a robot which cannot be loaded as recorded.
+    """
+    path = Path(path)
+
+    def text(npz, key: str) -> str | None:
+        if key in npz.files and npz[key].shape == () and npz[key].dtype.kind == "U":
+            return str(npz[key])
+        return None
+
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            rec = (text(npz, "robot"), text(npz, "robot_profile"), text(npz, "profile_hash"))
+    except (OSError, ValueError, EOFError):
+        return None
+    if rec[0]:
+        return Robot.from_record(*rec, source=path)
+    schedule = path.parent / "schedule.json"
+    if schedule.is_file():
+        try:
+            doc = read_json(schedule)
+        except InputError:
+            return None
+        if isinstance(doc, dict) and doc.get("robot"):
+            return Robot.from_record(doc.get("robot"), doc.get("robot_profile"), doc.get("profile_hash"),
+                                     source=schedule)
+    return None

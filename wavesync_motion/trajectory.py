@@ -119,7 +119,9 @@ def load_trajectory(source: str | os.PathLike | Mapping[str, Any] | Trajectory) 
         source: a ``trajectory.npz`` path, an output folder holding one, a mapping
             with ``t`` (T,) [s], ``q`` (T, n) [rad], ``joint_names`` (n,) and optionally
             ``rate`` [Hz], ``qd`` (T, n) [rad/s] and ``qdd`` (T, n) [rad/s^2], or a
-            :class:`Trajectory` (returned as is).
+            :class:`Trajectory` (returned as is). A robot-space clip (what
+            ``wavesync retarget`` writes: ``fps`` [Hz] instead of ``t``) reads as
+            frames at ``k / fps``.
 
     Returns:
         the :class:`Trajectory` (``qd``/``qdd`` None when the file has none;
@@ -146,8 +148,19 @@ def load_trajectory(source: str | os.PathLike | Mapping[str, Any] | Trajectory) 
     return _from_arrays(arrays, str(path))
 
 
+def _clip_times(raw: Mapping[str, Any], source: str) -> np.ndarray:
+    """Sample times [s], (T,), of a robot-space clip: frame k at ``k / fps``."""
+    fps = np.asarray(raw["fps"])
+    if fps.shape != () or fps.dtype.kind not in "fiu" or not np.isfinite(fps) or float(fps) <= 0:
+        raise InputError(source, "fps", f"expected a positive frame rate [Hz], got {fps!r}")
+    n = np.shape(raw["q"])[0] if np.ndim(raw["q"]) >= 1 else 0
+    return np.arange(n) / float(fps)
+
+
 def _from_arrays(raw: Mapping[str, Any], source: str) -> Trajectory:
     """A :class:`Trajectory` from the arrays of the file format (``rate`` checked last)."""
+    if "t" not in raw and "fps" in raw and "q" in raw:     # a robot-space clip (wavesync retarget)
+        raw = {**raw, "t": _clip_times(raw, source)}
     for key in ("t", "q", "joint_names"):
         if key not in raw:
             raise InputError(source, key, f"missing (has: {', '.join(sorted(raw)) or 'nothing'})")

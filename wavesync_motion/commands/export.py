@@ -82,9 +82,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from .._errors import InputError
     from .._io import read_json
-    from ..robot import DEFAULT_ROBOT, Robot
+    from ..robot import DEFAULT_ROBOT, Robot, recorded_robot
     from ..ros2 import read_output
-    from .preview import _recorded_robot
 
     if args.ros2_bag is None and args.ros2_yaml is None:
         raise InputError("export", "", "nothing to write: give --ros2-bag DIR and/or --yaml FILE")
@@ -99,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     robot = None
     if args.ros2_bag is not None:
         robot = Robot.load(args.robot) if args.robot else (
-            _recorded_robot(args.out_dir / "trajectory.npz") or Robot.load(DEFAULT_ROBOT))
+            recorded_robot(args.out_dir / "trajectory.npz") or Robot.load(DEFAULT_ROBOT))
     for line in write_ros2_outputs(args, plan, robot, start_ns):
         print(line)
     return 0

@@ -11,7 +11,6 @@ import argparse
 from pathlib import Path
 
 from .._errors import InputError
-from .._io import read_json
 
 
 def register(subparsers) -> None:
@@ -48,46 +47,13 @@ def _trajectory_path(out_dir: Path) -> Path:
     return path
 
 
-def _recorded_robot(trajectory: Path):
-    """The robot recorded with the trajectory (npz ``robot``, else schedule.json's), or None.
-
-    Loaded through :meth:`~wavesync_motion.robot.Robot.from_record`: a built-in name,
-    or a recorded profile path whose hash matches the recorded one."""
-    import numpy as np
-
-    from ..robot import Robot
-
-    def text(npz, key: str) -> str | None:
-        if key in npz.files and npz[key].shape == () and npz[key].dtype.kind == "U":
-            return str(npz[key])
-        return None
-
-    try:
-        with np.load(trajectory, allow_pickle=False) as npz:
-            rec = (text(npz, "robot"), text(npz, "robot_profile"), text(npz, "profile_hash"))
-    except (OSError, ValueError, EOFError):
-        return None  # preview.load_trajectory reports it properly
-    if rec[0]:
-        return Robot.from_record(*rec, source=trajectory)
-    schedule = trajectory.parent / "schedule.json"
-    if schedule.is_file():
-        try:
-            doc = read_json(schedule)
-        except InputError:
-            return None
-        if isinstance(doc, dict) and doc.get("robot"):
-            return Robot.from_record(doc.get("robot"), doc.get("robot_profile"), doc.get("profile_hash"),
-                                     source=schedule)
-    return None
-
-
 def run(args: argparse.Namespace) -> int:
     from ..preview import export_html, load_trajectory, serve
-    from ..robot import DEFAULT_ROBOT, Robot
+    from ..robot import DEFAULT_ROBOT, Robot, recorded_robot
 
     path = _trajectory_path(args.out_dir)
     trajectory = load_trajectory(path)
-    robot = Robot.load(args.robot) if args.robot else (_recorded_robot(path) or Robot.load(DEFAULT_ROBOT))
+    robot = Robot.load(args.robot) if args.robot else (recorded_robot(path) or Robot.load(DEFAULT_ROBOT))
     html = args.html
     if html is None and not args.serve:
         html = path.parent / "preview.html"

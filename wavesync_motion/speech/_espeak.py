@@ -1,25 +1,46 @@
 """The eSpeak NG engine, driven through ctypes (no network).
 
-The C library and its data ship in the PyPI package ``espeakng-loader``. The engine
-is initialized once per process (:func:`engine`), synchronously and with word and
-phoneme events; the C library keeps global state, so every use holds
-:attr:`Engine.lock`. :mod:`.synthesis` turns its audio and events into timed words.
+The C library and its data ship in the PyPI package ``espeakng-loader``. It runs
+synchronously, with word and phoneme events. :mod:`.synthesis` turns its audio and
+events into timed words.
+
+**Synthesis from a fresh state.** The C library keeps state from one utterance to
+the next in globals it never resets: the glottal phase, the automatic gain control,
+the previous frame, among others. So the same text could come out a few samples
+different depending on what was spoken before in the same process (measured: the
+paper's casual scene alternated between two versions, word ends 0.6 ms apart, from
+one call to the next). :func:`synthesize_pieces` therefore never synthesizes in a
+long-lived engine. A small helper process (the *zygote*, started on first use)
+initializes eSpeak NG once and never speaks; for each request it forks, the fork
+speaks from that untouched state and exits. Synthesis is then a pure function of
+the text, the voice and the rate, in any process and after any history, for about
+a millisecond per request (the fork of a small process). Where the helper cannot
+run (no ``fork``), synthesis falls back to an in-process :class:`Engine` and logs
+that outputs may depend on earlier calls.
 """
 from __future__ import annotations
 
+import atexit
 import ctypes
 import logging
+import os
+import pickle
 import re
+import struct
+import subprocess
+import sys
 import tempfile
 import threading
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import espeakng_loader
 import numpy as np
 
 from .._errors import InputError, WavesyncError
 
-__all__ = ["EV_PHONEME", "EV_WORD", "Engine", "engine"]
+__all__ = ["EV_PHONEME", "EV_WORD", "Engine", "engine", "sample_rate", "synthesize_pieces"]
 
 log = logging.getLogger(__name__)
 
@@ -170,3 +191,214 @@ def engine() -> Engine:
         if _ENGINE is None:
             _ENGINE = Engine()
         return _ENGINE
+
+
+# --------------------------------------------------------------------------- fresh-state synthesis
+
+#: One audio piece and its events, as :meth:`Engine.synth` returns them.
+Piece = tuple[np.ndarray, list[tuple[int, int, int, bytes]]]
+
+
+def _send(stream: Any, obj: object) -> None:
+    stream.write(_framed(obj))
+    stream.flush()
+
+
+def _receive(stream: Any) -> Any:
+    head = stream.read(8)
+    if len(head) < 8:
+        raise EOFError("the eSpeak NG helper process closed its pipe")
+    (n,) = struct.unpack("<Q", head)
+    data = stream.read(n)
+    if len(data) < n:
+        raise EOFError("the eSpeak NG helper process closed its pipe")
+    return pickle.loads(data)
+
+
+def _error_reply(exc: BaseException) -> tuple:
+    if isinstance(exc, InputError):
+        return ("input", exc.source, exc.field, exc.message)
+    return ("error", f"{type(exc).__name__}: {exc}")
+
+
+def _read_exact(fd: int, n: int) -> bytes:
+    parts, left = [], n
+    while left:
+        part = os.read(fd, left)
+        if not part:
+            raise EOFError("end of requests")
+        parts.append(part)
+        left -= len(part)
+    return b"".join(parts)
+
+
+def _write_all(fd: int, data: bytes) -> None:
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+#: Exit status of a zygote's fork that found no request (the client closed the pipe).
+_NO_REQUEST = 3
+
+
+def _zygote_main() -> None:
+    """The helper process: one initialized engine that never speaks; a fork per request.
+
+    Protocol on stdin/stdout: length-prefixed pickles. The zygote first sends
+    ``("ready", sample_rate)``. Requests: ``("voices",)`` and
+    ``("synth", voice, rate_wpm, pieces)``; replies ``("ok", value)``, or
+    ``("input", source, field, message)`` / ``("error", text)``. End of stdin ends it.
+
+    The fork is made *before* the request is read, so every fork starts from the
+    same memory, whatever was asked before: eSpeak NG's output was seen to depend
+    on what its heap held, not only on its globals, and the zygote does nothing
+    between two forks but wait.
+    """
+    reply_fd = os.dup(1)
+    os.dup2(2, 1)                 # anything the C library prints goes to stderr, not into the replies
+    eng = Engine()
+    # one folder for the voice files the forks write (a fork's own would outlive it)
+    eng._voice_dir = tempfile.TemporaryDirectory(prefix="wavesync-voices-")
+    _write_all(reply_fd, _framed(("ready", eng.sample_rate)))
+    while True:
+        pid = os.fork()
+        if pid == 0:
+            os._exit(_zygote_fork(eng, reply_fd))
+        _, status = os.waitpid(pid, 0)
+        code = os.waitstatus_to_exitcode(status)
+        if code == _NO_REQUEST:
+            return
+        if code != 0:              # the fork died before it could reply
+            _write_all(reply_fd, _framed(("error", f"the synthesis process ended with status {code}")))
+
+
+def _framed(obj: object) -> bytes:
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    return struct.pack("<Q", len(data)) + data
+
+
+def _zygote_fork(eng: Engine, reply_fd: int) -> int:
+    """One request, in a fork of the zygote; returns the exit status."""
+    try:
+        (n,) = struct.unpack("<Q", _read_exact(0, 8))
+        request = pickle.loads(_read_exact(0, n))
+    except EOFError:
+        return _NO_REQUEST
+    try:
+        if request[0] == "voices":
+            reply: tuple = ("ok", eng.voices())
+        else:
+            _, voice, rate_wpm, pieces = request
+            eng.set_voice(voice, rate_wpm)
+            reply = ("ok", [eng.synth(piece) for piece in pieces])
+    except Exception as exc:   # noqa: BLE001 - every failure goes back to the caller
+        reply = _error_reply(exc)
+    try:
+        _write_all(reply_fd, _framed(reply))
+    except BaseException:      # noqa: BLE001
+        return 1
+    return 0
+
+
+def _raise(reply: tuple) -> None:
+    if reply[0] == "input":
+        raise InputError(reply[1], reply[2], reply[3])
+    raise WavesyncError(f"eSpeak NG synthesis failed ({reply[1]})")
+
+
+class _Zygote:
+    """The client end of the helper process (one per process that uses it)."""
+
+    def __init__(self) -> None:
+        env = dict(os.environ)
+        # the helper imports this very package, wherever it was imported from
+        env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", "from wavesync_motion.speech._espeak import _zygote_main; _zygote_main()"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, close_fds=True)
+        self.pid = os.getpid()
+        self.lock = threading.Lock()
+        ready = self._reply()
+        if ready[0] != "ready":
+            raise WavesyncError(f"eSpeak NG helper process did not start ({ready!r})")
+        self.sample_rate = int(ready[1])
+
+    def _reply(self) -> tuple:
+        return _receive(self.proc.stdout)
+
+    def ask(self, request: tuple) -> Any:
+        with self.lock:
+            _send(self.proc.stdin, request)
+            reply = self._reply()
+        if reply[0] == "ok":
+            return reply[1]
+        _raise(reply)
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            if self.proc.stdin:
+                self.proc.stdin.close()
+            try:
+                self.proc.wait(timeout=2.0)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+        if self.proc.stdout:
+            self.proc.stdout.close()
+
+
+_ZYGOTE: _Zygote | None = None
+_ZYGOTE_FAILED = False
+_ZYGOTE_LOCK = threading.Lock()
+
+
+def _zygote() -> _Zygote | None:
+    """This process's helper, started on first use; None where it cannot run."""
+    global _ZYGOTE, _ZYGOTE_FAILED
+    with _ZYGOTE_LOCK:
+        if _ZYGOTE is not None and (_ZYGOTE.pid != os.getpid() or _ZYGOTE.proc.poll() is not None):
+            _ZYGOTE = None         # a forked worker, or a helper that died: start another
+        if _ZYGOTE is None and not _ZYGOTE_FAILED:
+            if not hasattr(os, "fork"):
+                _ZYGOTE_FAILED = True
+            else:
+                try:
+                    _ZYGOTE = _Zygote()
+                except (OSError, EOFError, WavesyncError) as exc:
+                    _ZYGOTE_FAILED = True
+                    log.warning("eSpeak NG helper process unavailable (%s): synthesis runs in this process, and "
+                                "the same text may come out a few samples different after other speech", exc)
+        return _ZYGOTE
+
+
+@atexit.register
+def _close_zygote() -> None:
+    if _ZYGOTE is not None and _ZYGOTE.pid == os.getpid():
+        _ZYGOTE.close()
+
+
+def sample_rate() -> int:
+    """The output sample rate of eSpeak NG [Hz]."""
+    z = _zygote()
+    return z.sample_rate if z is not None else engine().sample_rate
+
+
+def synthesize_pieces(voice: str, rate_wpm: int, pieces: Sequence[str]) -> list[Piece]:
+    """Speak each of ``pieces`` with ``voice`` at ``rate_wpm``, from eSpeak NG's fresh state.
+
+    Returns one ``(audio int16 (n,), events)`` per piece (see :meth:`Engine.synth`),
+    spoken one after the other as in one session, but every call starts from the
+    engine's state right after initialization, so the result depends on the
+    arguments alone.
+
+    Raises:
+        InputError: unknown voice.
+        WavesyncError: the engine failed.
+    """
+    z = _zygote()
+    if z is not None:
+        return z.ask(("synth", voice, int(rate_wpm), list(pieces)))
+    eng = engine()
+    with eng.lock:
+        eng.set_voice(voice, int(rate_wpm))
+        return [eng.synth(piece) for piece in pieces]

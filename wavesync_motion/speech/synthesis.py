@@ -21,7 +21,7 @@ import numpy as np
 from .._errors import InputError
 from ..script import Script, tokenize
 from ..words import Word
-from ._espeak import EV_WORD, engine
+from ._espeak import EV_WORD, sample_rate, synthesize_pieces
 from .alignment import align
 from .timings import STRESS_PHONEMES, Timings
 
@@ -147,8 +147,7 @@ def synthesize(text_or_script: str | Script, voice: str = "en", rate_wpm: int = 
     if max_chunk_chars < 1:
         raise InputError("max_chunk_chars", "", f"must be >= 1, got {max_chunk_chars}")
 
-    tts = engine()
-    sr = tts.sample_rate
+    sr = sample_rate()
     starts_chr = [t[1] for t in tokens]
     n_tok = len(tokens)
     start_smp = np.full(n_tok, -1, dtype=np.int64)
@@ -156,29 +155,28 @@ def synthesize(text_or_script: str | Script, voice: str = "en", rate_wpm: int = 
     stress_rank = np.full(n_tok, 9, dtype=np.int8)  # 0 primary, 1 secondary, 2 any vowel
     chunk_end_smp = np.zeros(n_tok, dtype=np.int64)  # audio end of the token's chunk
     pieces, offset_smp = [], 0
-    with tts.lock:
-        tts.set_voice(voice, int(round(rate_wpm)))
-        for offset_chr, piece in _chunks(cleaned, max_chunk_chars):
-            audio, events = tts.synth(piece)
-            chunk_first = bisect.bisect_left(starts_chr, offset_chr)
-            chunk_last = bisect.bisect_left(starts_chr, offset_chr + len(piece))
-            for etype, pos, smp, name in events:
-                k = bisect.bisect_right(starts_chr, offset_chr + pos - 1) - 1
-                k = min(max(k, chunk_first), chunk_last - 1)
-                if k < 0:
-                    continue
-                s = offset_smp + smp
-                if etype == EV_WORD:
-                    if start_smp[k] < 0:
-                        start_smp[k] = s
-                else:
-                    ph = name.decode("ascii", "replace")
-                    rank = 0 if "'" in ph else 1 if "," in ph else 2 if _is_vowel(ph) else 9
-                    if rank < stress_rank[k]:
-                        stress_rank[k], stress_smp[k] = rank, s
-            offset_smp += len(audio)
-            chunk_end_smp[chunk_first:chunk_last] = offset_smp
-            pieces.append(audio)
+    chunks = list(_chunks(cleaned, max_chunk_chars))
+    spoken = synthesize_pieces(voice, int(round(rate_wpm)), [piece for _, piece in chunks])
+    for (offset_chr, piece), (audio, events) in zip(chunks, spoken):
+        chunk_first = bisect.bisect_left(starts_chr, offset_chr)
+        chunk_last = bisect.bisect_left(starts_chr, offset_chr + len(piece))
+        for etype, pos, smp, name in events:
+            k = bisect.bisect_right(starts_chr, offset_chr + pos - 1) - 1
+            k = min(max(k, chunk_first), chunk_last - 1)
+            if k < 0:
+                continue
+            s = offset_smp + smp
+            if etype == EV_WORD:
+                if start_smp[k] < 0:
+                    start_smp[k] = s
+            else:
+                ph = name.decode("ascii", "replace")
+                rank = 0 if "'" in ph else 1 if "," in ph else 2 if _is_vowel(ph) else 9
+                if rank < stress_rank[k]:
+                    stress_rank[k], stress_smp[k] = rank, s
+        offset_smp += len(audio)
+        chunk_end_smp[chunk_first:chunk_last] = offset_smp
+        pieces.append(audio)
     audio = np.concatenate(pieces) if pieces else np.zeros(0, np.int16)
     words = _word_timings([t[0] for t in tokens], audio, sr, start_smp, stress_smp, chunk_end_smp)
     timings = Timings(words=words, stress_source=STRESS_PHONEMES, sample_rate=sr)
