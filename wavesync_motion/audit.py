@@ -30,6 +30,11 @@ profile's position margin, profile velocity/acceleration limits):
   excursion, by joint and by run of consecutive frames (position, velocity,
   acceleration; self-collision by frame).
 
+Wherever velocities and accelerations are checked, so are the joint torques
+(``torque_ratio``: Pinocchio's RNEA on the sampled motion, fixed base, gravity on,
+against the URDF's effort limits intersected with the profile's ``[limits.effort]``;
+see :mod:`wavesync_motion.dynamics`); a ratio over 1 is a violation.
+
 A table goes to stdout, JSON with every finding on request, per-joint plots on
 request. Violations are counted one way: one per failed check (per case for library
 styles), each check over sampled frames saying how many frames fail it; the last line
@@ -132,7 +137,7 @@ def _f(subject, case, check, value, limit, ok: bool, where: str = "", soft: str 
 
 def _limit_findings(robot, t: np.ndarray, q: np.ndarray, subject: str, case: str,
                     suffix: str = "") -> list[Finding]:
-    """Position margin and velocity/acceleration ratios of a sampled trajectory."""
+    """Position margin, velocity/acceleration ratios and torque ratio of a sampled trajectory."""
     rep = check_limits(t, q, robot.lower, robot.upper, robot.velocity_limit, robot.acceleration_limit,
                        robot.joint_names)
     margin = np.minimum(q - robot.lower, robot.upper - q)                         # (T, n)
@@ -148,7 +153,21 @@ def _limit_findings(robot, t: np.ndarray, q: np.ndarray, subject: str, case: str
         _f(subject, case, "acceleration_ratio" + suffix, rep.max_acceleration_ratio, 1.0,
            rep.max_acceleration_ratio <= 1.0 + RATIO_TOL, f"{wa.name} @ frame {wa.acceleration_frame}",
            frames=frames[2]),
+        _torque_finding(robot, t, q, subject, case, suffix),
     ]
+
+
+def _torque_finding(robot, t: np.ndarray, q: np.ndarray, subject: str, case: str, suffix: str = "") -> Finding:
+    """Max |tau| / effort limit of a sampled trajectory (RNEA on finite differences,
+    :meth:`~wavesync_motion.dynamics.TorqueModel.report`): a violation over 1 whether or
+    not the profile enforces the limits (``where`` says which)."""
+    rep = robot.torque_model.report(t, q)
+    if not rep.joint:
+        return _f(subject, case, "torque_ratio" + suffix, 0.0, 1.0, True, "no effort limits", frames=0)
+    enforced = "enforced" if robot.torque_limited else "reported, not enforced"
+    return _f(subject, case, "torque_ratio" + suffix, rep.max_torque_ratio, 1.0,
+              rep.max_torque_ratio <= 1.0 + RATIO_TOL, f"{rep.joint} @ frame {rep.frame} ({enforced})",
+              frames=rep.frames_over)
 
 
 def _failing_frames(robot, t: np.ndarray, q: np.ndarray) -> tuple[int, int, int]:

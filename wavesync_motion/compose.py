@@ -28,7 +28,7 @@ import logging
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Any, Literal, NamedTuple, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Literal, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -41,6 +41,9 @@ from .jerkmove import JerkLimitedMove, jerk_limited_move
 from .timeline import Pause, merge_pauses, word_shifts
 from .trajectory import Trajectory
 from .wavefront import Plan, ScheduledGesture, ScheduledWord
+
+if TYPE_CHECKING:
+    from .dynamics import TorqueModel
 
 logger = logging.getLogger(__name__)
 
@@ -164,10 +167,11 @@ class InfeasibleTrajectory(WavesyncError):
     def __init__(self, report: LimitReport):
         self.report = report
         w = report.worst_joint()
+        torque = "" if report.torque is None else f", {report.torque.describe()}"
         super().__init__(
             f"composed trajectory violates the limits: max velocity ratio {report.max_velocity_ratio:.3f}, "
             f"max acceleration ratio {report.max_acceleration_ratio:.3f}, {report.position_violations} "
-            f"position violation(s); worst joint {w.name}")
+            f"position violation(s); worst joint {w.name}{torque}")
 
 
 # --------------------------------------------------------------------------- inputs
@@ -282,6 +286,8 @@ class JointLimits:
         joint_names: names, length n_joints.
         jerk: [rad/s^3], shape (n_joints,), or None: no jerk limit (the paper's
             modes; the ``fluent`` mode sets it).
+        torque: the robot's :class:`~.dynamics.TorqueModel` when its effort limits
+            are enforced (:attr:`~.robot.Robot.torque_limited`), else None.
     """
 
     lower: np.ndarray
@@ -291,6 +297,7 @@ class JointLimits:
     rest: np.ndarray
     joint_names: tuple[str, ...]
     jerk: np.ndarray | None = None
+    torque: TorqueModel | None = None
 
     def __post_init__(self) -> None:
         n = len(self.joint_names)
@@ -315,7 +322,8 @@ class JointLimits:
     def from_robot(cls, robot, *, jerk: bool = False) -> JointLimits:
         """From a :class:`~.robot.Robot` (effective limits, neutral pose; its jerk limits with ``jerk``)."""
         return cls(robot.lower, robot.upper, robot.velocity_limit, robot.acceleration_limit, robot.neutral,
-                   tuple(robot.joint_names), robot.jerk_limit if jerk else None)
+                   tuple(robot.joint_names), robot.jerk_limit if jerk else None,
+                   robot.torque_model if robot.torque_limited else None)
 
 
 @dataclass(frozen=True)
@@ -1323,6 +1331,8 @@ def compose(plan: Plan, motions: Sequence[GestureMotion | None], limits: JointLi
     traj = _sample(timeline, new_plan, limits.joint_names, p.rate_hz)
     report = check_limits(traj.t, traj.q, limits.lower, limits.upper, limits.velocity, limits.acceleration,
                           limits.joint_names, jerk=limits.jerk)
+    if limits.torque is not None:
+        report = replace(report, torque=limits.torque.report(traj.t, traj.q, traj.qd, traj.qdd))
     if not report.ok:
         raise InfeasibleTrajectory(report)
     return Composition(traj, new_plan, tuple(blends), windows, lead, report, timeline)

@@ -21,12 +21,16 @@ import time
 import warnings
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from ._errors import InfeasibleGesture, InputError
 from ._parallel import MIN_ITEMS_PER_WORKER, fork_map, workers
 from .broadphase import lever_arms
+
+if TYPE_CHECKING:
+    from .dynamics import TorqueModel, TorqueReport
 
 logger = logging.getLogger(__name__)
 
@@ -139,7 +143,7 @@ def hold_free_parameter(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def topp_min_duration(q_path: np.ndarray, vel_limit: np.ndarray, acc_limit: np.ndarray,
                       margin: float = DEFAULT_LIMIT_MARGIN, label: str = "gesture",
-                      gridpoints: int = TOPP_GRIDPOINTS_MIN) -> float:
+                      gridpoints: int = TOPP_GRIDPOINTS_MIN, torque: TorqueModel | None = None) -> float:
     """Minimum traversal time in [s] of a joint path, at rest at both ends.
 
     Args:
@@ -153,6 +157,8 @@ def topp_min_duration(q_path: np.ndarray, vel_limit: np.ndarray, acc_limit: np.n
             :data:`DEFAULT_LIMIT_MARGIN`).
         label: the gesture's label, for errors.
         gridpoints: minimum number of TOPP-RA grid points.
+        torque: the robot's :class:`~.dynamics.TorqueModel` to bound the joint
+            torques too (:func:`torque_bound`), or None (kinematic limits only).
 
     Returns:
         The duration in [s]; for a near-static path (:data:`STATIC_PATH_TOL_RAD`)
@@ -161,6 +167,8 @@ def topp_min_duration(q_path: np.ndarray, vel_limit: np.ndarray, acc_limit: np.n
     Raises:
         InputError: malformed path or limits.
         ToppraError: TOPP-RA could not parametrize the path (with its return code).
+        InfeasibleGesture: with ``torque``, gravity alone exceeds an effort limit
+            somewhere on the path (no duration fits).
     """
     src = f"topp_min_duration({label})"
     q = np.asarray(q_path, dtype=float)
@@ -173,6 +181,8 @@ def topp_min_duration(q_path: np.ndarray, vel_limit: np.ndarray, acc_limit: np.n
     n = q.shape[1]
     v = _limits("vel_limit", vel_limit, n, src) * (1.0 - margin)
     a = _limits("acc_limit", acc_limit, n, src) * (1.0 - margin)
+    if torque is not None:
+        _check_gravity(torque, q, label)
     excursion = np.max(np.abs(q - q[0]), axis=0)                       # (n_joints,)
     if float(excursion.max()) < STATIC_PATH_TOL_RAD:
         return float(np.max(np.maximum(excursion / v, np.sqrt(2.0 * excursion / a))))
@@ -181,7 +191,7 @@ def topp_min_duration(q_path: np.ndarray, vel_limit: np.ndarray, acc_limit: np.n
     last: ToppraFailure | None = None
     for waypoints in _topp_attempts(q):
         try:
-            duration = _topp_once(waypoints, v, a, label, gridpoints)
+            duration = _topp_once(waypoints, v, a, label, gridpoints, torque, margin)
             break
         except ToppraFailure as exc:
             if exc.return_code != "FailUncontrollable":
@@ -221,23 +231,80 @@ def _topp_attempts(q: np.ndarray) -> Iterator[np.ndarray]:
         yield spline(np.linspace(0.0, n - 1.0, factor * (n - 1) + 1))
 
 
-def _topp_once(q: np.ndarray, v: np.ndarray, a: np.ndarray, label: str, gridpoints: int) -> float:
+TORQUE_CHECK_SAMPLES = 200
+"""Samples of a kinematic TOPP-RA solution at which its torques are checked before the
+torque constraint is added (see :func:`topp_min_duration`)."""
+
+
+def _check_gravity(torque: TorqueModel, q: np.ndarray, label: str) -> None:
+    """Raise :class:`InfeasibleGesture` when holding a waypoint of ``q`` (shape (K, n))
+    still needs more than an effort limit: no duration makes that path feasible."""
+    ratio = torque.ratios(torque.gravity_torques(q))
+    k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+    if ratio[k, j] > 1.0:
+        raise InfeasibleGesture(label, f"gravity alone needs {ratio[k, j]:.3f} x the effort limit of "
+                                       f"{torque.joint_names[j]} ({torque.limit[j]:g} N·m) at waypoint {k}: "
+                                       "no duration fits")
+
+
+def _torque_constraint(torque: TorqueModel, q: np.ndarray, margin: float):
+    """TOPP-RA's torque constraint (``JointTorqueConstraint``) on the joints with an
+    effort limit, its coefficients computed for all grid points at once
+    (:meth:`~.dynamics.TorqueModel.path_coefficients`) instead of three Python calls of
+    an inverse-dynamics callback per grid point. The limits are
+    :meth:`~.dynamics.TorqueModel.planning_limit` of the path ``q`` (shape (K, n)): the
+    room above its gravity torques less ``margin``."""
+    import toppra.constraint as constraint
+
+    m = torque.limited
+    lim = torque.planning_limit(torque.gravity_torques(q), margin)[m]
+    n = torque.n_joints
+
+    class _VectorizedTorque(constraint.JointTorqueConstraint):
+        def compute_constraint_params(self, path, gridpoints):
+            a, b, c = torque.path_coefficients(path(gridpoints), path(gridpoints, 1), path(gridpoints, 2))
+            F = np.vstack([np.eye(len(m)), -np.eye(len(m))])
+            return a[:, m], b[:, m], c[:, m], F, np.concatenate([lim, lim]), None, None
+
+    return _VectorizedTorque(None, np.column_stack([-np.full(n, np.inf), np.full(n, np.inf)]), np.zeros(n))
+
+
+def _torque_over(torque: TorqueModel, traj, margin: float) -> bool:
+    """Do the torques of a TOPP-RA trajectory exceed the planning limits
+    (:meth:`~.dynamics.TorqueModel.planning_limit`)?"""
+    ts = np.linspace(0.0, float(traj.duration), TORQUE_CHECK_SAMPLES)
+    q = traj(ts)
+    tau = torque.torques(q, traj(ts, 1), traj(ts, 2))
+    return bool(np.any(np.abs(tau) > torque.planning_limit(torque.gravity_torques(q), margin)))
+
+
+def _topp_once(q: np.ndarray, v: np.ndarray, a: np.ndarray, label: str, gridpoints: int,
+               torque: TorqueModel | None = None, margin: float = DEFAULT_LIMIT_MARGIN) -> float:
     """One TOPP-RA solve of the waypoints ``q`` (shape (n_points, n_joints)) at rest at
-    both ends, under joint velocity / acceleration boxes ``v``, ``a`` (shape (n_joints,))."""
+    both ends, under joint velocity / acceleration boxes ``v``, ``a`` (shape (n_joints,)).
+
+    With ``torque``: the kinematic solution first; only when its torques exceed the
+    limits (less ``margin``) is it solved again with the torque constraint added. The
+    bound is the larger of the two, and a path on which torque does not bind gets
+    exactly the kinematic answer."""
     import toppra
     import toppra.algorithm as algo
     import toppra.constraint as constraint
 
     n = q.shape[1]
     q, ss = hold_free_parameter(q)
+    kinematic = [constraint.JointVelocityConstraint(np.column_stack([-v, v])),
+                 constraint.JointAccelerationConstraint(np.column_stack([-a, a]))]
     try:
         path = toppra.SplineInterpolator(ss, q)
-        instance = algo.TOPPRA(
-            [constraint.JointVelocityConstraint(np.column_stack([-v, v])),
-             constraint.JointAccelerationConstraint(np.column_stack([-a, a]))],
-            path, parametrizer="ParametrizeConstAccel",
-            gridpt_max_err_threshold=TOPP_GRID_MAX_ERR, gridpt_min_nb_points=gridpoints)
+        instance = algo.TOPPRA(kinematic, path, parametrizer="ParametrizeConstAccel",
+                               gridpt_max_err_threshold=TOPP_GRID_MAX_ERR, gridpt_min_nb_points=gridpoints)
         traj = instance.compute_trajectory(0.0, 0.0)
+        if traj is not None and torque is not None and len(torque.limited) and _torque_over(torque, traj, margin):
+            instance = algo.TOPPRA(kinematic + [_torque_constraint(torque, q, margin)], path,
+                                   parametrizer="ParametrizeConstAccel",
+                                   gridpt_max_err_threshold=TOPP_GRID_MAX_ERR, gridpt_min_nb_points=gridpoints)
+            traj = instance.compute_trajectory(0.0, 0.0)
     except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:   # toppra's own failures
         raise ToppraFailure(label, "ErrUnknown", f"{type(exc).__name__}: {exc}") from exc
     if traj is None:
@@ -384,12 +451,19 @@ class LimitReport:
     position_violations: int
     joints: tuple[JointWorst, ...]
     max_jerk_ratio: float | None = None
+    torque: TorqueReport | None = None
+
+    @property
+    def max_torque_ratio(self) -> float | None:
+        """Max |tau| / effort limit (:class:`~.dynamics.TorqueReport`), None when not checked."""
+        return None if self.torque is None else self.torque.max_torque_ratio
 
     @property
     def ok(self) -> bool:
-        """True when every ratio is <= 1 and no position leaves its limits (jerk: when checked)."""
+        """True when every ratio is <= 1 and no position leaves its limits (jerk, torque: when checked)."""
         return self.max_velocity_ratio <= 1.0 and self.max_acceleration_ratio <= 1.0 \
-            and self.position_violations == 0 and (self.max_jerk_ratio is None or self.max_jerk_ratio <= 1.0)
+            and self.position_violations == 0 and (self.max_jerk_ratio is None or self.max_jerk_ratio <= 1.0) \
+            and (self.torque is None or self.torque.ok)
 
     def worst_joint(self) -> JointWorst:
         """The joint with the largest velocity or acceleration ratio."""

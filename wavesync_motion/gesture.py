@@ -172,7 +172,7 @@ def path_bounds(motion: GestureMotion, duration_s: float, limits: JointLimits, *
     """
     d_uni, q = _uniform_bound(motion, duration_s, limits)
     path = q[np.linspace(0, len(q) - 1, TOPP_PATH_POINTS).round().astype(int)] if topp_path is None else topp_path
-    d_topp = topp_min_duration(path, limits.velocity, limits.acceleration, label=label)
+    d_topp = topp_min_duration(path, limits.velocity, limits.acceleration, label=label, torque=limits.torque)
     return d_topp, d_uni
 
 
@@ -241,7 +241,7 @@ def _prepare_raw(clip: Any, limits: JointLimits) -> PreparedGesture:
     d_raw = motion.nominal_duration_s
     d_uni = _uniform_bound(motion, d_raw, limits)[0]
     try:
-        d_topp = topp_min_duration(q, limits.velocity, limits.acceleration, label=label)
+        d_topp = topp_min_duration(q, limits.velocity, limits.acceleration, label=label, torque=limits.torque)
     except ToppraFailure as exc:      # raw keyframes can be too rough for TOPP-RA's spline
         d_topp = float(getattr(clip, "topp_min_duration_s", 0.0))
         logger.debug("%s: TOPP-RA on the raw keyframes failed (%s); using the clip's %.3f s", label,
@@ -264,7 +264,8 @@ def _prepare_retimed(clip: Any, style: Style, robot: Robot, collisions: bool) ->
     label, phi, dmp = str(clip.label), float(clip.stroke_phase), clip.dmp
     capped = cap_style(clip, style, robot, collisions=collisions)
     mod = capped.modulation(dmp, _direction(robot), phi)
-    rt = retiming.retime(dmp, mod, robot.velocity_limit, robot.acceleration_limit, robot.jerk_limit, label=label)
+    rt = retiming.retime(dmp, mod, robot.velocity_limit, robot.acceleration_limit, robot.jerk_limit, label=label,
+                         torque=robot.torque_model if robot.torque_limited else None)
     d_topp = rt.topp_min_duration_s
     if not math.isfinite(d_topp):
         d_topp = 0.0

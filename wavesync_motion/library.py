@@ -57,6 +57,7 @@ from .gesture import POSITION_MARGIN_RAD, PreparedGesture, cap_style, path_bound
 from .numerics import ATOL, ROLLOUT_ATOL_RAD, close, compare_records
 from .retargeting import (
     REACH_REPORT_FIELDS,
+    TORQUE_FIELDS,
     WORKSPACE_SCALES,
     Retargeter,
     RetargetOptions,
@@ -778,6 +779,8 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
             rep = report.to_json()
             timings["ik_frames_per_s"] = float(rep.pop("solve_fps"))
             rep.pop("source", None)
+            for key in TORQUE_FIELDS:   # not part of the clip format (checked below and by the audit)
+                rep.pop(key, None)
             if not retargeter.fit_to_reach:   # recorded for robots retargeted to their reach only
                 for key in REACH_REPORT_FIELDS:
                     rep.pop(key, None)
@@ -862,6 +865,13 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
     # clear itself.
     from .feasibility import self_collision_distances  # looked up per call (tests patch it)
 
+    if robot.torque_limited:   # the nominal rollout within the effort limits (TOPP-RA bounds the path's fastest)
+        t_nom = np.linspace(0.0, nominal, max(8, int(np.ceil(nominal * FEASIBILITY_RATE_HZ)) + 1))
+        roll = dmp.rollout(t_nom)
+        torque = robot.torque_model.report(t_nom, roll.q, roll.qd, roll.qdd)
+        if not torque.ok:
+            raise DemoRejected(src, "motion", f"over {robot.name}'s effort limits at its nominal duration "
+                                              f"{nominal:.3f} s: {torque.describe()}", "torque")
     clearance = float(np.min(self_collision_distances(
         robot, dmp.rollout(np.linspace(0.0, nominal, max(8, int(np.ceil(nominal * CLEARANCE_RATE_HZ)) + 1)),
                            derivatives=False).q)))

@@ -241,6 +241,13 @@ class Audit:
             sample (NaN without a robot); reported in every mode.
         jerk_limited: the mode plans within the jerk limits (``fluent``); only then
             does ``max_jerk_ratio`` enter ``ok`` (the paper's modes know no jerk limit).
+        max_torque_ratio: max |tau| / effort limit over joints and samples (RNEA,
+            :mod:`.dynamics`; NaN without a robot, 0 when no joint has an effort limit).
+        torque_joint: the joint where it peaks ("" when none).
+        torque_time_s: the time of the peak [s] (NaN when none).
+        torque_limited: the robot's effort limits are enforced
+            (:attr:`~.robot.Robot.torque_limited`); only then does
+            ``max_torque_ratio`` enter ``ok``.
         ok: all limits respected, no penetration, no crossover or compression violation.
     """
 
@@ -253,12 +260,18 @@ class Audit:
     self_distance_stride: int = 1
     max_jerk_ratio: float = math.nan
     jerk_limited: bool = False
+    max_torque_ratio: float = math.nan
+    torque_joint: str = ""
+    torque_time_s: float = math.nan
+    torque_limited: bool = False
 
     @property
     def limits_ok(self) -> bool:
-        """Velocity, acceleration and position limits (and jerk, when jerk-limited) respected."""
+        """Velocity, acceleration and position limits (and jerk, when jerk-limited, and
+        torque, when torque-limited) respected."""
         return self.max_velocity_ratio <= 1.0 and self.max_acceleration_ratio <= 1.0 \
-            and self.position_limit_violations == 0 and not (self.jerk_limited and not self.max_jerk_ratio <= 1.0)
+            and self.position_limit_violations == 0 and not (self.jerk_limited and not self.max_jerk_ratio <= 1.0) \
+            and not (self.torque_limited and not self.max_torque_ratio <= 1.0)
 
     @property
     def ok(self) -> bool:
@@ -279,6 +292,10 @@ class Audit:
             "self_distance_stride": self.self_distance_stride,
             "max_jerk_ratio": self.max_jerk_ratio if math.isfinite(self.max_jerk_ratio) else None,
             "jerk_limited": self.jerk_limited,
+            "max_torque_ratio": self.max_torque_ratio if math.isfinite(self.max_torque_ratio) else None,
+            "torque_joint": self.torque_joint or None,
+            "torque_time_s": self.torque_time_s if math.isfinite(self.torque_time_s) else None,
+            "torque_limited": self.torque_limited,
             "ok": self.ok,
         }
 
@@ -321,8 +338,15 @@ def audit_composition(comp: Composition, robot=None, *, stride: int = COLLISION_
     plan = comp.plan
     xv = len(crossover_violations(comp))
     cv = sum(1 for g in plan.gestures if g.duration_s < g.lower_bound_s - COMPRESSION_TOL_S)
-    return Audit(rep.max_velocity_ratio, rep.max_acceleration_ratio, rep.position_violations, dmin, xv, cv,
-                 int(stride), rj, rep.max_jerk_ratio is not None)
+    torque = rep.torque                     # torque-limited: the composer's final check measured it
+    if torque is None and robot is not None:
+        torque = robot.torque_model.report(tr.t, tr.q, tr.qd, tr.qdd)
+    audit = Audit(rep.max_velocity_ratio, rep.max_acceleration_ratio, rep.position_violations, dmin, xv, cv,
+                  int(stride), rj, rep.max_jerk_ratio is not None)
+    if torque is None:
+        return audit
+    return replace(audit, max_torque_ratio=torque.max_torque_ratio, torque_joint=torque.joint,
+                   torque_time_s=torque.time_s, torque_limited=rep.torque is not None)
 
 
 # --------------------------------------------------------------------------- result

@@ -335,7 +335,10 @@ class RetargetReport:
     "frames_fraction"}`` for joints at a limit in at least
     :data:`LIMITING_FRAME_FRACTION` of the frames. ``hand_orientation``: false when
     the hand orientation tasks were given up. ``calibration``: what the T-pose
-    calibration did (:meth:`~.robot.TposeCalibration.to_json`).
+    calibration did (:meth:`~.robot.TposeCalibration.to_json`). ``max_torque_ratio``:
+    max |tau| / effort limit of the retargeted motion at the demonstration's rate (RNEA
+    on finite differences, :mod:`.dynamics`; 0 without effort limits), peaking at
+    ``torque_joint`` at ``torque_time_s`` [s] (:data:`TORQUE_FIELDS`).
     """
 
     frames: int
@@ -355,6 +358,9 @@ class RetargetReport:
     hand_orientation: bool = True
     limiting_joints: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     calibration: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    max_torque_ratio: float | None = None
+    torque_joint: str = ""
+    torque_time_s: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         """The report as a JSON-ready dict."""
@@ -758,6 +764,7 @@ class Retargeter:
             workspace_scale=float(scale),
             hand_orientation=bool(hand_orientation),
             limiting_joints=limiting_joints(robot, result.q, self.hold_off_rad),
+            **_torque_fields(robot, result.q, result.fps),
             calibration=robot.calibration.to_json(),
         )
 
@@ -797,6 +804,18 @@ def describe_limits(limiting: Mapping[str, Mapping[str, Any]], n: int = 3) -> st
              for name, v in list(limiting.items())[:n]]
     return ", ".join(parts) if parts else "no joint at its limits (the IK trades the hand target for the " \
                                           "other tasks and self-collision avoidance)"
+
+
+#: The :class:`RetargetReport` fields of the torque check.
+TORQUE_FIELDS = ("max_torque_ratio", "torque_joint", "torque_time_s")
+
+
+def _torque_fields(robot: Robot, q: np.ndarray, fps: float) -> dict[str, Any]:
+    """The :data:`TORQUE_FIELDS` of a motion sampled at ``fps`` [Hz]."""
+    t = np.arange(np.asarray(q).shape[0]) / float(fps)
+    rep = robot.torque_model.report(t, q)
+    return {"max_torque_ratio": rep.max_torque_ratio, "torque_joint": rep.joint,
+            "torque_time_s": rep.time_s if rep.joint else None}
 
 
 def motion_limits(q: np.ndarray, fps: float, robot: Robot):

@@ -36,13 +36,18 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.interpolate import CubicSpline, PPoly
 from scipy.ndimage import gaussian_filter1d
 
+from ._errors import InfeasibleGesture
 from .dmp import DMP, Modulation
 from .feasibility import UNIFORM_BOUND_MARGIN
+
+if TYPE_CHECKING:
+    from .dynamics import TorqueModel
 
 logger = logging.getLogger(__name__)
 
@@ -60,6 +65,9 @@ __all__ = [
 #: Phase points on which the limits of a shape are evaluated (a 2 s gesture: 1.7 ms
 #: apart; the margin below covers what lies between them).
 SHAPE_GRID_POINTS = 1201
+#: Phase samples of the shape grid at which joint torques are bounded (every 4th of
+#: :data:`SHAPE_GRID_POINTS`: three RNEA passes each, ~30 µs per sample on the G1).
+TORQUE_GRID_POINTS = 301
 #: Knots of the time-density spline.
 SHAPE_KNOTS = 121
 #: Blends between uniform scaling (0) and the TOPP-RA shape (1) that are tried.
@@ -173,13 +181,14 @@ def _unit_profiles(shape: PhaseShape, s: np.ndarray, q_s: np.ndarray, q_ss: np.n
 
 def shape_min_duration(shape: PhaseShape, s: np.ndarray, q_s: np.ndarray, q_ss: np.ndarray, q_sss: np.ndarray,
                        velocity: np.ndarray, acceleration: np.ndarray, jerk: np.ndarray | None,
-                       margin: float = SHAPE_MARGIN) -> float:
+                       margin: float = SHAPE_MARGIN, torque: PathTorque | None = None) -> float:
     """Shortest duration [s] at which the path, played with ``shape``, keeps the limits.
 
     Velocity scales as 1/D, acceleration as 1/D^2 and jerk as 1/D^3, so
     ``D_min = max(max|V|/v, sqrt(max|A|/a), cbrt(max|J|/j))`` over joints and the
     phase grid ``s``, with ``V, A, J`` the profiles at D = 1 s and the limits reduced
-    by ``margin``. ``jerk`` None: no jerk limit.
+    by ``margin``. ``jerk`` None: no jerk limit. ``torque``: the path's torque
+    coefficients (:class:`PathTorque`); the torque bound is closed-form too.
     """
     vel, acc, jrk = _unit_profiles(shape, s, q_s, q_ss, q_sss)
     keep = 1.0 - margin
@@ -187,7 +196,65 @@ def shape_min_duration(shape: PhaseShape, s: np.ndarray, q_s: np.ndarray, q_ss: 
             math.sqrt(float(np.max(np.abs(acc) / (keep * acceleration), initial=0.0))))
     if jerk is not None:
         d = max(d, float(np.cbrt(np.max(np.abs(jrk) / (keep * jerk), initial=0.0))))
+    if torque is not None:
+        d = max(d, torque.min_duration(shape))
     return d
+
+
+@dataclass(frozen=True, eq=False)
+class PathTorque:
+    """Torque coefficients of a path on the phase grid: ``tau = a s'' + b s'^2 + c``
+    (:meth:`~.dynamics.TorqueModel.path_coefficients`), on the joints with an effort limit.
+
+    Played with a shape ``h`` in duration D, ``s' = g / D`` and ``s'' = g g_s / D^2``
+    (``g = 1/h``), so ``tau = c + (a g g_s + b g^2) / D^2 = c + T / D^2``. Each sample
+    needs ``|c + T x| <= L`` for ``x = 1/D^2``: ``x <= (L - c)/T`` where T > 0,
+    ``x <= (L + c)/(-T)`` where T < 0, a closed-form bound like the kinematic ones.
+
+    Attributes:
+        s: the phase grid, shape (K,).
+        a, b, c: shape (K, m) [N·m] on it.
+        limit: the planning limits [N·m], shape (m,): the room above the path's
+            gravity torques less the margin (:meth:`~.dynamics.TorqueModel.planning_limit`).
+    """
+
+    s: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    c: np.ndarray
+    limit: np.ndarray
+
+    @classmethod
+    def build(cls, torque: TorqueModel, s: np.ndarray, q: np.ndarray, q_s: np.ndarray, q_ss: np.ndarray,
+              margin: float = SHAPE_MARGIN, label: str = "gesture") -> PathTorque:
+        """The coefficients of the path ``q`` (shape (K, n)) at phases ``s`` (K,) and its
+        phase derivatives.
+
+        Raises:
+            InfeasibleGesture: gravity alone exceeds an effort limit on the path.
+        """
+        m = torque.limited
+        a, b, c = torque.path_coefficients(q, q_s, q_ss)
+        ratio = torque.ratios(c)
+        if float(ratio.max(initial=0.0)) > 1.0:
+            k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+            raise InfeasibleGesture(label, f"gravity alone needs {ratio[k, j]:.3f} x the effort limit of "
+                                           f"{torque.joint_names[j]} at phase {k / max(len(q) - 1, 1):.3f}: "
+                                           "no duration fits")
+        return cls(np.asarray(s, dtype=float), a[:, m], b[:, m], c[:, m], torque.planning_limit(c, margin)[m])
+
+    def min_duration(self, shape: PhaseShape) -> float:
+        """Shortest duration [s] at which ``shape`` keeps the torques within :attr:`limit`."""
+        if not self.limit.size:
+            return 0.0
+        h, hs, _ = shape.density_derivatives(self.s)
+        g = (1.0 / h)[:, None]
+        gs = (-hs / (h * h))[:, None]
+        dyn = self.a * (g * gs) + self.b * (g * g)          # torque at D = 1 s, less gravity
+        room = np.where(dyn > 0, self.limit - self.c, self.limit + self.c)
+        with np.errstate(divide="ignore"):
+            need = np.abs(dyn) / np.maximum(room, 1e-12)     # 1 / x_max = D_min^2 per sample
+        return math.sqrt(float(np.max(need, initial=0.0)))
 
 
 def _topp_speed(q: np.ndarray, s: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray,
@@ -265,7 +332,7 @@ class Retiming:
 
 
 def retime(dmp: DMP, modulation: Modulation, velocity: np.ndarray, acceleration: np.ndarray,
-           jerk: np.ndarray | None, *, label: str = "gesture") -> Retiming:
+           jerk: np.ndarray | None, *, label: str = "gesture", torque: TorqueModel | None = None) -> Retiming:
     """Choose the phase shape of a styled DMP path (see the module doc).
 
     Args:
@@ -274,13 +341,22 @@ def retime(dmp: DMP, modulation: Modulation, velocity: np.ndarray, acceleration:
         velocity, acceleration: limits [rad/s], [rad/s^2], shape (n_joints,).
         jerk: limits [rad/s^3], shape (n_joints,), or None.
         label: for logs.
+        torque: the robot's :class:`~.dynamics.TorqueModel` when its effort limits
+            bound the durations (:class:`PathTorque`), else None.
+
+    Raises:
+        InfeasibleGesture: with ``torque``, gravity alone exceeds an effort limit.
     """
     s = np.linspace(0.0, 1.0, SHAPE_GRID_POINTS)
     q, q_s, q_ss, q_sss = path_derivatives(dmp, modulation, s)
     v, a = np.asarray(velocity, dtype=float), np.asarray(acceleration, dtype=float)
     j = None if jerk is None else np.asarray(jerk, dtype=float)
+    pt = None
+    if torque is not None and len(torque.limited):
+        k = np.linspace(0, len(s) - 1, TORQUE_GRID_POINTS).round().astype(int)
+        pt = PathTorque.build(torque, s[k], q[k], q_s[k], q_ss[k], label=label)
     uniform = PhaseShape.uniform()
-    d_uni = shape_min_duration(uniform, s, q_s, q_ss, q_sss, v, a, j)
+    d_uni = shape_min_duration(uniform, s, q_s, q_ss, q_sss, v, a, j, torque=pt)
     topp = _topp_speed(q, s, v, a, label)
     if topp is None:
         return Retiming(uniform, d_uni, d_uni, math.nan)
@@ -291,7 +367,7 @@ def retime(dmp: DMP, modulation: Modulation, velocity: np.ndarray, acceleration:
     candidates = [(uniform, d_uni)]
     for lam in SHAPE_LAMBDAS[1:]:
         shape = _topp_shape(grid, sd, lam)
-        candidates.append((shape, shape_min_duration(shape, s, q_s, q_ss, q_sss, v, a, j)))
+        candidates.append((shape, shape_min_duration(shape, s, q_s, q_ss, q_sss, v, a, j, torque=pt)))
     best = min(d for _, d in candidates)
     shape, d_min = next((sh, d) for sh, d in candidates if d <= best * (1.0 + SHAPE_TOLERANCE))
     logger.debug("%s: retimed with lambda %.2f: %.3f s (uniform %.3f s, TOPP-RA %.3f s)", label, shape.blend,

@@ -66,6 +66,16 @@ def _valid_name(name: str, path: Path) -> str:
 JERK_PER_ACCELERATION_HZ = 20.0
 
 
+#: Whether the URDF's effort limits are enforced for a profile without a
+#: ``[limits.effort]`` table. They are always reported (audit, ``audit.json``,
+#: retargeting report); enforced, they also bound TOPP-RA, the composer and the
+#: library build. Off: the example-robot-data TALOS and Baxter models hold some
+#: shipped gestures above their URDF effort limits by gravity alone (docs/dynamics.md),
+#: so enforcing them by default would reject shipped clips; a profile opts in with
+#: ``[limits.effort]`` (an empty table enforces the URDF's limits as they are).
+ENFORCE_URDF_EFFORT = False
+
+
 #: Largest magnitude [rad] of a ``[tpose]`` angle: a T-pose angle may lie outside the
 #: joint limits (a virtual calibration pose), but not outside one turn either way;
 #: larger values are almost always degrees.
@@ -215,6 +225,13 @@ class RobotProfile:
     #: faster than their velocity limits at the demonstration's speed (a slow robot
     #: follows the gesture's path; the library then slows the clip to its limits).
     velocity_stretch: float = 1.0
+    #: ``[limits.effort]``: ``default`` [N·m] (None: the URDF's alone) and per-joint
+    #: ``[limits.effort.joint]`` [N·m]; both intersected with the URDF's effort limits.
+    effort_default: float | None = None
+    effort_joint: Mapping[str, float] = dataclasses.field(default_factory=dict)
+    #: the profile has a ``[limits.effort]`` table: torque limits are then enforced
+    #: (TOPP-RA bounds, composition, library build), not only reported.
+    effort_enforced: bool = False
 
     @classmethod
     def from_file(cls, path: str | os.PathLike) -> RobotProfile:
@@ -263,6 +280,7 @@ class RobotProfile:
         acc = r.sub(limits, "limits.acceleration")
         jerk = r.sub(limits, "limits.jerk", required=False)
         pos = r.sub(limits, "limits.position", required=False)
+        effort = r.sub(limits, "limits.effort", required=False)
         keypoints = []
         for i, kp in enumerate(r.get(raw, "keypoints", list)):
             if not isinstance(kp, dict):
@@ -329,6 +347,9 @@ class RobotProfile:
             posture_direction=r.joint_map(style, "posture_direction", prefix="style.posture_direction"),
             fit_to_reach=None if fit == "auto" else bool(fit),
             velocity_stretch=r.number(retarget, "retarget.velocity_stretch", 1.0, lo=1.0),
+            effort_default=r.number(effort, "limits.effort.default", lo=1e-6) if "default" in effort else None,
+            effort_joint=r.joint_map(effort, "limits.effort.joint", prefix="limits.effort.joint", positive=True),
+            effort_enforced="effort" in limits or ENFORCE_URDF_EFFORT,
         )
 
 
@@ -619,6 +640,12 @@ class Robot:
         jerk_limit: jerk limits, shape (n,) [rad/s³] (the profile's ``[limits.jerk]``;
             without one, :data:`JERK_PER_ACCELERATION_HZ` times the acceleration limit).
         urdf_velocity_limit: the URDF's own velocity limits, shape (n,) [rad/s].
+        effort_limit: effective effort limits, shape (n,) [N·m]: the URDF's ``effort``
+            (0 or missing = no limit) intersected with the profile's ``[limits.effort]``;
+            ``inf`` where neither gives one.
+        urdf_effort_limit: the URDF's own effort limits, shape (n,) [N·m] (0 = none).
+        torque_limited: the effort limits are enforced (the profile has
+            ``[limits.effort]``, see :data:`ENFORCE_URDF_EFFORT`), not only reported.
         posture_direction: unit joint-space direction of the style offset, shape (n,).
         profile_hash: sha256 of the profile and URDF bytes (recorded in outputs).
         tpose_full: the T-pose as a full configuration (model.nq,) [rad], possibly
@@ -641,6 +668,7 @@ class Robot:
                              ("tpose", profile.tpose), ("limits.velocity.joint", profile.velocity_joint),
                              ("limits.acceleration.joint", profile.acceleration_joint),
                              ("limits.jerk.joint", profile.jerk_joint),
+                             ("limits.effort.joint", profile.effort_joint),
                              ("style.posture_direction", profile.posture_direction)):
             for name in names:
                 if name not in urdf_joints:
@@ -648,7 +676,7 @@ class Robot:
                 if model.joints[model.getJointId(name)].nq != 1:
                     raise ProfileError(path, field, f"joint {name!r} is not a 1-DoF joint")
         for name in itertools.chain(profile.velocity_joint, profile.acceleration_joint, profile.jerk_joint,
-                                    profile.posture_direction):
+                                    profile.effort_joint, profile.posture_direction):
             if name not in profile.controlled:
                 raise ProfileError(path, "joints.controlled", f"{name!r} has settings but is not controlled")
         frames = [model.frames[i].name for i in range(len(model.frames))]
@@ -703,6 +731,12 @@ class Robot:
         jerk_default = [profile.jerk_default if profile.jerk_default is not None
                         else JERK_PER_ACCELERATION_HZ * a for a in self.acceleration_limit]
         self.jerk_limit = _readonly([profile.jerk_joint.get(n, d) for n, d in zip(self.joint_names, jerk_default)])
+        self.urdf_effort_limit = _readonly(model.effortLimit[self.v_index])
+        urdf_e = np.where(self.urdf_effort_limit > 0, self.urdf_effort_limit, np.inf)   # 0 = no limit
+        prof_e = np.array([profile.effort_joint.get(n, profile.effort_default if profile.effort_default is not None
+                                                    else np.inf) for n in self.joint_names])
+        self.effort_limit = _readonly(np.minimum(prof_e, urdf_e))
+        self.torque_limited = bool(profile.effort_enforced)
 
         q_full = pin.neutral(model)
         for name, value in profile.neutral.items():
@@ -791,6 +825,14 @@ class Robot:
                                                      f"outputs were written (recorded hash {profile_hash[:12]}, now "
                                                      f"{robot.profile_hash[:12]}); {hint}, or write them again")
         return robot
+
+    @functools.cached_property
+    def torque_model(self):
+        """The :class:`~.dynamics.TorqueModel` (RNEA, fixed base, locked joints at the
+        neutral pose, gravity along ``-base.up``), built on first use."""
+        from .dynamics import TorqueModel
+
+        return TorqueModel(self)
 
     @property
     def n_joints(self) -> int:
