@@ -27,6 +27,11 @@ Sections (each a median of repeated runs; the machine is recorded):
   sentences): inserted silence, gestures performed, sync, peak jerk, run time
   (``evaluation.fluency``, the same numbers ``wavesync evaluate`` prints).
 
+* ``torque``    -- the joint-torque check (RNEA over the composed trajectory, in the
+  audit of every plan) against the warm ``plan_dialogue`` of the S2 scene on the G1:
+  the plan's time with it, the check's own time on the same trajectory, the plan's
+  time without it (the difference) and the ratio; RNEA cost per sample.
+
 ``--markdown FILE`` writes the table as Markdown (the body of ``docs/benchmarks.md``).
 Exit code 0 (targets missed are reported, not failed).
 """
@@ -55,7 +60,8 @@ if str(TOOLS) not in sys.path:
 
 from bench_timing import median_seconds  # noqa: E402  (tools/ is on the path now)
 
-SECTIONS = ("retarget", "dmp", "scheduler", "speech", "library", "pipeline", "say", "long", "fluency", "ros2")
+SECTIONS = ("retarget", "dmp", "scheduler", "speech", "library", "pipeline", "say", "long", "fluency", "ros2",
+            "torque")
 
 SENTENCE_10 = "Hello everyone, welcome to our research space and the big screen."
 """The 10-word sentence of the ``wavesync say`` / warm API targets."""
@@ -91,6 +97,7 @@ TARGETS: tuple[tuple[str, str, tuple, str, float], ...] = (
     ("fluency", "fluent: peak joint jerk / limit", ("fluency", "modes", "fluent", "max_joint_jerk_ratio"),
      "<=", 1.0),
     ("ros2", "ROS 2 bag of the quick-start sentence, warm [ms]", ("ros2", "bag_ms"), "<", 200.0),
+    ("torque", "torque check / plan_dialogue without it, S2 warm [%]", ("torque", "overhead_pct"), "<", 20.0),
 )
 
 
@@ -277,6 +284,34 @@ def bench_ros2_section(quick: bool) -> dict[str, Any]:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+def bench_torque_section(quick: bool) -> dict[str, Any]:
+    """The torque check's share of a warm ``plan_dialogue`` (S2 on the G1)."""
+    from wavesync_motion._paths import project_root
+    from wavesync_motion.library import GestureLibrary
+    from wavesync_motion.pipeline import plan_dialogue
+    from wavesync_motion.robot import Robot
+    from wavesync_motion.script import Script
+    from wavesync_motion.speech import synthesize
+
+    repeats = 5 if quick else 15
+    robot = Robot.load("g1")
+    library = GestureLibrary.default("g1")
+    s2 = Script.from_json((project_root() or Path.cwd()) / "scenarios" / "s2_casual.json")
+    sp = synthesize(s2)
+
+    def plan():
+        return plan_dialogue(s2, sp.timings, robot, library, audio=sp.audio, sample_rate=sp.sample_rate)
+
+    tr = plan().trajectory                                   # warm caches
+    plan_s = _median_time(plan, repeats)
+    tm = robot.torque_model
+    check_s = _median_time(lambda: tm.report(tr.t, tr.q, tr.qd, tr.qdd), repeats)
+    without_s = plan_s - check_s
+    return {"plan_with_ms": 1e3 * plan_s, "torque_check_ms": 1e3 * check_s, "plan_without_ms": 1e3 * without_s,
+            "overhead_pct": 100.0 * check_s / without_s, "samples": len(tr.t),
+            "rnea_us_per_sample": 1e6 * check_s / len(tr.t), "repeats": repeats}
+
+
 def _long_text(n_words: int) -> str:
     """``n_words`` words of the fluency texts, repeated (ends with a full stop)."""
     from wavesync_motion._paths import data_dir
@@ -358,6 +393,7 @@ def run(quick: bool = False, skip: Sequence[str] = ()) -> dict[str, Any]:
         "long": lambda: bench_long_section(quick),
         "fluency": lambda: bench_fluency_section(quick),
         "ros2": lambda: bench_ros2_section(quick),
+        "torque": lambda: bench_torque_section(quick),
     }
     res: dict[str, Any] = {"quick": quick, "machine": machine(), "command": "python tools/bench.py"
                            + (" --quick" if quick else ""), "sections_s": {}}
