@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from wavesync_motion._errors import InfeasibleGesture, ProfileError
+from wavesync_motion.dynamics import sampled_derivatives
 from wavesync_motion.robot import Robot, RobotProfile
 
 #: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
@@ -111,7 +112,7 @@ def test_report_names_the_joint_and_time_of_the_peak(tmp_path):
     t = np.linspace(0.0, 1.0, 101)
     q = np.column_stack([0.3 * np.sin(2 * np.pi * t), 0.5 * np.sin(2 * np.pi * t)])
     rep = r.torque_model.report(t, q)
-    tau = r.torque_model.torques(q, *__import__("wavesync_motion.dynamics", fromlist=["x"]).sampled_derivatives(t, q))
+    tau = r.torque_model.torques(q, *sampled_derivatives(t, q))
     k, j = np.unravel_index(np.argmax(np.abs(tau) / r.effort_limit), tau.shape)
     assert rep.joint == ("j1", "j2")[j] and rep.time_s == t[k]
     assert rep.max_torque_ratio == pytest.approx(np.abs(tau[k, j]) / r.effort_limit[j], rel=1e-12)
