@@ -76,6 +76,8 @@ if TYPE_CHECKING:
     from .speech import insert_pauses as insert_pauses
     from .speech import load_timings as load_timings
     from .speech import synthesize as synthesize
+    from .streaming import Chunk as Chunk
+    from .streaming import StreamingPlanner as StreamingPlanner
     from .style import Style as Style
     from .style import cap_style_to_limits as cap_style_to_limits
     from .style import style_for_emotion as style_for_emotion
@@ -124,6 +126,7 @@ _LAZY = {
     "JointLimits": "compose", "Trajectory": "trajectory", "load_trajectory": "trajectory",
     "Audit": "pipeline", "DialogueResult": "pipeline", "plan_dialogue": "pipeline",
     "SayResult": "dialogue", "say": "dialogue",
+    "Chunk": "streaming", "StreamingPlanner": "streaming",
     # evaluation and preview
     "consensus": "metrics", "event_weighted": "metrics", "hbs": "metrics", "jerk": "metrics", "pam": "metrics",
     "scenario_average": "metrics", "scenario_scores": "metrics",

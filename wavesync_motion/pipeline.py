@@ -444,7 +444,7 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
                   seed: int = 0, rate_hz: float = DEFAULT_RATE_HZ, audio: np.ndarray | None = None,
                   sample_rate: int | None = None, scheduler: SchedulerParams | None = None,
                   compose_params: ComposeParams | None = None,
-                  collision_stride: int = COLLISION_STRIDE) -> DialogueResult:
+                  collision_stride: int = COLLISION_STRIDE, first_segment: int = 0) -> DialogueResult:
     """Schedule, compose and audit a dialogue.
 
     Args:
@@ -465,6 +465,10 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
             ``alignment`` override its own.
         compose_params: composer parameters; ``rate_hz`` and the audio rate override.
         collision_stride: self-distance evaluation stride (1 = every sample).
+        first_segment: index of the script's first segment within a longer dialogue
+            that is planned piece by piece (:mod:`.streaming`): segment ``j`` draws
+            the style seed of segment ``first_segment + j``, so a piece styles its
+            gestures as the whole dialogue planned at once would. 0 for a whole script.
 
     Raises:
         InputError: bad inputs (unknown mode, unalignable timings, missing clip, ...).
@@ -485,6 +489,8 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
         raise InputError("plan_dialogue", "alignment", f"expected one of {ALIGNMENTS}, got {alignment!r}")
     if int(seed) != seed or seed < 0:
         raise InputError("plan_dialogue", "seed", f"expected a non-negative integer, got {seed!r}")
+    if int(first_segment) != first_segment or first_segment < 0:
+        raise InputError("plan_dialogue", "first_segment", f"expected a non-negative integer, got {first_segment!r}")
     if not isinstance(script, Script):
         script = Script.from_json(script)
     if not isinstance(robot, Robot):
@@ -525,7 +531,7 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
             raise InputError("library", seg.action, f"no clip for the action of segment {j}")
         if how == "type":
             missing.append(_missing_gesture(j, seg.action, clip, robot.name))
-        picked.append((j, seg, clip, str(how), _segment_seed(seed, j)))
+        picked.append((j, seg, clip, str(how), _segment_seed(seed, int(first_segment) + j)))
     # one beat per emotion (its style drawn from the dialogue's seed), prepared once and
     # shared by every segment: a fallback is small, and most are never played
     fb_seed = _segment_seed(seed, FALLBACK_SEED_SEGMENT)

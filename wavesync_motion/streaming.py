@@ -1,0 +1,423 @@
+"""Streaming planner: gestures and speech planned while the text is still arriving.
+
+A robot in conversation speaks before the whole answer exists (an LLM streams its
+tokens). :class:`StreamingPlanner` takes the text piece by piece (any fragment, down to
+one character, or whole :class:`~.script.Segment` objects), and as soon as a sentence
+is complete it plans that sentence, speech and motion, and returns it as a
+:class:`Chunk` that never changes afterwards::
+
+    planner = StreamingPlanner("g1", seed=0)
+    for fragment in token_stream:
+        for chunk in planner.feed(fragment):
+            play(chunk)                      # chunk.audio, chunk.t / chunk.q, chunk.words
+    for chunk in planner.close():            # the rest, then the planner is closed
+        play(chunk)
+
+**Commit rule** (``docs/streaming.md``). A chunk is one *commit group*: the sentences
+that became complete in one :meth:`StreamingPlanner.feed` call (or the rest, at
+:meth:`~StreamingPlanner.close`). The group is scripted, spoken and planned exactly as
+:func:`~.pipeline.plan_dialogue` plans a whole dialogue, with the whole group as the
+scheduler's look-ahead; its trajectory starts and ends at the rest pose with zero
+velocity and acceleration, so chunks join C2 whatever comes next, and nothing in a
+committed chunk depends on text that arrives later. The price: a gesture is never
+compressed or delayed for a gesture of a later group, each group's arm returns to rest
+before the next group speaks, and each group may have its own lead-in pause.
+Streaming a whole text in one piece is therefore one group: the offline plan.
+
+**Timeline.** Chunk ``k`` covers ``[t0, t1)`` on one global clock; ``t0`` is the
+previous chunk's ``t1`` (the first is 0). ``t1`` lies on the trajectory's sample grid
+(``n / rate_hz``) and is at least the end of the group's trajectory and of its audio:
+the trajectory is held at rest and the audio padded with silence up to it. Audio
+sample ``i`` of the concatenated audio plays at ``i / sample_rate``; a chunk's audio is
+samples ``round(t0 * sample_rate)`` to ``round(t1 * sample_rate)`` (so its start is
+within half an audio sample of ``t0``).
+
+Not thread-safe: one planner per conversation, fed from one thread.
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from . import limits
+from ._errors import InputError
+from .pipeline import DEFAULT_RATE_HZ, load_library, plan_dialogue
+from .robot import Robot
+from .script import Script, Segment, tokenize
+from .speech import Speech, synthesize
+from .speech.synthesis import DEFAULT_RATE_WPM
+from .wavefront import SchedulerParams
+from .words import WordTiming
+
+__all__ = ["Chunk", "StreamingPlanner", "complete_prefix"]
+
+#: Characters that close a sentence (the offline scripter's sentence ends).
+SENTENCE_END_CHARS = ".!?\u2026"
+#: Characters that may follow the closing punctuation and still belong to the sentence.
+CLOSING_CHARS = "\"')]}\u201d\u2019\u00bb"
+
+_END_RUN = f"[{re.escape(SENTENCE_END_CHARS)}]+[{re.escape(CLOSING_CHARS)}]*"
+#: A sentence end followed by white space: the next sentence has begun.
+_END_BEFORE_SPACE_RE = re.compile(_END_RUN + r"(?=\s)")
+#: A sentence end at the very end of the text received so far.
+_END_AT_END_RE = re.compile(_END_RUN + r"\Z")
+
+#: Schedule fields that are times on the dialogue's clock [s] (shifted to the global
+#: timeline in :attr:`Chunk.gestures`); the other ``*_s`` fields are durations.
+_GESTURE_TIME_FIELDS = ("target_s", "peak_s", "start_s", "end_s", "crossover_in_s", "crossover_out_s")
+
+
+def complete_prefix(text: str) -> int:
+    """Length of the longest prefix of ``text`` that consists of complete sentences.
+
+    A sentence is complete when its closing punctuation (``. ! ? …``, with any closing
+    quotes or brackets after it) is followed by white space, or ends the text. At the
+    end of the text a closing run is held back when more of it may still come: a
+    single ``.`` after a digit (``"3."`` of ``"3.5"``) and ``".."`` (an ellipsis being
+    typed); ``"..."``, ``"!"``, ``"?"`` and ``"."`` after a letter complete it.
+
+    Args:
+        text: the text received so far.
+
+    Returns:
+        The number of characters (0 when no sentence is complete).
+    """
+    end = 0
+    for m in _END_BEFORE_SPACE_RE.finditer(text):
+        end = m.end()
+    tail = _END_AT_END_RE.search(text)
+    if tail is not None:
+        run = tail.group(0).rstrip(CLOSING_CHARS)
+        before = text[:tail.start()][-1:]
+        held = run == ".." or (run == "." and before.isdigit())
+        if not held:
+            end = len(text)
+    return end
+
+
+def _ends_sentence(text: str) -> bool:
+    return _END_AT_END_RE.search(text.rstrip()) is not None
+
+
+@dataclass(frozen=True, eq=False)
+class Chunk:
+    """One committed piece of a streamed dialogue: speech and motion over ``[t0, t1)``.
+
+    Attributes:
+        index: 0, 1, 2, ... per planner.
+        t0: start on the global timeline [s] (the previous chunk's ``t1``; the first is 0.0).
+        t1: commit time [s]: everything before it is final.
+        audio: speech samples covering ``[t0, t1)``, int16, shape (n_samples,), mono;
+            silence after the group's speech.
+        sample_rate: of ``audio`` [Hz].
+        words: the words committed in this chunk, times on the global timeline [s].
+        t: trajectory sample times [s], shape (N,), in ``[t0, t1)`` at ``rate_hz``.
+        q: joint positions [rad], shape (N, n_joints).
+        qd: joint velocities [rad/s], shape (N, n_joints).
+        qdd: joint accelerations [rad/s^2], shape (N, n_joints).
+        joint_names: the joints of ``q``'s columns, shape (n_joints,).
+        gestures: the gestures planned in this chunk, as in ``schedule.json`` with
+            times shifted to the global timeline, ``segment`` counted over the whole
+            dialogue and ``stroke_s`` (the stroke peak, = ``peak_s``) added;
+            ``played_s`` is the window the trajectory plays, global [s].
+        final: True on the last chunk (from :meth:`StreamingPlanner.close`).
+        text: the text this chunk speaks (its segments' texts joined by spaces).
+        segments: the script segments committed in this chunk.
+        dropped: gestures replaced or dropped in this chunk (``schedule.json``'s
+            ``dropped`` records, ``segment`` counted over the whole dialogue).
+        rate_hz: the trajectory's sample rate [Hz].
+        audit_ok: the group's audit verdict (:attr:`~.pipeline.Audit.ok`); True for an
+            empty chunk.
+        speech_end_s: end of the group's speech on the global timeline [s] (``t0``
+            for an empty chunk); after it ``audio`` is silent.
+
+    Every array is read-only.
+    """
+
+    index: int
+    t0: float
+    t1: float
+    audio: np.ndarray
+    sample_rate: int
+    words: tuple[WordTiming, ...]
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    joint_names: tuple[str, ...]
+    gestures: tuple[dict, ...]
+    final: bool
+    text: str = ""
+    segments: tuple[Segment, ...] = ()
+    dropped: tuple[dict, ...] = ()
+    rate_hz: float = DEFAULT_RATE_HZ
+    audit_ok: bool = True
+    speech_end_s: float = field(default=math.nan)
+
+    @property
+    def duration_s(self) -> float:
+        """``t1 - t0`` [s]."""
+        return self.t1 - self.t0
+
+    def to_json(self) -> dict[str, Any]:
+        """Everything but the audio, JSON-serializable (arrays as lists of floats);
+        ``n_audio_samples`` gives the audio's length."""
+        return {
+            "index": self.index, "t0": self.t0, "t1": self.t1, "final": self.final,
+            "sample_rate": self.sample_rate, "n_audio_samples": int(len(self.audio)), "rate_hz": self.rate_hz,
+            "text": self.text, "speech_end_s": self.speech_end_s, "audit_ok": self.audit_ok,
+            "words": [{"word": w.text, "start": float(w.start_s), "end": float(w.end_s),
+                       "stress_s": float(w.stress_or_centre_s)} for w in self.words],
+            "joint_names": list(self.joint_names),
+            "t": self.t.tolist(), "q": self.q.tolist(), "qd": self.qd.tolist(), "qdd": self.qdd.tolist(),
+            "gestures": [dict(g) for g in self.gestures],
+            "dropped": [dict(d) for d in self.dropped],
+        }
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a = np.array(a, copy=True)
+    a.setflags(write=False)
+    return a
+
+
+class StreamingPlanner:
+    """Plans a dialogue sentence by sentence as its text arrives (module doc).
+
+    Args:
+        robot: a :class:`~.robot.Robot`, a robot name or a profile path.
+        library: a :class:`~.library.GestureLibrary`, a folder, or None for the robot's
+            shipped library.
+        mode: ``fluent`` (default), ``full``, ``no_siw``, ``no_dmp`` or ``no_wavefront``.
+        seed: style seed; segment ``j`` of the dialogue draws the style seed it would
+            draw offline, so the same text and seed give the same chunks.
+        rate_hz: trajectory rate [Hz].
+        scripter: text -> :class:`~.script.Script` for raw text; None is the offline
+            scripter (:func:`~.scripter.script_from_text` with the library's vocabulary
+            and gesture types). It is called on complete sentences only.
+        alignment: ``stroke`` (default) or ``overlap``.
+        voice, rate_wpm: eSpeak NG voice and speaking rate [words/min].
+        scheduler: scheduler parameters (as :func:`~.pipeline.plan_dialogue`).
+        synthesizer: script -> :class:`~.speech.Speech` of one commit group; None is
+            eSpeak NG (:func:`~.speech.synthesize` with ``voice`` and ``rate_wpm``).
+
+    Raises:
+        InputError: unknown robot, library or mode.
+    """
+
+    def __init__(self, robot: str | os.PathLike | Robot = "g1", library=None, *, mode: str = "fluent",
+                 seed: int = 0, rate_hz: float = DEFAULT_RATE_HZ,
+                 scripter: Callable[[str], Script] | None = None, alignment: str = "stroke", voice: str = "en",
+                 rate_wpm: int = DEFAULT_RATE_WPM, scheduler: SchedulerParams | None = None,
+                 synthesizer: Callable[[Script], Speech] | None = None):
+        from .wavefront import ALIGNMENTS, MODES
+
+        if mode not in MODES:
+            raise InputError("StreamingPlanner", "mode", f"expected one of {MODES}, got {mode!r}")
+        if alignment not in ALIGNMENTS:
+            raise InputError("StreamingPlanner", "alignment", f"expected one of {ALIGNMENTS}, got {alignment!r}")
+        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise InputError("StreamingPlanner", "seed", f"expected a non-negative integer, got {seed!r}")
+        if isinstance(rate_hz, bool) or not isinstance(rate_hz, (int, float)) or not rate_hz > 0 \
+                or not math.isfinite(rate_hz):
+            raise InputError("StreamingPlanner", "rate_hz", f"expected a positive rate [Hz], got {rate_hz!r}")
+        self.robot = robot if isinstance(robot, Robot) else Robot.load(robot)
+        self.library = library if library is not None and not isinstance(library, (str, os.PathLike)) \
+            else load_library(self.robot, library)
+        self.mode = mode
+        self.alignment = alignment
+        self.seed = int(seed)
+        self.rate_hz = float(rate_hz)
+        self.voice = voice
+        self.rate_wpm = rate_wpm
+        self.scheduler = scheduler
+        if scripter is None:
+            from .scripter import script_from_text
+
+            vocabulary, types = self.library.vocabulary(), self.library.types()
+
+            def scripter(text: str) -> Script:
+                return script_from_text(text, vocabulary, types)
+        self._scripter: Callable[[str], Script] = scripter
+        if synthesizer is None:
+            kwargs = {"rate_wpm": rate_wpm} if rate_wpm != DEFAULT_RATE_WPM else {}
+
+            def synthesizer(script: Script) -> Speech:
+                return synthesize(script, voice=voice, **kwargs)
+        self._synthesizer: Callable[[Script], Speech] = synthesizer
+        self._buffer = ""                       # text received, not yet part of a complete sentence
+        self._pending: list[Segment] = []       # segments received, waiting for their sentence's end
+        self._samples = 0                       # trajectory samples committed
+        self._segments = 0                      # segments committed
+        self._chunks = 0
+        self._sample_rate: int | None = None
+        self.closed = False
+
+    # ---- public API
+
+    @property
+    def t_committed_s(self) -> float:
+        """The latest commit time [s] (``t1`` of the last chunk; 0 before the first)."""
+        return self._samples / self.rate_hz
+
+    @property
+    def buffered_text(self) -> str:
+        """The text received that is not yet part of a complete sentence."""
+        return self._buffer
+
+    def feed(self, text_or_segment: str | Segment) -> list[Chunk]:
+        """Add text (any fragment) or a whole segment; return the chunks now final.
+
+        A text fragment is appended to what was received; every sentence it completes
+        is committed (one chunk for all of them). A :class:`~.script.Segment` is
+        taken as scripted (after scripting any text received before it, as it is);
+        it commits the segments received so far when its text ends a sentence.
+
+        Raises:
+            InputError: not a str or a Segment, the planner is closed, the received
+                text exceeds the ``TEXT_CHARS`` limit, or the scripter rejects it.
+        """
+        if self.closed:
+            raise InputError("StreamingPlanner", "feed", "the planner is closed (close() was called)")
+        if isinstance(text_or_segment, Segment):
+            pending = self._pending + self._script(self._buffer) + [text_or_segment]
+            if not _ends_sentence(text_or_segment.text):
+                self._pending, self._buffer = pending, ""
+                return []
+            chunk = self._commit(pending, final=False)
+            self._pending, self._buffer = [], ""
+            return [chunk]
+        if not isinstance(text_or_segment, str):
+            raise InputError("StreamingPlanner", "feed",
+                             f"expected a str or a Segment, got {type(text_or_segment).__name__}")
+        buffer = self._buffer + text_or_segment
+        limits.check("TEXT_CHARS", len(buffer), "StreamingPlanner", "feed", f"{len(buffer):,} characters")
+        end = complete_prefix(buffer)
+        if end == 0:
+            self._buffer = buffer
+            return []
+        pending = self._pending + self._script(buffer[:end])
+        if not pending:         # only punctuation was completed
+            self._buffer = buffer[end:]
+            return []
+        chunk = self._commit(pending, final=False)
+        self._pending, self._buffer = [], buffer[end:]
+        return [chunk]
+
+    def close(self) -> list[Chunk]:
+        """Commit everything received (an unfinished sentence as it is) and close.
+
+        Returns:
+            One chunk with ``final=True``: the rest of the dialogue, or an empty chunk
+            (``t0 == t1``, no samples) when every sentence was already committed.
+
+        Raises:
+            InputError: the planner is already closed.
+        """
+        if self.closed:
+            raise InputError("StreamingPlanner", "close", "the planner is closed (close() was called)")
+        pending = self._pending + self._script(self._buffer)
+        chunk = self._commit(pending, final=True) if pending else self._empty_chunk()
+        self._pending, self._buffer = [], ""
+        self.closed = True
+        return [chunk]
+
+    # ---- internals
+
+    def _script(self, text: str) -> list[Segment]:
+        """The segments of ``text`` (none when it has no words)."""
+        if not text.strip() or not tokenize(text):
+            return []
+        script = self._scripter(text)
+        if not isinstance(script, Script):
+            raise InputError("StreamingPlanner", "scripter",
+                             f"the scripter must return a Script, got {type(script).__name__}")
+        return list(script.segments)
+
+    def _rate_of_audio(self) -> int:
+        if self._sample_rate is None:
+            from .speech._espeak import engine
+
+            self._sample_rate = int(engine().sample_rate)
+        return self._sample_rate
+
+    def _empty_chunk(self) -> Chunk:
+        n = len(self.robot.joint_names)
+        t0 = self.t_committed_s
+        empty = np.zeros((0, n))
+        chunk = Chunk(self._chunks, t0, t0, _frozen(np.zeros(0, np.int16)), self._rate_of_audio(), (),
+                      _frozen(np.zeros(0)), _frozen(empty), _frozen(empty), _frozen(empty),
+                      tuple(self.robot.joint_names), (), True, rate_hz=self.rate_hz, speech_end_s=t0)
+        self._chunks += 1
+        return chunk
+
+    def _commit(self, segments: list[Segment], *, final: bool) -> Chunk:
+        """Speak and plan ``segments`` as one group; the chunk (state advanced only on success)."""
+        script = Script(segments=tuple(segments))
+        speech = self._synthesizer(script)
+        res = plan_dialogue(script, speech.timings, self.robot, self.library, mode=self.mode,
+                            alignment=self.alignment, seed=self.seed, rate_hz=self.rate_hz, audio=speech.audio,
+                            sample_rate=speech.sample_rate, scheduler=self.scheduler,
+                            first_segment=self._segments)
+        sr = int(res.sample_rate or speech.sample_rate)
+        tr = res.trajectory
+        audio = np.asarray(res.audio if res.audio is not None else speech.audio, dtype=np.int16)
+        rate = self.rate_hz
+        k0 = self._samples
+        t0 = k0 / rate
+        a0 = round(t0 * sr)
+        n = max(len(tr.t), math.ceil(len(audio) * rate / sr))
+        while round((k0 + n) * sr / rate) - a0 < len(audio):    # float rounding: never cut the speech
+            n += 1
+        t1 = (k0 + n) / rate
+        q = np.asarray(tr.q, dtype=float)
+        pad = n - q.shape[0]
+        zeros = np.zeros((pad, q.shape[1]))
+        qd = np.asarray(tr.qd, dtype=float) if tr.qd is not None else np.gradient(q, 1.0 / rate, axis=0)
+        qdd = np.asarray(tr.qdd, dtype=float) if tr.qdd is not None else np.gradient(qd, 1.0 / rate, axis=0)
+        q = np.vstack([q, np.repeat(q[-1:], pad, axis=0)])   # held at the rest pose it ends in
+        qd = np.vstack([qd, zeros])
+        qdd = np.vstack([qdd, zeros])
+        n_audio = round(t1 * sr) - a0
+        audio = np.concatenate([audio, np.zeros(n_audio - len(audio), np.int16)])
+        words = tuple(_shift_word(w, t0) for w in res.timings.words)
+        doc = res.schedule_json()
+        gestures = tuple(_shift_gesture(g, t0, self._segments) for g in doc["gestures"])
+        dropped = tuple({**d, "segment": int(d["segment"]) + self._segments}
+                        for d in doc.get("dropped", []))
+        chunk = Chunk(
+            index=self._chunks, t0=t0, t1=t1, audio=_frozen(audio), sample_rate=sr, words=words,
+            t=_frozen((k0 + np.arange(n)) / rate), q=_frozen(q), qd=_frozen(qd), qdd=_frozen(qdd),
+            joint_names=tuple(tr.joint_names), gestures=gestures, final=final,
+            text=" ".join(s.text for s in segments), segments=tuple(segments), dropped=dropped, rate_hz=rate,
+            audit_ok=bool(res.audit.ok), speech_end_s=t0 + len(res.audio if res.audio is not None else []) / sr)
+        self._samples += n
+        self._segments += len(segments)
+        self._chunks += 1
+        self._sample_rate = sr
+        return chunk
+
+
+def _shift_word(w: WordTiming, dt: float) -> WordTiming:
+    from dataclasses import replace
+
+    return replace(w, start_s=float(w.start_s) + dt, end_s=float(w.end_s) + dt,
+                   stress_s=None if w.stress_s is None else float(w.stress_s) + dt)
+
+
+def _shift_gesture(g: dict, dt: float, first_segment: int) -> dict:
+    out = dict(g)
+    for k in _GESTURE_TIME_FIELDS:
+        if out.get(k) is not None:
+            out[k] = float(out[k]) + dt
+    if out.get("played_s") is not None:
+        out["played_s"] = [float(x) + dt for x in out["played_s"]]
+    out["segment"] = int(out["segment"]) + first_segment
+    out["stroke_s"] = out["peak_s"]
+    return out
