@@ -40,7 +40,7 @@ import math
 import os
 import re
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -206,6 +206,10 @@ class StreamingPlanner:
         scheduler: scheduler parameters (as :func:`~.pipeline.plan_dialogue`).
         synthesizer: script -> :class:`~.speech.Speech` of one commit group; None is
             eSpeak NG (:func:`~.speech.synthesize` with ``voice`` and ``rate_wpm``).
+        min_words: look-ahead floor: complete sentences are held back until the group
+            has at least this many words (:meth:`close` commits whatever is left).
+            0 (default) commits every sentence as soon as it ends; a larger value
+            trades latency for a scheduler that sees more of what follows.
 
     Raises:
         InputError: unknown robot, library or mode.
@@ -215,7 +219,7 @@ class StreamingPlanner:
                  seed: int = 0, rate_hz: float = DEFAULT_RATE_HZ,
                  scripter: Callable[[str], Script] | None = None, alignment: str = "stroke", voice: str = "en",
                  rate_wpm: int = DEFAULT_RATE_WPM, scheduler: SchedulerParams | None = None,
-                 synthesizer: Callable[[Script], Speech] | None = None):
+                 synthesizer: Callable[[Script], Speech] | None = None, min_words: int = 0):
         from .wavefront import ALIGNMENTS, MODES
 
         if mode not in MODES:
@@ -244,6 +248,9 @@ class StreamingPlanner:
 
             def scripter(text: str) -> Script:
                 return script_from_text(text, vocabulary, types)
+        if isinstance(min_words, bool) or not isinstance(min_words, int) or min_words < 0:
+            raise InputError("StreamingPlanner", "min_words", f"expected a non-negative integer, got {min_words!r}")
+        self.min_words = min_words
         self._scripter: Callable[[str], Script] = scripter
         if synthesizer is None:
             kwargs = {"rate_wpm": rate_wpm} if rate_wpm != DEFAULT_RATE_WPM else {}
@@ -257,6 +264,8 @@ class StreamingPlanner:
         self._segments = 0                      # segments committed
         self._chunks = 0
         self._sample_rate: int | None = None
+        self._speech_s = 0.0                    # speech committed, pauses excluded [s]
+        self._silence_s = 0.0                   # pauses committed (scheduler, composer, lead-ins) [s]
         self.closed = False
 
     # ---- public API
@@ -287,7 +296,7 @@ class StreamingPlanner:
             raise InputError("StreamingPlanner", "feed", "the planner is closed (close() was called)")
         if isinstance(text_or_segment, Segment):
             pending = self._pending + self._script(self._buffer) + [text_or_segment]
-            if not _ends_sentence(text_or_segment.text):
+            if not _ends_sentence(text_or_segment.text) or self._held(pending):
                 self._pending, self._buffer = pending, ""
                 return []
             chunk = self._commit(pending, final=False)
@@ -303,8 +312,8 @@ class StreamingPlanner:
             self._buffer = buffer
             return []
         pending = self._pending + self._script(buffer[:end])
-        if not pending:         # only punctuation was completed
-            self._buffer = buffer[end:]
+        if not pending or self._held(pending):     # only punctuation was completed, or too few words
+            self._pending, self._buffer = pending, buffer[end:]
             return []
         chunk = self._commit(pending, final=False)
         self._pending, self._buffer = [], buffer[end:]
@@ -329,6 +338,23 @@ class StreamingPlanner:
         return [chunk]
 
     # ---- internals
+
+    def _held(self, pending: list[Segment]) -> bool:
+        return sum(len(s.words) for s in pending) < self.min_words
+
+    def _params(self, speech: Speech) -> SchedulerParams | None:
+        """The scheduler parameters of the next group: ``fluent``'s silence budget is a
+        share of the dialogue's speech so far, so a group may spend what the earlier
+        groups left unused (the first group's budget is the offline one)."""
+        if self.mode != "fluent" or self._speech_s == 0.0:
+            return self.scheduler
+        params = self.scheduler or SchedulerParams()
+        words = speech.timings.words
+        own = float(words[-1].end_s - words[0].start_s) if words else 0.0
+        if own <= 0.0:
+            return self.scheduler
+        allowed = params.max_silence_fraction * (self._speech_s + own) - self._silence_s
+        return replace(params, max_silence_fraction=max(params.max_silence_fraction, allowed / own))
 
     def _script(self, text: str) -> list[Segment]:
         """The segments of ``text`` (none when it has no words)."""
@@ -363,7 +389,7 @@ class StreamingPlanner:
         speech = self._synthesizer(script)
         res = plan_dialogue(script, speech.timings, self.robot, self.library, mode=self.mode,
                             alignment=self.alignment, seed=self.seed, rate_hz=self.rate_hz, audio=speech.audio,
-                            sample_rate=speech.sample_rate, scheduler=self.scheduler,
+                            sample_rate=speech.sample_rate, scheduler=self._params(speech),
                             first_segment=self._segments)
         sr = int(res.sample_rate or speech.sample_rate)
         tr = res.trajectory
@@ -401,12 +427,13 @@ class StreamingPlanner:
         self._segments += len(segments)
         self._chunks += 1
         self._sample_rate = sr
+        words_in = speech.timings.words
+        self._speech_s += float(words_in[-1].end_s - words_in[0].start_s) if words_in else 0.0
+        self._silence_s += float(res.plan.total_delay_s)
         return chunk
 
 
 def _shift_word(w: WordTiming, dt: float) -> WordTiming:
-    from dataclasses import replace
-
     return replace(w, start_s=float(w.start_s) + dt, end_s=float(w.end_s) + dt,
                    stress_s=None if w.stress_s is None else float(w.stress_s) + dt)
 

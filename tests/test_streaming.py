@@ -1,0 +1,253 @@
+"""The streaming planner: its contract, seams, immutability, and equality with the offline plan."""
+from __future__ import annotations
+
+import copy
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wavesync_motion import InputError
+from wavesync_motion.feasibility import check_limits
+from wavesync_motion.pipeline import load_library, plan_dialogue
+from wavesync_motion.script import Script, Segment
+from wavesync_motion.scripter import script_from_text
+from wavesync_motion.speech import synthesize
+from wavesync_motion.streaming import Chunk, StreamingPlanner, complete_prefix
+
+#: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
+pytestmark = pytest.mark.numerics
+
+SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
+THREE = ("Hello everyone, welcome to our research space. This issue may seem small, but it has significant "
+         "consequences. Stop right there!")
+
+
+@pytest.fixture(scope="module")
+def g1_library(g1):
+    return load_library(g1)
+
+
+def _stream(planner: StreamingPlanner, pieces) -> list[Chunk]:
+    chunks: list[Chunk] = []
+    for p in pieces:
+        chunks += planner.feed(p)
+    return chunks + planner.close()
+
+
+@pytest.fixture(scope="module")
+def word_by_word(g1, g1_library):
+    """THREE fed word by word, with a copy of every chunk taken when it was returned."""
+    planner = StreamingPlanner(g1, g1_library, seed=0)
+    chunks, copies, fed_after = [], [], []
+    words = THREE.split(" ")
+    for k, w in enumerate(words):
+        new = planner.feed(w + (" " if k + 1 < len(words) else ""))
+        chunks += new
+        copies += [copy.deepcopy(c) for c in new]
+        fed_after += [k] * len(new)
+    new = planner.close()
+    chunks += new
+    copies += [copy.deepcopy(c) for c in new]
+    return planner, chunks, copies, fed_after
+
+
+def test_complete_prefix_rules():
+    assert complete_prefix("Hello there") == 0
+    assert complete_prefix("Hello there. And") == len("Hello there.")
+    assert complete_prefix("Stop!") == 5 and complete_prefix('He said "stop." Then') == len('He said "stop."')
+    assert complete_prefix("It is 3.") == 0            # "3.5" may follow
+    assert complete_prefix("Wait..") == 0              # an ellipsis being typed
+    assert complete_prefix("Wait...") == 7 and complete_prefix("Wait\u2026") == 5
+    assert complete_prefix("One. Two? Three") == len("One. Two?")
+
+
+def test_contract_fields_and_json(word_by_word, g1):
+    _, chunks, _, _ = word_by_word
+    assert [c.index for c in chunks] == list(range(len(chunks)))
+    assert [c.final for c in chunks] == [False] * (len(chunks) - 1) + [True]
+    for c in chunks:
+        n = len(c.t)
+        assert c.q.shape == c.qd.shape == c.qdd.shape == (n, len(g1.joint_names))
+        assert c.joint_names == tuple(g1.joint_names)
+        assert c.audio.dtype == np.int16 and c.audio.ndim == 1 and c.sample_rate > 0
+        assert len(c.audio) == round(c.t1 * c.sample_rate) - round(c.t0 * c.sample_rate)
+        assert not c.q.flags.writeable and not c.audio.flags.writeable
+        for w in c.words:
+            assert c.t0 <= w.start_s <= w.end_s <= c.speech_end_s + 1e-9 <= c.t1 + 1e-9
+        for g in c.gestures:
+            assert {"label", "segment", "start_s", "stroke_s", "end_s"} <= set(g)
+            assert c.t0 - 1e-9 <= g["played_s"][0] <= g["played_s"][1] <= c.t1 + 1e-9
+        doc = json.loads(json.dumps(c.to_json()))
+        assert doc["t0"] == c.t0 and doc["t1"] == c.t1 and len(doc["q"]) == n and "audio" not in doc
+    # one chunk per sentence (each completes in its own feed), plus the empty final one
+    assert [c.text for c in chunks[:3]] == ["Hello everyone, welcome to our research space.",
+                                            "This issue may seem small, but it has significant consequences.",
+                                            "Stop right there!"]
+    assert chunks[-1].duration_s == 0.0 and len(chunks[-1].t) == 0
+
+
+def test_global_times_contiguous(word_by_word):
+    _, chunks, _, _ = word_by_word
+    assert chunks[0].t0 == 0.0
+    for a, b in zip(chunks, chunks[1:]):
+        assert b.t0 == a.t1
+    t = np.concatenate([c.t for c in chunks])
+    rate = chunks[0].rate_hz
+    np.testing.assert_allclose(np.diff(t), 1.0 / rate, rtol=0, atol=1e-9)
+    audio = np.concatenate([c.audio for c in chunks])
+    assert len(audio) == round(chunks[-1].t1 * chunks[0].sample_rate)
+    # word times increase across chunks; segments count over the whole dialogue
+    starts = [w.start_s for c in chunks for w in c.words]
+    assert starts == sorted(starts)
+    segs = [g["segment"] for c in chunks for g in c.gestures]
+    assert segs == sorted(segs) and max(segs) >= 3
+
+
+def test_c2_at_seams_and_limits(word_by_word, g1):
+    _, chunks, _, _ = word_by_word
+    t = np.concatenate([c.t for c in chunks])
+    q = np.concatenate([c.q for c in chunks])
+    qd = np.concatenate([c.qd for c in chunks])
+    qdd = np.concatenate([c.qdd for c in chunks])
+    dt = 1.0 / chunks[0].rate_hz
+    seams = np.cumsum([len(c.t) for c in chunks if len(c.t)])[:-1]
+    assert len(seams) >= 2
+    for k in seams:     # the seam: both sides at rest, nothing jumps
+        for arr, lim in ((q, g1.velocity_limit), (qd, g1.acceleration_limit)):
+            assert np.all(np.abs(arr[k] - arr[k - 1]) <= lim * dt + 1e-9)
+        assert np.all(np.abs(qdd[k] - qdd[k - 1]) <= g1.jerk_limit * dt + 1e-9)
+        np.testing.assert_array_equal(qd[k - 1], 0.0)
+        np.testing.assert_array_equal(qd[k], 0.0)
+    # the whole concatenated plan within the position, velocity, acceleration and jerk limits
+    rep = check_limits(t, q, g1.lower, g1.upper, g1.velocity_limit, g1.acceleration_limit, jerk=g1.jerk_limit)
+    assert rep.ok, rep
+
+
+def test_committed_chunks_never_change(word_by_word):
+    _, chunks, copies, fed_after = word_by_word
+    assert fed_after[0] == THREE.split(" ").index("space.")     # committed as soon as its sentence ended
+    for c, snap in zip(chunks, copies):
+        for name in ("t", "q", "qd", "qdd", "audio"):
+            np.testing.assert_array_equal(getattr(c, name), getattr(snap, name))
+        assert (c.t0, c.t1, c.words, c.gestures, c.final) == (snap.t0, snap.t1, snap.words, snap.gestures, snap.final)
+
+
+def test_one_piece_equals_the_offline_plan(g1, g1_library):
+    """S1's text (eSpeak NG gives it identical audio on every call): default synthesis on both sides."""
+    text = " ".join(s.text for s in Script.from_json(SCENARIOS / "s1_greeting.json").segments)
+    planner = StreamingPlanner(g1, g1_library, seed=3)
+    chunks = planner.feed(text) + planner.close()
+    script = script_from_text(text, g1_library.vocabulary(), g1_library.types())
+    sp = synthesize(script)
+    off = plan_dialogue(script, sp.timings, g1, g1_library, seed=3, audio=sp.audio, sample_rate=sp.sample_rate)
+    _assert_offline(chunks, off)
+
+
+def test_one_piece_of_three_sentences_equals_the_offline_plan(g1, g1_library):
+    """Three sentences in one feed are one group: the offline plan. eSpeak NG carries state between calls
+    (the audio of some texts alternates between two versions), so both sides use one synthesis."""
+    script = script_from_text(THREE, g1_library.vocabulary(), g1_library.types())
+    sp = synthesize(script)
+
+    def synth(s: Script):
+        assert s == script
+        return sp
+
+    planner = StreamingPlanner(g1, g1_library, seed=0, synthesizer=synth)
+    chunks = planner.feed(THREE) + planner.close()
+    off = plan_dialogue(script, sp.timings, g1, g1_library, seed=0, audio=sp.audio, sample_rate=sp.sample_rate)
+    _assert_offline(chunks, off)
+
+
+def _assert_offline(chunks, off):
+    assert len(chunks) == 2 and chunks[1].final and len(chunks[1].t) == 0
+    c = chunks[0]
+    tr = off.trajectory
+    n = len(tr.t)
+    np.testing.assert_array_equal(c.t[:n], tr.t)
+    np.testing.assert_array_equal(c.q[:n], tr.q)
+    np.testing.assert_array_equal(c.qd[:n], tr.qd)
+    np.testing.assert_array_equal(c.qdd[:n], tr.qdd)
+    np.testing.assert_array_equal(c.audio[:len(off.audio)], off.audio)
+    assert c.words == tuple(off.timings.words)
+    # past the offline plan: the rest pose held and silence, to the next trajectory sample
+    np.testing.assert_array_equal(c.q[n:], np.repeat(tr.q[-1:], len(c.q) - n, axis=0))
+    assert not np.any(c.audio[len(off.audio):]) and len(c.t) - n <= 1 + len(off.audio) * c.rate_hz / c.sample_rate
+    doc = off.schedule_json()["gestures"]
+    assert [g["label"] for g in c.gestures] == [g["label"] for g in doc]
+    assert [g["stroke_s"] for g in c.gestures] == [g["peak_s"] for g in doc]
+
+
+def test_word_by_word_s2_text(g1, g1_library):
+    text = " ".join(s.text for s in Script.from_json(SCENARIOS / "s2_casual.json").segments)
+    planner = StreamingPlanner(g1, g1_library)
+    pieces = [w + " " for w in text.split(" ")]
+    out = [planner.feed(p) for p in pieces]
+    assert all(not o for o in out[:-1]) and len(out[-1]) == 1      # one sentence: committed at its full stop
+    chunks = out[-1] + planner.close()
+    assert tuple(w.text for w in chunks[0].words) == Script.from_json(SCENARIOS / "s2_casual.json").words
+    assert chunks[0].audit_ok and chunks[0].gestures and chunks[1].final
+
+
+def test_char_by_char_and_segments(g1, g1_library):
+    """Single characters, and segments fed as objects (a segment ending a sentence commits)."""
+    planner = StreamingPlanner(g1, g1_library)
+    chunks = _stream(planner, list("Stop! Wait"))
+    assert [c.text for c in chunks] == ["Stop!", "Wait"] and chunks[-1].final
+    script = Script.from_json(SCENARIOS / "s5_thinking.json")
+    planner = StreamingPlanner(g1, g1_library)
+    got = [planner.feed(seg) for seg in script.segments]
+    assert [len(g) for g in got] == [1, 1]          # "Wait a moment..." and "Let's see what we can do."
+    assert got[1][0].t0 == got[0][0].t1 and [s.text for s in got[1][0].segments] == ["Let's see what we can do."]
+    assert all(g["segment"] == 0 for g in got[0][0].gestures + got[0][0].dropped)
+    # held back until 8 words: one group, the offline plan of the scene
+    planner = StreamingPlanner(g1, g1_library, min_words=8)
+    assert planner.feed(script.segments[0]) == []
+    (one,) = planner.feed(script.segments[1])
+    sp = synthesize(script)
+    off = plan_dialogue(script, sp.timings, g1, g1_library, audio=sp.audio, sample_rate=sp.sample_rate)
+    np.testing.assert_array_equal(one.q[:len(off.trajectory.q)], off.trajectory.q)
+
+
+def test_feed_after_close_raises(g1, g1_library):
+    planner = StreamingPlanner(g1, g1_library)
+    planner.feed("Hello")
+    assert planner.close()[0].final
+    with pytest.raises(InputError, match="closed"):
+        planner.feed("more")
+    with pytest.raises(InputError, match="closed"):
+        planner.close()
+
+
+@pytest.mark.parametrize("bad", [3, None, b"bytes", ["Hello."], {"text": "Hello."}])
+def test_bad_input(bad, g1, g1_library):
+    planner = StreamingPlanner(g1, g1_library)
+    with pytest.raises(InputError, match="expected a str or a Segment"):
+        planner.feed(bad)
+    assert planner.feed("Fine.")            # the planner is still usable
+
+
+def test_bad_arguments(g1, g1_library):
+    with pytest.raises(InputError, match="mode"):
+        StreamingPlanner(g1, g1_library, mode="fast")
+    with pytest.raises(InputError, match="seed"):
+        StreamingPlanner(g1, g1_library, seed=-1)
+    with pytest.raises(InputError, match="rate_hz"):
+        StreamingPlanner(g1, g1_library, rate_hz=0)
+
+
+def test_punctuation_only_and_empty_close(g1, g1_library):
+    planner = StreamingPlanner(g1, g1_library)
+    assert planner.feed("... ") == [] and planner.feed("") == []
+    (last,) = planner.close()
+    assert last.final and last.t0 == last.t1 == 0.0 and last.q.shape == (0, len(g1.joint_names))
+
+
+def test_segment_after_unfinished_text(g1, g1_library):
+    planner = StreamingPlanner(g1, g1_library)
+    assert planner.feed("Hello everyone") == []
+    seg = Segment(text="stop!", words=("stop",), weights=(1.0,), emphasis=(0, 0), action="stop")
+    (chunk,) = planner.feed(seg)
+    assert [w.text for w in chunk.words] == ["Hello", "everyone", "stop"] and chunk.segments[-1] == seg
