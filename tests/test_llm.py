@@ -459,3 +459,158 @@ def test_cli_timeout_is_validated(monkeypatch, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["say", TEXT, "--llm", "--llm-timeout", "-2"])
     assert exc.value.code == 2 and "--llm-timeout: expected a positive number" in capsys.readouterr().err
+
+
+# --- streaming (server-sent events, a line-delimited script) ---------------------------------------------
+
+from wavesync_motion.llm import stream_script_from_llm  # noqa: E402
+
+#: pause between two streamed tokens [s] (a local model on CPU: 10-50 tokens/s)
+TOKEN_DELAY_S = 0.005
+
+
+class SSEServer:
+    """Streams ``content`` as chat-completion chunks (a few characters per event, like tokens),
+    then ``data: [DONE]``; ``drop_after`` events in, it closes the connection without [DONE]."""
+
+    def __init__(self, content, drop_after=None, token_chars=4, delay_s=TOKEN_DELAY_S):
+        self.requests = []
+        outer = self
+
+        class Handler(BaseHTTPRequestHandler):
+            def log_message(self, *args):
+                pass
+
+            def do_POST(self):
+                body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+                outer.requests.append({"headers": dict(self.headers), "body": body})
+                self.send_response(200)
+                self.send_header("Content-Type", "text/event-stream")
+                self.send_header("Cache-Control", "no-cache")
+                self.end_headers()
+                pieces = [content[i:i + token_chars] for i in range(0, len(content), token_chars)]
+                try:
+                    self.wfile.write(b": keep-alive\n\n")
+                    for k, piece in enumerate(pieces):
+                        if drop_after is not None and k == drop_after:
+                            self.wfile.flush()
+                            self.connection.shutdown(socket.SHUT_RDWR)
+                            return
+                        event = {"id": "c", "object": "chat.completion.chunk",
+                                 "choices": [{"index": 0, "delta": {"content": piece}, "finish_reason": None}]}
+                        self.wfile.write(b"data: " + json.dumps(event).encode() + b"\n\n")
+                        self.wfile.flush()
+                        time.sleep(delay_s)
+                    self.wfile.write(b'data: {"choices": [{"index": 0, "delta": {}, "finish_reason": "stop"}]}\n\n')
+                    self.wfile.write(b"data: [DONE]\n\n")
+                except (BrokenPipeError, ConnectionResetError):
+                    pass
+
+        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.01},
+                                       daemon=True)
+        self.thread.start()
+        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}"
+
+    def close(self):
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+
+@pytest.fixture
+def sse():
+    servers = []
+
+    def start(content, **kw):
+        s = SSEServer(content, **kw)
+        servers.append(s)
+        return s
+
+    yield start
+    for s in servers:
+        s.close()
+
+
+LINES = "\n".join(json.dumps(seg) for seg in GOOD["sequence"]) + "\n"
+
+
+def test_stream_yields_segments_as_their_lines_complete(sse):
+    srv = sse(LINES)
+    t0 = time.perf_counter()
+    arrivals = []
+    segs = []
+    for seg in stream_script_from_llm(TEXT, cfg(srv.url)):
+        arrivals.append(time.perf_counter() - t0)
+        segs.append(seg)
+    total = time.perf_counter() - t0
+    assert [s.text for s in segs] == ["Hello everyone,", "welcome to our lab."]
+    assert segs[1].action == "welcome" and segs[0].emphasis == (0, 0)
+    # the first segment came while the second was still streaming
+    n_events = -(-len(LINES) // 4)
+    first_line_events = -(-(len(LINES.split("\n")[0]) + 1) // 4)
+    assert arrivals[0] < total - (n_events - first_line_events - 2) * TOKEN_DELAY_S
+    req = srv.requests[0]
+    assert req["body"]["stream"] is True and req["headers"]["Accept"] == "text/event-stream"
+    assert req["headers"]["Authorization"] == f"Bearer {SECRET}"
+
+
+def test_stream_without_final_newline_and_with_blank_lines(sse):
+    srv = sse("\n" + LINES.rstrip("\n"), token_chars=1, delay_s=0.0)
+    assert len(list(stream_script_from_llm(TEXT, cfg(srv.url)))) == 2
+
+
+def test_dropped_stream_keeps_the_complete_segments(sse):
+    first_line = len(LINES.split("\n")[0]) + 1
+    srv = sse(LINES, drop_after=first_line // 4 + 3)       # a few events into the second line
+    got = []
+    with pytest.raises(LLMError, match=r"without \[DONE\] after 1 complete segment"):
+        for seg in stream_script_from_llm(TEXT, cfg(srv.url)):
+            got.append(seg)
+    assert [s.text for s in got] == ["Hello everyone,"]
+
+
+def test_dropped_stream_with_fallback_scripts_the_rest_offline(sse, caplog):
+    first_line = len(LINES.split("\n")[0]) + 1
+    srv = sse(LINES, drop_after=first_line // 4 + 3)
+    with caplog.at_level(logging.WARNING):
+        segs = list(stream_script_from_llm(TEXT, cfg(srv.url), fallback=True))
+    assert segs[0].text == "Hello everyone," and " ".join(s.text for s in segs[1:]) == "welcome to our lab."
+    assert "after 2 of 6 words" in caplog.text
+
+
+@pytest.mark.parametrize("content, match", [
+    ('{"text": "Hello there,", "emphasized_word": null, "word_importance": {}, "body_language": {"action": null}}\n',
+     "not the next words"),
+    ("not json\n", "not JSON"),
+    (json.dumps({**GOOD["sequence"][0], "body_language": {"action": "juggle"}}) + "\n", "unknown gesture"),
+    (json.dumps(GOOD["sequence"][0]) + "\n", "after 2 of the text's 6 words"),
+])
+def test_invalid_stream_is_an_llm_error(sse, content, match):
+    srv = sse(content)
+    with pytest.raises(LLMError, match=match):
+        list(stream_script_from_llm(TEXT, cfg(srv.url)))
+
+
+def test_stream_deadline_and_unreachable(sse):
+    srv = sse(LINES, token_chars=1, delay_s=0.05)
+    t0 = time.perf_counter()
+    with pytest.raises(LLMError, match="timeout"):
+        list(stream_script_from_llm(TEXT, cfg(srv.url, timeout_s=0.5)))
+    assert time.perf_counter() - t0 < 2.0
+    with pytest.raises(LLMError, match="cannot connect|failed after"):
+        list(stream_script_from_llm(TEXT, cfg(_refused_url(), retries=0)))
+
+
+def test_streamed_segments_feed_the_planner(sse, g1):
+    from wavesync_motion.pipeline import load_library
+    from wavesync_motion.streaming import StreamingPlanner
+
+    library = load_library(g1)
+    srv = sse(LINES)
+    planner = StreamingPlanner(g1, library)
+    chunks = []
+    for seg in stream_script_from_llm(TEXT, cfg(srv.url), library.vocabulary(), types=library.types()):
+        chunks += planner.feed(seg)
+    assert len(chunks) == 1 and chunks[0].text == "Hello everyone, welcome to our lab."   # one sentence
+    chunks += planner.close()
+    assert chunks[-1].final and [g["label"] for g in chunks[0].gestures]

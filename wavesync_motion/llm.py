@@ -40,15 +40,15 @@ import time
 import urllib.error
 import urllib.parse
 import urllib.request
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 from ._errors import InputError, WavesyncError
-from .script import Script, normalize_word, tokenize
-from .scripter import DEFAULT_VOCABULARY, ground_script, script_from_text
+from .script import Script, Segment, normalize_word, tokenize
+from .scripter import DEFAULT_VOCABULARY, ground_script, ground_segment, script_from_text
 
-__all__ = ["LLMConfig", "LLMError", "SCRIPT_SCHEMA", "script_from_llm"]
+__all__ = ["LLMConfig", "LLMError", "SCRIPT_SCHEMA", "script_from_llm", "stream_script_from_llm"]
 
 log = logging.getLogger(__name__)
 
@@ -251,6 +251,162 @@ def script_from_llm(text: str, config: LLMConfig, vocabulary: Mapping[str, Itera
     return ground_script(script, vocabulary, types)
 
 
+_STREAM_PROMPT = """You write gesture scripts for a humanoid robot that speaks while you write.
+Split the user's text into short prosodic segments (a clause or phrase each, in order, together
+exactly the user's text, words unchanged). Write ONE JSON object per line, one line per segment,
+in speaking order, and nothing else (no list around them, no code fence). Each object has:
+- "text": the segment's words with their punctuation;
+- "word_importance": every word of the segment (lower case) -> importance in [0, 1];
+- "emphasized_word": the word or short phrase that carries the emphasis, or null;
+- "body_language": {{"action": one of {labels} or null for no gesture}};
+- "emotion": one of {emotions}."""
+
+
+def stream_script_from_llm(text: str, config: LLMConfig, vocabulary: Mapping[str, Iterable[str]] | None = None,
+                           fallback: bool = False, types: Mapping[str, str] | None = None) -> Iterator[Segment]:
+    """Ask the LLM to script ``text`` and yield each segment as soon as its line is complete.
+
+    The request has ``"stream": true``; the server answers with server-sent events
+    (``data: {...choices[0].delta.content...}`` lines, ``data: [DONE]`` at the end).
+    The content is a line-delimited script: one segment object of the scene-file
+    format per line (``docs/streaming.md`` says why lines and not one JSON document).
+    Each line is validated when its newline arrives (a segment of the scene-file
+    format, a known action, its words the next words of ``text``), grounded like
+    :func:`script_from_llm`'s answer (:func:`~.scripter.ground_segment`), and yielded.
+    There is no repair request: a segment once yielded may already be spoken.
+
+    ``config.timeout_s`` bounds the whole stream (each read gets the time left);
+    failures before the first byte of the answer are retried as in
+    :func:`script_from_llm`, later ones are not.
+
+    Args:
+        text: what the robot will say.
+        config: server, model, key, deadline, retries.
+        vocabulary: label -> words; its labels are the allowed actions.
+        fallback: on an :class:`LLMError`, log a warning and yield the offline
+            scripter's segments of the words not yet yielded instead of raising.
+        types: label -> gesture type.
+
+    Yields:
+        :class:`~.script.Segment` objects whose words, in order, are the words of ``text``.
+
+    Raises:
+        LLMError: unreachable server, the deadline passed, a stream that ends without
+            ``[DONE]`` (a dropped connection) or with words missing, a line that is no
+            valid segment (unless ``fallback``). The segments yielded before the
+            error stay valid: they are complete and checked, and speak a prefix of
+            ``text``; the incomplete line is discarded.
+        InputError: ``text`` has no words.
+    """
+    if not isinstance(text, str) or not tokenize(text):
+        raise InputError("text", "", f"no words in {str(text)[:60]!r}")
+    vocabulary = DEFAULT_VOCABULARY if vocabulary is None else vocabulary
+    labels = sorted(vocabulary)
+    tokens = tokenize(text)
+    done = 0                    # words of ``text`` yielded so far
+    try:
+        for seg in _stream_segments(text, config, labels, _Deadline(config.timeout_s)):
+            seg = ground_segment(seg, vocabulary, types)
+            done += len(seg.words)
+            yield seg
+    except LLMError as exc:
+        if not fallback:
+            raise
+        log.warning("LLM scripting failed after %d of %d words (%s); the offline scripter scripts the rest",
+                    done, len(tokens), exc)
+        if done < len(tokens):
+            yield from script_from_text(text[tokens[done][1]:], vocabulary, types).segments
+
+
+def _stream_segments(text: str, config: LLMConfig, labels: list[str], deadline: _Deadline) -> Iterator[Segment]:
+    """The validated segments of one streamed answer, each as its line completes."""
+    system = _STREAM_PROMPT.format(labels=json.dumps(labels), emotions=json.dumps(list(_EMOTIONS)))
+    payload = {"model": config.model, "temperature": 0, "stream": True,
+               "messages": [{"role": "system", "content": system}, {"role": "user", "content": text}]}
+    want = [normalize_word(t[0]) for t in tokenize(text)]
+    url = config.endpoint
+    resp = _post(config, payload, deadline, stream=True)
+    content = ""                # streamed content not yet part of a complete line
+    n_words = n_segments = 0
+    size = 0
+    finished = False
+    with resp:
+        while not finished:
+            try:
+                deadline.left()
+                raw = resp.readline(MAX_RESPONSE_BYTES + 1)
+            except TimeoutError:
+                raise _error(config, f"{url}: {deadline.reason()} (stream cut off after {n_segments} "
+                                     "segment(s))") from None
+            except (OSError, http.client.HTTPException) as exc:
+                raise _error(config, f"{url}: the stream broke after {n_segments} segment(s) "
+                                     f"({type(exc).__name__})") from None
+            if not raw:
+                raise _error(config, f"{url}: the stream ended without [DONE] after {n_segments} complete "
+                                     "segment(s)")
+            size += len(raw)
+            if size > MAX_RESPONSE_BYTES:
+                raise _error(config, f"{url} answered more than {MAX_RESPONSE_BYTES} bytes")
+            delta, finished = _sse_delta(raw, config)
+            content += delta
+            if finished:
+                content += "\n"        # the last line needs no newline of its own
+            *lines, content = content.split("\n")
+            for line in lines:
+                if not line.strip() or line.strip().startswith("```"):
+                    continue
+                seg = _stream_line(line, n_segments, config)
+                got = [normalize_word(w) for w in seg.words]
+                if got != want[n_words:n_words + len(got)]:
+                    raise _error(config, f"{url}: segment {n_segments}'s words {' '.join(got)!r} are not the "
+                                         f"next words of the text {' '.join(want[n_words:n_words + len(got)])!r}")
+                if seg.action is not None and seg.action not in labels:
+                    raise _error(config, f"{url}: segment {n_segments} has the unknown gesture {seg.action!r}")
+                n_words += len(got)
+                n_segments += 1
+                yield seg
+    if n_words != len(want):
+        raise _error(config, f"{url}: the stream ended after {n_words} of the text's {len(want)} words")
+
+
+def _sse_delta(raw: bytes, config: LLMConfig) -> tuple[str, bool]:
+    """``(content, done)`` of one server-sent-event line (other lines give ``("", False)``)."""
+    try:
+        line = raw.decode("utf-8").strip()
+    except UnicodeDecodeError:
+        raise _error(config, f"{config.endpoint} streamed a line that is not UTF-8") from None
+    if not line.startswith("data:"):
+        return "", False        # comments (": ping"), "event:", "id:", blank separators
+    data = line[len("data:"):].strip()
+    if data == "[DONE]":
+        return "", True
+    try:
+        event = json.loads(data)
+        choice = event["choices"][0]
+        piece = (choice.get("delta") or {}).get("content") or ""
+    except (json.JSONDecodeError, RecursionError, ValueError, KeyError, IndexError, TypeError, AttributeError):
+        raise _error(config, f"{config.endpoint} streamed an event without choices[0].delta: "
+                             f"{_one_line(data, MAX_DETAIL_CHARS)!r}") from None
+    if not isinstance(piece, str):
+        raise _error(config, f"{config.endpoint} streamed a non-text delta content")
+    return piece, False
+
+
+def _stream_line(line: str, index: int, config: LLMConfig) -> Segment:
+    """One line of the streamed script as a segment (LLMError when it is none)."""
+    try:
+        obj = json.loads(line)
+    except (json.JSONDecodeError, RecursionError, ValueError) as exc:
+        raise _error(config, f"{config.endpoint}: line {index} of the script is not JSON "
+                             f"({type(exc).__name__})") from None
+    try:
+        return Segment.from_json(obj, "llm stream", f"segment {index}")
+    except InputError as exc:
+        raise _error(config, f"{config.endpoint}: {exc}") from None
+    except (OverflowError, RecursionError, TypeError, AttributeError) as exc:
+        raise _error(config, f"{config.endpoint}: segment {index} is unreadable ({type(exc).__name__})") from None
+
+
 def _ask(text: str, config: LLMConfig, labels: list[str], deadline: _Deadline) -> Script:
     system = _SYSTEM_PROMPT.format(labels=json.dumps(labels), emotions=json.dumps(list(_EMOTIONS)))
     messages = [{"role": "system", "content": system}, {"role": "user", "content": text}]
@@ -443,10 +599,11 @@ class _NoRedirect(urllib.request.HTTPRedirectHandler):
         return None
 
 
-def _post(config: LLMConfig, payload: dict, deadline: _Deadline) -> dict:
-    """POST ``payload``, retrying transient failures while the deadline allows; the reply object."""
+def _post(config: LLMConfig, payload: dict, deadline: _Deadline, *, stream: bool = False) -> Any:
+    """POST ``payload``, retrying transient failures while the deadline allows; the reply object
+    (``stream``: the open response, its body unread; failures after it opened are not retried)."""
     data = json.dumps(payload).encode("utf-8")
-    headers = {"Content-Type": "application/json", "Accept": "application/json"}
+    headers = {"Content-Type": "application/json", "Accept": "text/event-stream" if stream else "application/json"}
     if config.api_key:
         headers["Authorization"] = f"Bearer {config.api_key}"
     opener = urllib.request.build_opener(_DeadlineHTTPHandler(deadline), _DeadlineHTTPSHandler(deadline),
@@ -466,20 +623,20 @@ def _post(config: LLMConfig, payload: dict, deadline: _Deadline) -> dict:
         req = urllib.request.Request(url, data=data, headers=headers, method="POST")
         log.debug("POST %s model=%s", url, config.model)
         try:
-            raw = _exchange(opener, req, deadline, config)
+            raw = _exchange(opener, req, deadline, config, stream=stream)
         except _Transient as exc:
             last_error, retry_after_s = str(exc), exc.retry_after_s
             continue
         except TimeoutError:
             last_error = deadline.reason()
             break
-        return _decode(raw, config)
+        return raw if stream else _decode(raw, config)
     raise _error(config, f"{url} failed after {attempts} attempt(s): {last_error}")
 
 
 def _exchange(opener: urllib.request.OpenerDirector, req: urllib.request.Request, deadline: _Deadline,
-              config: LLMConfig) -> bytes:
-    """One request and its whole body.
+              config: LLMConfig, *, stream: bool = False) -> Any:
+    """One request and its whole body (``stream``: the open response).
 
     Raises:
         _Transient: worth another attempt.
@@ -489,7 +646,10 @@ def _exchange(opener: urllib.request.OpenerDirector, req: urllib.request.Request
     """
     url = config.endpoint
     try:
-        with opener.open(req, timeout=deadline.left()) as resp:
+        resp = opener.open(req, timeout=deadline.left())
+        if stream:
+            return resp
+        with resp:
             return _read_body(resp, deadline, config)
     except urllib.error.HTTPError as exc:
         with exc:
