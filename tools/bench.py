@@ -22,6 +22,10 @@ Sections (each a median of repeated runs; the machine is recorded):
 * ``ros2``      -- ``wavesync export OUT --ros2-bag DIR`` of the quick-start sentence's
   output folder, in process with the robot loaded: reading the folder and writing
   the bag (median, and the first call with the ``rosbags`` import), and the YAML;
+* ``streaming`` -- :class:`~wavesync_motion.streaming.StreamingPlanner`, warm, in process:
+  latency from the moment the first sentence's text is complete (its last word fed)
+  to its committed chunk (median), and a 10-minute dialogue fed word by word,
+  planned faster than real time by the reported factor (``--quick``: 1 minute);
 * ``fluency``   -- ``fluent`` and ``full`` side by side on the five scenes and the
   sentences and dialogues of ``scenarios/texts.json`` (``--quick``: S1, S5 and three
   sentences): inserted silence, gestures performed, sync, peak jerk, run time
@@ -55,7 +59,8 @@ if str(TOOLS) not in sys.path:
 
 from bench_timing import median_seconds  # noqa: E402  (tools/ is on the path now)
 
-SECTIONS = ("retarget", "dmp", "scheduler", "speech", "library", "pipeline", "say", "long", "fluency", "ros2")
+SECTIONS = ("retarget", "dmp", "scheduler", "speech", "library", "pipeline", "say", "long", "streaming", "fluency",
+            "ros2")
 
 SENTENCE_10 = "Hello everyone, welcome to our research space and the big screen."
 """The 10-word sentence of the ``wavesync say`` / warm API targets."""
@@ -82,6 +87,10 @@ TARGETS: tuple[tuple[str, str, tuple, str, float], ...] = (
     ("long", "wavesync say, 1,800 words: peak RSS [GB]", ("long", "peak_rss_gb"), "<", 1.5),
     ("long", "preview.html of 1,800 words [MB]", ("long", "preview_mb"), "<=", 10.0),
     ("long", "10 MB script rejected [s]", ("long", "reject_10mb_script_s"), "<", 1.0),
+    ("streaming", "streaming: first committed chunk after its sentence ends, warm [ms]",
+     ("streaming", "first_chunk_ms"), "<=", 50.0),
+    ("streaming", "streaming: 10-minute dialogue, planned faster than real time [x]",
+     ("streaming", "realtime_factor"), ">=", 20.0),
     ("fluency", "fluent: inserted silence, worst item [% of the audio]",
      ("fluency", "modes", "fluent", "silence_pct_max"), "<=", 3.0),
     ("fluency", "fluent: requested gestures performed [%]", ("fluency", "modes", "fluent", "performed_pct"),
@@ -322,6 +331,53 @@ def bench_long_section(quick: bool) -> dict[str, Any]:
         shutil.rmtree(tmp, ignore_errors=True)
 
 
+#: The first sentence of the streaming latency figure (10 words, one sentence).
+STREAM_FIRST = SENTENCE_10
+#: Dialogue length of the streaming throughput figure [s of speech] (``--quick``: 60).
+STREAM_DIALOGUE_S = 600.0
+
+
+def bench_streaming_section(quick: bool) -> dict[str, Any]:
+    """First-chunk latency (warm) and a long streamed dialogue's real-time factor."""
+    from wavesync_motion.library import GestureLibrary
+    from wavesync_motion.robot import Robot
+    from wavesync_motion.streaming import StreamingPlanner
+
+    robot = Robot.load("g1")
+    library = GestureLibrary.default("g1")
+    words = STREAM_FIRST.split(" ")
+
+    def first_chunk() -> float:
+        planner = StreamingPlanner(robot, library)
+        for w in words[:-1]:
+            planner.feed(w + " ")
+        t0 = time.perf_counter()
+        (chunk,) = planner.feed(words[-1] + " ")      # the full stop arrives: the sentence is complete
+        dt = time.perf_counter() - t0
+        assert chunk.index == 0
+        return dt
+
+    first_chunk()                                       # warm: robot, library, prepared gestures, TTS
+    repeats = 3 if quick else 15
+    lat = sorted(first_chunk() for _ in range(repeats))
+    # a dialogue of the target length, word by word (the speech length is measured, not assumed)
+    target_s = 60.0 if quick else STREAM_DIALOGUE_S
+    text = _long_text(int(target_s * 2.9))             # ~2.9 words/s at eSpeak NG's 175 words/min
+    planner = StreamingPlanner(robot, library)
+    pieces = text.split(" ")
+    chunks = []
+    t0 = time.perf_counter()
+    for k, w in enumerate(pieces):
+        chunks += planner.feed(w + (" " if k + 1 < len(pieces) else ""))
+    chunks += planner.close()
+    wall = time.perf_counter() - t0
+    speech_s = chunks[-1].t1
+    return {"first_chunk_ms": 1e3 * statistics.median(lat), "first_chunk_min_ms": 1e3 * lat[0],
+            "first_chunk_repeats": repeats, "first_sentence": STREAM_FIRST,
+            "dialogue_words": len(pieces), "dialogue_s": speech_s, "dialogue_chunks": len(chunks),
+            "dialogue_wall_s": wall, "realtime_factor": speech_s / wall if wall > 0 else None}
+
+
 def bench_fluency_section(quick: bool) -> dict[str, Any]:
     """``fluent`` against ``full`` (see the module doc)."""
     from wavesync_motion._paths import data_dir
@@ -356,6 +412,7 @@ def run(quick: bool = False, skip: Sequence[str] = ()) -> dict[str, Any]:
         "pipeline": lambda: bench_pipeline_section(quick),
         "say": lambda: bench_say_section(quick),
         "long": lambda: bench_long_section(quick),
+        "streaming": lambda: bench_streaming_section(quick),
         "fluency": lambda: bench_fluency_section(quick),
         "ros2": lambda: bench_ros2_section(quick),
     }
@@ -466,6 +523,14 @@ def rows(res: dict[str, Any]) -> list[tuple[str, str]]:
         r.append(("  its preview.html [MB]", _fmt(lo["preview_mb"], 3)))
         r.append((f"a {lo['script_mb']:.0f} MB script rejected (cold, subprocess) [s]",
                   _fmt(lo["reject_10mb_script_s"], 3)))
+    st = res.get("streaming", {})
+    if "first_chunk_ms" in st:
+        r.append((f"streaming: first chunk of a 10-word sentence after its last word, warm [ms] (median / min "
+                  f"of {st['first_chunk_repeats']})",
+                  f"{_fmt(st['first_chunk_ms'], 3)} / {_fmt(st['first_chunk_min_ms'], 3)}"))
+        r.append((f"streaming: {st['dialogue_words']} words ({st['dialogue_s']:.0f} s of speech, "
+                  f"{st['dialogue_chunks']} chunks) fed word by word [s]", _fmt(st["dialogue_wall_s"], 3)))
+        r.append(("streaming: faster than real time [x]", _fmt(st["realtime_factor"], 3)))
     fl = res.get("fluency", {})
     for mode, m in fl.get("modes", {}).items():
         r.append((f"{mode}: silence total / worst item [% of the audio] ({len(fl['items'])} items)",

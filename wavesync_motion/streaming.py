@@ -136,6 +136,8 @@ class Chunk:
             empty chunk.
         speech_end_s: end of the group's speech on the global timeline [s] (``t0``
             for an empty chunk); after it ``audio`` is silent.
+        silence_s: the pauses the group's plan inserted into its speech (scheduler,
+            composer, lead-in) [s].
 
     Every array is read-only.
     """
@@ -159,6 +161,7 @@ class Chunk:
     rate_hz: float = DEFAULT_RATE_HZ
     audit_ok: bool = True
     speech_end_s: float = field(default=math.nan)
+    silence_s: float = 0.0
 
     @property
     def duration_s(self) -> float:
@@ -171,7 +174,8 @@ class Chunk:
         return {
             "index": self.index, "t0": self.t0, "t1": self.t1, "final": self.final,
             "sample_rate": self.sample_rate, "n_audio_samples": int(len(self.audio)), "rate_hz": self.rate_hz,
-            "text": self.text, "speech_end_s": self.speech_end_s, "audit_ok": self.audit_ok,
+            "text": self.text, "speech_end_s": self.speech_end_s, "silence_s": self.silence_s,
+            "audit_ok": self.audit_ok,
             "words": [{"word": w.text, "start": float(w.start_s), "end": float(w.end_s),
                        "stress_s": float(w.stress_or_centre_s)} for w in self.words],
             "joint_names": list(self.joint_names),
@@ -422,7 +426,8 @@ class StreamingPlanner:
             t=_frozen((k0 + np.arange(n)) / rate), q=_frozen(q), qd=_frozen(qd), qdd=_frozen(qdd),
             joint_names=tuple(tr.joint_names), gestures=gestures, final=final,
             text=" ".join(s.text for s in segments), segments=tuple(segments), dropped=dropped, rate_hz=rate,
-            audit_ok=bool(res.audit.ok), speech_end_s=t0 + len(res.audio if res.audio is not None else []) / sr)
+            audit_ok=bool(res.audit.ok), speech_end_s=t0 + len(res.audio if res.audio is not None else []) / sr,
+            silence_s=float(res.plan.total_delay_s))
         self._samples += n
         self._segments += len(segments)
         self._chunks += 1
