@@ -135,7 +135,7 @@ def test_committed_chunks_never_change(word_by_word):
 
 
 def test_one_piece_equals_the_offline_plan(g1, g1_library):
-    """S1's text (eSpeak NG gives it identical audio on every call): default synthesis on both sides."""
+    """S1's text: default synthesis on both sides."""
     text = " ".join(s.text for s in Script.from_json(SCENARIOS / "s1_greeting.json").segments)
     planner = StreamingPlanner(g1, g1_library, seed=3)
     chunks = planner.feed(text) + planner.close()
@@ -146,17 +146,12 @@ def test_one_piece_equals_the_offline_plan(g1, g1_library):
 
 
 def test_one_piece_of_three_sentences_equals_the_offline_plan(g1, g1_library):
-    """Three sentences in one feed are one group: the offline plan. eSpeak NG carries state between calls
-    (the audio of some texts alternates between two versions), so both sides use one synthesis."""
+    """Three sentences in one feed are one group: the offline plan, each side with its own synthesis
+    (eSpeak NG speaks every text from the same fresh state)."""
     script = script_from_text(THREE, g1_library.vocabulary(), g1_library.types())
-    sp = synthesize(script)
-
-    def synth(s: Script):
-        assert s == script
-        return sp
-
-    planner = StreamingPlanner(g1, g1_library, seed=0, synthesizer=synth)
+    planner = StreamingPlanner(g1, g1_library, seed=0)
     chunks = planner.feed(THREE) + planner.close()
+    sp = synthesize(script)
     off = plan_dialogue(script, sp.timings, g1, g1_library, seed=0, audio=sp.audio, sample_rate=sp.sample_rate)
     _assert_offline(chunks, off)
 

@@ -372,9 +372,9 @@ class StreamingPlanner:
 
     def _rate_of_audio(self) -> int:
         if self._sample_rate is None:
-            from .speech._espeak import engine
+            from .speech._espeak import sample_rate
 
-            self._sample_rate = int(engine().sample_rate)
+            self._sample_rate = int(sample_rate())
         return self._sample_rate
 
     def _empty_chunk(self) -> Chunk:
