@@ -83,11 +83,11 @@ def test_rnea_matches_the_hand_computation_of_a_two_link_chain(tmp_path):
 
 def test_effort_limits_urdf_intersected_with_profile(tmp_path):
     r = _two_link(tmp_path)                       # j2 has effort 0 in the URDF: no limit
-    assert r.effort_limit[0] == 100.0 and math.isinf(r.effort_limit[1]) and not r.torque_limited
+    assert r.effort_limit[0] == 100.0 and math.isinf(r.effort_limit[1]) and r.torque_limited
     r = _two_link(tmp_path, 20.0, "[limits.effort]\ndefault = 50.0\n[limits.effort.joint]\nj1 = 300.0\n")
     np.testing.assert_array_equal(r.effort_limit, [100.0, 20.0])   # the smaller of the two, per joint
     assert r.torque_limited
-    assert _two_link(tmp_path, extra="[limits.effort]\n").torque_limited   # empty: the URDF's, enforced
+    assert _two_link(tmp_path, extra="[limits.effort]\n").torque_limited   # empty: the URDF's
     with pytest.raises(ProfileError, match=r"limits\.effort\.joint\.j1.*positive"):
         _two_link(tmp_path, extra="[limits.effort.joint]\nj1 = -1.0\n")
     with pytest.raises(ProfileError, match=r"limits\.effort\.joint.*unknown joint 'nope'"):
@@ -214,6 +214,67 @@ def test_planted_over_torque_is_refused_by_the_library_and_the_composer(tmp_path
     plan = schedule(words, [GestureRequest(0, g.nominal_duration_s, g.stroke_phase, g.lower_bound_s, (0, 0),
                                            clip.label)])
     strong = compose(plan, [g.motion], JointLimits.from_robot(g1))
-    assert strong.report.torque is None           # the G1's URDF limits are reported, not enforced
+    assert strong.report.torque is not None and strong.report.torque.max_torque_ratio <= 1.0
     with pytest.raises(InfeasibleTrajectory, match=r"torque ratio \d\.\d+ at right_shoulder"):
         compose(plan, [g.motion], JointLimits.from_robot(weak))
+
+
+# --------------------------------------------------------------------------- blends within the torques
+
+@pytest.mark.parametrize("jerk", [False, True])
+def test_blends_are_slowed_until_their_torques_fit(tmp_path, jerk):
+    """A fast move of the two-link arm needs several times the 25 N·m given to its
+    shoulder: the composer's blend search slows it until it fits, and leaves it alone
+    unenforced."""
+    from dataclasses import replace
+
+    from wavesync_motion.compose import (
+        BLEND_LIMIT_FRACTION,
+        ComposeParams,
+        JointLimits,
+        _shortest_move,
+        _shortest_move_kinematic,
+        _shortest_quintic,
+        _shortest_quintic_kinematic,
+        blend_torque_ratio,
+    )
+
+    robot = _two_link(tmp_path, 20.0, "[limits.effort.joint]\nj1 = 25.0\n")
+    assert robot.torque_limited                    # enforced by default
+    lim = JointLimits.from_robot(robot, jerk=jerk)
+    p = ComposeParams(transitions="jerk_limited" if jerk else "quintic")
+    zero = np.zeros(2)
+    a, b = (np.array([-1.5, 0.0]), zero, zero), (np.array([0.0, 0.3]), zero, zero)
+    if jerk:
+        fast, slow = _shortest_move_kinematic(a, b, 0.0, lim, p), _shortest_move(a, b, 0.0, lim, p)
+    else:
+        fast, slow = _shortest_quintic_kinematic(a, b, 0.0, lim, p, 10.0), _shortest_quintic(a, b, 0.0, lim, p, 10.0)
+    assert fast is not None and slow is not None
+    assert blend_torque_ratio(fast, lim) > 2.0
+    assert blend_torque_ratio(slow, lim) <= BLEND_LIMIT_FRACTION and slow[0] > fast[0]
+    # without the torque model (a profile with enforce = false) the blend is the kinematic one
+    free = replace(lim, torque=None)
+    again = _shortest_move(a, b, 0.0, free, p) if jerk else _shortest_quintic(a, b, 0.0, free, p, 10.0)
+    assert again is not None and again[0] == fast[0]
+
+
+def test_enforcement_can_be_turned_off_in_the_profile(tmp_path):
+    robot = _two_link(tmp_path, 20.0, "[limits.effort]\nenforce = false\n")
+    assert not robot.torque_limited and robot.effort_limit[1] == 20.0      # still reported
+    with pytest.raises(ProfileError, match=r"limits\.effort\.enforce"):
+        _two_link(tmp_path, extra='[limits.effort]\nenforce = "no"\n')
+
+
+def test_fluent_g1_scene_stays_within_the_effort_limits(g1):
+    """The lead-in of the casual scene accelerated the shoulder past its 25 N·m; the
+    composer now slows that blend."""
+    from wavesync_motion import Script, plan_dialogue
+    from wavesync_motion.pipeline import load_library
+    from wavesync_motion.speech import synthesize
+
+    g1_library = load_library(g1)
+    script = Script.from_json(Path(__file__).resolve().parents[1] / "scenarios" / "s2_casual.json")
+    sp = synthesize(script)
+    res = plan_dialogue(script, sp.timings, g1, g1_library, audio=sp.audio, sample_rate=sp.sample_rate)
+    audit = res.audit.to_json()
+    assert audit["torque_limited"] and audit["max_torque_ratio"] <= 1.0 and audit["ok"]

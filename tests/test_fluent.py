@@ -57,7 +57,8 @@ def test_retimed_bound_holds_on_the_dense_output_and_beats_uniform(label, g1, g1
     clip = g1_library.find(label)[0]
     pg = prepare(clip, "excited", g1, seed=1, retime=True)
     m = pg.motion
-    rt = retime(clip.dmp, m.modulation, g1.velocity_limit, g1.acceleration_limit, g1.jerk_limit)
+    rt = retime(clip.dmp, m.modulation, g1.velocity_limit, g1.acceleration_limit, g1.jerk_limit,
+                torque=g1.torque_model)
     assert rt.min_duration_s == pytest.approx(pg.retimed_min_duration_s)
     assert rt.min_duration_s <= rt.uniform_min_duration_s + 1e-12
     D = rt.min_duration_s                       # the fastest the scheduler may play it

@@ -36,7 +36,7 @@ ROOT = Path(__file__).resolve().parents[1]
 DEMOS = _paths.data_dir("retarget") / "demos"
 LIBRARY = _paths.data_dir("library")
 #: Demonstrations the Talos build rejects (hand error p95 above 15 % of its arm).
-TALOS_REJECTED = {"attention", "our", "stop", "tall", "think"}
+TALOS_REJECTED = {"attention", "big", "our", "stop", "tall", "that", "think", "wide"}
 
 
 @pytest.fixture(scope="module")
@@ -374,7 +374,8 @@ def test_sidecar_validation():
 
 
 #: The demonstrations each shipped library rejects (docs/robots.md says why).
-REJECTED = {"g1": set(), "talos": TALOS_REJECTED, "icub": {"our"}, "baxter": {"present", "think", "welcome"}}
+REJECTED = {"g1": set(), "talos": TALOS_REJECTED, "icub": {"our"},
+            "baxter": {"big", "present", "tall", "think", "welcome", "wide"}}
 
 
 @pytest.mark.numerics

@@ -27,7 +27,11 @@ def test_say_writes_every_output(hello, capsys):
     audit = json.loads((hello / "audit.json").read_text())
     assert audit["ok"] is True and audit["crossover_violations"] == 0 and audit["compression_violations"] == 0
     labels = [g["label"] for g in schedule["gestures"]]
-    assert "hello" in labels and "welcome" in labels
+    # "Hello" gets its wave, or the beat standing in for it when the wave's slower start
+    # (within the shoulders' effort limits) would cost more silence than the budget
+    assert labels[0] in ("hello", "beat") and "welcome" in labels
+    if labels[0] == "beat":
+        assert [(d["label"], d["action"]) for d in schedule["dropped"]] == [("hello", "replaced")]
     lag = schedule["max_stroke_lag_s"]      # fluent: a stroke may land a little after its target
     assert schedule["mode"] == "fluent" and 0 < lag <= 0.08
     for g in schedule["gestures"]:

@@ -138,6 +138,25 @@ GESTURE_CHECK_RATE_HZ = 200.0
 """Rate [Hz] at which each scheduled gesture window is checked before composing
 (analytic derivatives; the composed trajectory is checked again at the control rate)."""
 
+BLEND_TORQUE_POINTS = 129
+"""Points (uniform in time) at which a blend's joint torques are checked when the
+robot's effort limits are enforced (:attr:`JointLimits.torque`), against
+:data:`BLEND_LIMIT_FRACTION` of them. A jerk-limited move's acceleration has corners,
+and its torque peaks sharply at them: measured on a G1 hand-over, 33 points saw 0.916
+of a limit, 100 points 0.994 and 1,000 points 1.008; 129 points with the 3 % margin
+cover what the 100 Hz re-check of the whole trajectory sees."""
+
+TORQUE_SLOWDOWN = 0.8
+"""Smallest factor applied in one step to the acceleration and jerk limits of a blend
+whose torques exceed the effort limits (see :func:`_slower`); the steps repeat (up to
+:data:`TORQUE_SLOWDOWN_STEPS` times) before the blend is given up (the caller then
+takes another route, e.g. through the rest pose)."""
+
+TORQUE_SLOWDOWN_MIN_STEP = 0.02
+"""Least relative lowering of the limits per step (so the steps always progress)."""
+
+TORQUE_SLOWDOWN_STEPS = 30
+
 _TIME_TOL_S = 1e-9
 
 
@@ -491,8 +510,8 @@ def _feasible_mask(c: np.ndarray, Ts: np.ndarray, lim: JointLimits, frac: float)
     return ok
 
 
-def _shortest_quintic(state_a: State, state_b: State, length0: float, lim: JointLimits, p: ComposeParams,
-                      t_max: float) -> tuple[float, np.ndarray] | None:
+def _shortest_quintic_kinematic(state_a: State, state_b: State, length0: float, lim: JointLimits,
+                                p: ComposeParams, t_max: float) -> tuple[float, np.ndarray] | None:
     """Shortest single quintic of length >= length0 (<= t_max) [s] passing the check, or None.
 
     Returns ``(T [s], coefficients (6, n_joints))``.  Feasibility is not monotone in
@@ -526,8 +545,8 @@ def _shortest_quintic(state_a: State, state_b: State, length0: float, lim: Joint
     return hi, coeffs(np.array([hi]))[0]
 
 
-def _shortest_move(state_a: State, state_b: State, length0: float, lim: JointLimits,
-                   p: ComposeParams) -> tuple[float, JerkLimitedMove] | None:
+def _shortest_move_kinematic(state_a: State, state_b: State, length0: float, lim: JointLimits,
+                             p: ComposeParams) -> tuple[float, JerkLimitedMove | np.ndarray] | None:
     """Ruckig's time-optimal jerk-limited move from A to B, lasting at least ``length0`` [s]
     (and at most ``max_blend_s``), as ``(T [s], move)``; None when there is none."""
     if lim.jerk is None:
@@ -550,6 +569,91 @@ def _shortest_move(state_a: State, state_b: State, length0: float, lim: JointLim
             return None
         return move.duration_s, move
     return fastest.duration_s, fastest
+
+
+def blend_torque_ratio(blend: tuple[float, Any], lim: JointLimits) -> float:
+    """Largest |torque| / effort limit over a blend ``(T [s], coefficients or move)``
+    at :data:`BLEND_TORQUE_POINTS` times (0 when the limits carry no torque model)."""
+    if lim.torque is None:
+        return 0.0
+    T, c = blend
+    x = _evaluate_blend(c, np.linspace(0.0, T, BLEND_TORQUE_POINTS), T, order=2)
+    return float(lim.torque.ratios(lim.torque.torques(x[:, 0], x[:, 1], x[:, 2])).max(initial=0.0))
+
+
+def _within_torque(find: Callable[[JointLimits], tuple[float, Any] | None], lim: JointLimits,
+                   frac: float) -> tuple[float, Any] | None:
+    """``find(lim)``, or, when its blend needs more than ``frac`` of an effort limit,
+    ``find`` with the acceleration and jerk limits lowered by :data:`TORQUE_SLOWDOWN`
+    in turn until it does not; None when none within :data:`TORQUE_SLOWDOWN_STEPS` does.
+
+    Lower accelerations lower the inertial part of the torques (``M(q) qdd``); what
+    gravity alone needs along the blend cannot be lowered by slowing it, so such a
+    blend is given up.  Where the torques fit at once, the blend is the kinematic one,
+    unchanged.
+    """
+    found = find(lim)
+    if found is None or lim.torque is None:
+        return found
+    scaled = lim
+    for _ in range(TORQUE_SLOWDOWN_STEPS):
+        ratio = blend_torque_ratio(found, lim)
+        if ratio <= frac:
+            return found
+        scaled = _slower(scaled, ratio, frac)
+        found = find(scaled)
+        if found is None:
+            return None
+    return found if blend_torque_ratio(found, lim) <= frac else None
+
+
+def _slower(lim: JointLimits, ratio: float, frac: float) -> JointLimits:
+    """``lim`` with its acceleration and jerk limits lowered for a blend at ``ratio`` of
+    its effort limits: by ``frac / ratio`` (the inertial torques scale with the
+    acceleration, so this is about what is missing when gravity is small), at least
+    :data:`TORQUE_SLOWDOWN_MIN_STEP` and at most :data:`TORQUE_SLOWDOWN`."""
+    k = min(1.0 - TORQUE_SLOWDOWN_MIN_STEP, max(TORQUE_SLOWDOWN, frac / ratio))
+    return replace(lim, acceleration=lim.acceleration * k, jerk=None if lim.jerk is None else lim.jerk * k)
+
+
+def _shortest_quintic(state_a: State, state_b: State, length0: float, lim: JointLimits, p: ComposeParams,
+                      t_max: float) -> tuple[float, np.ndarray] | None:
+    """:func:`_shortest_quintic_kinematic`, slowed where the blend's torques exceed the
+    effort limits (:func:`_within_torque`)."""
+    return _within_torque(lambda lm: _shortest_quintic_kinematic(state_a, state_b, length0, lm, p, t_max), lim,
+                          p.limit_fraction)
+
+
+def _shortest_move(state_a: State, state_b: State, length0: float, lim: JointLimits,
+                   p: ComposeParams) -> tuple[float, JerkLimitedMove | np.ndarray] | None:
+    """:func:`_shortest_move_kinematic`, slowed where the blend's torques exceed the
+    effort limits (:func:`_within_torque`)."""
+    return _within_torque(lambda lm: _shortest_move_kinematic(state_a, state_b, length0, lm, p), lim,
+                          p.limit_fraction)
+
+
+def _exact_move(state_a: State, state_b: State, duration_s: float, lim: JointLimits,
+                p: ComposeParams) -> tuple[float, JerkLimitedMove | np.ndarray] | None:
+    """The transition from A to B lasting ``duration_s`` [s] (at least its shortest) within
+    the limits, the effort limits included: with lowered acceleration and jerk limits
+    (as :func:`_within_torque`) while the move still fits the duration. Where none fits
+    the torques, the kinematic one (the trajectory's own check has the last word)."""
+    kinematic = _shortest_move_kinematic(state_a, state_b, duration_s, lim, p)
+    if kinematic is None or lim.torque is None:
+        return kinematic
+    found, scaled = kinematic, lim
+    for _ in range(TORQUE_SLOWDOWN_STEPS + 1):
+        if found[0] > duration_s + _TIME_TOL_S:
+            break
+        ratio = blend_torque_ratio(found, lim)
+        if ratio <= p.limit_fraction:
+            return found
+        scaled = _slower(scaled, ratio, p.limit_fraction)
+        nxt = _shortest_move_kinematic(state_a, state_b, duration_s, scaled, p)
+        if nxt is None:
+            break
+        found = nxt
+    return kinematic
 
 
 def _bridge(state_a: State, state_b: State, length0: float, lim: JointLimits, p: ComposeParams,
@@ -790,7 +894,7 @@ class _Context:
     def exactly(self, state_a: State, state_b: State, duration_s: float) -> Any:
         """The blend from A to B lasting exactly ``duration_s`` [s] (longer than the shortest)."""
         if self.params.transitions == "jerk_limited":
-            found = _shortest_move(state_a, state_b, duration_s, self.limits, self.params)
+            found = _exact_move(state_a, state_b, duration_s, self.limits, self.params)
             if found is None:
                 raise InfeasibleBlend("blend", "no jerk-limited move", duration_s)
             return found[1]

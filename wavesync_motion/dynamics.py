@@ -30,7 +30,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from ._errors import InputError
+from ._errors import InfeasibleGesture, InputError
 
 if TYPE_CHECKING:
     from .robot import Robot
@@ -188,6 +188,47 @@ class TorqueModel:
         g = np.minimum(np.abs(np.asarray(gravity, dtype=float)).max(axis=0, initial=0.0), self.limit)
         with np.errstate(invalid="ignore"):     # inf - inf where there is no limit
             return np.where(np.isfinite(self.limit), self.limit - margin * (self.limit - g), np.inf)
+
+    def uniform_min_duration(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, duration_s: float,
+                             margin: float, label: str = "gesture") -> float:
+        """Shortest duration [s] to which a motion sampled at ``duration_s`` [s] can be
+        uniformly time-scaled within the effort limits (0 when no joint has one).
+
+        Played in ``D``, velocities scale by ``s = duration_s / D`` and accelerations by
+        ``s²``, so ``tau = c + T s²`` with ``c`` the gravity torques and ``T`` the rest
+        of the torques at ``duration_s``: each sample needs ``|c + T x| <= L`` with
+        ``x = s²`` and ``L`` the :meth:`planning_limit`, a closed-form bound on ``x``
+        (as in :class:`~.retiming.PathTorque`).
+
+        Args:
+            q, qd, qdd: the samples [rad, rad/s, rad/s²], shape (K, n_joints), at ``duration_s``.
+            duration_s: the duration they were sampled at [s].
+            margin: fraction of the room above gravity withheld (see :meth:`planning_limit`).
+            label: for errors.
+
+        Raises:
+            InfeasibleGesture: gravity alone exceeds a limit (no duration fits).
+        """
+        m = self.limited
+        if not len(m) or not len(q):
+            return 0.0
+        c = self.torques(q)
+        ratio = self.ratios(c)
+        if float(ratio.max(initial=0.0)) > 1.0:
+            k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+            raise InfeasibleGesture(label, f"gravity alone needs {ratio[k, j]:.3f} x the effort limit of "
+                                           f"{self.joint_names[j]} at sample {k}: no duration fits")
+        dyn = self.torques(q, qd, qdd)[:, m] - c[:, m]
+        lim = self.planning_limit(c, margin)[m]
+        c = c[:, m]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(dyn > 0, (lim - c) / dyn, np.where(dyn < 0, (lim + c) / -dyn, np.inf))
+        x = float(np.min(room, initial=np.inf))
+        if not math.isfinite(x):
+            return 0.0
+        if x <= 0.0:
+            raise InfeasibleGesture(label, "the effort limits leave no room above gravity")
+        return float(duration_s / math.sqrt(x))
 
     def ratios(self, tau: np.ndarray) -> np.ndarray:
         """|tau| / limit, shape of ``tau`` (0 where there is no limit)."""

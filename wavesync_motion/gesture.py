@@ -73,6 +73,12 @@ logger = logging.getLogger(__name__)
 POSITION_MARGIN_RAD = 1e-4
 #: Rate [Hz] of the styled rollout on which the uniform-scaling bound is measured.
 UNIFORM_BOUND_RATE_HZ = 1000.0
+#: Rate [Hz] at which the effort limits' part of the uniform-scaling bound samples a
+#: gesture (analytic derivatives; torques are smooth, and the margin covers the rest).
+UNIFORM_TORQUE_RATE_HZ = 100.0
+#: Fraction of the room above gravity the uniform-scaling torque bound withholds
+#: (what a 100 Hz grid can miss between its samples).
+UNIFORM_TORQUE_MARGIN = 0.05
 #: Waypoints of the styled path handed to TOPP-RA.
 TOPP_PATH_POINTS = 100
 #: Self-distance [m] a styled path must keep: 2 mm above the audit's 0 m covers the
@@ -180,7 +186,13 @@ def _uniform_bound(motion: GestureMotion, duration_s: float, limits: JointLimits
     """The uniform-scaling bound [s] and the samples it was measured on, shape (n, n_joints)."""
     t = np.linspace(0.0, duration_s, max(2, int(math.ceil(duration_s * UNIFORM_BOUND_RATE_HZ)) + 1))
     q = motion.sample(t, duration_s)[0]
-    return uniform_scaling_min_duration(t, q, limits.velocity, limits.acceleration, margin=UNIFORM_BOUND_MARGIN), q
+    d = uniform_scaling_min_duration(t, q, limits.velocity, limits.acceleration, margin=UNIFORM_BOUND_MARGIN)
+    if limits.torque is not None:      # torques are smooth: a coarser grid, with analytic derivatives
+        tt = np.linspace(0.0, duration_s, max(2, int(math.ceil(duration_s * UNIFORM_TORQUE_RATE_HZ)) + 1))
+        qt, qdt, qddt = motion.sample(tt, duration_s)
+        d = max(d, limits.torque.uniform_min_duration(qt, qdt, qddt, duration_s, UNIFORM_TORQUE_MARGIN,
+                                                      label=motion.label))
+    return d, q
 
 
 def cap_style(clip: Any, style: Style, robot: Robot, *, collisions: bool = True) -> Style:

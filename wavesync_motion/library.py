@@ -105,7 +105,7 @@ logger = logging.getLogger(__name__)
 #: Version of the build algorithm (retargeting, DMP fit, durations, stroke detection).
 #: Recorded in the manifest's ``inputs``; bump it whenever a change to the code
 #: changes what a build writes, so committed libraries are known to be stale.
-BUILD_VERSION = 3
+BUILD_VERSION = 4
 
 #: Format tag of ``manifest.json``; :meth:`GestureLibrary.load` refuses others.
 FORMAT = "wavesync-library/1"

@@ -66,14 +66,14 @@ def _valid_name(name: str, path: Path) -> str:
 JERK_PER_ACCELERATION_HZ = 20.0
 
 
-#: Whether the URDF's effort limits are enforced for a profile without a
-#: ``[limits.effort]`` table. They are always reported (audit, ``audit.json``,
-#: retargeting report); enforced, they also bound TOPP-RA, the composer and the
-#: library build. Off: the example-robot-data TALOS and Baxter models hold some
-#: shipped gestures above their URDF effort limits by gravity alone (docs/dynamics.md),
-#: so enforcing them by default would reject shipped clips; a profile opts in with
-#: ``[limits.effort]`` (an empty table enforces the URDF's limits as they are).
-ENFORCE_URDF_EFFORT = False
+#: Whether effort limits are enforced when the profile does not say
+#: (``[limits.effort] enforce``). They are always reported (audit, ``audit.json``,
+#: retargeting report); enforced, they also bound TOPP-RA, the retiming, the
+#: composer's blends and the library build, which rejects a clip that needs more than
+#: a limit to hold its poses against gravity (docs/dynamics.md). A profile whose URDF
+#: effort values do not describe the robot's actuators turns it off with
+#: ``enforce = false``.
+ENFORCE_URDF_EFFORT = True
 
 
 #: Largest magnitude [rad] of a ``[tpose]`` angle: a T-pose angle may lie outside the
@@ -229,9 +229,9 @@ class RobotProfile:
     #: ``[limits.effort.joint]`` [N·m]; both intersected with the URDF's effort limits.
     effort_default: float | None = None
     effort_joint: Mapping[str, float] = dataclasses.field(default_factory=dict)
-    #: the profile has a ``[limits.effort]`` table: torque limits are then enforced
-    #: (TOPP-RA bounds, composition, library build), not only reported.
-    effort_enforced: bool = False
+    #: ``[limits.effort] enforce`` (default :data:`ENFORCE_URDF_EFFORT`): torque limits
+    #: are enforced (TOPP-RA bounds, composition, library build), not only reported.
+    effort_enforced: bool = True
 
     @classmethod
     def from_file(cls, path: str | os.PathLike) -> RobotProfile:
@@ -349,7 +349,7 @@ class RobotProfile:
             velocity_stretch=r.number(retarget, "retarget.velocity_stretch", 1.0, lo=1.0),
             effort_default=r.number(effort, "limits.effort.default", lo=1e-6) if "default" in effort else None,
             effort_joint=r.joint_map(effort, "limits.effort.joint", prefix="limits.effort.joint", positive=True),
-            effort_enforced="effort" in limits or ENFORCE_URDF_EFFORT,
+            effort_enforced=bool(r.get(effort, "limits.effort.enforce", bool, ENFORCE_URDF_EFFORT)),
         )
 
 
