@@ -1009,16 +1009,42 @@ def _load_cached(path: str, _mtime_ns: int) -> Robot:
 HULL_FACES = 120
 
 
-def convex_hull(geometry, max_faces: int = HULL_FACES):
-    """A coal ``Convex`` around a mesh geometry (other shapes are returned as is).
+def box_as_convex(box):
+    """The coal ``Convex`` of a coal ``Box``'s eight corners (same solid, same distances).
 
-    The hull (scipy's qhull) is decimated to about ``max_faces`` triangles with
+    coal's support function of a ``Box`` (coal 3.0) scales the box's negative side by
+    a function-local ``static`` that the *first* Box support query of the process
+    fixes: 1 + 1e-10 if that query's direction has a zero component, else 1. Every
+    later distance to any box then depends on which query came first, and PlaCo's
+    self-collision constraint amplifies that 1e-10 into ~1e-4 rad of joint angle.
+    A ``Convex`` support is a plain search over the vertices, with no such state, so
+    collision models without boxes give distances (and an IK) that depend on the
+    configuration alone, whatever was queried before in the process.
+    """
+    import coal
+
+    half = np.asarray(box.halfSide, dtype=float).reshape(3)
+    corners = coal.StdVec_Vec3s()
+    corners.extend([half * np.array(signs, dtype=float) for signs in itertools.product((-1.0, 1.0), repeat=3)])
+    convex = coal.Convex.convexHull(corners, False, "Qt")
+    convex.setSweptSphereRadius(float(box.getSweptSphereRadius()))
+    return convex
+
+
+def convex_hull(geometry, max_faces: int = HULL_FACES):
+    """A coal ``Convex`` around a mesh or a box (other shapes are returned as is).
+
+    A mesh's hull (scipy's qhull) is decimated to about ``max_faces`` triangles with
     ``fast-simplification`` and re-hulled, so it stays convex; the profile's
-    ``collisions.margin_m`` covers the small volume the decimation removes.
+    ``collisions.margin_m`` covers the small volume the decimation removes. A box
+    becomes the exact hull of its corners (:func:`box_as_convex`: coal's own
+    ``Box`` carries process-wide state into its distances).
     """
     import coal
     from scipy.spatial import ConvexHull
 
+    if isinstance(geometry, coal.Box):
+        return box_as_convex(geometry)
     if not isinstance(geometry, coal.BVHModelBase):
         return geometry
     vertices = np.array(geometry.vertices(), dtype=float)
@@ -1033,7 +1059,7 @@ def convex_hull(geometry, max_faces: int = HULL_FACES):
 
 
 def use_convex_hulls(geom) -> None:
-    """Replace every mesh of a Pinocchio ``GeometryModel`` by :func:`convex_hull`, in place."""
+    """Replace every mesh and box of a Pinocchio ``GeometryModel`` by :func:`convex_hull`, in place."""
     for obj in geom.geometryObjects:
         obj.geometry = convex_hull(obj.geometry)
 
