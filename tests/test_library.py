@@ -384,10 +384,9 @@ def test_committed_library_is_current_and_matches_a_fresh_build(robot, tmp_path)
     profile, settings, build version), and a fresh build, under whatever BLAS kernel
     this process runs, equals the committed files within the cross-CPU tolerance.
 
-    The build runs as the command a user runs, in its own process: in a process that
-    has already made self-distance queries (as this test session has), PlaCo's IK can
-    come out differently on robots whose hands work near the body
-    (docs/determinism.md, "In-process history")."""
+    The build runs as the command a user runs, in its own process, so that it checks
+    the command line itself (its forked workers included); the build's result no
+    longer depends on what the process queried before (tests/test_collision_history.py)."""
     import os
     import subprocess
     import sys
