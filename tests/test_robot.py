@@ -138,9 +138,9 @@ def test_shipped_collision_pairs_match_a_fresh_curation(g1, talos):
     """robots/collision_pairs/ spares a fresh machine the curation; it must not be stale."""
     import json
 
-    from wavesync_motion.robot import SHIPPED_PAIRS_FOLDER, CollisionCuration, curate_collision_pairs
+    from wavesync_motion.robot import SHIPPED_PAIRS_FOLDER, CollisionCuration, Robot, curate_collision_pairs
 
-    for robot in (g1, talos):
+    for robot in (g1, talos, Robot.load("baxter")):     # Baxter: boxes (as convex hulls) among its geometry
         shipped = robot.profile.path.parent / SHIPPED_PAIRS_FOLDER / robot.collision_pairs_file_name
         assert shipped.is_file(), f"run tools/curate_collision_pairs.py --robot {robot.name}"
         recorded = CollisionCuration.from_json(json.loads(shipped.read_text()))
