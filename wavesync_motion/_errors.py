@@ -29,6 +29,11 @@ class InputError(WavesyncError, ValueError):
         super().__init__(f"{where}: {message}")
 
 
+class LimitExceeded(InputError):
+    """An input is larger than a declared limit (:mod:`.limits`): too many bytes,
+    characters, words or seconds. The service answers it with HTTP 413."""
+
+
 class OutputError(WavesyncError, OSError):
     """An output could not be written: the disk is full, the filesystem read-only, a
     permission is missing (the CLI's exit code 3).

@@ -20,7 +20,7 @@ from . import __version__
 from ._errors import OutputError, WavesyncError
 
 #: Subcommand modules under ``wavesync_motion.commands``, in ``--help`` order.
-COMMANDS = ("say", "speak", "retarget", "schedule", "preview", "export", "audit", "evaluate")
+COMMANDS = ("say", "speak", "retarget", "schedule", "preview", "export", "audit", "evaluate", "serve")
 
 EXIT_USER_ERROR = 2
 EXIT_IO_ERROR = 3

@@ -18,6 +18,9 @@ limit                      default    what
 ``FRAMES``                 200,000    frames of a demonstration or robot-space clip
 ``NPZ_MEMBER_BYTES``       1 GB       one array of an ``.npz`` (declared size, before reading)
 ``RATE_HZ``                1,000 Hz   the trajectory's control rate (and at least 1 Hz)
+``REQUEST_BYTES``          4 MB       the body of one ``wavesync serve`` request (a script of
+                                      ``SCRIPT_BYTES`` and its JSON envelope)
+``STREAM_MESSAGE_BYTES``   64 kB      one WebSocket message of a ``wavesync serve`` stream
 ========================  =========  =======================================================
 """
 from __future__ import annotations
@@ -25,7 +28,7 @@ from __future__ import annotations
 import math
 import os
 
-from ._errors import InputError
+from ._errors import InputError, LimitExceeded
 
 __all__ = ["DEFAULTS", "check", "limit"]
 
@@ -38,6 +41,8 @@ DEFAULTS: dict[str, float] = {
     "FRAMES": 200_000,
     "NPZ_MEMBER_BYTES": 1e9,
     "RATE_HZ": 1000.0,
+    "REQUEST_BYTES": 4e6,
+    "STREAM_MESSAGE_BYTES": 65536,
 }
 """The default of every limit (see the module doc)."""
 
@@ -68,7 +73,8 @@ def limit(name: str) -> float:
 
 
 def check(name: str, value: float, source: str | os.PathLike, field: str = "", what: str = "") -> None:
-    """Raise a one-line :class:`InputError` when ``value`` exceeds the limit ``name``.
+    """Raise a one-line :class:`LimitExceeded` (an :class:`InputError`) when ``value``
+    exceeds the limit ``name``.
 
     Args:
         name: a key of :data:`DEFAULTS`.
@@ -79,5 +85,5 @@ def check(name: str, value: float, source: str | os.PathLike, field: str = "", w
     cap = limit(name)
     if value > cap:
         shown = what or f"{value:,.0f}"
-        raise InputError(source, field, f"{shown} exceeds the limit {name} = {cap:,.0f} "
+        raise LimitExceeded(source, field, f"{shown} exceeds the limit {name} = {cap:,.0f} "
                                         f"(raise it with {_env(name)}=N)")
