@@ -583,9 +583,17 @@ def run(service: Service, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
         port: the TCP port (0: any free port).
         ready: called with the bound host and port once the socket listens.
 
+    The process's :func:`~wavesync_motion._parallel.fork_map` runs serially from here on
+    (``WAVESYNC_WORKERS=1``): forking a process that runs an event loop thread beside the
+    planning thread can copy a lock another thread holds, and the forked worker then
+    waits on it forever (seen on the second ``/say`` of a test run).
+
     Raises:
         InputError: the address cannot be bound (in use, not an address of this machine).
     """
+    from ._parallel import WORKERS_ENV
+
+    os.environ[WORKERS_ENV] = "1"
     asyncio.run(_serve(service, host, port, ready))
 
 
