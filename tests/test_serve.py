@@ -29,14 +29,17 @@ class Server:
     """A ``wavesync serve`` child process; ``url`` once it listens."""
 
     def __init__(self, *args: str):
+        import tempfile
+
+        self.log = tempfile.TemporaryFile(mode="w+")       # a file, not a pipe: a chatty server never blocks
         env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
         env.pop("WAVESYNC_SERVE_TOKEN", None)
         self.proc = subprocess.Popen([sys.executable, "-m", "wavesync_motion.cli", "serve", "--port", "0", *args],
-                                     stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+                                     stdout=subprocess.PIPE, stderr=self.log, text=True, env=env, cwd=ROOT)
         line = self.proc.stdout.readline()      # the ready line, printed once the socket listens
         if "http://" not in line:
             self.stop()
-            raise RuntimeError(f"the server did not start: {line!r} {self.proc.stderr.read()[-2000:]}")
+            raise RuntimeError(f"the server did not start: {line!r} {self.stop()[-2000:]}")
         self.url = line.split("http://", 1)[1].split()[0]
         self.url = "http://" + self.url
 
@@ -48,15 +51,17 @@ class Server:
             except subprocess.TimeoutExpired:
                 self.proc.kill()
                 self.proc.wait()
-        return self.proc.stderr.read() if self.proc.stderr else ""
+        self.log.seek(0)
+        return self.log.read()
 
 
 @pytest.fixture(scope="module")
 def server():
     s = Server()
     yield s
-    s.stop()
+    log = s.stop()
     assert s.proc.returncode == 0               # SIGTERM is a clean stop
+    assert "Traceback" not in log and "Error" not in log, log[-3000:]   # no request crashed the handler
 
 
 @pytest.fixture(scope="module")
@@ -320,25 +325,49 @@ def test_stream_of_the_s2_text_word_by_word(server):
     assert not any(c["final"] for c, _ in chunks[:-1])
     for (a, _), (b, _) in zip(chunks, chunks[1:]):
         assert b["t0"] == pytest.approx(a["t1"], abs=1e-9)          # one continuous timeline
-    spoken = [w["text"] for c, _ in chunks for w in c["words"]]
+    spoken = [w["word"] for c, _ in chunks for w in c["words"]]
     assert [s.strip(",.").lower() for s in spoken] == [w.strip(",.").lower() for w in words]
     audio = np.concatenate([np.frombuffer(a, dtype="<i2") for _, a in chunks])
     sr = chunks[0][0]["sample_rate"]
     assert audio.size / sr == pytest.approx(chunks[-1][0]["t1"], abs=2.0 / sr + 1e-3)
     assert np.abs(audio).max() > 1000                                  # speech, not silence
     t = np.concatenate([c["t"] for c, _ in chunks])
-    q = np.concatenate([np.asarray(c["q"]).reshape(len(c["t"]), -1) for c, _ in chunks])
-    assert np.all(np.diff(t) > 0) and q.shape[1] == 17
+    q = np.concatenate([np.asarray(c["q"], dtype=float).reshape(len(c["t"]), len(c["joint_names"]))
+                        for c, _ in chunks])
+    assert np.all(np.diff(t) > 0) and q.shape == (len(t), 17) and len(t) > 100
+    assert np.all(np.abs(np.diff(q, axis=0)) < 0.1)                    # no jump at a seam (100 Hz, rad)
     end = [m for kind, m in messages if kind == "json" and m.get("type") == "end"]
     assert len(end) == 1 and end[0]["chunks"] == len(chunks)
     assert end[0]["duration_s"] == pytest.approx(chunks[-1][0]["t1"])
     assert messages[-1] == ("close", 1000)
 
 
-def test_stream_commits_before_close_and_accepts_json_fragments(server):
-    frags = [{"text": "Hello everyone. "}, "Welcome to our ", {"text": "research space."}]
-    _, before = run(_stream(server.url, frags + [{"text": " And"}], close=False))
-    assert before >= 1        # "Hello everyone." was complete: committed while the stream was still open
+def test_stream_commits_a_sentence_while_the_stream_is_open(server):
+    async def go():
+        async with aiohttp.ClientSession() as session:
+            async with session.ws_connect(server.url + "/stream", params={"seed": "2"}) as ws:
+                await ws.send_json({"text": "Hello everyone. Welcome"})     # one complete sentence, one open
+                first = await ws.receive_json(timeout=60)
+                audio = await ws.receive_bytes(timeout=10)
+                await ws.send_str(" to our research space.")
+                second = await ws.receive_json(timeout=60)
+                await ws.receive_bytes(timeout=10)
+                await ws.send_json({"text": " Thanks", "close": True})       # text and close in one message
+                rest = []
+                async for msg in ws:
+                    rest.append(json.loads(msg.data) if msg.type == aiohttp.WSMsgType.TEXT else msg.data)
+                return first, audio, second, rest, ws.close_code
+
+    first, audio, second, rest, code = run(go())
+    assert first["type"] == "chunk" and first["index"] == 0 and not first["final"]
+    assert [w["word"] for w in first["words"]] == ["Hello", "everyone"]
+    assert len(audio) == first["audio_bytes"] == 2 * first["n_audio_samples"] > 0
+    assert [w["word"] for w in second["words"]] == ["Welcome", "to", "our", "research", "space"]
+    assert second["t0"] == first["t1"] and second["index"] == 1
+    last, end = rest[0], rest[-1]
+    assert last["final"] and [w["word"] for w in last["words"]] == ["Thanks"]
+    assert end == {"type": "end", "chunks": 3, "duration_s": last["t1"], "characters": 53}
+    assert code == 1000
 
 
 def test_a_client_that_disconnects_mid_stream_leaves_the_server_healthy(server):
