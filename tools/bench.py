@@ -26,6 +26,10 @@ Sections (each a median of repeated runs; the machine is recorded):
   latency from the moment the first sentence's text is complete (its last word fed)
   to its committed chunk (median), and a 10-minute dialogue fed word by word,
   planned faster than real time by the reported factor (``--quick``: 1 minute);
+* ``serve``     -- ``wavesync serve`` on loopback (``tools/bench_serve.py``): the first
+  committed chunk over ``WS /stream`` after the sentence's last word is sent (warm,
+  median), and 200 ``POST /say`` from 4 concurrent clients (``--quick``: 12): p50 / p99
+  latency, errors, the server's RSS before and after;
 * ``fluency``   -- ``fluent`` and ``full`` side by side on the five scenes and the
   sentences and dialogues of ``scenarios/texts.json`` (``--quick``: S1, S5 and three
   sentences): inserted silence, gestures performed, sync, peak jerk, run time
@@ -65,7 +69,7 @@ if str(TOOLS) not in sys.path:
 from bench_timing import median_seconds  # noqa: E402  (tools/ is on the path now)
 
 SECTIONS = ("retarget", "dmp", "scheduler", "speech", "library", "pipeline", "say", "long", "streaming", "fluency",
-            "ros2", "torque")
+            "ros2", "torque", "serve")
 
 SENTENCE_10 = "Hello everyone, welcome to our research space and the big screen."
 """The 10-word sentence of the ``wavesync say`` / warm API targets."""
@@ -106,6 +110,11 @@ TARGETS: tuple[tuple[str, str, tuple, str, float], ...] = (
      "<=", 1.0),
     ("ros2", "ROS 2 bag of the quick-start sentence, warm [ms]", ("ros2", "bag_ms"), "<", 200.0),
     ("torque", "torque check / plan_dialogue without it, S2 warm [%]", ("torque", "overhead_pct"), "<", 20.0),
+    ("serve", "serve: first committed chunk over WS /stream, warm [ms]", ("serve", "ws_first_chunk_ms"),
+     "<=", 50.0),
+    ("serve", "serve: POST /say load, 4 clients: errors", ("serve", "load", "errors"), "<=", 0.0),
+    ("serve", "serve: server RSS growth over the /say load [MB]", ("serve", "load", "rss_growth_mb"),
+     "<=", 20.0),   # allocator noise: the warm-up pass has filled every cache with the same sentences
 )
 
 
@@ -450,6 +459,7 @@ def run(quick: bool = False, skip: Sequence[str] = ()) -> dict[str, Any]:
         "fluency": lambda: bench_fluency_section(quick),
         "ros2": lambda: bench_ros2_section(quick),
         "torque": lambda: bench_torque_section(quick),
+        "serve": lambda: importlib.import_module("bench_serve").run(quick),
     }
     res: dict[str, Any] = {"quick": quick, "machine": machine(), "command": "python tools/bench.py"
                            + (" --quick" if quick else ""), "sections_s": {}}
@@ -585,6 +595,16 @@ def rows(res: dict[str, Any]) -> list[tuple[str, str]]:
                   f"{ro['mcap_kb']:.0f} kB): read folder + write bag, warm [ms]", _fmt(ro["bag_ms"], 3)))
         r.append(("  the first bag of the process (rosbags import, type store) [ms]", _fmt(ro["first_bag_ms"], 3)))
         r.append(("  JointTrajectory YAML [ms]", _fmt(ro["yaml_ms"], 3)))
+    sv = res.get("serve", {})
+    if "ws_first_chunk_ms" in sv:
+        r.append((f"serve: first chunk over WS /stream after the last word, warm [ms] (median / min / max of "
+                  f"{sv['ws_first_chunk_repeats']})", f"{_fmt(sv['ws_first_chunk_ms'], 3)} / "
+                  f"{_fmt(sv['ws_first_chunk_min_ms'], 3)} / {_fmt(sv['ws_first_chunk_max_ms'], 3)}"))
+        ld = sv["load"]
+        r.append((f"serve: {ld['requests']} POST /say, {ld['clients']} clients, preview on: p50 / p99 [s]",
+                  f"{_fmt(ld['p50_s'], 3)} / {_fmt(ld['p99_s'], 3)}"))
+        r.append(("  errors; throughput [requests/s]", f"{ld['errors']}; {_fmt(ld['throughput_per_s'], 3)}"))
+        r.append(("  server RSS before / after [MB]", f"{_fmt(ld['rss_before_mb'])} / {_fmt(ld['rss_after_mb'])}"))
     return r
 
 
