@@ -77,6 +77,9 @@ INLINE_FILES = ("speech.wav", "trajectory.npz", "preview.html")
 CONTENT_TYPES = {".json": "application/json", ".wav": "audio/wav", ".npz": "application/octet-stream",
                  ".csv": "text/csv", ".png": "image/png", ".html": "text/html"}
 """Content types of the output files served by ``GET /outputs/<id>/<file>``."""
+WARM_TEXT = "Hello everyone, welcome."
+"""Planned once at start-up (:meth:`Service.warm`): a cold first plan takes ~2 s (imports,
+eSpeak NG, collision models), a warm one ~0.2 s."""
 STREAM_PRIORITY, SAY_PRIORITY = 0, 1
 """Job priorities on the :class:`PlanLane` (lower first): stream fragments are live."""
 _ID = re.compile(r"^[0-9]{6}-[0-9a-f]{8}$")
@@ -232,6 +235,23 @@ class Service:
         self.started = time.monotonic()
         self._ids = itertools.count(1)
         self._closed = False
+
+    def warm(self) -> float:
+        """Stream :data:`WARM_TEXT` once and throw it away, so the first real request
+        finds the imports, the speech engine and the planner's caches ready; [s] taken.
+
+        A failure is logged, not raised: the service works cold too.
+        """
+        from .streaming import StreamingPlanner
+
+        t0 = time.perf_counter()
+        try:
+            planner = StreamingPlanner(self.robot, self.library)
+            planner.feed(WARM_TEXT)
+            planner.close()
+        except WavesyncError as exc:
+            logger.warning("warm-up failed (the first request will be slower): %s", exc)
+        return time.perf_counter() - t0
 
     # ---- the application
 
@@ -581,7 +601,8 @@ def run(service: Service, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
         service: the :class:`Service`.
         host: the address to listen on (checked with :func:`check_bind` by the caller).
         port: the TCP port (0: any free port).
-        ready: called with the bound host and port once the socket listens.
+        ready: called with the bound host and port once the socket listens and the
+            service is warm (:meth:`Service.warm`).
 
     The process's :func:`~wavesync_motion._parallel.fork_map` runs serially from here on
     (``WAVESYNC_WORKERS=1``): forking a process that runs an event loop thread beside the
@@ -617,6 +638,8 @@ async def _serve(service: Service, host: str, port: int, ready: Callable[[str, i
     for sig in (signal.SIGINT, signal.SIGTERM):
         with contextlib.suppress(NotImplementedError, RuntimeError):
             loop.add_signal_handler(sig, stop.set)
+    warm_s = await service.lane.run(SAY_PRIORITY, service.warm)   # requests meanwhile queue behind it
+    logger.debug("warm-up took %.2f s", warm_s)
     if ready is not None:
         ready(host, bound_port)
     try:
