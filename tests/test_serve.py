@@ -22,17 +22,19 @@ S2 = json.loads((ROOT / "scenarios" / "s2_casual.json").read_text())
 S2_TEXT = " ".join(seg["text"] for seg in S2["sequence"])
 SHORT = "Hello everyone, welcome to our research space."
 TOKEN = "s3cret-t0ken"
+SMALL_TEXT_CHARS = 300      # the token server's TEXT_CHARS: a limit a stream reaches in a few messages
 START_TIMEOUT_S = 120
 
 
 class Server:
     """A ``wavesync serve`` child process; ``url`` once it listens."""
 
-    def __init__(self, *args: str):
+    def __init__(self, *args: str, env: dict | None = None):
         import tempfile
 
         self.log = tempfile.TemporaryFile(mode="w+")       # a file, not a pipe: a chatty server never blocks
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
+                   **(env or {}))
         env.pop("WAVESYNC_SERVE_TOKEN", None)
         self.proc = subprocess.Popen([sys.executable, "-m", "wavesync_motion.cli", "serve", "--port", "0", *args],
                                      stdout=subprocess.PIPE, stderr=self.log, text=True, env=env, cwd=ROOT)
@@ -66,7 +68,7 @@ def server():
 
 @pytest.fixture(scope="module")
 def token_server():
-    s = Server("--token", TOKEN, "--keep", "2")
+    s = Server("--token", TOKEN, "--keep", "2", env={"WAVESYNC_MAX_TEXT_CHARS": str(SMALL_TEXT_CHARS)})
     yield s
     s.stop()
 
@@ -428,3 +430,14 @@ def test_stream_query_is_validated_and_the_token_checked(server, token_server):
     assert _chunks(messages) and messages[-1] == ("close", 1000)
     messages, _ = run(_stream(token_server.url, ["Hi there."], headers={"Authorization": f"Bearer {TOKEN}"}))
     assert _chunks(messages)
+
+
+def test_the_text_limit_applies_to_say_and_to_a_whole_stream(token_server):
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    status, doc = post_say(token_server, {"text": "word " * 70}, headers=auth)       # 350 characters
+    assert status == 413 and "exceeds the limit TEXT_CHARS = 300" in doc["error"]
+    # each message is small; together they pass the limit (no sentence end: nothing is planned)
+    messages, _ = run(_stream(token_server.url, ["word " * 40] * 2, close=False, headers=auth))
+    errors = [m for kind, m in messages if kind == "json" and m.get("type") == "error"]
+    assert len(errors) == 1 and "stream: text: 400 characters exceeds the limit TEXT_CHARS" in errors[0]["error"]
+    assert messages[-1] == ("close", 1009)
