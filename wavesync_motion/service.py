@@ -398,13 +398,16 @@ class Service:
         self.pending += 1
         try:
             answer = await self.lane.run(SAY_PRIORITY, lambda: self._plan_say(req, out_id))
-        except WavesyncError as exc:
-            return _error(_status_of(exc), str(exc))
-        except Exception:
+        except Exception as exc:
+            # say() leaves no folder when it fails; a failure after it (reading the files back) might
+            shutil.rmtree(self.work_dir / out_id, ignore_errors=True)
+            if isinstance(exc, WavesyncError):
+                return _error(_status_of(exc), str(exc))
             logger.exception("POST /say failed")
             return _error(500, "request: internal error while planning (see the server log)")
         finally:
             self.pending -= 1
+        self._register(out_id, self.work_dir / out_id)     # here, on the loop: the registry has one thread
         self.served += 1
         return web.json_response(answer, dumps=_dumps)
 
@@ -417,7 +420,6 @@ class Service:
         out = self.work_dir / out_id
         result = say(req.text, script=script, robot=self.robot, library=self.library, out_dir=out,
                      mode=req.mode, seed=req.seed, preview=req.preview)
-        self._register(out_id, out)
         d = result.dialogue
         answer: dict[str, Any] = {
             "id": out_id, "ok": result.ok, "robot": d.robot_name, "mode": req.mode, "seed": req.seed,
