@@ -68,7 +68,7 @@ def server():
 
 @pytest.fixture(scope="module")
 def token_server():
-    s = Server("--token", TOKEN, "--keep", "2", env={"WAVESYNC_MAX_TEXT_CHARS": str(SMALL_TEXT_CHARS)})
+    s = Server("--token", TOKEN, "--keep", "2", "--max-pending", "1", env={"WAVESYNC_MAX_TEXT_CHARS": str(SMALL_TEXT_CHARS)})
     yield s
     s.stop()
 
@@ -396,6 +396,28 @@ def test_a_client_that_disconnects_mid_stream_leaves_the_server_healthy(server):
     assert json.loads(request("GET", server.url + "/health")[2])["open_streams"] == 0
 
 
+def test_sigterm_closes_open_streams_and_stops_cleanly():
+    s = Server()
+
+    async def go():
+        async with aiohttp.ClientSession() as session:
+            async with session.ws_connect(s.url + "/stream") as ws:
+                await ws.send_str("Hello there, this sentence never ends")
+                await asyncio.sleep(0.2)
+                t0 = time.perf_counter()
+                s.proc.terminate()
+                msg = await ws.receive(timeout=30)
+                return msg.type, ws.close_code, time.perf_counter() - t0
+
+    try:
+        kind, code, waited_s = run(go())
+        s.proc.wait(timeout=30)
+    finally:
+        log = s.stop()
+    assert kind == aiohttp.WSMsgType.CLOSE and code == 1001
+    assert waited_s < 10 and s.proc.returncode == 0 and "Traceback" not in log, log[-2000:]
+
+
 @pytest.mark.parametrize("fragment, code, words", [
     ("{not json", 1008, "stream: invalid JSON"),
     ('{"text": 3}', 1008, "stream: text: expected a string"),
@@ -441,3 +463,28 @@ def test_the_text_limit_applies_to_say_and_to_a_whole_stream(token_server):
     errors = [m for kind, m in messages if kind == "json" and m.get("type") == "error"]
     assert len(errors) == 1 and "stream: text: 400 characters exceeds the limit TEXT_CHARS" in errors[0]["error"]
     assert messages[-1] == ("close", 1009)
+
+
+def test_say_beyond_max_pending_is_503(token_server):
+    auth = {"Authorization": f"Bearer {TOKEN}"}
+    long_text = " ".join(["We built a small robot with big ideas."] * 7)          # 280 characters
+
+    async def go():
+        async with aiohttp.ClientSession(headers=auth) as session:
+            first = asyncio.ensure_future(session.post(token_server.url + "/say",
+                                                       json={"text": long_text, "preview": False}))
+            for _ in range(500):
+                await asyncio.sleep(0.01)
+                async with session.get(token_server.url + "/health") as r:
+                    if (await r.json())["pending_say"] == 1:
+                        break
+            async with session.post(token_server.url + "/say", json={"text": "Hi there."}) as r:
+                second = (r.status, r.headers.get("Retry-After"), await r.json())
+            resp = await first
+            status = resp.status
+            resp.release()
+            return status, second
+
+    first_status, (status, retry, doc) = run(go())
+    assert first_status == 200
+    assert status == 503 and retry == "1" and "busy: 1 /say jobs are queued (at most 1)" in doc["error"]

@@ -214,12 +214,16 @@ class Service:
         keep_outputs: ``/say`` output folders kept (oldest removed beyond).
         work_dir: where the output folders go (default: a new temporary folder,
             removed when the service stops).
+        max_pending: ``/say`` jobs admitted at once (running or queued); more are 503.
     """
 
     def __init__(self, robot, library, *, token: str | None = None, keep_outputs: int = KEEP_OUTPUTS,
-                 work_dir: str | os.PathLike | None = None):
+                 work_dir: str | os.PathLike | None = None, max_pending: int = MAX_PENDING):
         if keep_outputs < 1:
             raise InputError("--keep", "", f"expected at least 1 output folder, got {keep_outputs}")
+        if max_pending < 1:
+            raise InputError("--max-pending", "", f"expected at least 1 job, got {max_pending}")
+        self.max_pending = int(max_pending)
         self.robot = robot
         self.library = library
         self.token = token
@@ -235,6 +239,7 @@ class Service:
         self.started = time.monotonic()
         self._ids = itertools.count(1)
         self._closed = False
+        self._sockets: set = set()          # the open streams' WebSockets, closed on shutdown
 
     def warm(self) -> float:
         """Stream :data:`WARM_TEXT` once and throw it away, so the first real request
@@ -270,7 +275,17 @@ class Service:
         app.router.add_post("/say", self.say)
         app.router.add_get("/outputs/{id}/{name}", self.output_file)
         app.router.add_get("/stream", self.stream)
+        app.on_shutdown.append(self._close_streams)
         return app
+
+    async def _close_streams(self, app: web.Application) -> None:
+        """On shutdown, close every open stream with 1001 (going away): their handlers
+        end instead of waiting for the clients."""
+        from aiohttp import WSCloseCode
+
+        for ws in list(self._sockets):
+            with contextlib.suppress(ConnectionError, RuntimeError):
+                await ws.close(code=WSCloseCode.GOING_AWAY, message=b"server shutdown")
 
     def close(self) -> None:
         """Stop the planning lane; remove the temporary folder if the service made it (idempotent)."""
@@ -391,8 +406,8 @@ class Service:
             req = self.parse_say(await request.read())
         except WavesyncError as exc:
             return _error(_status_of(exc), str(exc))
-        if self.pending >= MAX_PENDING:
-            return _error(503, f"request: busy: {self.pending} /say jobs are queued (at most {MAX_PENDING}); "
+        if self.pending >= self.max_pending:
+            return _error(503, f"request: busy: {self.pending} /say jobs are queued (at most {self.max_pending}); "
                                "retry later", **{"Retry-After": "1"})
         out_id = f"{next(self._ids):06d}-{secrets.token_hex(4)}"
         self.pending += 1
@@ -489,9 +504,11 @@ class Service:
         ws = web.WebSocketResponse(max_msg_size=int(limits.limit("STREAM_MESSAGE_BYTES")))
         await ws.prepare(request)
         self.streams += 1
+        self._sockets.add(ws)
         try:
             await StreamSession(self, ws, mode, seed).run()
         finally:
+            self._sockets.discard(ws)
             self.streams -= 1
         return ws
 

@@ -18,7 +18,7 @@ TOKEN_ENV = "WAVESYNC_SERVE_TOKEN"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from ..service import DEFAULT_HOST, DEFAULT_PORT, KEEP_OUTPUTS  # light: aiohttp loads on use
+    from ..service import DEFAULT_HOST, DEFAULT_PORT, KEEP_OUTPUTS, MAX_PENDING  # light: aiohttp loads on use
 
     p = sub.add_parser("serve", help="a local HTTP + WebSocket service (POST /say, WS /stream)",
                        description=__doc__.splitlines()[0])
@@ -32,6 +32,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--allow-remote", action="store_true", help="allow a non-loopback --host (needs a token)")
     p.add_argument("--keep", type=int, default=KEEP_OUTPUTS, metavar="N",
                    help=f"/say output folders kept; the oldest is removed (default: {KEEP_OUTPUTS})")
+    p.add_argument("--max-pending", type=int, default=MAX_PENDING, metavar="N",
+                   help=f"/say jobs admitted at once, running or queued; more get a 503 (default: {MAX_PENDING})")
     p.set_defaults(func=run)
 
 
@@ -52,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
 
     robot = Robot.load(args.robot)
     library = load_library(robot, args.library)
-    svc = service.Service(robot, library, token=token, keep_outputs=args.keep)
+    svc = service.Service(robot, library, token=token, keep_outputs=args.keep, max_pending=args.max_pending)
 
     def ready(host: str, port: int) -> None:
         shown = f"[{host}]" if ":" in host else host
