@@ -35,10 +35,10 @@ Sections (each a median of repeated runs; the machine is recorded):
   sentences): inserted silence, gestures performed, sync, peak jerk, run time
   (``evaluation.fluency``, the same numbers ``wavesync evaluate`` prints).
 
-* ``torque``    -- the joint-torque check (RNEA over the composed trajectory, in the
-  audit of every plan) against the warm ``plan_dialogue`` of the S2 scene on the G1:
-  the plan's time with it, the check's own time on the same trajectory, the plan's
-  time without it (the difference) and the ratio; RNEA cost per sample.
+* ``torque``    -- what enforcing the effort limits costs: the warm ``plan_dialogue`` of
+  the S2 scene on the G1 with the limits enforced (TOPP-RA and retiming bounds, blends
+  checked and slowed, the final RNEA check) and with ``enforce = false``, side by side,
+  the ratio, and the final check's own time.
 
 ``--markdown FILE`` writes the table as Markdown (the body of ``docs/benchmarks.md``).
 Exit code 0 (targets missed are reported, not failed).
@@ -109,7 +109,8 @@ TARGETS: tuple[tuple[str, str, tuple, str, float], ...] = (
     ("fluency", "fluent: peak joint jerk / limit", ("fluency", "modes", "fluent", "max_joint_jerk_ratio"),
      "<=", 1.0),
     ("ros2", "ROS 2 bag of the quick-start sentence, warm [ms]", ("ros2", "bag_ms"), "<", 200.0),
-    ("torque", "torque check / plan_dialogue without it, S2 warm [%]", ("torque", "overhead_pct"), "<", 20.0),
+    ("torque", "torque check (RNEA, whole trajectory) / plan_dialogue S2 warm [%]",
+     ("torque", "check_overhead_pct"), "<", 20.0),
     ("serve", "serve: first committed chunk over WS /stream, warm [ms]", ("serve", "ws_first_chunk_ms"),
      "<=", 50.0),
     ("serve", "serve: POST /say load, 4 clients: errors", ("serve", "load", "errors"), "<=", 0.0),
@@ -302,7 +303,11 @@ def bench_ros2_section(quick: bool) -> dict[str, Any]:
 
 
 def bench_torque_section(quick: bool) -> dict[str, Any]:
-    """The torque check's share of a warm ``plan_dialogue`` (S2 on the G1)."""
+    """What enforcing the effort limits costs a warm ``plan_dialogue`` (S2 on the G1):
+    the same plan with the limits enforced (TOPP-RA and retiming bounds, blends checked
+    and slowed, the final check) and with ``enforce = false``, side by side."""
+    import dataclasses
+
     from wavesync_motion._paths import project_root
     from wavesync_motion.library import GestureLibrary
     from wavesync_motion.pipeline import plan_dialogue
@@ -312,21 +317,26 @@ def bench_torque_section(quick: bool) -> dict[str, Any]:
 
     repeats = 5 if quick else 15
     robot = Robot.load("g1")
-    library = GestureLibrary.default("g1")
+    free = Robot(dataclasses.replace(robot.profile, effort_enforced=False))
     s2 = Script.from_json((project_root() or Path.cwd()) / "scenarios" / "s2_casual.json")
     sp = synthesize(s2)
+    out: dict[str, Any] = {"repeats": repeats}
+    for name, bot in (("enforced", robot), ("not_enforced", free)):
+        library = GestureLibrary.load((project_root() or Path.cwd()) / "library" / "g1", robot=bot)
 
-    def plan():
-        return plan_dialogue(s2, sp.timings, robot, library, audio=sp.audio, sample_rate=sp.sample_rate)
+        def plan(bot=bot, library=library):
+            return plan_dialogue(s2, sp.timings, bot, library, audio=sp.audio, sample_rate=sp.sample_rate)
 
-    tr = plan().trajectory                                   # warm caches
-    plan_s = _median_time(plan, repeats)
+        tr = plan().trajectory                               # warm caches
+        out[f"plan_{name}_ms"] = 1e3 * _median_time(plan, repeats)
+        out[f"samples_{name}"] = len(tr.t)
     tm = robot.torque_model
-    check_s = _median_time(lambda: tm.report(tr.t, tr.q, tr.qd, tr.qdd), repeats)
-    without_s = plan_s - check_s
-    return {"plan_with_ms": 1e3 * plan_s, "torque_check_ms": 1e3 * check_s, "plan_without_ms": 1e3 * without_s,
-            "overhead_pct": 100.0 * check_s / without_s, "samples": len(tr.t),
-            "rnea_us_per_sample": 1e6 * check_s / len(tr.t), "repeats": repeats}
+    out["final_check_ms"] = 1e3 * _median_time(lambda: tm.report(tr.t, tr.q, tr.qd, tr.qdd), repeats)
+    # the check: RNEA over the whole trajectory, against the plan without it
+    out["check_overhead_pct"] = 100.0 * out["final_check_ms"] / (out["plan_enforced_ms"] - out["final_check_ms"])
+    # enforcement as a whole (blends slowed, bounds): a planning feature, reported
+    out["enforcement_overhead_pct"] = 100.0 * (out["plan_enforced_ms"] / out["plan_not_enforced_ms"] - 1.0)
+    return out
 
 
 def _long_text(n_words: int) -> str:
