@@ -50,6 +50,7 @@ logger = logging.getLogger(__name__)
 __all__ = [
     "BLEND_GRID_POINTS",
     "BLEND_LIMIT_FRACTION",
+    "CACHE_MAX_ENTRIES",
     "DEFAULT_MIN_BLEND_S",
     "DEFAULT_RATE_HZ",
     "FINE_TRIM_STEPS",
@@ -57,6 +58,7 @@ __all__ = [
     "MAX_BLEND_S",
     "MAX_TRIM_FRACTION",
     "Blend",
+    "ComposeCache",
     "ComposeMemo",
     "Composition",
     "ComposeParams",
@@ -161,6 +163,12 @@ TORQUE_SLOWDOWN_MIN_STEP = 0.02
 TORQUE_SLOWDOWN_STEPS = 30
 
 _TIME_TOL_S = 1e-9
+
+MOVE_LENGTH_SLACK_S = 1e-6
+"""How much shorter [s] than the length it is asked for a jerk-limited transition may
+come out (Ruckig fills a minimum duration to its own time precision, well below
+this); only used to prove that a candidate cannot start in time, so that it is not
+computed."""
 
 
 # --------------------------------------------------------------------------- errors
@@ -822,6 +830,88 @@ def _round_up(x: float, rate: int | None) -> float:
     return math.ceil(x * rate - 1e-9) / rate
 
 
+CACHE_MAX_ENTRIES = 4096
+"""Entries a :class:`ComposeCache` keeps per kind of answer (the oldest go first): the
+answers of a few dialogues (a 10-word sentence leaves ~100 states and ~60 blends), a
+few tens of MB at most."""
+
+
+class _Bounded(dict):
+    """A dict that forgets its oldest entries beyond ``max_entries`` (a cache: an
+    answer forgotten is computed again, the same)."""
+
+    def __init__(self, max_entries: int = CACHE_MAX_ENTRIES):
+        super().__init__()
+        self.max_entries = max_entries
+
+    def __setitem__(self, key, value) -> None:
+        if key not in self and len(self) >= self.max_entries:
+            del self[next(iter(self))]
+        super().__setitem__(key, value)
+
+    def setdefault(self, key, default=None):
+        if key not in self:
+            self[key] = default
+        return self[key]
+
+
+def _limits_fingerprint(limits: JointLimits) -> bytes:
+    """The values of everything in ``limits`` that a blend or a state depends on."""
+    arrays = (limits.lower, limits.upper, limits.velocity, limits.acceleration, limits.rest,
+              np.zeros(0) if limits.jerk is None else limits.jerk)
+    return hashlib.blake2b(b"|".join([*(np.ascontiguousarray(a, dtype=float).tobytes() for a in arrays),
+                                      "\0".join(limits.joint_names).encode()]), digest_size=16).digest()
+
+
+@dataclass(eq=False)
+class ComposeCache:
+    """The answers of the composer's pure steps, kept across dialogues (``fluent`` streaming).
+
+    A gesture's state at a local time, the shortest blend or move between two states,
+    a blend's clearance and a window's limit check are pure functions of their inputs,
+    and these dicts are keyed by those inputs exactly (the motion object, the floats
+    and array bytes as they are, the composer parameters): an answer found here is the
+    answer a fresh computation gives, bit for bit, so a composition does not depend on
+    what was composed before with the same cache. (A :class:`ComposeMemo` alone also
+    answers hand-overs and window checks by *rounded* relative times; those answers
+    stay with the memo of one dialogue and are never put here.)
+
+    One cache serves one set of limits (checked by value); the answers of different
+    limits never mix. Each kind keeps its newest :data:`CACHE_MAX_ENTRIES` answers.
+
+    Attributes:
+        states, blends, moves, quintics, clearances: as in :class:`ComposeMemo`.
+        windows: the played windows found within the limits, by exact times
+            ``(motion, window start, window end, gesture start, duration)`` [s].
+        distances: for the pipeline's audit, the smallest self-distance [m] of a
+            trajectory by the digest of its samples (and the robot and stride).
+    """
+
+    states: dict[tuple, State] = field(default_factory=_Bounded)
+    blends: dict[tuple, tuple[float, Any] | None] = field(default_factory=_Bounded)
+    moves: dict[tuple, tuple[float, Any] | None] = field(default_factory=_Bounded)
+    quintics: dict[tuple, tuple[float, Any] | None] = field(default_factory=_Bounded)
+    clearances: dict[Callable[[np.ndarray], float], dict[bytes, float]] = field(default_factory=dict)
+    windows: dict[tuple, None] = field(default_factory=_Bounded)
+    distances: dict[tuple, float] = field(default_factory=_Bounded)
+    fingerprint: bytes | None = None
+
+    def memo(self, limits: JointLimits) -> ComposeMemo:
+        """A fresh :class:`ComposeMemo` (for the compositions of one dialogue under
+        ``limits``) that reads and fills this cache.
+
+        Raises:
+            InputError: the cache has served other limits.
+        """
+        fp = _limits_fingerprint(limits)
+        if self.fingerprint is None:
+            self.fingerprint = fp
+        elif self.fingerprint != fp:
+            raise InputError("compose", "cache", "a compose cache serves compositions under one set of limits")
+        return ComposeMemo(states=self.states, blends=self.blends, moves=self.moves, quintics=self.quintics,
+                           clearances=self.clearances, limits=limits, cache=self)
+
+
 @dataclass(eq=False)
 class ComposeMemo:
     """What the composer computed, kept for a later composition of the same gestures.
@@ -839,18 +929,27 @@ class ComposeMemo:
     Attributes:
         states: ``(motion, t_local [s], duration [s]) -> State``.
         blends: ``(state bytes, gap [s], params) -> (T [s], blend) | None``.
+        moves, quintics: ``(state bytes, length [s], params) -> (T [s], blend) | None``:
+            the shortest jerk-limited move (:func:`_shortest_move`) and quintic
+            (:func:`_shortest_quintic`) between two states.
         clearances: per clearance function, the digest of a blend's sampled
             configurations -> its clearance [m].
         handovers: a hand-over's inputs -> its blends, trimmed windows and delay.
         windows: the played windows found within the limits (motion, edges, duration).
+        limits: the limits it serves (set by the first :func:`compose`).
+        cache: the :class:`ComposeCache` whose dicts it shares (:meth:`ComposeCache.memo`),
+            or None.
     """
 
     states: dict[tuple, State] = field(default_factory=dict)
     blends: dict[tuple, tuple[float, Any] | None] = field(default_factory=dict)
+    moves: dict[tuple, tuple[float, Any] | None] = field(default_factory=dict)
+    quintics: dict[tuple, tuple[float, Any] | None] = field(default_factory=dict)
     clearances: dict[Callable[[np.ndarray], float], dict[bytes, float]] = field(default_factory=dict)
     handovers: dict[tuple, Any] = field(default_factory=dict)
     windows: set[tuple] = field(default_factory=set)
     limits: JointLimits | None = None
+    cache: ComposeCache | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -911,7 +1010,7 @@ class _Context:
         u = np.linspace(0.0, 1.0, max(3, int(math.ceil(T * BLEND_COLLISION_RATE_HZ)) + 1))
         q = np.ascontiguousarray(_evaluate_blend(c, u * T, T, order=0)[:, 0])
         key = hashlib.blake2b(q.tobytes(), digest_size=16).digest()
-        answers = self.memo.clearances.setdefault(self.clearance, {})
+        answers = self.memo.clearances.setdefault(self.clearance, _Bounded())
         if key not in answers:       # a recomposition asks again about the blends it did not change
             answers[key] = self.clearance(q)
         return answers[key] >= 0.0
@@ -928,7 +1027,7 @@ class _Context:
         else:
             found = _shortest_quintic(gap.state0, gap.state1, gap.length_s, self.limits, self.params,
                                       self.params.max_blend_s)
-        self.memo.blends[key] = found
+        self.memo.blends[key] = _read_only(found)
         return found
 
     def exactly(self, state_a: State, state_b: State, duration_s: float) -> Any:
@@ -940,18 +1039,41 @@ class _Context:
             return found[1]
         return quintic_blend(*state_a, *state_b, duration_s)
 
+    def move(self, state_a: State, state_b: State, length0: float) -> tuple[float, Any] | None:
+        """:func:`_shortest_move` from A to B of at least ``length0`` [s], memoized by its exact inputs."""
+        key = (b"".join(a.tobytes() for a in (*state_a, *state_b)), float(length0), self.params)
+        if key not in self.memo.moves:
+            self.memo.moves[key] = _read_only(_shortest_move(state_a, state_b, length0, self.limits, self.params))
+        return self.memo.moves[key]
+
+    def quintic(self, state_a: State, state_b: State, length0: float) -> tuple[float, Any] | None:
+        """:func:`_shortest_quintic` from A to B of at least ``length0`` [s] (up to
+        ``max_blend_s``), memoized by its exact inputs."""
+        key = (b"".join(a.tobytes() for a in (*state_a, *state_b)), float(length0), self.params)
+        if key not in self.memo.quintics:
+            self.memo.quintics[key] = _read_only(_shortest_quintic(state_a, state_b, length0, self.limits,
+                                                                   self.params, self.params.max_blend_s))
+        return self.memo.quintics[key]
+
     def bridge_rest(self, state_a: State, state_b: State, label: str) -> tuple[float, Any]:
         """The shortest blend ``(T [s], coefficients)`` between a gesture state and the rest
         pose (either way), at least ``min_blend_s`` and the minimum-jerk rest-to-rest time
         of the displacement; :class:`InfeasibleBlend` when none exists."""
         p = self.params
         if p.transitions == "jerk_limited":
-            found = _shortest_move(state_a, state_b, p.min_blend_s, self.limits, p)
+            found = self.move(state_a, state_b, p.min_blend_s)
             if found is None:
                 raise InfeasibleBlend(label, "no jerk-limited move respects the limits", p.max_blend_s)
             return found
         length0 = max(p.min_blend_s, rest_to_rest_time(state_b[0] - state_a[0], self.limits, p.limit_fraction))
         return _bridge(state_a, state_b, length0, self.limits, p, label)
+
+
+def _read_only(found: tuple[float, Any] | None) -> tuple[float, Any] | None:
+    """A memoized blend, its quintic coefficients read-only (memos share them)."""
+    if found is not None and isinstance(found[1], np.ndarray):
+        found[1].setflags(write=False)
+    return found
 
 
 class _Gap(NamedTuple):
@@ -1070,7 +1192,11 @@ def _check_windows(ctx: _Context, played: Sequence[int], win: _Windows) -> None:
         # the same window of the same motion, checked by an earlier composition, is not checked again
         key = (ctx.motion(j), round((win.start[j] - g.start_s) / HANDOVER_KEY_S),
                round((win.end[j] - g.start_s) / HANDOVER_KEY_S), round(g.duration_s / HANDOVER_KEY_S))
-        if key in ctx.memo.windows:
+        exact = (ctx.motion(j), win.start[j], win.end[j], g.start_s, g.duration_s)
+        if key in ctx.memo.windows or (ctx.memo.cache is not None and exact in ctx.memo.cache.windows):
+            ctx.memo.windows.add(key)
+        if ctx.memo.cache is not None:
+            ctx.memo.cache.windows[exact] = None
             continue
         k = max(2, int(math.ceil((win.end[j] - win.start[j]) * GESTURE_CHECK_RATE_HZ)) + 1)
         q, qd, qdd = ctx.motion(j).sample(np.linspace(win.start[j], win.end[j], k) - g.start_s, g.duration_s)
@@ -1087,6 +1213,8 @@ def _check_windows(ctx: _Context, played: Sequence[int], win: _Windows) -> None:
                                              + (f", jerk ratio {rj:.3f}" if lim.jerk is not None else "")
                                              + (", outside the position limits" if outside else ""))
         ctx.memo.windows.add(key)
+        if ctx.memo.cache is not None:
+            ctx.memo.cache.windows[exact] = None
 
 
 def _start_blend(ctx: _Context, plan: Plan, j0: int, win: _Windows) -> Blend:
@@ -1107,22 +1235,29 @@ def _start_blend(ctx: _Context, plan: Plan, j0: int, win: _Windows) -> Blend:
     def from_rest(e0: float) -> tuple[float, Any]:
         return ctx.bridge_rest(ctx.rest, ctx.state(j0, e0, 0.0), label)
 
-    T, c = from_rest(win.start[j0])
-    base_clear = ctx.clear((T, c))
-    if win.start[j0] - T < t_needed or not base_clear:
-        e0_0 = win.start[j0]
-        best = e0_0 - T if base_clear else -math.inf
-        room = win.start_max[j0] - e0_0
-        for lam in ctx.params.trim_steps:
-            e0 = e0_0 + lam * room
-            try:
-                T2, c2 = from_rest(e0)
-            except InfeasibleBlend:     # too fast a state to reach from rest: trim less
-                continue
-            if ctx.clear((T2, c2)) and e0 - T2 > best:
-                win.start[j0], T, c, best = e0, T2, c2, e0 - T2
-                if best >= t_needed:
-                    break
+    e0_0 = win.start[j0]
+    T, c = from_rest(e0_0)
+    if e0_0 - T >= t_needed and ctx.clear((T, c)):
+        return Blend(e0_0 - T, T, c, "start", None, j0)
+    # Candidates: the untrimmed window (first), then each trim step. The choice is the
+    # first clear candidate that starts with the speech, else the clear one that starts
+    # latest (the earliest of equals), else the untrimmed one. Every start time is
+    # known before any clearance is: the clearance (the costly test) is asked in the
+    # order that decides, and only until it has decided.
+    room = win.start_max[j0] - e0_0
+    cands = [(e0_0, T, c)]
+    for lam in ctx.params.trim_steps:
+        e0 = e0_0 + lam * room
+        try:
+            T2, c2 = from_rest(e0)
+        except InfeasibleBlend:     # too fast a state to reach from rest: trim less
+            continue
+        cands.append((e0, T2, c2))
+    starts = [e0 - T2 for e0, T2, _ in cands]
+    in_time = [k for k in range(1, len(cands)) if starts[k] >= t_needed]   # (the untrimmed one is not)
+    early = sorted((k for k in range(len(cands)) if starts[k] < t_needed), key=lambda k: (-starts[k], k))
+    chosen = next((k for k in in_time + early if ctx.clear(cands[k][1:])), 0)
+    win.start[j0], T, c = cands[chosen]
     return Blend(win.start[j0] - T, T, c, "start", None, j0)
 
 
@@ -1138,8 +1273,12 @@ def _smoothest_start(ctx: _Context, j0: int, win: _Windows, t_needed: float, lab
         e0 = e0_0 + lam * room
         state = ctx.state(j0, e0, 0.0)
         length0 = max(p.min_blend_s, rest_to_rest_time(state[0] - ctx.rest[0], lims, p.limit_fraction))
-        for found in (_shortest_quintic(ctx.rest, state, length0, lims, p, p.max_blend_s),
-                      _shortest_move(ctx.rest, state, p.min_blend_s, lims, p)):
+        # a blend is never shorter than the length it is asked for (a move: than
+        # min_blend_s, less MOVE_LENGTH_SLACK_S): one that cannot start with the speech
+        # is not computed
+        for found in (ctx.quintic(ctx.rest, state, length0) if e0 - length0 >= t_needed - _TIME_TOL_S else None,
+                      ctx.move(ctx.rest, state, p.min_blend_s)
+                      if e0 - (p.min_blend_s - MOVE_LENGTH_SLACK_S) >= t_needed - _TIME_TOL_S else None):
             if found is not None and e0 - found[0] >= t_needed - _TIME_TOL_S and ctx.clear(found):
                 win.start[j0] = e0
                 return Blend(e0 - found[0], found[0], found[1], "start", None, j0)
@@ -1286,7 +1425,7 @@ def _end_blend(ctx: _Context, jl: int, win: _Windows, delays: _Delays) -> Blend:
     if ctx.params.transitions == "jerk_limited":      # after the speech: the smoothest, a quintic
         p = ctx.params
         length0 = max(p.min_blend_s, rest_to_rest_time(ctx.rest[0] - state[0], ctx.limits, p.limit_fraction))
-        found = _shortest_quintic(state, ctx.rest, length0, ctx.limits, p, p.max_blend_s)
+        found = ctx.quintic(state, ctx.rest, length0)
         if found is not None:
             return Blend(t0, found[0], found[1], "end", jl, None)
     T, c = ctx.bridge_rest(state, ctx.rest, label)

@@ -43,6 +43,7 @@ __all__ = [
     "ToppraFailure",
     "check_limits",
     "jerk_ratio",
+    "min_self_distance",
     "third_differences",
     "position_report",
     "self_collision_distances",
@@ -686,6 +687,86 @@ def self_collision_distances(robot, q: np.ndarray, pairs=None, stride: int = 1, 
     parts = fork_map(lambda c: _bounded_distances(robot, geom, gdata, data, lever, qs[cuts[c]:cuts[c + 1]],
                                                   q_full[cuts[c]:cuts[c + 1]], ceiling), n_chunks)
     return np.concatenate(parts)
+
+
+def min_self_distance(robot, q: np.ndarray, pairs=None, stride: int = 1) -> float:
+    """The smallest self-collision distance [m] over a joint trajectory, exactly
+    ``float(np.min(self_collision_distances(robot, q, pairs, stride)))``, faster.
+
+    A minimum over the whole trajectory needs no frame's own minimum: a pair is queried
+    only when its motion bound (:mod:`.broadphase`) lets it come closer than the
+    smallest distance found *so far in the trajectory*. Every pair and frame left out
+    is then provably at least that far apart, and the result is the smallest exact
+    distance among those queried, the brute-force minimum bit for bit (the queries
+    are history-free). An audit, which reports this one number, skips every frame in
+    which the arms move away from the body or rest.
+
+    Args:
+        robot: a :class:`~.robot.Robot`.
+        q: controlled joint angles in [rad], shape (n_frames, n_joints) (or (n_joints,)).
+        pairs: link-name pairs (default: ``robot.collision_pairs``).
+        stride: evaluate every ``stride``-th frame only (the first and the last always).
+
+    Returns:
+        The distance [m] (negative: a penetration); ``inf`` without pairs.
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    if q.ndim != 2 or q.shape[1] != robot.n_joints:
+        raise InputError("min_self_distance", "q", f"expected shape (n_frames, {robot.n_joints}), got {q.shape}")
+    if int(stride) != stride or stride < 1:
+        raise InputError("min_self_distance", "stride", f"expected an integer >= 1, got {stride!r}")
+    pairs = robot.collision_pairs if pairs is None else pairs
+    geom, gdata, data, lever = _collision_setup(robot, pairs)
+    if lever is None or not geom.collisionPairs:
+        return float(np.min(self_collision_distances(robot, q, pairs, stride), initial=np.inf))
+    idx = np.arange(0, q.shape[0], int(stride))
+    if idx.size and idx[-1] != q.shape[0] - 1:
+        idx = np.append(idx, q.shape[0] - 1)
+    q_full = np.tile(np.asarray(robot.neutral_full, dtype=float), (idx.size, 1))
+    q_full[:, robot.q_index] = q[idx]
+    qs = q[idx]
+    n_workers = workers()
+    if idx.size < _PARALLEL_MIN_FRAMES or n_workers < 2:
+        return _bounded_minimum(robot, geom, gdata, data, lever, qs, q_full)
+    # a long trajectory: chunks in forked workers, the minimum of their exact minima
+    n_chunks = MIN_ITEMS_PER_WORKER * n_workers
+    cuts = np.linspace(0, idx.size, n_chunks + 1).round().astype(int)
+    parts = fork_map(lambda c: _bounded_minimum(robot, geom, gdata, data, lever, qs[cuts[c]:cuts[c + 1]],
+                                                q_full[cuts[c]:cuts[c + 1]]), n_chunks)
+    return float(min(parts, default=np.inf))
+
+
+def _bounded_minimum(robot, geom, gdata, data, lever: np.ndarray, qs: np.ndarray, q_full: np.ndarray) -> float:
+    """The smallest distance over the frames ``qs`` (F, n_joints) of
+    :func:`min_self_distance` (``q_full`` (F, nq) the same frames as full configurations)."""
+    import pinocchio as pin
+
+    results = gdata.distanceResults
+    n_pairs = len(lever)
+    last_q = np.empty((n_pairs, qs.shape[1]))   # configuration of each pair's last exact query
+    last_d = np.full(n_pairs, -np.inf)          # its distance then (-inf: never queried)
+    best = np.inf
+    for k in range(len(qs)):
+        moved = np.einsum("pj,pj->p", np.abs(qs[k] - last_q), lever) if k else np.zeros(n_pairs)
+        bound = last_d - moved
+        cand = np.flatnonzero(bound < best)
+        if not cand.size:                       # no pair can come closer than the best so far
+            continue
+        if len(cand) > _DENSE_QUERY_FRACTION * n_pairs:   # most pairs to query: all of them, in one call
+            pin.computeDistances(robot.model, data, geom, gdata, q_full[k])
+            last_d[:] = [r.min_distance for r in results]
+            last_q[:] = qs[k]
+            best = min(best, float(last_d.min()))
+            continue
+        pin.updateGeometryPlacements(robot.model, data, geom, gdata, q_full[k])
+        for pair in cand[np.argsort(bound[cand], kind="stable")]:
+            if bound[pair] >= best:             # no pair left can come closer
+                break
+            pin.computeDistance(geom, gdata, int(pair))
+            d = results[int(pair)].min_distance
+            last_d[pair], last_q[pair] = d, qs[k]
+            best = min(best, d)
+    return float(best)
 
 
 def _bounded_distances(robot, geom, gdata, data, lever: np.ndarray, qs: np.ndarray, q_full: np.ndarray,

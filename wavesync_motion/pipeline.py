@@ -41,10 +41,12 @@ raw ``keyframes`` (n_frames, n_joints) at ``fps`` (see :class:`ClipLike`).
 """
 from __future__ import annotations
 
+import hashlib
 import io
 import logging
 import math
 import os
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol, cast
@@ -56,6 +58,7 @@ from ._io import staged_outputs, write_json_atomic, write_npz_atomic, write_text
 from .compose import (
     DEFAULT_RATE_HZ,
     FINE_TRIM_STEPS,
+    ComposeCache,
     ComposeMemo,
     ComposeParams,
     Composition,
@@ -66,7 +69,7 @@ from .compose import (
     rest_to_rest_time,
 )
 from .dmp import DMP
-from .feasibility import jerk_ratio, self_collision_distances
+from .feasibility import jerk_ratio, min_self_distance, self_collision_distances
 from .gesture import STYLE_CLEARANCE_M, PreparedGesture, prepare_many
 from .jerkmove import jerk_limited_move
 from .library import GestureLibrary
@@ -325,12 +328,26 @@ def crossover_violations(comp: Composition) -> list[int]:
     return out
 
 
-def audit_composition(comp: Composition, robot=None, *, stride: int = COLLISION_STRIDE) -> Audit:
+def audit_composition(comp: Composition, robot=None, *, stride: int = COLLISION_STRIDE,
+                      distances: dict | None = None) -> Audit:
     """Audit a composition: its limit report, self-distances (with ``robot``) and
-    the plan's crossover (Eq. 8) and compression (Eq. 7) rules over played gestures."""
+    the plan's crossover (Eq. 8) and compression (Eq. 7) rules over played gestures.
+
+    ``distances``: a dict (e.g. :attr:`~.compose.ComposeCache.distances`) of smallest
+    self-distances [m] by the trajectory's exact samples, the robot and ``stride``;
+    read and filled (the distance is a pure function of them)."""
     rep = comp.report
     tr = comp.trajectory
-    dmin = float(np.min(self_collision_distances(robot, tr.q, stride=stride))) if robot is not None else math.inf
+    if robot is None:
+        dmin = math.inf
+    elif distances is None:
+        dmin = min_self_distance(robot, tr.q, stride=stride)
+    else:
+        q = np.ascontiguousarray(tr.q, dtype=float)
+        key = (robot.profile_hash, int(stride), q.shape, hashlib.blake2b(q.tobytes(), digest_size=16).digest())
+        if key not in distances:
+            distances[key] = min_self_distance(robot, q, stride=stride)
+        dmin = distances[key]
     if rep.max_jerk_ratio is not None:      # jerk-limited: the composer's final check measured it
         rj = rep.max_jerk_ratio
     else:
@@ -468,7 +485,8 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
                   seed: int = 0, rate_hz: float = DEFAULT_RATE_HZ, audio: np.ndarray | None = None,
                   sample_rate: int | None = None, scheduler: SchedulerParams | None = None,
                   compose_params: ComposeParams | None = None,
-                  collision_stride: int = COLLISION_STRIDE, first_segment: int = 0) -> DialogueResult:
+                  collision_stride: int = COLLISION_STRIDE, first_segment: int = 0,
+                  compose_cache: ComposeCache | None = None) -> DialogueResult:
     """Schedule, compose and audit a dialogue.
 
     Args:
@@ -493,6 +511,11 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
             that is planned piece by piece (:mod:`.streaming`): segment ``j`` draws
             the style seed of segment ``first_segment + j``, so a piece styles its
             gestures as the whole dialogue planned at once would. 0 for a whole script.
+        compose_cache: a :class:`~.compose.ComposeCache` shared with other dialogues
+            planned under the same robot and mode (:mod:`.streaming` keeps one per
+            process): the composer's pure answers and the audit's self-distance are
+            looked up by their exact inputs, so the result is the one without it.
+            None (default): nothing is kept beyond this call.
 
     Raises:
         InputError: bad inputs (unknown mode, unalignable timings, missing clip, ...).
@@ -578,11 +601,10 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
     seg_of = script.segment_of_word
     words = [replace(w, alpha=a, segment=s) for w, a, s in zip(timings.words, script.weights, seg_of)]
 
-    def clearance(q: np.ndarray) -> float:   # blends keep the same clearance as styled gestures
-        return float(np.min(self_collision_distances(robot, q, exact_below=STYLE_CLEARANCE_M))) - STYLE_CLEARANCE_M
-
+    clearance = _clearance(robot) if compose_cache is not None else _clearance_function(robot)
     transition = _transition(robot, limits, cp) if fluent else None
-    memo = ComposeMemo()        # a recomposition reuses what the earlier ones computed
+    # a recomposition reuses what the earlier ones computed (and a cache, what other dialogues did)
+    memo = compose_cache.memo(limits) if compose_cache is not None else ComposeMemo()
     extra_dropped: list[DroppedGesture] = []
     while True:
         plan = schedule(words, requests, params, transition)
@@ -609,13 +631,35 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
     # ---- speech with the pauses (the scheduler's, the composer's and the lead-in)
     new_timings, new_audio = insert_pauses(timings, audio, sample_rate if audio is not None else None,
                                            [(p.word_index, p.delay_s) for p in comp.plan.pauses])
-    audit = audit_composition(comp, robot, stride=collision_stride)
+    audit = audit_composition(comp, robot, stride=collision_stride,
+                              distances=compose_cache.distances if compose_cache is not None else None)
     if not audit.ok:
         logger.warning("audit not ok: %s", audit.to_json())
     return DialogueResult(robot.name, comp.plan, comp, comp.trajectory, new_timings, new_audio,
                           int(sample_rate) if audio is not None and sample_rate else None, audit,
                           tuple(prepared), tuple(emphasized), int(seed),
                           robot_profile=str(robot.profile.path), profile_hash=robot.profile_hash)
+
+
+def _clearance_function(robot: Robot) -> Callable[[np.ndarray], float]:
+    """``clearance(q (K, n_joints)) -> float`` [m]: how far the configurations stay beyond
+    :data:`~.gesture.STYLE_CLEARANCE_M` (blends keep the same clearance as styled gestures)."""
+    def clearance(q: np.ndarray) -> float:
+        return float(np.min(self_collision_distances(robot, q, exact_below=STYLE_CLEARANCE_M))) - STYLE_CLEARANCE_M
+
+    return clearance
+
+
+_CLEARANCES: dict[tuple, Callable[[np.ndarray], float]] = {}
+
+
+def _clearance(robot: Robot) -> Callable[[np.ndarray], float]:
+    """One clearance function per robot profile and collision pairs, so that a
+    :class:`~.compose.ComposeCache` answers its questions across dialogues."""
+    key = (robot.profile_hash, tuple(tuple(p) for p in robot.collision_pairs))
+    if key not in _CLEARANCES:
+        _CLEARANCES[key] = _clearance_function(robot)
+    return _CLEARANCES[key]
 
 
 # --------------------------------------------------------------------------- fluent helpers

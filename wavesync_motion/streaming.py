@@ -47,6 +47,7 @@ import numpy as np
 
 from . import limits
 from ._errors import InputError
+from .compose import ComposeCache, JointLimits, _limits_fingerprint
 from .pipeline import DEFAULT_RATE_HZ, load_library, plan_dialogue
 from .robot import Robot
 from .script import Script, Segment, tokenize
@@ -55,7 +56,7 @@ from .speech.synthesis import DEFAULT_RATE_WPM
 from .wavefront import SchedulerParams
 from .words import WordTiming
 
-__all__ = ["Chunk", "StreamingPlanner", "complete_prefix"]
+__all__ = ["Chunk", "StreamingPlanner", "complete_prefix", "shared_compose_cache"]
 
 #: Characters that close a sentence (the offline scripter's sentence ends).
 SENTENCE_END_CHARS = ".!?\u2026"
@@ -262,6 +263,7 @@ class StreamingPlanner:
             def synthesizer(script: Script) -> Speech:
                 return synthesize(script, voice=voice, **kwargs)
         self._synthesizer: Callable[[Script], Speech] = synthesizer
+        self._cache = shared_compose_cache(self.robot, jerk=mode == "fluent")
         self._buffer = ""                       # text received, not yet part of a complete sentence
         self._pending: list[Segment] = []       # segments received, waiting for their sentence's end
         self._samples = 0                       # trajectory samples committed
@@ -394,7 +396,7 @@ class StreamingPlanner:
         res = plan_dialogue(script, speech.timings, self.robot, self.library, mode=self.mode,
                             alignment=self.alignment, seed=self.seed, rate_hz=self.rate_hz, audio=speech.audio,
                             sample_rate=speech.sample_rate, scheduler=self._params(speech),
-                            first_segment=self._segments)
+                            first_segment=self._segments, compose_cache=self._cache)
         sr = int(res.sample_rate or speech.sample_rate)
         tr = res.trajectory
         audio = np.asarray(res.audio if res.audio is not None else speech.audio, dtype=np.int16)
@@ -436,6 +438,25 @@ class StreamingPlanner:
         self._speech_s += float(words_in[-1].end_s - words_in[0].start_s) if words_in else 0.0
         self._silence_s += float(res.plan.total_delay_s)
         return chunk
+
+
+_COMPOSE_CACHES: dict[bytes, ComposeCache] = {}
+
+
+def shared_compose_cache(robot: Robot, *, jerk: bool) -> ComposeCache:
+    """The process's :class:`~.compose.ComposeCache` for ``robot``'s limits (with its jerk
+    limits when ``jerk``: the ``fluent`` mode), shared by every planner's groups.
+
+    Its answers are keyed by their exact inputs (see the class), so a chunk is the same
+    whether or not other groups or planners were planned before it in the process; a
+    group whose gestures, times and states recur (a greeting that opens every
+    conversation) is answered without composing again.
+    """
+    limits = JointLimits.from_robot(robot, jerk=jerk)
+    key = _limits_fingerprint(limits) + robot.profile_hash.encode()
+    if key not in _COMPOSE_CACHES:
+        _COMPOSE_CACHES[key] = ComposeCache()
+    return _COMPOSE_CACHES[key]
 
 
 def _shift_word(w: WordTiming, dt: float) -> WordTiming:
