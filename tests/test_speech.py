@@ -390,3 +390,20 @@ def test_unknown_voice_is_reported_through_the_helper():
     with pytest.raises(InputError, match="voice"):
         synthesize(SENTENCE, voice="klingon-xx")
     assert len(synthesize(SENTENCE).timings.words) == 4     # the helper still serves
+
+
+def test_a_helper_with_the_voice_set_speaks_as_the_plain_helper():
+    """The voice is set once in a helper per voice and rate, before it forks: every text
+    comes out as from the helper whose forks set the voice themselves, sample for sample."""
+    from wavesync_motion.speech import _espeak
+
+    texts = [*HISTORY_TEXTS, SENTENCE, "Wait a moment...", "It is 3.5 metres, isn't it?"]
+    for voice, rate in (("en", 175), ("en-us", 150)):
+        voiced = _espeak._voiced_zygote(voice, rate)
+        plain = _espeak._zygote()
+        assert voiced is not None and plain is not None and voiced is not plain
+        for text in texts:
+            (a, ev), = voiced.ask(("synth", voice, rate, [text]))
+            (b, ew), = plain.ask(("synth", voice, rate, [text]))
+            assert np.array_equal(a, b) and ev == ew, (voice, rate, text)
+    assert _espeak._voiced_zygote("klingon-xx", 175) is None     # a voice that does not load: the plain helper

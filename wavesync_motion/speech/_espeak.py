@@ -14,7 +14,9 @@ long-lived engine. A small helper process (the *zygote*, started on first use)
 initializes eSpeak NG once and never speaks; for each request it forks, the fork
 speaks from that untouched state and exits. Synthesis is then a pure function of
 the text, the voice and the rate, in any process and after any history, for about
-a millisecond per request (the fork of a small process). Where the helper cannot
+a millisecond per request (the fork of a small process). Setting the voice (~15 ms:
+it loads the voice's files) is done once too, in a helper per voice and rate that
+sets it before it forks (the two most recent are kept). Where the helper cannot
 run (no ``fork``), synthesis falls back to an in-process :class:`Engine` and logs
 that outputs may depend on earlier calls.
 """
@@ -242,7 +244,7 @@ def _write_all(fd: int, data: bytes) -> None:
 _NO_REQUEST = 3
 
 
-def _zygote_main() -> None:
+def _zygote_main(voice: str | None = None, rate_wpm: int | None = None) -> None:
     """The helper process: one initialized engine that never speaks; a fork per request.
 
     Protocol on stdin/stdout: length-prefixed pickles. The zygote first sends
@@ -260,11 +262,19 @@ def _zygote_main() -> None:
     eng = Engine()
     # one folder for the voice files the forks write (a fork's own would outlive it)
     eng._voice_dir = tempfile.TemporaryDirectory(prefix="wavesync-voices-")
+    preset = None
+    if voice is not None and rate_wpm is not None:
+        try:
+            eng.set_voice(voice, rate_wpm)
+            preset = (voice, int(rate_wpm))
+        except Exception as exc:   # noqa: BLE001 - reported instead of the ready message
+            _write_all(reply_fd, _framed(_error_reply(exc)))
+            return
     _write_all(reply_fd, _framed(("ready", eng.sample_rate)))
     while True:
         pid = os.fork()
         if pid == 0:
-            os._exit(_zygote_fork(eng, reply_fd))
+            os._exit(_zygote_fork(eng, reply_fd, preset))
         _, status = os.waitpid(pid, 0)
         code = os.waitstatus_to_exitcode(status)
         if code == _NO_REQUEST:
@@ -278,8 +288,9 @@ def _framed(obj: object) -> bytes:
     return struct.pack("<Q", len(data)) + data
 
 
-def _zygote_fork(eng: Engine, reply_fd: int) -> int:
-    """One request, in a fork of the zygote; returns the exit status."""
+def _zygote_fork(eng: Engine, reply_fd: int, preset: tuple[str, int] | None = None) -> int:
+    """One request, in a fork of the zygote; returns the exit status. ``preset``: the
+    voice and rate the zygote already set (a request for them does not set them again)."""
     try:
         (n,) = struct.unpack("<Q", _read_exact(0, 8))
         request = pickle.loads(_read_exact(0, n))
@@ -290,7 +301,8 @@ def _zygote_fork(eng: Engine, reply_fd: int) -> int:
             reply: tuple = ("ok", eng.voices())
         else:
             _, voice, rate_wpm, pieces = request
-            eng.set_voice(voice, rate_wpm)
+            if (voice, int(rate_wpm)) != preset:
+                eng.set_voice(voice, rate_wpm)
             reply = ("ok", [eng.synth(piece) for piece in pieces])
     except Exception as exc:   # noqa: BLE001 - every failure goes back to the caller
         reply = _error_reply(exc)
@@ -310,17 +322,23 @@ def _raise(reply: tuple) -> None:
 class _Zygote:
     """The client end of the helper process (one per process that uses it)."""
 
-    def __init__(self) -> None:
+    def __init__(self, voice: str | None = None, rate_wpm: int | None = None) -> None:
         env = dict(os.environ)
         # the helper imports this very package, wherever it was imported from
         env["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+        args = "" if voice is None else f"{voice!r}, {int(rate_wpm or 0)}"
         self.proc = subprocess.Popen(
-            [sys.executable, "-c", "from wavesync_motion.speech._espeak import _zygote_main; _zygote_main()"],
+            [sys.executable, "-c", f"from wavesync_motion.speech._espeak import _zygote_main; _zygote_main({args})"],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, close_fds=True)
         self.pid = os.getpid()
         self.lock = threading.Lock()
-        ready = self._reply()
+        try:
+            ready = self._reply()
+        except EOFError:
+            self.close()
+            raise
         if ready[0] != "ready":
+            self.close()
             raise WavesyncError(f"eSpeak NG helper process did not start ({ready!r})")
         self.sample_rate = int(ready[1])
 
@@ -371,10 +389,49 @@ def _zygote() -> _Zygote | None:
         return _ZYGOTE
 
 
+#: Voiced helpers kept per process (the most recent voices and rates); each is a ~60 MB process.
+MAX_VOICED_ZYGOTES = 2
+
+_VOICED: dict[tuple[str, int], _Zygote | None] = {}
+
+
+def _voiced_zygote(voice: str, rate_wpm: int) -> _Zygote | None:
+    """A helper whose engine has ``voice`` and ``rate_wpm`` set before it forks, started on
+    first use; None where it cannot run (no ``fork``, or the voice does not load: the
+    plain helper then reports why).
+
+    Setting a voice loads its files (~15 ms); done once in the helper, every fork
+    starts with it set, in the same state the plain helper's fork reaches after
+    setting it (``tests/test_speech.py`` compares the two, sample for sample).
+    """
+    key = (voice, int(rate_wpm))
+    with _ZYGOTE_LOCK:
+        for k, z in list(_VOICED.items()):
+            if z is not None and (z.pid != os.getpid() or z.proc.poll() is not None):
+                del _VOICED[k]     # a forked worker's copy, or a helper that died: start another
+        if key in _VOICED:
+            return _VOICED[key]
+        if _ZYGOTE_FAILED or not hasattr(os, "fork"):
+            return None
+        while len(_VOICED) >= MAX_VOICED_ZYGOTES:
+            old = _VOICED.pop(next(iter(_VOICED)))
+            if old is not None:
+                old.close()
+        try:
+            _VOICED[key] = _Zygote(voice, int(rate_wpm))
+        except (OSError, EOFError, WavesyncError) as exc:
+            log.debug("no voiced eSpeak NG helper for %r at %d words/min (%s)", voice, rate_wpm, exc)
+            _VOICED[key] = None
+        return _VOICED[key]
+
+
 @atexit.register
 def _close_zygote() -> None:
     if _ZYGOTE is not None and _ZYGOTE.pid == os.getpid():
         _ZYGOTE.close()
+    for z in _VOICED.values():
+        if z is not None and z.pid == os.getpid():
+            z.close()
 
 
 def sample_rate() -> int:
@@ -388,14 +445,15 @@ def synthesize_pieces(voice: str, rate_wpm: int, pieces: Sequence[str]) -> list[
 
     Returns one ``(audio int16 (n,), events)`` per piece (see :meth:`Engine.synth`),
     spoken one after the other as in one session, but every call starts from the
-    engine's state right after initialization, so the result depends on the
+    engine's state right after initialization (and the voice's setting: in a helper
+    that set it once, :func:`_voiced_zygote`), so the result depends on the
     arguments alone.
 
     Raises:
         InputError: unknown voice.
         WavesyncError: the engine failed.
     """
-    z = _zygote()
+    z = _voiced_zygote(voice, int(rate_wpm)) or _zygote()
     if z is not None:
         return z.ask(("synth", voice, int(rate_wpm), list(pieces)))
     eng = engine()
