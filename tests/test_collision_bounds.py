@@ -109,3 +109,51 @@ def test_long_trajectories_split_over_workers_give_the_serial_result(g1, monkeyp
     assert np.array_equal(self_collision_distances(g1, q), serial)
     assert np.array_equal(self_collision_distances(g1, q, exact_below=0.01)[serial < 0.01], serial[serial < 0.01])
     assert calls == [16, 16]
+
+
+@pytest.mark.parametrize("name", ["g1", "talos"])
+@pytest.mark.parametrize("kind", ["smooth", "rough"])
+def test_trajectory_minimum_is_the_brute_force_minimum(name, kind, request):
+    """min_self_distance prunes pairs against the best distance of the whole trajectory:
+    the same number as the minimum of every pair in every frame."""
+    robot = request.getfixturevalue(name)
+    q = (_smooth if kind == "smooth" else _rough)(robot, 240, seed=21)
+    ref = _brute(robot, q)
+    assert feasibility.min_self_distance(robot, q) == float(ref.min())
+    strided = np.append(np.arange(0, len(q), 7), len(q) - 1)
+    assert feasibility.min_self_distance(robot, q, stride=7) == float(ref[strided].min())
+    # the lowest frame moved to either end, and a trajectory at rest (no frame but the first queried)
+    k = int(np.argmin(ref))
+    for order in (np.r_[k, np.delete(np.arange(len(q)), k)], np.r_[np.delete(np.arange(len(q)), k), k]):
+        assert feasibility.min_self_distance(robot, q[order]) == float(ref.min())
+    rest = np.tile(robot.neutral, (30, 1))
+    assert feasibility.min_self_distance(robot, rest) == float(_brute(robot, rest[:1])[0])
+
+
+def test_trajectory_minimum_without_bounds_and_in_workers(g1, monkeypatch):
+    q = np.vstack([_smooth(g1, 300, seed=22), _rough(g1, 60, seed=23)])
+    ref = float(_brute(g1, q).min())
+    monkeypatch.setattr(feasibility, "_PARALLEL_MIN_FRAMES", 64)
+    monkeypatch.setenv("WAVESYNC_WORKERS", "2")
+    assert feasibility.min_self_distance(g1, q) == ref
+    key = next(k for k in feasibility._COLLISION_CACHE if k[0] == g1.profile_hash)
+    geom, gdata, data, _ = feasibility._COLLISION_CACHE[key]
+    monkeypatch.setitem(feasibility._COLLISION_CACHE, key, (geom, gdata, data, None))
+    assert feasibility.min_self_distance(g1, q) == ref
+
+
+@pytest.mark.parametrize("margin", [0.002, 0.01, 0.03])
+def test_clearance_check_stops_at_the_first_frame_that_comes_closer(g1, margin, monkeypatch):
+    q = np.vstack([_smooth(g1, 200, seed=24), _rough(g1, 40, seed=25)])
+    ref = _brute(g1, q)
+    full = self_collision_distances(g1, q, exact_below=margin)
+    for part in (q, q[:40], q[ref >= margin]):          # failing and clear trajectories
+        clear, d = feasibility.self_collision_clear(g1, part, margin)
+        expected = float(np.min(self_collision_distances(g1, part, exact_below=margin)))
+        assert clear == (expected >= margin)
+        if clear:
+            assert d == expected
+        else:
+            first = int(np.argmax(_brute(g1, part) < margin))
+            assert d == float(_brute(g1, part[first:first + 1])[0]) < margin
+    assert not feasibility.self_collision_clear(g1, q, margin)[0] and (full < margin).any()

@@ -44,6 +44,7 @@ __all__ = [
     "check_limits",
     "jerk_ratio",
     "min_self_distance",
+    "self_collision_clear",
     "third_differences",
     "position_report",
     "self_collision_distances",
@@ -689,6 +690,40 @@ def self_collision_distances(robot, q: np.ndarray, pairs=None, stride: int = 1, 
     return np.concatenate(parts)
 
 
+def self_collision_clear(robot, q: np.ndarray, margin_m: float, pairs=None) -> tuple[bool, float]:
+    """Whether every frame of ``q`` keeps ``margin_m`` of self-collision clearance, and a
+    distance [m] that shows it: exactly ``min(self_collision_distances(robot, q, pairs,
+    exact_below=margin_m)) >= margin_m``, but it stops at the first frame that comes
+    closer (a clearance check only asks yes or no, and half of a bisection's candidates
+    fail).
+
+    Args:
+        robot: a :class:`~.robot.Robot`.
+        q: controlled joint angles in [rad], shape (n_frames, n_joints).
+        margin_m: the clearance [m].
+        pairs: link-name pairs (default: ``robot.collision_pairs``).
+
+    Returns:
+        ``(clear, distance)``: clear, with the smallest distance as
+        :func:`self_collision_distances` reports it with ``exact_below=margin_m``;
+        or not, with the exact distance (< ``margin_m``) of the first frame that comes
+        closer than the margin.
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    if q.ndim != 2 or q.shape[1] != robot.n_joints:
+        raise InputError("self_collision_clear", "q", f"expected shape (n_frames, {robot.n_joints}), got {q.shape}")
+    pairs = robot.collision_pairs if pairs is None else pairs
+    geom, gdata, data, lever = _collision_setup(robot, pairs)
+    if lever is None or not geom.collisionPairs or q.shape[0] >= _PARALLEL_MIN_FRAMES:
+        d = float(np.min(self_collision_distances(robot, q, pairs, exact_below=margin_m), initial=np.inf))
+        return d >= margin_m, d
+    q_full = np.tile(np.asarray(robot.neutral_full, dtype=float), (q.shape[0], 1))
+    q_full[:, robot.q_index] = q
+    out = _bounded_distances(robot, geom, gdata, data, lever, q, q_full, float(margin_m), stop_below=True)
+    d = float(np.min(out, initial=np.inf))
+    return d >= margin_m, d
+
+
 def min_self_distance(robot, q: np.ndarray, pairs=None, stride: int = 1) -> float:
     """The smallest self-collision distance [m] over a joint trajectory, exactly
     ``float(np.min(self_collision_distances(robot, q, pairs, stride)))``, faster.
@@ -770,9 +805,10 @@ def _bounded_minimum(robot, geom, gdata, data, lever: np.ndarray, qs: np.ndarray
 
 
 def _bounded_distances(robot, geom, gdata, data, lever: np.ndarray, qs: np.ndarray, q_full: np.ndarray,
-                       ceiling: float) -> np.ndarray:
+                       ceiling: float, *, stop_below: bool = False) -> np.ndarray:
     """The per-frame minimum of :func:`self_collision_distances` over ``qs`` (F, n_joints)
-    (``q_full`` (F, nq) the same frames as full configurations), exact below ``ceiling``."""
+    (``q_full`` (F, nq) the same frames as full configurations), exact below ``ceiling``;
+    with ``stop_below``, only up to the first frame below ``ceiling`` (a shorter array)."""
     import pinocchio as pin
 
     out = np.empty(len(qs))
@@ -794,6 +830,8 @@ def _bounded_distances(robot, geom, gdata, data, lever: np.ndarray, qs: np.ndarr
             last_d[:] = [r.min_distance for r in results]
             last_q[:] = qs[k]
             out[k] = last_d.min()
+            if stop_below and out[k] < ceiling:
+                return out[:k + 1]
             continue
         pin.updateGeometryPlacements(robot.model, data, geom, gdata, q_full[k])
         best = float(bound[bound >= ceiling].min(initial=np.inf))
@@ -805,4 +843,6 @@ def _bounded_distances(robot, geom, gdata, data, lever: np.ndarray, qs: np.ndarr
             last_d[pair], last_q[pair] = d, qs[k]
             best = min(best, d)
         out[k] = best
+        if stop_below and best < ceiling:
+            return out[:k + 1]
     return out

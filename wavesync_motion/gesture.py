@@ -42,7 +42,7 @@ from .compose import DMPMotion, GestureMotion, JointLimits, KeyframeMotion
 from .feasibility import (
     UNIFORM_BOUND_MARGIN,
     ToppraFailure,
-    self_collision_distances,
+    self_collision_clear,
     topp_min_duration,
     uniform_scaling_min_duration,
 )
@@ -221,7 +221,7 @@ def cap_style(clip: Any, style: Style, robot: Robot, *, collisions: bool = True)
 
     def clear(st: Style) -> bool:
         q = dmp.rollout(s, modulation=st.modulation(dmp, direction, phi), derivatives=False).q
-        return float(np.min(self_collision_distances(robot, q, exact_below=STYLE_CLEARANCE_M))) >= STYLE_CLEARANCE_M
+        return self_collision_clear(robot, q, STYLE_CLEARANCE_M)[0]
 
     if clear(capped):
         return capped

@@ -69,7 +69,7 @@ from .compose import (
     rest_to_rest_time,
 )
 from .dmp import DMP
-from .feasibility import jerk_ratio, min_self_distance, self_collision_distances
+from .feasibility import jerk_ratio, min_self_distance, self_collision_clear
 from .gesture import STYLE_CLEARANCE_M, PreparedGesture, prepare_many
 from .jerkmove import jerk_limited_move
 from .library import GestureLibrary
@@ -643,9 +643,11 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
 
 def _clearance_function(robot: Robot) -> Callable[[np.ndarray], float]:
     """``clearance(q (K, n_joints)) -> float`` [m]: how far the configurations stay beyond
-    :data:`~.gesture.STYLE_CLEARANCE_M` (blends keep the same clearance as styled gestures)."""
+    :data:`~.gesture.STYLE_CLEARANCE_M` (blends keep the same clearance as styled
+    gestures); when they do not, by how much the first configuration that comes closer
+    misses it (negative: the composer asks only whether it is >= 0)."""
     def clearance(q: np.ndarray) -> float:
-        return float(np.min(self_collision_distances(robot, q, exact_below=STYLE_CLEARANCE_M))) - STYLE_CLEARANCE_M
+        return self_collision_clear(robot, q, STYLE_CLEARANCE_M)[1] - STYLE_CLEARANCE_M
 
     return clearance
 
