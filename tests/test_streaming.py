@@ -246,3 +246,43 @@ def test_segment_after_unfinished_text(g1, g1_library):
     seg = Segment(text="stop!", words=("stop",), weights=(1.0,), emphasis=(0, 0), action="stop")
     (chunk,) = planner.feed(seg)
     assert [w.text for w in chunk.words] == ["Hello", "everyone", "stop"] and chunk.segments[-1] == seg
+
+
+#: A feed for the history tests: two sentences, word by word.
+HISTORY_FEED = [w + " " for w in "Hello everyone, welcome to our research space. Stop right there!".split(" ")]
+
+
+def _digest(chunks) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    for c in chunks:
+        h.update(json.dumps(c.to_json(), sort_keys=True).encode())
+        h.update(np.ascontiguousarray(c.audio).tobytes())
+    return h.hexdigest()
+
+
+def test_chunks_do_not_depend_on_what_the_process_planned_before(g1, g1_library):
+    """The composer's cache is shared by every planner of the process and keyed by exact
+    inputs: the same feed gives the same chunks in a fresh process, with an empty cache,
+    and after other planners (and the same feed) filled it."""
+    import subprocess
+    import sys
+
+    from wavesync_motion import streaming
+
+    code = ("import json, sys; sys.path.insert(0, 'tests'); import test_streaming as t; "
+            "from wavesync_motion.streaming import StreamingPlanner; "
+            "print(t._digest(t._stream(StreamingPlanner('g1', seed=2), t.HISTORY_FEED)))")
+    fresh = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                           cwd=Path(__file__).resolve().parent.parent).stdout.split()[-1]
+    streaming._COMPOSE_CACHES.clear()
+    empty = _digest(_stream(StreamingPlanner(g1, g1_library, seed=2), HISTORY_FEED))
+    cache = streaming.shared_compose_cache(g1, jerk=True)
+    assert cache.states and cache.clearances and cache.distances
+    _stream(StreamingPlanner(g1, g1_library, seed=0), [THREE])          # other text, other styles
+    _stream(StreamingPlanner(g1, g1_library, seed=2), ["Stop right there! ", "Hello everyone."])
+    sizes = {k: len(getattr(cache, k)) for k in ("states", "blends", "moves", "distances")}
+    again = _digest(_stream(StreamingPlanner(g1, g1_library, seed=2), HISTORY_FEED))
+    assert {k: len(getattr(cache, k)) for k in sizes} == sizes           # answered from the cache alone
+    assert fresh == empty == again

@@ -24,8 +24,11 @@ Sections (each a median of repeated runs; the machine is recorded):
   the bag (median, and the first call with the ``rosbags`` import), and the YAML;
 * ``streaming`` -- :class:`~wavesync_motion.streaming.StreamingPlanner`, warm, in process:
   latency from the moment the first sentence's text is complete (its last word fed)
-  to its committed chunk (median), and a 10-minute dialogue fed word by word,
-  planned faster than real time by the reported factor (``--quick``: 1 minute);
+  to its committed chunk (median; the same sentence each run, so the process's
+  compose cache answers it), the same for the 20 sentences of ``scenarios/texts.json``
+  that the process has not planned before (median and max), and a 10-minute
+  dialogue fed word by word, planned faster than real time by the reported factor
+  (``--quick``: 1 minute);
 * ``serve``     -- ``wavesync serve`` on loopback (``tools/bench_serve.py``): the first
   committed chunk over ``WS /stream`` after the sentence's last word is sent (warm,
   median), and 200 ``POST /say`` from 4 concurrent clients (``--quick``: 12): p50 / p99
@@ -413,6 +416,20 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
     first_chunk()                                       # warm: robot, library, prepared gestures, TTS
     repeats = 3 if quick else 15
     lat = sorted(first_chunk() for _ in range(repeats))
+    # first sentences this process has not planned: nothing of them is cached but what
+    # other texts left (prepared gestures of the same clip, emotion and segment)
+    from wavesync_motion._paths import data_dir
+
+    sentences = json.loads((data_dir("scenarios") / "texts.json").read_text(encoding="utf-8"))["sentences"]
+    novel = []
+    for sentence in sentences[:5] if quick else sentences:
+        planner = StreamingPlanner(robot, library)
+        *head, last = sentence.split(" ")
+        for w in head:
+            planner.feed(w + " ")
+        t0 = time.perf_counter()
+        planner.feed(last + " ")
+        novel.append(time.perf_counter() - t0)
     # a dialogue of the target length, word by word (the speech length is measured, not assumed)
     target_s = 60.0 if quick else STREAM_DIALOGUE_S
     text = _long_text(int(target_s * 2.9))             # ~2.9 words/s at eSpeak NG's 175 words/min
@@ -427,6 +444,8 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
     speech_s = chunks[-1].t1
     return {"first_chunk_ms": 1e3 * statistics.median(lat), "first_chunk_min_ms": 1e3 * lat[0],
             "first_chunk_repeats": repeats, "first_sentence": STREAM_FIRST,
+            "novel_first_chunk_ms": 1e3 * statistics.median(novel), "novel_first_chunk_max_ms": 1e3 * max(novel),
+            "novel_sentences": len(novel),
             "dialogue_words": len(pieces), "dialogue_s": speech_s, "dialogue_chunks": len(chunks),
             "dialogue_wall_s": wall, "realtime_factor": speech_s / wall if wall > 0 else None}
 
@@ -583,6 +602,10 @@ def rows(res: dict[str, Any]) -> list[tuple[str, str]]:
         r.append((f"streaming: first chunk of a 10-word sentence after its last word, warm [ms] (median / min "
                   f"of {st['first_chunk_repeats']})",
                   f"{_fmt(st['first_chunk_ms'], 3)} / {_fmt(st['first_chunk_min_ms'], 3)}"))
+        if "novel_first_chunk_ms" in st:
+            r.append((f"streaming: first chunk of a sentence not planned before in the process, warm [ms] "
+                      f"(median / max of {st['novel_sentences']} sentences, 5-12 words)",
+                      f"{_fmt(st['novel_first_chunk_ms'], 3)} / {_fmt(st['novel_first_chunk_max_ms'], 3)}"))
         r.append((f"streaming: {st['dialogue_words']} words ({st['dialogue_s']:.0f} s of speech, "
                   f"{st['dialogue_chunks']} chunks) fed word by word [s]", _fmt(st["dialogue_wall_s"], 3)))
         r.append(("streaming: faster than real time [x]", _fmt(st["realtime_factor"], 3)))

@@ -257,6 +257,27 @@ class PathTorque:
         return math.sqrt(float(np.max(need, initial=0.0)))
 
 
+_TOPP_CONSTRAINTS: dict[bytes, list] = {}
+
+
+def _topp_constraints(velocity: np.ndarray, acceleration: np.ndarray) -> list:
+    """TOPP-RA's joint velocity and acceleration constraints at :data:`SHAPE_MARGIN` inside
+    the limits [rad/s], [rad/s^2] (shape (n,) each), built once per pair of limits: they
+    hold only the limits (a path is given to each solve), and building one formats its
+    arrays for a debug message, a few ms per gesture."""
+    import toppra.constraint as constraint
+
+    v, a = np.asarray(velocity, dtype=float), np.asarray(acceleration, dtype=float)
+    key = v.tobytes() + b"|" + a.tobytes()
+    hit = _TOPP_CONSTRAINTS.get(key)
+    if hit is None:
+        keep = 1.0 - SHAPE_MARGIN
+        hit = [constraint.JointVelocityConstraint(np.column_stack([-keep * v, keep * v])),
+               constraint.JointAccelerationConstraint(np.column_stack([-keep * a, keep * a]))]
+        _TOPP_CONSTRAINTS[key] = hit
+    return hit
+
+
 def _topp_speed(q: np.ndarray, s: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray,
                 label: str) -> tuple[np.ndarray, np.ndarray, float] | None:
     """TOPP-RA's time-optimal path speed on the phase-parametrized path.
@@ -266,12 +287,8 @@ def _topp_speed(q: np.ndarray, s: np.ndarray, velocity: np.ndarray, acceleration
     """
     import toppra
     import toppra.algorithm as algo
-    import toppra.constraint as constraint
 
-    keep = 1.0 - SHAPE_MARGIN
-    constraints = [
-        constraint.JointVelocityConstraint(np.column_stack([-keep * velocity, keep * velocity])),
-        constraint.JointAccelerationConstraint(np.column_stack([-keep * acceleration, keep * acceleration]))]
+    constraints = _topp_constraints(velocity, acceleration)
     toppra_log = logging.getLogger("toppra")
     level = toppra_log.level
     toppra_log.setLevel(logging.ERROR)     # its warnings on an attempt that is retried are noise
