@@ -883,8 +883,11 @@ class ComposeCache:
         states, blends, moves, quintics, clearances: as in :class:`ComposeMemo`.
         windows: the played windows found within the limits, by exact times
             ``(motion, window start, window end, gesture start, duration)`` [s].
-        distances: for the pipeline's audit, the smallest self-distance [m] of a
-            trajectory by the digest of its samples (and the robot and stride).
+        distances: for the pipeline's audit, the smallest self-distance [m] and the
+            torque report of a trajectory by the digest of its samples (and the robot
+            and stride).
+        transitions: for the pipeline's scheduler, the stroke-to-stroke transition
+            estimate [s] by the exact poses and composer parameters.
     """
 
     states: dict[tuple, State] = field(default_factory=_Bounded)
@@ -893,7 +896,8 @@ class ComposeCache:
     quintics: dict[tuple, tuple[float, Any] | None] = field(default_factory=_Bounded)
     clearances: dict[Callable[[np.ndarray], float], dict[bytes, float]] = field(default_factory=dict)
     windows: dict[tuple, None] = field(default_factory=_Bounded)
-    distances: dict[tuple, float] = field(default_factory=_Bounded)
+    distances: dict[tuple, Any] = field(default_factory=_Bounded)
+    transitions: dict[tuple, float] = field(default_factory=_Bounded)
     fingerprint: bytes | None = None
 
     def memo(self, limits: JointLimits) -> ComposeMemo:

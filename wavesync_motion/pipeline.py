@@ -333,21 +333,26 @@ def audit_composition(comp: Composition, robot=None, *, stride: int = COLLISION_
     """Audit a composition: its limit report, self-distances (with ``robot``) and
     the plan's crossover (Eq. 8) and compression (Eq. 7) rules over played gestures.
 
-    ``distances``: a dict (e.g. :attr:`~.compose.ComposeCache.distances`) of smallest
-    self-distances [m] by the trajectory's exact samples, the robot and ``stride``;
-    read and filled (the distance is a pure function of them)."""
+    ``distances``: a dict (e.g. :attr:`~.compose.ComposeCache.distances`) of the
+    smallest self-distance [m] and the torque report by the trajectory's exact samples
+    (and the robot and ``stride``), read and filled: both are pure functions of them."""
     rep = comp.report
     tr = comp.trajectory
+    digest = b""
+    if robot is not None and distances is not None:
+        h = hashlib.blake2b(robot.profile_hash.encode(), digest_size=16)
+        for a in (tr.t, tr.q, tr.qd, tr.qdd):
+            a = np.ascontiguousarray(a if a is not None else np.zeros(0), dtype=float)
+            h.update(repr(a.shape).encode() + a.tobytes())
+        digest = h.digest()
     if robot is None:
         dmin = math.inf
     elif distances is None:
         dmin = min_self_distance(robot, tr.q, stride=stride)
     else:
-        q = np.ascontiguousarray(tr.q, dtype=float)
-        key = (robot.profile_hash, int(stride), q.shape, hashlib.blake2b(q.tobytes(), digest_size=16).digest())
-        if key not in distances:
-            distances[key] = min_self_distance(robot, q, stride=stride)
-        dmin = distances[key]
+        if ("distance", int(stride), digest) not in distances:
+            distances["distance", int(stride), digest] = min_self_distance(robot, tr.q, stride=stride)
+        dmin = distances["distance", int(stride), digest]
     if rep.max_jerk_ratio is not None:      # jerk-limited: the composer's final check measured it
         rj = rep.max_jerk_ratio
     else:
@@ -357,7 +362,12 @@ def audit_composition(comp: Composition, robot=None, *, stride: int = COLLISION_
     cv = sum(1 for g in plan.gestures if g.duration_s < g.lower_bound_s - COMPRESSION_TOL_S)
     torque = rep.torque                     # torque-limited: the composer's final check measured it
     if torque is None and robot is not None:
-        torque = robot.torque_model.report(tr.t, tr.q, tr.qd, tr.qdd)
+        if distances is None:
+            torque = robot.torque_model.report(tr.t, tr.q, tr.qd, tr.qdd)
+        else:
+            if ("torque", digest) not in distances:
+                distances["torque", digest] = robot.torque_model.report(tr.t, tr.q, tr.qd, tr.qdd)
+            torque = distances["torque", digest]
     audit = Audit(rep.max_velocity_ratio, rep.max_acceleration_ratio, rep.position_violations, dmin, xv, cv,
                   int(stride), rj, rep.max_jerk_ratio is not None)
     if torque is None:
@@ -602,7 +612,8 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
     words = [replace(w, alpha=a, segment=s) for w, a, s in zip(timings.words, script.weights, seg_of)]
 
     clearance = _clearance(robot) if compose_cache is not None else _clearance_function(robot)
-    transition = _transition(robot, limits, cp) if fluent else None
+    transition = _transition(robot, limits, cp, compose_cache.transitions if compose_cache is not None else None) \
+        if fluent else None
     # a recomposition reuses what the earlier ones computed (and a cache, what other dialogues did)
     memo = compose_cache.memo(limits) if compose_cache is not None else ComposeMemo()
     extra_dropped: list[DroppedGesture] = []
@@ -716,10 +727,12 @@ def _request(pg: SegmentGesture, span: tuple[int, int] | None, target_s: float |
                           stroke_pose=pg.prepared.stroke_pose, fallback=fallback)
 
 
-def _transition(robot: Robot, limits: JointLimits, cp: ComposeParams):
+def _transition(robot: Robot, limits: JointLimits, cp: ComposeParams, shared: dict | None = None):
     """The scheduler's stroke-to-stroke transition estimate [s]: the composer's own
     jerk-limited move between the two stroke poses at rest (the rest pose for None),
-    at least the composer's shortest blend."""
+    at least the composer's shortest blend. ``shared``: a dict of these estimates by
+    the exact poses and parameters, kept across dialogues under the same limits
+    (:attr:`~.compose.ComposeCache.transitions`)."""
     rest = np.asarray(robot.neutral, dtype=float)
     zero = np.zeros_like(rest)
     cache: dict[tuple[int, int], float] = {}
@@ -728,12 +741,17 @@ def _transition(robot: Robot, limits: JointLimits, cp: ComposeParams):
         qa = rest if a is None or a.stroke_pose is None else np.asarray(a.stroke_pose)
         qb = rest if b.stroke_pose is None else np.asarray(b.stroke_pose)
         key = (id(a.stroke_pose) if a is not None else 0, id(b.stroke_pose))
+        exact = (qa.tobytes(), qb.tobytes(), cp.min_blend_s, cp.limit_fraction) if shared is not None else None
+        if key not in cache and exact in (shared or {}):
+            cache[key] = shared[exact]          # type: ignore[index]
         if key not in cache:
             assert limits.jerk is not None
             move = jerk_limited_move((qa, zero, zero), (qb, zero, zero), limits.velocity, limits.acceleration,
                                      limits.jerk)
             t = move.duration_s if move is not None else rest_to_rest_time(qb - qa, limits, cp.limit_fraction)
             cache[key] = max(cp.min_blend_s, t)
+            if shared is not None:
+                shared[exact] = cache[key]
         return cache[key]
 
     return transition

@@ -236,6 +236,9 @@ EMOTION_CUES: Mapping[str, tuple[str, ...]] = {
     "friendly": ("hello", "hi", "hey", "everyone", "thanks", "thank", "please", "friends"),
     "confident": ("sure", "definitely", "certainly", "clearly", "proud"),
 }
+_CUE_KEYS: Mapping[str, tuple[str, ...]] = {
+    emotion: tuple(f" {normalize_word(cue)} " for cue in cues) for emotion, cues in EMOTION_CUES.items()}
+""":data:`EMOTION_CUES` as the ``" key "`` strings :func:`_emotion` counts (normalized once)."""
 
 _STRONG_BREAK_RE = re.compile(r"[.!?;:\u2026\u2014\u2013]|--|\s-\s")
 _SENTENCE_END_RE = re.compile(r"[.!?\u2026]")
@@ -679,8 +682,8 @@ def _vocab(vocabulary: Mapping[str, Iterable[str]] | None) -> _Vocabulary:
 def _emotion(keys: list[str], text: str) -> str | None:
     counts = {}
     joined = " " + " ".join(keys) + " "
-    for emotion, cues in EMOTION_CUES.items():
-        c = sum(joined.count(f" {normalize_word(cue)} ") for cue in cues)
+    for emotion in EMOTION_CUES:
+        c = sum(joined.count(cue) for cue in _CUE_KEYS[emotion])
         if c:
             counts[emotion] = c
     if "..." in text or "\u2026" in text:
