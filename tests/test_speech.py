@@ -407,3 +407,22 @@ def test_a_helper_with_the_voice_set_speaks_as_the_plain_helper():
             (b, ew), = plain.ask(("synth", voice, rate, [text]))
             assert np.array_equal(a, b) and ev == ew, (voice, rate, text)
     assert _espeak._voiced_zygote("klingon-xx", 175) is None     # a voice that does not load: the plain helper
+
+
+def test_synthesis_begun_and_finished_later_is_the_synthesis():
+    """synthesize_begin sends the text to the helper and returns; the speech it finishes
+    is synthesize's. A second request from the same thread before that is an error, not
+    a wait for itself."""
+    from wavesync_motion.speech.synthesis import synthesize_begin
+
+    finish = synthesize_begin(SENTENCE)
+    with pytest.raises(RuntimeError, match="not finished"):
+        synthesize(HISTORY_TEXTS[0])
+    speech = finish()
+    with pytest.raises(RuntimeError, match="already read"):
+        finish()
+    ref = synthesize(SENTENCE)
+    assert np.array_equal(speech.audio, ref.audio) and speech.timings.words == ref.timings.words
+    with pytest.raises(InputError, match="voice"):
+        synthesize_begin(SENTENCE, voice="klingon-xx")()
+    assert synthesize(SENTENCE).timings.words == ref.timings.words      # the helper still serves

@@ -286,3 +286,12 @@ def test_chunks_do_not_depend_on_what_the_process_planned_before(g1, g1_library)
     again = _digest(_stream(StreamingPlanner(g1, g1_library, seed=2), HISTORY_FEED))
     assert {k: len(getattr(cache, k)) for k in sizes} == sizes           # answered from the cache alone
     assert fresh == empty == again
+
+
+def test_own_synthesizer_gives_the_default_chunks(g1, g1_library):
+    """The default speech is begun before the gestures are prepared and finished after; a
+    synthesizer of one's own is called as it is. Both give the same chunks."""
+    own = _stream(StreamingPlanner(g1, g1_library, seed=4, synthesizer=lambda script: synthesize(script)),
+                  HISTORY_FEED)
+    default = _stream(StreamingPlanner(g1, g1_library, seed=4), HISTORY_FEED)
+    assert _digest(own) == _digest(default)

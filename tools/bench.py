@@ -403,17 +403,21 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
     library = GestureLibrary.default("g1")
     words = STREAM_FIRST.split(" ")
 
+    cpu: list[float] = []
+
     def first_chunk() -> float:
         planner = StreamingPlanner(robot, library)
         for w in words[:-1]:
             planner.feed(w + " ")
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         (chunk,) = planner.feed(words[-1] + " ")      # the full stop arrives: the sentence is complete
         dt = time.perf_counter() - t0
+        cpu.append(time.process_time() - c0)            # this process only (speech is in a helper's fork)
         assert chunk.index == 0
         return dt
 
     first_chunk()                                       # warm: robot, library, prepared gestures, TTS
+    cpu.clear()
     repeats = 3 if quick else 15
     lat = sorted(first_chunk() for _ in range(repeats))
     # first sentences this process has not planned: nothing of them is cached but what
@@ -444,6 +448,7 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
     speech_s = chunks[-1].t1
     return {"first_chunk_ms": 1e3 * statistics.median(lat), "first_chunk_min_ms": 1e3 * lat[0],
             "first_chunk_repeats": repeats, "first_sentence": STREAM_FIRST,
+            "first_chunk_cpu_ms": 1e3 * statistics.median(cpu),
             "novel_first_chunk_ms": 1e3 * statistics.median(novel), "novel_first_chunk_max_ms": 1e3 * max(novel),
             "novel_sentences": len(novel),
             "dialogue_words": len(pieces), "dialogue_s": speech_s, "dialogue_chunks": len(chunks),
@@ -602,6 +607,9 @@ def rows(res: dict[str, Any]) -> list[tuple[str, str]]:
         r.append((f"streaming: first chunk of a 10-word sentence after its last word, warm [ms] (median / min "
                   f"of {st['first_chunk_repeats']})",
                   f"{_fmt(st['first_chunk_ms'], 3)} / {_fmt(st['first_chunk_min_ms'], 3)}"))
+        if "first_chunk_cpu_ms" in st:
+            r.append(("  its CPU time in this process, median [ms] (speech runs in a helper process)",
+                      _fmt(st["first_chunk_cpu_ms"], 3)))
         if "novel_first_chunk_ms" in st:
             r.append((f"streaming: first chunk of a sentence not planned before in the process, warm [ms] "
                       f"(median / max of {st['novel_sentences']} sentences, 5-12 words)",

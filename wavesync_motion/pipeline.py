@@ -103,6 +103,7 @@ __all__ = [
     "crossover_violations",
     "load_library",
     "plan_dialogue",
+    "prepare_gestures",
 ]
 
 MIN_SELF_DISTANCE_M = 0.0
@@ -574,29 +575,9 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
     chosen: dict[int, tuple[SegmentGesture, SegmentGesture | None]] = {}
     requests: list[GestureRequest] = []
     spans = script.emphasis_spans
-    picked = []
-    missing: list[DroppedGesture] = []     # gestures the library lacks (replaced within type, or none)
-    for j, seg in enumerate(script.segments):
-        if seg.action is None:
-            continue
-        found = library.find(seg.action)
-        clip, how = found if isinstance(found, tuple) else (found, "label")
-        if clip is None and how == "none":
-            missing.append(_missing_gesture(j, seg.action, None, robot.name))
-            continue
-        if clip is None:
-            raise InputError("library", seg.action, f"no clip for the action of segment {j}")
-        if how == "type":
-            missing.append(_missing_gesture(j, seg.action, clip, robot.name))
-        picked.append((j, seg, clip, str(how), _segment_seed(seed, int(first_segment) + j)))
-    # one beat per emotion (its style drawn from the dialogue's seed), prepared once and
-    # shared by every segment: a fallback is small, and most are never played
-    fb_seed = _segment_seed(seed, FALLBACK_SEED_SEGMENT)
-    styled = prepare_many([(clip, seg.emotion, seg_seed) for _, seg, clip, _, seg_seed in picked], robot,
-                          raw=mode == "no_dmp", retime=fluent)      # in parallel on long dialogues
-    needs_fb = [beat is not None and beat.label != one.label for one in styled]
-    fb_prepared = iter(prepare_many([(beat, seg.emotion, fb_seed) for (_, seg, *_), need in zip(picked, needs_fb)
-                                     if need], robot, retime=True))
+    picked, missing = _pick_gestures(script, robot, library, seed, first_segment)
+    styled, needs_fb, fb_list, fb_seed = _prepare_picked(picked, beat, robot, mode, seed)
+    fb_prepared = iter(fb_list)
     for (j, seg, _, how, seg_seed), one, need in zip(picked, styled, needs_fb):
         pg = SegmentGesture(j, seg.action, how, seg_seed, one)
         fb = SegmentGesture(j, seg.action, "fallback", fb_seed, next(fb_prepared)) if need else None
@@ -673,6 +654,64 @@ def _clearance(robot: Robot) -> Callable[[np.ndarray], float]:
     if key not in _CLEARANCES:
         _CLEARANCES[key] = _clearance_function(robot)
     return _CLEARANCES[key]
+
+
+# --------------------------------------------------------------------------- gestures
+
+_Picked = tuple[int, Any, Any, str, int]
+"""(segment index, segment, clip, how the library found it, style seed)."""
+
+
+def _pick_gestures(script: Script, robot: Robot, library, seed: int, first_segment: int
+                   ) -> tuple[list[_Picked], list[DroppedGesture]]:
+    """The clip of each segment with an action, and the records of the actions the
+    library lacks (replaced within type, or none)."""
+    picked: list[_Picked] = []
+    missing: list[DroppedGesture] = []
+    for j, seg in enumerate(script.segments):
+        if seg.action is None:
+            continue
+        found = library.find(seg.action)
+        clip, how = found if isinstance(found, tuple) else (found, "label")
+        if clip is None and how == "none":
+            missing.append(_missing_gesture(j, seg.action, None, robot.name))
+            continue
+        if clip is None:
+            raise InputError("library", seg.action, f"no clip for the action of segment {j}")
+        if how == "type":
+            missing.append(_missing_gesture(j, seg.action, clip, robot.name))
+        picked.append((j, seg, clip, str(how), _segment_seed(seed, int(first_segment) + j)))
+    return picked, missing
+
+
+def _prepare_picked(picked: list[_Picked], beat: Any, robot: Robot, mode: str, seed: int
+                    ) -> tuple[list[PreparedGesture], list[bool], list[PreparedGesture], int]:
+    """The picked gestures prepared, whether each needs a fallback beat, the beats
+    (one per gesture that needs one, in order) and the beats' style seed."""
+    # one beat per emotion (its style drawn from the dialogue's seed), prepared once and
+    # shared by every segment: a fallback is small, and most are never played
+    fb_seed = _segment_seed(seed, FALLBACK_SEED_SEGMENT)
+    styled = prepare_many([(clip, seg.emotion, seg_seed) for _, seg, clip, _, seg_seed in picked], robot,
+                          raw=mode == "no_dmp", retime=mode == "fluent")      # in parallel on long dialogues
+    needs_fb = [beat is not None and beat.label != one.label for one in styled]
+    fallbacks = prepare_many([(beat, seg.emotion, fb_seed) for (_, seg, *_), need in zip(picked, needs_fb)
+                              if need], robot, retime=True)
+    return styled, needs_fb, fallbacks, fb_seed
+
+
+def prepare_gestures(script: Script, robot: Robot, library, *, mode: str = "fluent", seed: int = 0,
+                     first_segment: int = 0) -> None:
+    """Prepare the gestures :func:`plan_dialogue` of the same arguments will prepare
+    (each segment's clip and style, ``fluent``'s fallback beats), ahead of it: they are
+    cached on their clips, where :func:`plan_dialogue` then finds them. They depend on
+    the script alone, not on the speech, so the streaming planner prepares them while
+    the speech is being synthesized.
+
+    Raises:
+        InputError, InfeasibleGesture: as :func:`plan_dialogue` would.
+    """
+    picked, _ = _pick_gestures(script, robot, library, seed, first_segment)
+    _prepare_picked(picked, _fallback_clip(library) if mode == "fluent" else None, robot, mode, seed)
 
 
 # --------------------------------------------------------------------------- fluent helpers

@@ -46,13 +46,13 @@ from typing import Any
 import numpy as np
 
 from . import limits
-from ._errors import InputError
+from ._errors import InputError, WavesyncError
 from .compose import ComposeCache, JointLimits, _limits_fingerprint
-from .pipeline import DEFAULT_RATE_HZ, load_library, plan_dialogue
+from .pipeline import DEFAULT_RATE_HZ, load_library, plan_dialogue, prepare_gestures
 from .robot import Robot
 from .script import Script, Segment, tokenize
-from .speech import Speech, synthesize
-from .speech.synthesis import DEFAULT_RATE_WPM
+from .speech import Speech
+from .speech.synthesis import DEFAULT_RATE_WPM, synthesize_begin
 from .wavefront import SchedulerParams
 from .words import WordTiming
 
@@ -260,9 +260,13 @@ class StreamingPlanner:
         if synthesizer is None:
             kwargs = {"rate_wpm": rate_wpm} if rate_wpm != DEFAULT_RATE_WPM else {}
 
-            def synthesizer(script: Script) -> Speech:
-                return synthesize(script, voice=voice, **kwargs)
-        self._synthesizer: Callable[[Script], Speech] = synthesizer
+            def begin(script: Script) -> Callable[[], Speech]:
+                return synthesize_begin(script, voice=voice, **kwargs)
+        else:
+            def begin(script: Script) -> Callable[[], Speech]:
+                speech = synthesizer(script)
+                return lambda: speech
+        self._begin_speech: Callable[[Script], Callable[[], Speech]] = begin
         self._cache = shared_compose_cache(self.robot, jerk=mode == "fluent")
         self._buffer = ""                       # text received, not yet part of a complete sentence
         self._pending: list[Segment] = []       # segments received, waiting for their sentence's end
@@ -392,7 +396,14 @@ class StreamingPlanner:
     def _commit(self, segments: list[Segment], *, final: bool) -> Chunk:
         """Speak and plan ``segments`` as one group; the chunk (state advanced only on success)."""
         script = Script(segments=tuple(segments))
-        speech = self._synthesizer(script)
+        finish = self._begin_speech(script)
+        try:     # while the helper speaks: the gestures, which depend on the script alone
+            prepare_gestures(script, self.robot, self.library, mode=self.mode, seed=self.seed,
+                             first_segment=self._segments)
+        except WavesyncError:
+            pass                 # plan_dialogue meets it again and raises it
+        finally:
+            speech = finish()
         res = plan_dialogue(script, speech.timings, self.robot, self.library, mode=self.mode,
                             alignment=self.alignment, seed=self.seed, rate_hz=self.rate_hz, audio=speech.audio,
                             sample_rate=speech.sample_rate, scheduler=self._params(speech),

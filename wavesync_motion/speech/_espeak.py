@@ -33,7 +33,7 @@ import subprocess
 import sys
 import tempfile
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +42,8 @@ import numpy as np
 
 from .._errors import InputError, WavesyncError
 
-__all__ = ["EV_PHONEME", "EV_WORD", "Engine", "engine", "sample_rate", "synthesize_pieces"]
+__all__ = ["EV_PHONEME", "EV_WORD", "Engine", "engine", "sample_rate", "synthesize_pieces",
+           "synthesize_pieces_begin"]
 
 log = logging.getLogger(__name__)
 
@@ -332,6 +333,7 @@ class _Zygote:
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env, close_fds=True)
         self.pid = os.getpid()
         self.lock = threading.Lock()
+        self.owner: int | None = None     # the thread whose request is waiting for its reply
         try:
             ready = self._reply()
         except EOFError:
@@ -346,12 +348,40 @@ class _Zygote:
         return _receive(self.proc.stdout)
 
     def ask(self, request: tuple) -> Any:
-        with self.lock:
+        return self.ask_begin(request)()
+
+    def ask_begin(self, request: tuple) -> Callable[[], Any]:
+        """Send ``request`` and return the function that waits for its reply (and returns
+        it, or raises its error). Until that function is called, the helper serves no
+        other request: call it exactly once (in a ``finally``). Another request from the
+        same thread before that raises ``RuntimeError`` (it would wait for itself)."""
+        if self.owner == threading.get_ident():
+            raise RuntimeError("a synthesis begun in this thread is not finished")
+        self.lock.acquire()
+        self.owner = threading.get_ident()
+        try:
             _send(self.proc.stdin, request)
-            reply = self._reply()
-        if reply[0] == "ok":
-            return reply[1]
-        _raise(reply)
+        except BaseException:
+            self.owner = None
+            self.lock.release()
+            raise
+        done = False
+
+        def finish() -> Any:
+            nonlocal done
+            if done:
+                raise RuntimeError("the reply of this request was already read")
+            done = True
+            try:
+                reply = self._reply()
+            finally:
+                self.owner = None
+                self.lock.release()
+            if reply[0] == "ok":
+                return reply[1]
+            _raise(reply)
+
+        return finish
 
     def close(self) -> None:
         if self.proc.poll() is None:
@@ -440,6 +470,21 @@ def sample_rate() -> int:
     return z.sample_rate if z is not None else engine().sample_rate
 
 
+def synthesize_pieces_begin(voice: str, rate_wpm: int, pieces: Sequence[str]) -> Callable[[], list[Piece]]:
+    """Start :func:`synthesize_pieces` and return the function that finishes it: the
+    helper process speaks while the caller does other work. Call the returned function
+    exactly once (it blocks until the speech is ready); until then the helper serves no
+    other request. Without the helper, the speech is made here, before this returns."""
+    z = _voiced_zygote(voice, int(rate_wpm)) or _zygote()
+    if z is not None:
+        return z.ask_begin(("synth", voice, int(rate_wpm), list(pieces)))
+    eng = engine()
+    with eng.lock:
+        eng.set_voice(voice, int(rate_wpm))
+        spoken = [eng.synth(piece) for piece in pieces]
+    return lambda: spoken
+
+
 def synthesize_pieces(voice: str, rate_wpm: int, pieces: Sequence[str]) -> list[Piece]:
     """Speak each of ``pieces`` with ``voice`` at ``rate_wpm``, from eSpeak NG's fresh state.
 
@@ -453,10 +498,4 @@ def synthesize_pieces(voice: str, rate_wpm: int, pieces: Sequence[str]) -> list[
         InputError: unknown voice.
         WavesyncError: the engine failed.
     """
-    z = _voiced_zygote(voice, int(rate_wpm)) or _zygote()
-    if z is not None:
-        return z.ask(("synth", voice, int(rate_wpm), list(pieces)))
-    eng = engine()
-    with eng.lock:
-        eng.set_voice(voice, int(rate_wpm))
-        return [eng.synth(piece) for piece in pieces]
+    return synthesize_pieces_begin(voice, rate_wpm, pieces)()

@@ -14,6 +14,7 @@ import bisect
 import logging
 import re
 import unicodedata
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,12 +22,12 @@ import numpy as np
 from .._errors import InputError
 from ..script import Script, tokenize
 from ..words import Word
-from ._espeak import EV_WORD, sample_rate, synthesize_pieces
+from ._espeak import EV_WORD, sample_rate, synthesize_pieces_begin
 from .alignment import align
 from .timings import STRESS_PHONEMES, Timings
 
 __all__ = ["DEFAULT_RATE_WPM", "MAX_CHUNK_CHARS", "RATE_RANGE_WPM", "SILENCE_REL_AMPLITUDE", "Speech",
-           "clean_for_speech", "synthesize"]
+           "clean_for_speech", "synthesize", "synthesize_begin"]
 
 log = logging.getLogger(__name__)
 
@@ -116,6 +117,8 @@ def synthesize(text_or_script: str | Script, voice: str = "en", rate_wpm: int = 
                max_chunk_chars: int = MAX_CHUNK_CHARS) -> Speech:
     """Speak a text or a script with eSpeak NG and time every word.
 
+    (:func:`synthesize_begin` starts it and returns the function that finishes it.)
+
     Args:
         text_or_script: the text, or a :class:`Script` (then the timings have one
             entry per ``script.words``, in order).
@@ -129,6 +132,20 @@ def synthesize(text_or_script: str | Script, voice: str = "en", rate_wpm: int = 
 
     Raises:
         InputError: nothing speakable, unknown voice, rate out of range.
+    """
+    return synthesize_begin(text_or_script, voice, rate_wpm, max_chunk_chars=max_chunk_chars)()
+
+
+def synthesize_begin(text_or_script: str | Script, voice: str = "en", rate_wpm: int = DEFAULT_RATE_WPM, *,
+                     max_chunk_chars: int = MAX_CHUNK_CHARS) -> Callable[[], Speech]:
+    """:func:`synthesize`, started: the text is checked and sent to eSpeak NG's helper
+    process, which speaks it while the caller does other work; the returned function
+    waits for the speech and returns the :class:`Speech`. Call it exactly once (in a
+    ``finally``): until then the helper serves no other request.
+
+    Raises:
+        InputError: nothing speakable, rate out of range (here); unknown voice (from
+            the returned function).
     """
     script = text_or_script if isinstance(text_or_script, Script) else None
     text = script.text if script is not None else text_or_script
@@ -148,6 +165,14 @@ def synthesize(text_or_script: str | Script, voice: str = "en", rate_wpm: int = 
         raise InputError("max_chunk_chars", "", f"must be >= 1, got {max_chunk_chars}")
 
     sr = sample_rate()
+    chunks = list(_chunks(cleaned, max_chunk_chars))
+    finish = synthesize_pieces_begin(voice, int(round(rate_wpm)), [piece for _, piece in chunks])
+    return lambda: _timed(finish(), chunks, tokens, sr, script, cleaned)
+
+
+def _timed(spoken: list, chunks: list[tuple[int, str]], tokens: list, sr: int, script: Script | None,
+           cleaned: str) -> Speech:
+    """The :class:`Speech` of the spoken chunks: audio joined, every word timed."""
     starts_chr = [t[1] for t in tokens]
     n_tok = len(tokens)
     start_smp = np.full(n_tok, -1, dtype=np.int64)
@@ -155,8 +180,6 @@ def synthesize(text_or_script: str | Script, voice: str = "en", rate_wpm: int = 
     stress_rank = np.full(n_tok, 9, dtype=np.int8)  # 0 primary, 1 secondary, 2 any vowel
     chunk_end_smp = np.zeros(n_tok, dtype=np.int64)  # audio end of the token's chunk
     pieces, offset_smp = [], 0
-    chunks = list(_chunks(cleaned, max_chunk_chars))
-    spoken = synthesize_pieces(voice, int(round(rate_wpm)), [piece for _, piece in chunks])
     for (offset_chr, piece), (audio, events) in zip(chunks, spoken):
         chunk_first = bisect.bisect_left(starts_chr, offset_chr)
         chunk_last = bisect.bisect_left(starts_chr, offset_chr + len(piece))
