@@ -856,11 +856,13 @@ class _Bounded(dict):
 
 
 def _limits_fingerprint(limits: JointLimits) -> bytes:
-    """The values of everything in ``limits`` that a blend or a state depends on."""
+    """The values of everything in ``limits`` that a blend or a state depends on (the
+    torque model by its :attr:`~.dynamics.TorqueModel.fingerprint`)."""
     arrays = (limits.lower, limits.upper, limits.velocity, limits.acceleration, limits.rest,
               np.zeros(0) if limits.jerk is None else limits.jerk)
+    torque = b"none" if limits.torque is None else limits.torque.fingerprint
     return hashlib.blake2b(b"|".join([*(np.ascontiguousarray(a, dtype=float).tobytes() for a in arrays),
-                                      "\0".join(limits.joint_names).encode()]), digest_size=16).digest()
+                                      "\0".join(limits.joint_names).encode(), torque]), digest_size=16).digest()
 
 
 @dataclass(eq=False)

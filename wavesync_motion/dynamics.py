@@ -121,6 +121,30 @@ class TorqueModel:
         return len(self.joint_names)
 
     @property
+    def fingerprint(self) -> bytes:
+        """A digest of everything the torques depend on: the model's joints, their
+        placements and the bodies' inertias, gravity, the neutral pose of the locked
+        joints, the controlled joints and their effort limits (equal digests, equal
+        torques; a cache of answers that read torques is keyed by it)."""
+        cached = self.__dict__.get("_fingerprint")
+        if cached is None:
+            import hashlib
+
+            m = self._model
+            h = hashlib.blake2b(digest_size=16)
+            for k in range(m.njoints):
+                h.update(m.joints[k].shortname().encode())
+                h.update(np.asarray(m.jointPlacements[k].homogeneous, dtype=float).tobytes())
+                inertia = m.inertias[k]
+                h.update(np.array([inertia.mass, *inertia.lever, *np.ravel(inertia.inertia)], dtype=float).tobytes())
+            for a in (self.gravity, self.limit, self._q_full, self._q_index, self._v_index):
+                h.update(np.ascontiguousarray(a).tobytes())
+            h.update("\0".join(self.joint_names).encode())
+            cached = h.digest()
+            self.__dict__["_fingerprint"] = cached
+        return cached
+
+    @property
     def limited(self) -> np.ndarray:
         """Indices of the joints with a finite effort limit, shape (m,)."""
         return np.flatnonzero(np.isfinite(self.limit))
