@@ -1247,11 +1247,13 @@ def _start_blend(ctx: _Context, plan: Plan, j0: int, win: _Windows) -> Blend:
         return Blend(e0_0 - T, T, c, "start", None, j0)
     # Candidates: the untrimmed window (first), then each trim step. The choice is the
     # first clear candidate that starts with the speech, else the clear one that starts
-    # latest (the earliest of equals), else the untrimmed one. Every start time is
-    # known before any clearance is: the clearance (the costly test) is asked in the
-    # order that decides, and only until it has decided.
+    # latest (the earliest of equals), else the untrimmed one. The clearance (the
+    # costly test) is asked in the order that decides, and only until it has decided:
+    # for a candidate that starts with the speech at once (trim order), for the others
+    # only when none does, latest start first.
     room = win.start_max[j0] - e0_0
     cands = [(e0_0, T, c)]
+    chosen = None
     for lam in ctx.params.trim_steps:
         e0 = e0_0 + lam * room
         try:
@@ -1259,10 +1261,13 @@ def _start_blend(ctx: _Context, plan: Plan, j0: int, win: _Windows) -> Blend:
         except InfeasibleBlend:     # too fast a state to reach from rest: trim less
             continue
         cands.append((e0, T2, c2))
-    starts = [e0 - T2 for e0, T2, _ in cands]
-    in_time = [k for k in range(1, len(cands)) if starts[k] >= t_needed]   # (the untrimmed one is not)
-    early = sorted((k for k in range(len(cands)) if starts[k] < t_needed), key=lambda k: (-starts[k], k))
-    chosen = next((k for k in in_time + early if ctx.clear(cands[k][1:])), 0)
+        if e0 - T2 >= t_needed and ctx.clear((T2, c2)):
+            chosen = len(cands) - 1
+            break
+    if chosen is None:
+        starts = [e0 - T2 for e0, T2, _ in cands]
+        early = sorted((k for k in range(len(cands)) if starts[k] < t_needed), key=lambda k: (-starts[k], k))
+        chosen = next((k for k in early if ctx.clear(cands[k][1:])), 0)
     win.start[j0], T, c = cands[chosen]
     return Blend(win.start[j0] - T, T, c, "start", None, j0)
 
