@@ -395,6 +395,7 @@ STREAM_DIALOGUE_S = 600.0
 
 def bench_streaming_section(quick: bool) -> dict[str, Any]:
     """First-chunk latency (warm) and a long streamed dialogue's real-time factor."""
+    from wavesync_motion._errors import WavesyncError
     from wavesync_motion.library import GestureLibrary
     from wavesync_motion.robot import Robot
     from wavesync_motion.streaming import StreamingPlanner
@@ -441,17 +442,21 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
     pieces = text.split(" ")
     chunks = []
     t0 = time.perf_counter()
-    for k, w in enumerate(pieces):
-        chunks += planner.feed(w + (" " if k + 1 < len(pieces) else ""))
-    chunks += planner.close()
+    latency = {"first_chunk_ms": 1e3 * statistics.median(lat), "first_chunk_min_ms": 1e3 * lat[0],
+               "first_chunk_repeats": repeats, "first_sentence": STREAM_FIRST,
+               "first_chunk_cpu_ms": 1e3 * statistics.median(cpu),
+               "novel_first_chunk_ms": 1e3 * statistics.median(novel),
+               "novel_first_chunk_max_ms": 1e3 * max(novel), "novel_sentences": len(novel)}
+    try:
+        for k, w in enumerate(pieces):
+            chunks += planner.feed(w + (" " if k + 1 < len(pieces) else ""))
+        chunks += planner.close()
+    except WavesyncError as exc:       # the latency figures stand; the dialogue's failure is recorded
+        return {**latency, "dialogue_words": len(pieces), "dialogue_error": f"{type(exc).__name__}: {exc}",
+                "dialogue_failed_at_s": planner.t_committed_s}
     wall = time.perf_counter() - t0
     speech_s = chunks[-1].t1
-    return {"first_chunk_ms": 1e3 * statistics.median(lat), "first_chunk_min_ms": 1e3 * lat[0],
-            "first_chunk_repeats": repeats, "first_sentence": STREAM_FIRST,
-            "first_chunk_cpu_ms": 1e3 * statistics.median(cpu),
-            "novel_first_chunk_ms": 1e3 * statistics.median(novel), "novel_first_chunk_max_ms": 1e3 * max(novel),
-            "novel_sentences": len(novel),
-            "dialogue_words": len(pieces), "dialogue_s": speech_s, "dialogue_chunks": len(chunks),
+    return {**latency, "dialogue_words": len(pieces), "dialogue_s": speech_s, "dialogue_chunks": len(chunks),
             "dialogue_wall_s": wall, "realtime_factor": speech_s / wall if wall > 0 else None}
 
 
@@ -614,9 +619,13 @@ def rows(res: dict[str, Any]) -> list[tuple[str, str]]:
             r.append((f"streaming: first chunk of a sentence not planned before in the process, warm [ms] "
                       f"(median / max of {st['novel_sentences']} sentences, 5-12 words)",
                       f"{_fmt(st['novel_first_chunk_ms'], 3)} / {_fmt(st['novel_first_chunk_max_ms'], 3)}"))
-        r.append((f"streaming: {st['dialogue_words']} words ({st['dialogue_s']:.0f} s of speech, "
-                  f"{st['dialogue_chunks']} chunks) fed word by word [s]", _fmt(st["dialogue_wall_s"], 3)))
-        r.append(("streaming: faster than real time [x]", _fmt(st["realtime_factor"], 3)))
+        if "dialogue_error" in st:
+            r.append((f"streaming: {st['dialogue_words']} words fed word by word: failed after "
+                      f"{st['dialogue_failed_at_s']:.0f} s of speech", st["dialogue_error"][:120]))
+        else:
+            r.append((f"streaming: {st['dialogue_words']} words ({st['dialogue_s']:.0f} s of speech, "
+                      f"{st['dialogue_chunks']} chunks) fed word by word [s]", _fmt(st["dialogue_wall_s"], 3)))
+            r.append(("streaming: faster than real time [x]", _fmt(st["realtime_factor"], 3)))
     fl = res.get("fluency", {})
     for mode, m in fl.get("modes", {}).items():
         r.append((f"{mode}: silence total / worst item [% of the audio] ({len(fl['items'])} items)",

@@ -26,6 +26,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Any, Literal, NamedTuple, Protocol, runtime_checkable
@@ -838,21 +839,28 @@ few tens of MB at most."""
 
 class _Bounded(dict):
     """A dict that forgets its oldest entries beyond ``max_entries`` (a cache: an
-    answer forgotten is computed again, the same)."""
+    answer forgotten is computed again, the same). Writes hold a lock: planners in
+    several threads share one cache (two threads that compute the same answer store
+    equal values)."""
 
     def __init__(self, max_entries: int = CACHE_MAX_ENTRIES):
         super().__init__()
         self.max_entries = max_entries
+        self._lock = threading.Lock()
 
     def __setitem__(self, key, value) -> None:
-        if key not in self and len(self) >= self.max_entries:
-            del self[next(iter(self))]
-        super().__setitem__(key, value)
+        with self._lock:
+            if key not in self and len(self) >= self.max_entries:
+                del self[next(iter(self))]
+            super().__setitem__(key, value)
 
     def setdefault(self, key, default=None):
-        if key not in self:
-            self[key] = default
-        return self[key]
+        with self._lock:
+            if key not in self:
+                if len(self) >= self.max_entries:
+                    del self[next(iter(self))]
+                super().__setitem__(key, default)
+            return self[key]
 
 
 def _limits_fingerprint(limits: JointLimits) -> bytes:
@@ -896,7 +904,7 @@ class ComposeCache:
     blends: dict[tuple, tuple[float, Any] | None] = field(default_factory=_Bounded)
     moves: dict[tuple, tuple[float, Any] | None] = field(default_factory=_Bounded)
     quintics: dict[tuple, tuple[float, Any] | None] = field(default_factory=_Bounded)
-    clearances: dict[Callable[[np.ndarray], float], dict[bytes, float]] = field(default_factory=dict)
+    clearances: dict[Callable[[np.ndarray], float], dict[bytes, float]] = field(default_factory=_Bounded)
     windows: dict[tuple, None] = field(default_factory=_Bounded)
     distances: dict[tuple, Any] = field(default_factory=_Bounded)
     transitions: dict[tuple, float] = field(default_factory=_Bounded)

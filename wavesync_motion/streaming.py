@@ -32,7 +32,9 @@ sample ``i`` of the concatenated audio plays at ``i / sample_rate``; a chunk's a
 samples ``round(t0 * sample_rate)`` to ``round(t1 * sample_rate)`` (so its start is
 within half an audio sample of ``t0``).
 
-Not thread-safe: one planner per conversation, fed from one thread.
+Not thread-safe: one planner per conversation, fed from one thread. Planners in
+several threads share the process's compose cache (:func:`shared_compose_cache`),
+which locks its writes, and the speech helper, which serves one group at a time.
 """
 from __future__ import annotations
 
