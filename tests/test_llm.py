@@ -28,7 +28,22 @@ BAD_WEIGHT["sequence"][0]["word_importance"]["hello"] = 3.0
 SECRET = "sk-test-very-secret"
 
 
-class FakeServer:
+class _LoopbackServer:
+    """A real HTTP server on a free loopback port, in a thread (the stand-ins' common part)."""
+
+    def _listen(self, handler):
+        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), handler)
+        self.thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.01},
+                                       daemon=True)
+        self.thread.start()
+        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}"
+
+    def close(self):
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+
+class FakeServer(_LoopbackServer):
     """Replies with the queued (status, body) in order; records every request."""
 
     def __init__(self, replies, delay_s=0.0):
@@ -61,15 +76,7 @@ class FakeServer:
                 except (BrokenPipeError, ConnectionResetError):
                     pass
 
-        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.01},
-                                       daemon=True)
-        self.thread.start()
-        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}"
-
-    def close(self):
-        self.httpd.shutdown()
-        self.httpd.server_close()
+        self._listen(Handler)
 
 
 def chat(content):
@@ -469,7 +476,7 @@ from wavesync_motion.llm import stream_script_from_llm  # noqa: E402
 TOKEN_DELAY_S = 0.005
 
 
-class SSEServer:
+class SSEServer(_LoopbackServer):
     """Streams ``content`` as chat-completion chunks (a few characters per event, like tokens),
     then ``data: [DONE]``; ``drop_after`` events in, it closes the connection without [DONE]."""
 
@@ -506,15 +513,7 @@ class SSEServer:
                 except (BrokenPipeError, ConnectionResetError):
                     pass
 
-        self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-        self.thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.01},
-                                       daemon=True)
-        self.thread.start()
-        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}"
-
-    def close(self):
-        self.httpd.shutdown()
-        self.httpd.server_close()
+        self._listen(Handler)
 
 
 @pytest.fixture

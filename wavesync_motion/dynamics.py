@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -213,6 +214,22 @@ class TorqueModel:
         with np.errstate(invalid="ignore"):     # inf - inf where there is no limit
             return np.where(np.isfinite(self.limit), self.limit - margin * (self.limit - g), np.inf)
 
+    def check_gravity(self, gravity: np.ndarray, label: str, where: Callable[[int, int], str]) -> None:
+        """Raise :class:`InfeasibleGesture` when holding a sample still needs more than an
+        effort limit (no duration fits).
+
+        Args:
+            gravity: gravity torques [N·m], shape (K, n_joints).
+            label: for the error.
+            where: ``where(sample, joint)``, the text after the joint's name that locates
+                the worst sample (e.g. ``" at waypoint 3"``).
+        """
+        ratio = self.ratios(gravity)
+        if float(ratio.max(initial=0.0)) > 1.0:
+            k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+            raise InfeasibleGesture(label, f"gravity alone needs {ratio[k, j]:.3f} x the effort limit of "
+                                           f"{self.joint_names[j]}{where(int(k), int(j))}: no duration fits")
+
     def uniform_min_duration(self, q: np.ndarray, qd: np.ndarray, qdd: np.ndarray, duration_s: float,
                              margin: float, label: str = "gesture") -> float:
         """Shortest duration [s] to which a motion sampled at ``duration_s`` [s] can be
@@ -237,11 +254,7 @@ class TorqueModel:
         if not len(m) or not len(q):
             return 0.0
         c = self.torques(q)
-        ratio = self.ratios(c)
-        if float(ratio.max(initial=0.0)) > 1.0:
-            k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
-            raise InfeasibleGesture(label, f"gravity alone needs {ratio[k, j]:.3f} x the effort limit of "
-                                           f"{self.joint_names[j]} at sample {k}: no duration fits")
+        self.check_gravity(c, label, lambda k, _: f" at sample {k}")
         dyn = self.torques(q, qd, qdd)[:, m] - c[:, m]
         lim = self.planning_limit(c, margin)[m]
         c = c[:, m]

@@ -241,12 +241,8 @@ torque constraint is added (see :func:`topp_min_duration`)."""
 def _check_gravity(torque: TorqueModel, q: np.ndarray, label: str) -> None:
     """Raise :class:`InfeasibleGesture` when holding a waypoint of ``q`` (shape (K, n))
     still needs more than an effort limit: no duration makes that path feasible."""
-    ratio = torque.ratios(torque.gravity_torques(q))
-    k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
-    if ratio[k, j] > 1.0:
-        raise InfeasibleGesture(label, f"gravity alone needs {ratio[k, j]:.3f} x the effort limit of "
-                                       f"{torque.joint_names[j]} ({torque.limit[j]:g} N·m) at waypoint {k}: "
-                                       "no duration fits")
+    torque.check_gravity(torque.gravity_torques(q), label,
+                         lambda k, j: f" ({torque.limit[j]:g} N·m) at waypoint {k}")
 
 
 def _torque_constraint(torque: TorqueModel, q: np.ndarray, margin: float):

@@ -42,7 +42,6 @@ import numpy as np
 from scipy.interpolate import CubicSpline, PPoly
 from scipy.ndimage import gaussian_filter1d
 
-from ._errors import InfeasibleGesture
 from .dmp import DMP, Modulation
 from .feasibility import UNIFORM_BOUND_MARGIN
 
@@ -235,12 +234,7 @@ class PathTorque:
         """
         m = torque.limited
         a, b, c = torque.path_coefficients(q, q_s, q_ss)
-        ratio = torque.ratios(c)
-        if float(ratio.max(initial=0.0)) > 1.0:
-            k, j = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
-            raise InfeasibleGesture(label, f"gravity alone needs {ratio[k, j]:.3f} x the effort limit of "
-                                           f"{torque.joint_names[j]} at phase {k / max(len(q) - 1, 1):.3f}: "
-                                           "no duration fits")
+        torque.check_gravity(c, label, lambda k, _: f" at phase {k / max(len(q) - 1, 1):.3f}")
         return cls(np.asarray(s, dtype=float), a[:, m], b[:, m], c[:, m], torque.planning_limit(c, margin)[m])
 
     def min_duration(self, shape: PhaseShape) -> float:
