@@ -295,3 +295,60 @@ def test_own_synthesizer_gives_the_default_chunks(g1, g1_library):
                   HISTORY_FEED)
     default = _stream(StreamingPlanner(g1, g1_library, seed=4), HISTORY_FEED)
     assert _digest(own) == _digest(default)
+
+
+def _is_prepared(robot, library, segment: Segment, index: int, seed: int) -> bool:
+    """Whether the fluent gesture of ``segment``, segment ``index`` of its dialogue, is
+    in its clip's cache of prepared gestures."""
+    from wavesync_motion import gesture
+    from wavesync_motion.pipeline import _segment_seed
+
+    found = library.find(segment.action)
+    clip = found[0] if isinstance(found, tuple) else found
+    cache, key, _ = gesture._cache_slot(clip, segment.emotion, robot, _segment_seed(seed, index), False, True, True)
+    return cache is not None and key in cache
+
+
+def test_gestures_are_prepared_while_their_sentence_arrives(g1, g1_library):
+    """Before the sentence ends, the gestures of its first segments are prepared (the
+    last one once it held for two words); with ``prepare_ahead=False`` none is."""
+    text = "Hello everyone, welcome to our research space and the big screen."
+    final = [(j, s) for j, s in enumerate(script_from_text(text, g1_library.vocabulary(), g1_library.types())
+                                           .segments) if s.action]
+    assert len(final) >= 3
+    head = text.split(" ")[:-1]              # every word but "screen."
+    off = StreamingPlanner(g1, g1_library, seed=901, prepare_ahead=False)
+    for w in head:
+        assert off.feed(w + " ") == []
+    assert not any(_is_prepared(g1, g1_library, s, j, 901) for j, s in final)
+    on = StreamingPlanner(g1, g1_library, seed=902)
+    for w in head:
+        assert on.feed(w + " ") == []
+    early = [j for j, s in final if j < final[-1][0]]
+    assert early and all(_is_prepared(g1, g1_library, s, j, 902) for j, s in final if j in early)
+    # the chunks are the same either way: word by word and prepared ahead, or in one piece
+    a = _stream(StreamingPlanner(g1, g1_library, seed=903), [w + " " for w in text.split(" ")])
+    b = _stream(StreamingPlanner(g1, g1_library, seed=903, prepare_ahead=False), [text])
+    assert _digest(a) == _digest(b)
+
+
+def test_received_segments_are_prepared_at_once(g1, g1_library):
+    script = Script.from_json(SCENARIOS / "s2_casual.json")
+    planner = StreamingPlanner(g1, g1_library, seed=904)
+    first = script.segments[0]
+    assert first.action and not first.text.rstrip().endswith((".", "!", "?"))
+    assert planner.feed(first) == []
+    assert _is_prepared(g1, g1_library, first, 0, 904)
+
+
+def test_own_scripter_sees_complete_sentences_only(g1, g1_library):
+    seen: list[str] = []
+
+    def scripter(text: str) -> Script:
+        seen.append(text)
+        return script_from_text(text, g1_library.vocabulary(), g1_library.types())
+
+    _stream(StreamingPlanner(g1, g1_library, scripter=scripter), HISTORY_FEED)
+    assert seen and all(complete_prefix(t) == len(t.rstrip()) for t in seen)
+    with pytest.raises(InputError, match="prepare_ahead"):
+        StreamingPlanner(g1, g1_library, prepare_ahead="yes")

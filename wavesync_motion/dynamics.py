@@ -115,6 +115,29 @@ class TorqueModel:
         self._q_index = np.asarray(robot.q_index)
         self._v_index = np.asarray(robot.v_index)
         self._nv = self._model.nv
+        self._reduced = self._reduce(pin)
+
+    def _reduce(self, pin) -> tuple[Any, Any, np.ndarray, np.ndarray] | None:
+        """The model with every joint but the controlled ones locked at the neutral pose
+        (``pin.buildReducedModel``: the locked bodies' inertias merged into their
+        parents), its data, and each controlled joint's index into its q and v; None
+        when that is not the model of the controlled joints alone (a joint of several
+        coordinates). With the locked joints still, it is the same mechanism, so its
+        torques are the full model's; RNEA runs over half of G1's joints."""
+        m = self._model
+        names = list(self.joint_names)
+        locked = [j for j in range(1, m.njoints) if m.names[j] not in names]
+        reduced = pin.buildReducedModel(m, locked, self._q_full) if locked else pin.Model(m)
+        reduced.gravity = pin.Motion(self.gravity, np.zeros(3))
+        if reduced.nq != len(names) or reduced.nv != len(names) \
+                or any(not reduced.existJointName(n) for n in names):
+            return None
+        joints = [reduced.joints[reduced.getJointId(n)] for n in names]
+        if any(j.nq != 1 or j.nv != 1 for j in joints):
+            return None
+        qi = np.array([j.idx_q for j in joints])
+        vi = np.array([j.idx_v for j in joints])
+        return reduced, reduced.createData(), qi, vi
 
     @property
     def n_joints(self) -> int:
@@ -175,6 +198,14 @@ class TorqueModel:
         vs = np.zeros_like(qs) if qd is None else self._rows("qd", qd, T)
         accs = np.zeros_like(qs) if qdd is None else self._rows("qdd", qdd, T)
         out = np.empty((T, self.n_joints))
+        if self._reduced is not None:
+            model, data, qi, vi = self._reduced
+            n = model.nq
+            q_r, v_r, a_r = np.empty((T, n)), np.empty((T, n)), np.empty((T, n))
+            q_r[:, qi], v_r[:, vi], a_r[:, vi] = qs, vs, accs
+            for k in range(T):
+                out[k] = pin.rnea(model, data, q_r[k], v_r[k], a_r[k])[vi]
+            return out
         model, data, qi, vi = self._model, self._data, self._q_index, self._v_index
         q_full = self._q_full.copy()
         v_full, a_full = np.zeros(self._nv), np.zeros(self._nv)

@@ -46,7 +46,7 @@ import io
 import logging
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Protocol, cast
@@ -700,17 +700,27 @@ def _prepare_picked(picked: list[_Picked], beat: Any, robot: Robot, mode: str, s
 
 
 def prepare_gestures(script: Script, robot: Robot, library, *, mode: str = "fluent", seed: int = 0,
-                     first_segment: int = 0) -> None:
+                     first_segment: int = 0, segments: Collection[int] | None = None) -> None:
     """Prepare the gestures :func:`plan_dialogue` of the same arguments will prepare
     (each segment's clip and style, ``fluent``'s fallback beats), ahead of it: they are
     cached on their clips, where :func:`plan_dialogue` then finds them. They depend on
     the script alone, not on the speech, so the streaming planner prepares them while
-    the speech is being synthesized.
+    the speech is being synthesized, and those of a sentence's first segments while the
+    rest of the sentence is still arriving.
+
+    Args:
+        segments: indices into ``script.segments`` of the segments whose gestures to
+            prepare (None: all). A gesture depends on its segment's action, emotion
+            and index alone, so a script of the first segments of a text prepares
+            those segments' gestures of the whole text.
 
     Raises:
         InputError, InfeasibleGesture: as :func:`plan_dialogue` would.
     """
     picked, _ = _pick_gestures(script, robot, library, seed, first_segment)
+    if segments is not None:
+        wanted = set(segments)
+        picked = [p for p in picked if p[0] in wanted]
     _prepare_picked(picked, _fallback_clip(library) if mode == "fluent" else None, robot, mode, seed)
 
 

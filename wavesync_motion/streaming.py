@@ -71,6 +71,9 @@ _END_BEFORE_SPACE_RE = re.compile(_END_RUN + r"(?=\s)")
 #: A sentence end at the very end of the text received so far.
 _END_AT_END_RE = re.compile(_END_RUN + r"\Z")
 
+#: The last white space of a text (the words before it are complete).
+_LAST_SPACE_RE = re.compile(r"\s(?=\S*\Z)")
+
 #: Schedule fields that are times on the dialogue's clock [s] (shifted to the global
 #: timeline in :attr:`Chunk.gestures`); the other ``*_s`` fields are durations.
 _GESTURE_TIME_FIELDS = ("target_s", "peak_s", "start_s", "end_s", "crossover_in_s", "crossover_out_s")
@@ -207,7 +210,8 @@ class StreamingPlanner:
         rate_hz: trajectory rate [Hz].
         scripter: text -> :class:`~.script.Script` for raw text; None is the offline
             scripter (:func:`~.scripter.script_from_text` with the library's vocabulary
-            and gesture types). It is called on complete sentences only.
+            and gesture types). A scripter given here is called on complete sentences
+            only (the offline one also on incomplete ones, see ``prepare_ahead``).
         alignment: ``stroke`` (default) or ``overlap``.
         voice, rate_wpm: eSpeak NG voice and speaking rate [words/min].
         scheduler: scheduler parameters (as :func:`~.pipeline.plan_dialogue`).
@@ -217,6 +221,14 @@ class StreamingPlanner:
             has at least this many words (:meth:`close` commits whatever is left).
             0 (default) commits every sentence as soon as it ends; a larger value
             trades latency for a scheduler that sees more of what follows.
+        prepare_ahead: prepare gestures while their sentence is still arriving
+            (default True): a fed segment's gesture at once, and from raw text (with
+            the offline scripter), at every word it completes, the gestures it gives the
+            sentence so far: every segment's but the last, and the last one's once the
+            same gesture and emotion were found for it at two words in a row
+            (docs/streaming.md). Gestures are cached by their exact inputs, so this
+            changes when the work is done, never a chunk; a guess that the rest of
+            the sentence proves wrong costs its preparation.
 
     Raises:
         InputError: unknown robot, library or mode.
@@ -226,7 +238,8 @@ class StreamingPlanner:
                  seed: int = 0, rate_hz: float = DEFAULT_RATE_HZ,
                  scripter: Callable[[str], Script] | None = None, alignment: str = "stroke", voice: str = "en",
                  rate_wpm: int = DEFAULT_RATE_WPM, scheduler: SchedulerParams | None = None,
-                 synthesizer: Callable[[Script], Speech] | None = None, min_words: int = 0):
+                 synthesizer: Callable[[Script], Speech] | None = None, min_words: int = 0,
+                 prepare_ahead: bool = True):
         from .wavefront import ALIGNMENTS, MODES
 
         if mode not in MODES:
@@ -248,6 +261,7 @@ class StreamingPlanner:
         self.voice = voice
         self.rate_wpm = rate_wpm
         self.scheduler = scheduler
+        self._offline_scripter = scripter is None      # the only one asked about incomplete sentences
         if scripter is None:
             from .scripter import script_from_text
 
@@ -258,6 +272,9 @@ class StreamingPlanner:
         if isinstance(min_words, bool) or not isinstance(min_words, int) or min_words < 0:
             raise InputError("StreamingPlanner", "min_words", f"expected a non-negative integer, got {min_words!r}")
         self.min_words = min_words
+        if not isinstance(prepare_ahead, bool):
+            raise InputError("StreamingPlanner", "prepare_ahead", f"expected True or False, got {prepare_ahead!r}")
+        self.prepare_ahead = prepare_ahead
         self._scripter: Callable[[str], Script] = scripter
         if synthesizer is None:
             kwargs = {"rate_wpm": rate_wpm} if rate_wpm != DEFAULT_RATE_WPM else {}
@@ -276,6 +293,8 @@ class StreamingPlanner:
         self._segments = 0                      # segments committed
         self._chunks = 0
         self._sample_rate: int | None = None
+        self._ahead_words = 0                   # words of the buffer already looked ahead at
+        self._ahead_last: tuple | None = None   # the last segment's (index, action, emotion) then
         self._speech_s = 0.0                    # speech committed, pauses excluded [s]
         self._silence_s = 0.0                   # pauses committed (scheduler, composer, lead-ins) [s]
         self.closed = False
@@ -308,8 +327,10 @@ class StreamingPlanner:
             raise InputError("StreamingPlanner", "feed", "the planner is closed (close() was called)")
         if isinstance(text_or_segment, Segment):
             pending = self._pending + self._script(self._buffer) + [text_or_segment]
+            self._ahead_words, self._ahead_last = 0, None
             if not _ends_sentence(text_or_segment.text) or self._held(pending):
                 self._pending, self._buffer = pending, ""
+                self._look_ahead(pending, range(len(pending)))      # received segments are final
                 return []
             chunk = self._commit(pending, final=False)
             self._pending, self._buffer = [], ""
@@ -322,13 +343,17 @@ class StreamingPlanner:
         end = complete_prefix(buffer)
         if end == 0:
             self._buffer = buffer
+            self._look_ahead_text()
             return []
         pending = self._pending + self._script(buffer[:end])
+        self._ahead_words, self._ahead_last = 0, None
         if not pending or self._held(pending):     # only punctuation was completed, or too few words
             self._pending, self._buffer = pending, buffer[end:]
+            self._look_ahead_text()
             return []
         chunk = self._commit(pending, final=False)
         self._pending, self._buffer = [], buffer[end:]
+        self._look_ahead_text()
         return [chunk]
 
     def close(self) -> list[Chunk]:
@@ -353,6 +378,40 @@ class StreamingPlanner:
 
     def _held(self, pending: list[Segment]) -> bool:
         return sum(len(s.words) for s in pending) < self.min_words
+
+    def _look_ahead_text(self) -> None:
+        """Prepare the gestures of the incomplete sentence received so far (the
+        ``prepare_ahead`` rule), once per word it completes."""
+        if not self.prepare_ahead or not self._offline_scripter:
+            return
+        space = _LAST_SPACE_RE.search(self._buffer)
+        cut = space.end() if space is not None else 0       # the words before the last white space
+        n_words = len(tokenize(self._buffer[:cut])) if cut else 0
+        if n_words <= self._ahead_words:
+            return
+        self._ahead_words = n_words
+        try:
+            guess = self._pending + self._script(self._buffer[:cut])
+        except WavesyncError:
+            return
+        if len(guess) <= len(self._pending):
+            return
+        last = len(guess) - 1
+        seen = (last, guess[last].action, guess[last].emotion)
+        steady = seen == self._ahead_last       # the last segment's gesture, found at two words in a row
+        self._ahead_last = seen
+        self._look_ahead(guess, range(len(self._pending), len(guess) if steady else last))
+
+    def _look_ahead(self, segments: list[Segment], which: range) -> None:
+        """Prepare the gestures of ``segments[i]`` for ``i`` in ``which`` (as the group
+        of ``segments`` would); a failure is left for the commit to meet."""
+        if not self.prepare_ahead or not which:
+            return
+        try:
+            prepare_gestures(Script(segments=tuple(segments)), self.robot, self.library, mode=self.mode,
+                             seed=self.seed, first_segment=self._segments, segments=which)
+        except WavesyncError:
+            pass
 
     def _params(self, speech: Speech) -> SchedulerParams | None:
         """The scheduler parameters of the next group: ``fluent``'s silence budget is a
