@@ -321,6 +321,12 @@ def test_gestures_are_prepared_while_their_sentence_arrives(g1, g1_library):
     for w in head:
         assert off.feed(w + " ") == []
     assert not any(_is_prepared(g1, g1_library, s, j, 901) for j, s in final)
+    per_call = StreamingPlanner(g1, g1_library, seed=905)          # on, but not for these calls
+    for w in head:
+        assert per_call.feed(w + " ", prepare_ahead=False) == []
+    assert not any(_is_prepared(g1, g1_library, s, j, 905) for j, s in final)
+    with pytest.raises(InputError, match="prepare_ahead"):
+        per_call.feed("screen.", prepare_ahead=1)
     on = StreamingPlanner(g1, g1_library, seed=902)
     for w in head:
         assert on.feed(w + " ") == []

@@ -23,16 +23,19 @@ Sections (each a median of repeated runs; the machine is recorded):
   output folder, in process with the robot loaded: reading the folder and writing
   the bag (median, and the first call with the ``rosbags`` import), and the YAML;
 * ``streaming`` -- :class:`~wavesync_motion.streaming.StreamingPlanner`, warm, in process:
-  latency from the moment the first sentence's text is complete (its last word fed)
-  to its committed chunk (median; the same sentence each run, so the process's
-  compose cache answers it), the same for the 20 sentences of ``scenarios/texts.json``
-  that the process has not planned before (median and max), and a 10-minute
+  latency from the moment a first sentence's text is complete (its last word fed) to
+  its committed chunk, for sentences the process has never planned (median and max
+  over the 20 held-out sentences of ``scenarios/heldout.json`` and the 20 of
+  ``scenarios/texts.json``; the target figure), the time of each feed of a word that
+  completes no sentence (the look-ahead's cost, p50 / p95 / max), the same latency
+  for one sentence repeated (the process's caches answer it), and a 10-minute
   dialogue fed word by word, planned faster than real time by the reported factor
-  (``--quick``: 1 minute);
+  (``--quick``: 5 + 5 sentences, 1 minute);
 * ``serve``     -- ``wavesync serve`` on loopback (``tools/bench_serve.py``): the first
-  committed chunk over ``WS /stream`` after the sentence's last word is sent (warm,
-  median), and 200 ``POST /say`` from 4 concurrent clients (``--quick``: 12): p50 / p99
-  latency, errors, the server's RSS before and after;
+  committed chunk over ``WS /stream`` after a new sentence's last word is sent, the
+  words paced like an LLM's (warm, median; also in a burst, and repeated), and 200
+  ``POST /say`` from 4 concurrent clients (``--quick``: 12): p50 / p99 latency,
+  errors, the server's RSS before and after;
 * ``fluency``   -- ``fluent`` and ``full`` side by side on the five scenes and the
   sentences and dialogues of ``scenarios/texts.json`` (``--quick``: S1, S5 and three
   sentences): inserted silence, gestures performed, sync, peak jerk, run time
@@ -99,7 +102,7 @@ TARGETS: tuple[tuple[str, str, tuple, str, float], ...] = (
     ("long", "wavesync say, 1,800 words: peak RSS [GB]", ("long", "peak_rss_gb"), "<", 1.5),
     ("long", "preview.html of 1,800 words [MB]", ("long", "preview_mb"), "<=", 10.0),
     ("long", "10 MB script rejected [s]", ("long", "reject_10mb_script_s"), "<", 1.0),
-    ("streaming", "streaming: first committed chunk after its sentence ends, warm [ms]",
+    ("streaming", "streaming: first committed chunk after its sentence ends, new sentences, warm [ms]",
      ("streaming", "first_chunk_ms"), "<=", 50.0),
     ("streaming", "streaming: 10-minute dialogue, planned faster than real time [x]",
      ("streaming", "realtime_factor"), ">=", 20.0),
@@ -114,7 +117,7 @@ TARGETS: tuple[tuple[str, str, tuple, str, float], ...] = (
     ("ros2", "ROS 2 bag of the quick-start sentence, warm [ms]", ("ros2", "bag_ms"), "<", 200.0),
     ("torque", "torque check (RNEA, whole trajectory) / plan_dialogue S2 warm [%]",
      ("torque", "check_overhead_pct"), "<", 20.0),
-    ("serve", "serve: first committed chunk over WS /stream, warm [ms]", ("serve", "ws_first_chunk_ms"),
+    ("serve", "serve: first committed chunk over WS /stream, new sentences, warm [ms]", ("serve", "ws_first_chunk_ms"),
      "<=", 50.0),
     ("serve", "serve: POST /say load, 4 clients: errors", ("serve", "load", "errors"), "<=", 0.0),
     ("serve", "serve: server RSS growth over the /say load [MB]", ("serve", "load", "rss_growth_mb"),
@@ -396,45 +399,56 @@ STREAM_DIALOGUE_S = 600.0
 def bench_streaming_section(quick: bool) -> dict[str, Any]:
     """First-chunk latency (warm) and a long streamed dialogue's real-time factor."""
     from wavesync_motion._errors import WavesyncError
+    from wavesync_motion._paths import data_dir
     from wavesync_motion.library import GestureLibrary
     from wavesync_motion.robot import Robot
     from wavesync_motion.streaming import StreamingPlanner
 
     robot = Robot.load("g1")
     library = GestureLibrary.default("g1")
-    words = STREAM_FIRST.split(" ")
-
     cpu: list[float] = []
+    word_feeds: list[float] = []
 
-    def first_chunk() -> float:
+    def first_chunk(text: str) -> float:
+        """[s] from feeding the word that completes the text's first sentence to its
+        chunk (the words before are fed one by one, each timed into ``word_feeds``)."""
         planner = StreamingPlanner(robot, library)
-        for w in words[:-1]:
-            planner.feed(w + " ")
-        c0, t0 = time.process_time(), time.perf_counter()
-        (chunk,) = planner.feed(words[-1] + " ")      # the full stop arrives: the sentence is complete
-        dt = time.perf_counter() - t0
-        cpu.append(time.process_time() - c0)            # this process only (speech is in a helper's fork)
-        assert chunk.index == 0
-        return dt
+        words = text.split(" ")
+        for w in words:
+            c0, t0 = time.process_time(), time.perf_counter()
+            chunks = planner.feed(w + " ")
+            dt = time.perf_counter() - t0
+            if chunks:                            # its full stop arrived: the sentence is complete
+                cpu.append(time.process_time() - c0)   # this process only (speech is in a helper's fork)
+                assert chunks[0].index == 0
+                return dt
+            word_feeds.append(dt)
+        raise AssertionError(f"no sentence completed in {text!r}")
 
-    first_chunk()                                       # warm: robot, library, prepared gestures, TTS
+    first_chunk(STREAM_FIRST)                     # warm: robot, library, speech engine
+    cpu.clear()
+    word_feeds.clear()
+    # sentences this process has not planned: nothing of them is cached but what other
+    # texts left (prepared gestures of the same clip, emotion and segment)
+    sets = {name: json.loads((data_dir("scenarios") / f"{name}.json").read_text(encoding="utf-8"))["sentences"]
+            for name in ("heldout", "texts")}
+    novel = {name: [first_chunk(x) for x in (v[:5] if quick else v)] for name, v in sets.items()}
+    every = [x for v in novel.values() for x in v]
+    novel_cpu = list(cpu)
+    feeds = sorted(word_feeds)
     cpu.clear()
     repeats = 3 if quick else 15
-    lat = sorted(first_chunk() for _ in range(repeats))
-    # first sentences this process has not planned: nothing of them is cached but what
-    # other texts left (prepared gestures of the same clip, emotion and segment)
-    from wavesync_motion._paths import data_dir
-
-    sentences = json.loads((data_dir("scenarios") / "texts.json").read_text(encoding="utf-8"))["sentences"]
-    novel = []
-    for sentence in sentences[:5] if quick else sentences:
-        planner = StreamingPlanner(robot, library)
-        *head, last = sentence.split(" ")
-        for w in head:
-            planner.feed(w + " ")
-        t0 = time.perf_counter()
-        planner.feed(last + " ")
-        novel.append(time.perf_counter() - t0)
+    lat = sorted(first_chunk(STREAM_FIRST) for _ in range(repeats))
+    latency = {"first_chunk_ms": 1e3 * statistics.median(every), "first_chunk_max_ms": 1e3 * max(every),
+               "first_chunk_cpu_ms": 1e3 * statistics.median(novel_cpu), "first_chunk_sentences": len(every),
+               **{f"{name}_first_chunk_ms": 1e3 * statistics.median(v) for name, v in novel.items()},
+               **{f"{name}_first_chunk_max_ms": 1e3 * max(v) for name, v in novel.items()},
+               "word_feed_p50_ms": 1e3 * feeds[len(feeds) // 2],
+               "word_feed_p95_ms": 1e3 * feeds[min(len(feeds) - 1, round(0.95 * (len(feeds) - 1)))],
+               "word_feed_max_ms": 1e3 * feeds[-1], "word_feeds": len(feeds),
+               "repeat_first_chunk_ms": 1e3 * statistics.median(lat), "repeat_first_chunk_min_ms": 1e3 * lat[0],
+               "repeat_first_chunk_cpu_ms": 1e3 * statistics.median(cpu), "repeats": repeats,
+               "repeat_sentence": STREAM_FIRST}
     # a dialogue of the target length, word by word (the speech length is measured, not assumed)
     target_s = 60.0 if quick else STREAM_DIALOGUE_S
     text = _long_text(int(target_s * 2.9))             # ~2.9 words/s at eSpeak NG's 175 words/min
@@ -442,11 +456,6 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
     pieces = text.split(" ")
     chunks = []
     t0 = time.perf_counter()
-    latency = {"first_chunk_ms": 1e3 * statistics.median(lat), "first_chunk_min_ms": 1e3 * lat[0],
-               "first_chunk_repeats": repeats, "first_sentence": STREAM_FIRST,
-               "first_chunk_cpu_ms": 1e3 * statistics.median(cpu),
-               "novel_first_chunk_ms": 1e3 * statistics.median(novel),
-               "novel_first_chunk_max_ms": 1e3 * max(novel), "novel_sentences": len(novel)}
     try:
         for k, w in enumerate(pieces):
             chunks += planner.feed(w + (" " if k + 1 < len(pieces) else ""))
@@ -609,16 +618,20 @@ def rows(res: dict[str, Any]) -> list[tuple[str, str]]:
                   _fmt(lo["reject_10mb_script_s"], 3)))
     st = res.get("streaming", {})
     if "first_chunk_ms" in st:
-        r.append((f"streaming: first chunk of a 10-word sentence after its last word, warm [ms] (median / min "
-                  f"of {st['first_chunk_repeats']})",
-                  f"{_fmt(st['first_chunk_ms'], 3)} / {_fmt(st['first_chunk_min_ms'], 3)}"))
-        if "first_chunk_cpu_ms" in st:
-            r.append(("  its CPU time in this process, median [ms] (speech runs in a helper process)",
-                      _fmt(st["first_chunk_cpu_ms"], 3)))
-        if "novel_first_chunk_ms" in st:
-            r.append((f"streaming: first chunk of a sentence not planned before in the process, warm [ms] "
-                      f"(median / max of {st['novel_sentences']} sentences, 5-12 words)",
-                      f"{_fmt(st['novel_first_chunk_ms'], 3)} / {_fmt(st['novel_first_chunk_max_ms'], 3)}"))
+        r.append((f"streaming: first chunk of a first sentence not planned before, after its last word, warm [ms] "
+                  f"(median / max of {st['first_chunk_sentences']}: held-out and texts.json)",
+                  f"{_fmt(st['first_chunk_ms'], 3)} / {_fmt(st['first_chunk_max_ms'], 3)}"))
+        for name in ("heldout", "texts"):
+            if f"{name}_first_chunk_ms" in st:
+                r.append((f"  {name}: median / max [ms]", f"{_fmt(st[f'{name}_first_chunk_ms'], 3)} / "
+                                                           f"{_fmt(st[f'{name}_first_chunk_max_ms'], 3)}"))
+        r.append(("  CPU in the planner's process, median [ms]", _fmt(st["first_chunk_cpu_ms"], 3)))
+        r.append((f"streaming: feed of a word that ends no sentence (look-ahead) p50 / p95 / max [ms] "
+                  f"({st['word_feeds']} feeds)", f"{_fmt(st['word_feed_p50_ms'], 3)} / "
+                  f"{_fmt(st['word_feed_p95_ms'], 3)} / {_fmt(st['word_feed_max_ms'], 3)}"))
+        r.append((f"streaming: first chunk of one sentence planned {st['repeats']} times, warm [ms] "
+                  f"(median / min; CPU median)", f"{_fmt(st['repeat_first_chunk_ms'], 3)} / "
+                  f"{_fmt(st['repeat_first_chunk_min_ms'], 3)}; {_fmt(st['repeat_first_chunk_cpu_ms'], 3)}"))
         if "dialogue_error" in st:
             r.append((f"streaming: {st['dialogue_words']} words fed word by word: failed after "
                       f"{st['dialogue_failed_at_s']:.0f} s of speech", st["dialogue_error"][:120]))
@@ -647,9 +660,15 @@ def rows(res: dict[str, Any]) -> list[tuple[str, str]]:
         r.append(("  JointTrajectory YAML [ms]", _fmt(ro["yaml_ms"], 3)))
     sv = res.get("serve", {})
     if "ws_first_chunk_ms" in sv:
-        r.append((f"serve: first chunk over WS /stream after the last word, warm [ms] (median / min / max of "
-                  f"{sv['ws_first_chunk_repeats']})", f"{_fmt(sv['ws_first_chunk_ms'], 3)} / "
-                  f"{_fmt(sv['ws_first_chunk_min_ms'], 3)} / {_fmt(sv['ws_first_chunk_max_ms'], 3)}"))
+        r.append((f"serve: first chunk over WS /stream after a new sentence's last word, words "
+                  f"{1e3 * sv['ws_word_pace_s']:.0f} ms apart, warm [ms] (median / max of "
+                  f"{sv['ws_first_chunk_sentences']} held-out)",
+                  f"{_fmt(sv['ws_first_chunk_ms'], 3)} / {_fmt(sv['ws_first_chunk_max_ms'], 3)}"))
+        r.append(("  new sentences, words sent in one burst: median / max [ms]",
+                  f"{_fmt(sv['ws_burst_first_chunk_ms'], 3)} / {_fmt(sv['ws_burst_first_chunk_max_ms'], 3)}"))
+        r.append((f"  one sentence repeated {sv['ws_repeats']} times: median / min / max [ms]",
+                  f"{_fmt(sv['ws_repeat_first_chunk_ms'], 3)} / {_fmt(sv['ws_repeat_first_chunk_min_ms'], 3)} / "
+                  f"{_fmt(sv['ws_repeat_first_chunk_max_ms'], 3)}"))
         ld = sv["load"]
         r.append((f"serve: {ld['requests']} POST /say, {ld['clients']} clients, preview on: p50 / p99 [s]",
                   f"{_fmt(ld['p50_s'], 3)} / {_fmt(ld['p99_s'], 3)}"))

@@ -2,10 +2,14 @@
 
     python tools/bench_serve.py [--quick] [--requests N]
 
-* **first chunk over the WebSocket**: a ``WS /stream`` session sends the 10-word
-  sentence word by word; the clock starts when the last word (with its full stop) is
-  sent and stops when the first committed chunk's JSON arrives (warm: the server has
-  streamed the sentence once before; median of repeats);
+* **first chunk over the WebSocket**: a ``WS /stream`` session sends a sentence word
+  by word; the clock starts when the word that completes it (with its full stop) is
+  sent and stops when the first committed chunk's JSON arrives. The target figure:
+  the 20 held-out first sentences of ``scenarios/heldout.json`` (``--quick``: 5),
+  which the server has never planned, each word sent :data:`WORD_PACE_S` after the
+  one before (an LLM streaming ~45 tokens/s); beside it the 20 sentences of
+  ``scenarios/texts.json``, also new, each sent in one burst of words, and the
+  10-word sentence repeated (the server's caches answer it);
 * **load**: ``N`` ``POST /say`` requests (default 200; ``--quick`` 12) from 4
   concurrent clients, cycling the 20 sentences of ``scenarios/texts.json`` with the
   preview on (the default request); p50 / p99 latency, errors, and the server's RSS
@@ -29,6 +33,8 @@ from typing import Any
 ROOT = Path(__file__).resolve().parents[1]
 SENTENCE_10 = "Hello everyone, welcome to our research space and the big screen."
 """The first-chunk sentence (the same as the in-process ``streaming`` figure)."""
+WORD_PACE_S = 0.03
+"""Gap between the words of a paced stream [s] (~33 words/s, ~45 tokens/s)."""
 CLIENTS = 4
 """Concurrent ``/say`` clients of the load test."""
 REQUESTS = 200
@@ -59,15 +65,30 @@ def _start() -> tuple[subprocess.Popen, str]:
     return proc, "http://" + line.split("http://", 1)[1].split()[0]
 
 
-async def _first_chunk_s(session, url: str) -> float:
-    """One stream of :data:`SENTENCE_10`, word by word: seconds from its last word to its first chunk."""
-    words = SENTENCE_10.split(" ")
+def _loads(text: str) -> Any:
+    """A chunk message's JSON, read as a client should: with ``orjson`` when installed
+    (~1 ms for a 3-s chunk's 0.45 MB, against ~7 ms for the ``json`` module)."""
+    try:
+        import orjson
+    except ImportError:
+        return json.loads(text)
+    return orjson.loads(text)
+
+
+async def _first_chunk_s(session, url: str, text: str = SENTENCE_10, pace_s: float = 0.0) -> float:
+    """One stream of ``text``, word by word (``pace_s`` [s] apart): seconds from sending
+    the word that completes its first sentence to the first chunk."""
+    words = text.split(" ")
     async with session.ws_connect(url + "/stream") as ws:
-        for w in words[:-1]:
-            await ws.send_str(w + " ")
-        t0 = time.perf_counter()
-        await ws.send_str(words[-1])
-        doc = await ws.receive_json(timeout=60)
+        t0 = 0.0
+        for k, w in enumerate(words):
+            if k and pace_s:
+                await asyncio.sleep(pace_s)
+            t0 = time.perf_counter()
+            await ws.send_str(w + (" " if k + 1 < len(words) else ""))
+            if w.rstrip("\"')]").endswith((".", "!", "?")):
+                break
+        doc = await ws.receive_json(loads=_loads, timeout=60)
         dt = time.perf_counter() - t0
         if doc.get("type") != "chunk" or doc.get("index") != 0:
             raise RuntimeError(f"expected the first chunk, got {str(doc)[:200]}")
@@ -106,6 +127,11 @@ async def _bench(url: str, pid: int, quick: bool, n_requests: int) -> dict[str, 
     texts = json.loads((ROOT / "scenarios" / "texts.json").read_text(encoding="utf-8"))["sentences"]
     async with aiohttp.ClientSession() as session:
         await _first_chunk_s(session, url)                                # warm
+        held = json.loads((ROOT / "scenarios" / "heldout.json").read_text(encoding="utf-8"))["sentences"]
+        held = held[:5] if quick else held
+        paced = [await _first_chunk_s(session, url, t, WORD_PACE_S) for t in held]
+        texts0 = json.loads((ROOT / "scenarios" / "texts.json").read_text(encoding="utf-8"))["sentences"]
+        burst = [await _first_chunk_s(session, url, t) for t in (texts0[:5] if quick else texts0)]   # also new
         repeats = 3 if quick else 15
         lat = sorted([await _first_chunk_s(session, url) for _ in range(repeats)])
         for t in texts:                                                    # warm-up pass: every sentence once
@@ -121,8 +147,11 @@ async def _bench(url: str, pid: int, quick: bool, n_requests: int) -> dict[str, 
     ordered = sorted(latencies)
     p99 = ordered[min(len(ordered) - 1, int(round(0.99 * (len(ordered) - 1))))]
     return {
-        "ws_first_chunk_ms": 1e3 * statistics.median(lat), "ws_first_chunk_min_ms": 1e3 * lat[0],
-        "ws_first_chunk_max_ms": 1e3 * lat[-1], "ws_first_chunk_repeats": repeats, "first_sentence": SENTENCE_10,
+        "ws_first_chunk_ms": 1e3 * statistics.median(paced), "ws_first_chunk_max_ms": 1e3 * max(paced),
+        "ws_first_chunk_sentences": len(paced), "ws_word_pace_s": WORD_PACE_S,
+        "ws_burst_first_chunk_ms": 1e3 * statistics.median(burst), "ws_burst_first_chunk_max_ms": 1e3 * max(burst),
+        "ws_repeat_first_chunk_ms": 1e3 * statistics.median(lat), "ws_repeat_first_chunk_min_ms": 1e3 * lat[0],
+        "ws_repeat_first_chunk_max_ms": 1e3 * lat[-1], "ws_repeats": repeats, "repeat_sentence": SENTENCE_10,
         "load": {"requests": n_requests, "clients": CLIENTS, "errors": errors, "error_samples": samples,
                  "p50_s": statistics.median(ordered), "p99_s": p99, "max_s": ordered[-1], "wall_s": wall,
                  "throughput_per_s": n_requests / wall, "rss_before_mb": rss_before, "rss_after_mb": rss_after,

@@ -82,6 +82,8 @@ WARM_TEXT = "Hello everyone, welcome."
 eSpeak NG, collision models), a warm one ~0.2 s."""
 STREAM_PRIORITY, SAY_PRIORITY = 0, 1
 """Job priorities on the :class:`PlanLane` (lower first): stream fragments are live."""
+STREAM_INBOX_MESSAGES = 256
+"""Messages a stream reads ahead of its planner (then the socket waits: backpressure)."""
 _ID = re.compile(r"^[0-9]{6}-[0-9a-f]{8}$")
 _LOCAL_NAMES = ("localhost",)
 
@@ -539,10 +541,24 @@ class StreamSession:
         from .streaming import StreamingPlanner
 
         lane = self.service.lane
+        # messages are read as they arrive, so that a fragment fed while the next one
+        # is already here skips the planner's look-ahead (it would only delay it)
+        inbox: asyncio.Queue = asyncio.Queue(maxsize=STREAM_INBOX_MESSAGES)
+
+        async def read() -> None:
+            try:
+                async for message in self.ws:
+                    await inbox.put(message)
+            except (ConnectionResetError, OSError) as exc:      # the client went away
+                logger.debug("stream: reading stopped: %s", exc)
+            finally:
+                await inbox.put(None)
+
+        reader = asyncio.create_task(read())
         try:
             self.planner = await lane.run(STREAM_PRIORITY, lambda: StreamingPlanner(
                 self.service.robot, self.service.library, mode=self.mode, seed=self.seed))
-            async for msg in self.ws:
+            while (msg := await inbox.get()) is not None:
                 if msg.type == WSMsgType.TEXT:
                     fragment, close = self._parse(msg.data)
                 elif msg.type == WSMsgType.BINARY:
@@ -552,7 +568,8 @@ class StreamSession:
                 if fragment:
                     self.chars += len(fragment)
                     limits.check("TEXT_CHARS", self.chars, "stream", "text", f"{self.chars:,} characters")
-                    await self._send(await lane.run(STREAM_PRIORITY, functools.partial(self.planner.feed, fragment)))
+                    feed = functools.partial(self.planner.feed, fragment, prepare_ahead=inbox.empty())
+                    await self._send(await lane.run(STREAM_PRIORITY, feed))
                 if close:
                     await self._send(await lane.run(STREAM_PRIORITY, self.planner.close))
                     await self.ws.send_json({"type": "end", "chunks": self.sent, "duration_s": self.t_end_s,
@@ -566,6 +583,8 @@ class StreamSession:
         except Exception:
             logger.exception("stream failed")
             await self._fail(None, 1011)
+        finally:
+            reader.cancel()
 
     def _parse(self, data: str) -> tuple[str, bool]:
         """A text message: ``(fragment, close)``. A message starting with ``{`` is JSON
@@ -589,10 +608,9 @@ class StreamSession:
     async def _send(self, chunks: list) -> None:
         """Each chunk: its JSON (``type: chunk``), then its audio as one binary message."""
         for chunk in chunks:
-            doc = chunk.to_json()
             audio = chunk.audio.astype("<i2", copy=False).tobytes()
-            doc.update({"type": "chunk", "audio_bytes": len(audio), "audio_format": "s16le"})
-            await self.ws.send_str(_dumps(doc))
+            await self.ws.send_str(_chunk_json(chunk, {"type": "chunk", "audio_bytes": len(audio),
+                                                       "audio_format": "s16le"}))
             await self.ws.send_bytes(audio)
             self.sent += 1
             self.t_end_s = float(chunk.t1)
@@ -607,6 +625,33 @@ class StreamSession:
 
 def _dumps(obj: Any) -> str:
     return json.dumps(obj, allow_nan=False, separators=(",", ":"))
+
+
+#: A chunk's JSON fields that hold its trajectory (most of its bytes).
+_ARRAY_FIELDS = ("t", "q", "qd", "qdd")
+
+
+def _chunk_json(chunk: Any, extra: dict[str, Any]) -> str:
+    """A chunk's JSON message: :meth:`~.streaming.Chunk.to_json` and ``extra``.
+
+    Written by ``orjson`` when it is installed (the ``serve`` extra): the trajectory
+    arrays are ~0.45 MB of text for a 3-s chunk, which the ``json`` module takes
+    ~11 ms to write and ``orjson`` ~0.6 ms, the same numbers (shortest round-trip
+    floats). ``orjson`` writes NaN as null where ``json`` refuses it, so the arrays are
+    checked finite and the other fields go through :func:`_dumps` first.
+    """
+    import numpy as np
+
+    doc = {**chunk.to_json(), **extra}
+    try:
+        import orjson
+    except ImportError:                                 # the json module alone: slower, the same text
+        return _dumps(doc)
+    for name in _ARRAY_FIELDS:
+        if not np.all(np.isfinite(getattr(chunk, name))):
+            raise ValueError(f"chunk {chunk.index}: {name} holds a non-finite value")
+    _dumps({k: v for k, v in doc.items() if k not in _ARRAY_FIELDS})
+    return orjson.dumps(doc).decode()
 
 
 # --------------------------------------------------------------------------- running

@@ -71,6 +71,14 @@ _END_BEFORE_SPACE_RE = re.compile(_END_RUN + r"(?=\s)")
 #: A sentence end at the very end of the text received so far.
 _END_AT_END_RE = re.compile(_END_RUN + r"\Z")
 
+#: Words in a row at which the last segment of an incomplete sentence must keep its
+#: gesture and emotion before ``prepare_ahead`` prepares it (the other segments' are
+#: prepared at once). Measured on the 20 sentences of ``scenarios/texts.json`` and 118
+#: of the bench's long text (docs/streaming.md): 2 prepares 76 % of the gestures
+#: ahead with 36 % of the preparations wasted, 3 prepares 72 % with 17 % wasted, none
+#: of the last segments 40 % with 1 % wasted.
+LOOK_AHEAD_STEADY_WORDS = 3
+
 #: The last white space of a text (the words before it are complete).
 _LAST_SPACE_RE = re.compile(r"\s(?=\S*\Z)")
 
@@ -225,7 +233,8 @@ class StreamingPlanner:
             (default True): a fed segment's gesture at once, and from raw text (with
             the offline scripter), at every word it completes, the gestures it gives the
             sentence so far: every segment's but the last, and the last one's once the
-            same gesture and emotion were found for it at two words in a row
+            same gesture and emotion were found for it at
+            :data:`LOOK_AHEAD_STEADY_WORDS` words in a row
             (docs/streaming.md). Gestures are cached by their exact inputs, so this
             changes when the work is done, never a chunk; a guess that the rest of
             the sentence proves wrong costs its preparation.
@@ -295,6 +304,8 @@ class StreamingPlanner:
         self._sample_rate: int | None = None
         self._ahead_words = 0                   # words of the buffer already looked ahead at
         self._ahead_last: tuple | None = None   # the last segment's (index, action, emotion) then
+        self._ahead_run = 0                     # at how many words in a row it was found
+        self._ahead_asked: set[tuple] = set()   # (index, action, emotion) prepared for the sentence
         self._speech_s = 0.0                    # speech committed, pauses excluded [s]
         self._silence_s = 0.0                   # pauses committed (scheduler, composer, lead-ins) [s]
         self.closed = False
@@ -311,7 +322,7 @@ class StreamingPlanner:
         """The text received that is not yet part of a complete sentence."""
         return self._buffer
 
-    def feed(self, text_or_segment: str | Segment) -> list[Chunk]:
+    def feed(self, text_or_segment: str | Segment, *, prepare_ahead: bool | None = None) -> list[Chunk]:
         """Add text (any fragment) or a whole segment; return the chunks now final.
 
         A text fragment is appended to what was received; every sentence it completes
@@ -319,18 +330,29 @@ class StreamingPlanner:
         taken as scripted (after scripting any text received before it, as it is);
         it commits the segments received so far when its text ends a sentence.
 
+        Args:
+            text_or_segment: the next fragment or segment.
+            prepare_ahead: this call's look-ahead (None: the planner's
+                ``prepare_ahead``). A caller that already holds the next fragment
+                passes False: the look-ahead would only delay it (the service does
+                this for fragments that arrive in a burst). Chunks never depend on it.
+
         Raises:
             InputError: not a str or a Segment, the planner is closed, the received
                 text exceeds the ``TEXT_CHARS`` limit, or the scripter rejects it.
         """
         if self.closed:
             raise InputError("StreamingPlanner", "feed", "the planner is closed (close() was called)")
+        if prepare_ahead is not None and not isinstance(prepare_ahead, bool):
+            raise InputError("StreamingPlanner", "prepare_ahead", f"expected True or False, got {prepare_ahead!r}")
+        ahead = self.prepare_ahead if prepare_ahead is None else prepare_ahead
         if isinstance(text_or_segment, Segment):
             pending = self._pending + self._script(self._buffer) + [text_or_segment]
-            self._ahead_words, self._ahead_last = 0, None
+            self._reset_ahead()
             if not _ends_sentence(text_or_segment.text) or self._held(pending):
                 self._pending, self._buffer = pending, ""
-                self._look_ahead(pending, range(len(pending)))      # received segments are final
+                if ahead:
+                    self._look_ahead(pending, range(len(pending)))      # received segments are final
                 return []
             chunk = self._commit(pending, final=False)
             self._pending, self._buffer = [], ""
@@ -343,17 +365,20 @@ class StreamingPlanner:
         end = complete_prefix(buffer)
         if end == 0:
             self._buffer = buffer
-            self._look_ahead_text()
+            if ahead:
+                self._look_ahead_text()
             return []
         pending = self._pending + self._script(buffer[:end])
-        self._ahead_words, self._ahead_last = 0, None
+        self._reset_ahead()
         if not pending or self._held(pending):     # only punctuation was completed, or too few words
             self._pending, self._buffer = pending, buffer[end:]
-            self._look_ahead_text()
+            if ahead:
+                self._look_ahead_text()
             return []
         chunk = self._commit(pending, final=False)
         self._pending, self._buffer = [], buffer[end:]
-        self._look_ahead_text()
+        if ahead:
+            self._look_ahead_text()
         return [chunk]
 
     def close(self) -> list[Chunk]:
@@ -379,10 +404,15 @@ class StreamingPlanner:
     def _held(self, pending: list[Segment]) -> bool:
         return sum(len(s.words) for s in pending) < self.min_words
 
+    def _reset_ahead(self) -> None:
+        """A sentence was completed: the look-ahead starts afresh on the text after it."""
+        self._ahead_words, self._ahead_last, self._ahead_run = 0, None, 0
+        self._ahead_asked.clear()
+
     def _look_ahead_text(self) -> None:
         """Prepare the gestures of the incomplete sentence received so far (the
         ``prepare_ahead`` rule), once per word it completes."""
-        if not self.prepare_ahead or not self._offline_scripter:
+        if not self._offline_scripter:
             return
         space = _LAST_SPACE_RE.search(self._buffer)
         cut = space.end() if space is not None else 0       # the words before the last white space
@@ -398,14 +428,20 @@ class StreamingPlanner:
             return
         last = len(guess) - 1
         seen = (last, guess[last].action, guess[last].emotion)
-        steady = seen == self._ahead_last       # the last segment's gesture, found at two words in a row
+        self._ahead_run = self._ahead_run + 1 if seen == self._ahead_last else 1
         self._ahead_last = seen
-        self._look_ahead(guess, range(len(self._pending), len(guess) if steady else last))
+        steady = self._ahead_run >= LOOK_AHEAD_STEADY_WORDS
+        # the gestures asked for before (their segment, action and emotion) are prepared
+        todo = [j for j in range(len(self._pending), len(guess) if steady else last)
+                if guess[j].action is not None and (j, guess[j].action, guess[j].emotion) not in self._ahead_asked]
+        self._ahead_asked.update((j, guess[j].action, guess[j].emotion) for j in todo)
+        if todo:
+            self._look_ahead(guess, range(todo[0], todo[-1] + 1))
 
     def _look_ahead(self, segments: list[Segment], which: range) -> None:
         """Prepare the gestures of ``segments[i]`` for ``i`` in ``which`` (as the group
         of ``segments`` would); a failure is left for the commit to meet."""
-        if not self.prepare_ahead or not which:
+        if not which:
             return
         try:
             prepare_gestures(Script(segments=tuple(segments)), self.robot, self.library, mode=self.mode,
