@@ -48,8 +48,12 @@ def test_quick_bench_measures_every_figure(quick):
     assert set(fl) == {"fluent", "full"} and fl["fluent"]["requested"] == fl["full"]["requested"] > 0
     assert fl["fluent"]["silence_pct_total"] < fl["full"]["silence_pct_total"]
     assert res["fluency"]["time_ratio"] > 0
+    st = res["streaming"]                                            # new sentences, paced and in a burst
+    assert st["first_chunk_sentences"] == 10 and 0 < st["first_chunk_ms"] <= st["first_chunk_max_ms"]
+    assert st["burst_sentences"] == 5 and st["word_feeds"] > 0 and st["realtime_factor"] > 0
     sv = res["serve"]                                                # the real server, on loopback
-    assert sv["ws_first_chunk_ms"] > 0 and sv["load"]["requests"] > 0 and sv["load"]["errors"] == 0
+    assert sv["ws_first_chunk_ms"] > 0 and sv["ws_first_chunk_sentences"] == 5 and sv["ws_burst_first_chunk_ms"] > 0
+    assert sv["load"]["requests"] > 0 and sv["load"]["errors"] == 0
     assert sv["load"]["p50_s"] <= sv["load"]["p99_s"] and sv["load"]["rss_before_mb"] > 0
     assert 0 < res["ros2"]["bag_ms"] <= res["ros2"]["first_bag_ms"] and res["ros2"]["points"] > 0
     names = [t["target"] for t in res["targets"]]

@@ -23,10 +23,13 @@ Sections (each a median of repeated runs; the machine is recorded):
   output folder, in process with the robot loaded: reading the folder and writing
   the bag (median, and the first call with the ``rosbags`` import), and the YAML;
 * ``streaming`` -- :class:`~wavesync_motion.streaming.StreamingPlanner`, warm, in process:
-  latency from the moment a first sentence's text is complete (its last word fed) to
-  its committed chunk, for sentences the process has never planned (median and max
-  over the 20 held-out sentences of ``scenarios/heldout.json`` and the 20 of
-  ``scenarios/texts.json``; the target figure), the time of each feed of a word that
+  latency from the moment a first sentence's text is complete (its last word
+  arrives, the words :data:`STREAM_WORD_PACE_S` apart like an LLM's; a word that
+  arrives while the planner is busy waits, and that counts) to its committed chunk,
+  for sentences the process has never planned (median and max over the 20 held-out
+  sentences of ``scenarios/heldout.json`` and the 20 of ``scenarios/texts.json``; the
+  target figure), the same with the words fed back to back (the sentences of
+  ``texts.json``'s dialogues), the time of each feed of a word that
   completes no sentence (the look-ahead's cost, p50 / p95 / max), the same latency
   for one sentence repeated (the process's caches answer it), and a 10-minute
   dialogue fed word by word, planned faster than real time by the reported factor
@@ -56,6 +59,7 @@ import importlib
 import json
 import os
 import platform
+import re
 import shutil
 import statistics
 import subprocess
@@ -392,6 +396,9 @@ def bench_long_section(quick: bool) -> dict[str, Any]:
 
 #: The first sentence of the streaming latency figure (10 words, one sentence).
 STREAM_FIRST = SENTENCE_10
+#: Gap between the words of the streaming latency figure [s]: ~33 words/s, an LLM
+#: streaming ~45 tokens/s (the same as the service's figure, tools/bench_serve.py).
+STREAM_WORD_PACE_S = 0.03
 #: Dialogue length of the streaming throughput figure [s of speech] (``--quick``: 60).
 STREAM_DIALOGUE_S = 600.0
 
@@ -409,20 +416,27 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
     cpu: list[float] = []
     word_feeds: list[float] = []
 
-    def first_chunk(text: str) -> float:
-        """[s] from feeding the word that completes the text's first sentence to its
-        chunk (the words before are fed one by one, each timed into ``word_feeds``)."""
+    def first_chunk(text: str, pace_s: float = 0.0) -> float:
+        """[s] from the arrival of the word that completes the text's first sentence to
+        its chunk. The words arrive ``pace_s`` [s] apart (0: each as soon as the feed
+        before it returned); a word that arrives while the planner is still busy with
+        an earlier one waits, and that wait counts. Each feed of a word that completes
+        no sentence is timed into ``word_feeds``."""
         planner = StreamingPlanner(robot, library)
-        words = text.split(" ")
-        for w in words:
+        start = time.perf_counter()
+        for k, w in enumerate(text.split(" ")):
+            arrival = start + k * pace_s
+            now = time.perf_counter()
+            if now < arrival:
+                time.sleep(arrival - now)
             c0, t0 = time.process_time(), time.perf_counter()
             chunks = planner.feed(w + " ")
-            dt = time.perf_counter() - t0
+            done = time.perf_counter()
             if chunks:                            # its full stop arrived: the sentence is complete
                 cpu.append(time.process_time() - c0)   # this process only (speech is in a helper's fork)
                 assert chunks[0].index == 0
-                return dt
-            word_feeds.append(dt)
+                return done - (max(arrival, start) if pace_s else t0)
+            word_feeds.append(done - t0)
         raise AssertionError(f"no sentence completed in {text!r}")
 
     first_chunk(STREAM_FIRST)                     # warm: robot, library, speech engine
@@ -432,10 +446,16 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
     # texts left (prepared gestures of the same clip, emotion and segment)
     sets = {name: json.loads((data_dir("scenarios") / f"{name}.json").read_text(encoding="utf-8"))["sentences"]
             for name in ("heldout", "texts")}
-    novel = {name: [first_chunk(x) for x in (v[:5] if quick else v)] for name, v in sets.items()}
+    novel = {name: [first_chunk(x, STREAM_WORD_PACE_S) for x in (v[:5] if quick else v)]
+             for name, v in sets.items()}
     every = [x for v in novel.values() for x in v]
     novel_cpu = list(cpu)
     feeds = sorted(word_feeds)
+    # the same latency, words fed back to back (a text that is already there), on the
+    # sentences of texts.json's dialogues, new to the process too
+    dialogues = json.loads((data_dir("scenarios") / "texts.json").read_text(encoding="utf-8"))["dialogues"]
+    burst_set = [x for d in dialogues for x in re.split(r"(?<=[.!?])\s+", d.strip()) if x]
+    burst = [first_chunk(x) for x in burst_set[:5 if quick else 20]]
     cpu.clear()
     repeats = 3 if quick else 15
     lat = sorted(first_chunk(STREAM_FIRST) for _ in range(repeats))
@@ -443,6 +463,9 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
                "first_chunk_cpu_ms": 1e3 * statistics.median(novel_cpu), "first_chunk_sentences": len(every),
                **{f"{name}_first_chunk_ms": 1e3 * statistics.median(v) for name, v in novel.items()},
                **{f"{name}_first_chunk_max_ms": 1e3 * max(v) for name, v in novel.items()},
+               "word_pace_s": STREAM_WORD_PACE_S,
+               "burst_first_chunk_ms": 1e3 * statistics.median(burst), "burst_first_chunk_max_ms": 1e3 * max(burst),
+               "burst_sentences": len(burst),
                "word_feed_p50_ms": 1e3 * feeds[len(feeds) // 2],
                "word_feed_p95_ms": 1e3 * feeds[min(len(feeds) - 1, round(0.95 * (len(feeds) - 1)))],
                "word_feed_max_ms": 1e3 * feeds[-1], "word_feeds": len(feeds),
@@ -618,14 +641,19 @@ def rows(res: dict[str, Any]) -> list[tuple[str, str]]:
                   _fmt(lo["reject_10mb_script_s"], 3)))
     st = res.get("streaming", {})
     if "first_chunk_ms" in st:
-        r.append((f"streaming: first chunk of a first sentence not planned before, after its last word, warm [ms] "
-                  f"(median / max of {st['first_chunk_sentences']}: held-out and texts.json)",
+        r.append((f"streaming: first chunk of a first sentence not planned before, after its last word, words "
+                  f"{1e3 * st['word_pace_s']:.0f} ms apart, warm [ms] (median / max of "
+                  f"{st['first_chunk_sentences']}: held-out and texts.json)",
                   f"{_fmt(st['first_chunk_ms'], 3)} / {_fmt(st['first_chunk_max_ms'], 3)}"))
         for name in ("heldout", "texts"):
             if f"{name}_first_chunk_ms" in st:
                 r.append((f"  {name}: median / max [ms]", f"{_fmt(st[f'{name}_first_chunk_ms'], 3)} / "
                                                            f"{_fmt(st[f'{name}_first_chunk_max_ms'], 3)}"))
         r.append(("  CPU in the planner's process, median [ms]", _fmt(st["first_chunk_cpu_ms"], 3)))
+        if "burst_first_chunk_ms" in st:
+            r.append((f"  words fed back to back instead ({st['burst_sentences']} sentences of the dialogues): "
+                      f"median / max [ms]", f"{_fmt(st['burst_first_chunk_ms'], 3)} / "
+                                            f"{_fmt(st['burst_first_chunk_max_ms'], 3)}"))
         r.append((f"streaming: feed of a word that ends no sentence (look-ahead) p50 / p95 / max [ms] "
                   f"({st['word_feeds']} feeds)", f"{_fmt(st['word_feed_p50_ms'], 3)} / "
                   f"{_fmt(st['word_feed_p95_ms'], 3)} / {_fmt(st['word_feed_max_ms'], 3)}"))

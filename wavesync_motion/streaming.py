@@ -431,12 +431,14 @@ class StreamingPlanner:
         self._ahead_run = self._ahead_run + 1 if seen == self._ahead_last else 1
         self._ahead_last = seen
         steady = self._ahead_run >= LOOK_AHEAD_STEADY_WORDS
-        # the gestures asked for before (their segment, action and emotion) are prepared
+        # the gestures asked for before (their segment, action and emotion) are prepared;
+        # one new one per word, so that a feed is never longer than about one preparation
         todo = [j for j in range(len(self._pending), len(guess) if steady else last)
                 if guess[j].action is not None and (j, guess[j].action, guess[j].emotion) not in self._ahead_asked]
-        self._ahead_asked.update((j, guess[j].action, guess[j].emotion) for j in todo)
         if todo:
-            self._look_ahead(guess, range(todo[0], todo[-1] + 1))
+            j = todo[0]
+            self._ahead_asked.add((j, guess[j].action, guess[j].emotion))
+            self._look_ahead(guess, range(j, j + 1))
 
     def _look_ahead(self, segments: list[Segment], which: range) -> None:
         """Prepare the gestures of ``segments[i]`` for ``i`` in ``which`` (as the group
