@@ -309,6 +309,16 @@ def _is_prepared(robot, library, segment: Segment, index: int, seed: int) -> boo
     return cache is not None and key in cache
 
 
+def _wait_for_helper(robot, library) -> None:
+    """Let the look-ahead helper (if the process has one) finish and hand over its jobs."""
+    from wavesync_motion import _lookahead
+
+    helper = _lookahead.helper(robot, library, start=False)
+    if helper is not None:
+        helper.wait()
+        helper.collect()
+
+
 def test_gestures_are_prepared_while_their_sentence_arrives(g1, g1_library):
     """Before the sentence ends, the gestures of its first segments are prepared (the
     last one once it held for two words); with ``prepare_ahead=False`` none is."""
@@ -330,6 +340,7 @@ def test_gestures_are_prepared_while_their_sentence_arrives(g1, g1_library):
     on = StreamingPlanner(g1, g1_library, seed=902)
     for w in head:
         assert on.feed(w + " ") == []
+    _wait_for_helper(g1, g1_library)
     early = [j for j, s in final if j < final[-1][0]]
     assert early and all(_is_prepared(g1, g1_library, s, j, 902) for j, s in final if j in early)
     # the chunks are the same either way: word by word and prepared ahead, or in one piece
@@ -344,6 +355,7 @@ def test_received_segments_are_prepared_at_once(g1, g1_library):
     first = script.segments[0]
     assert first.action and not first.text.rstrip().endswith((".", "!", "?"))
     assert planner.feed(first) == []
+    _wait_for_helper(g1, g1_library)
     assert _is_prepared(g1, g1_library, first, 0, 904)
 
 
@@ -358,3 +370,73 @@ def test_own_scripter_sees_complete_sentences_only(g1, g1_library):
     assert seen and all(complete_prefix(t) == len(t.rstrip()) for t in seen)
     with pytest.raises(InputError, match="prepare_ahead"):
         StreamingPlanner(g1, g1_library, prepare_ahead="yes")
+
+
+_HELPER_RUN = ("import json, sys; sys.path.insert(0, 'tests'); import test_streaming as t; "
+               "from wavesync_motion import _lookahead; from wavesync_motion.streaming import StreamingPlanner; "
+               "from wavesync_motion.library import GestureLibrary; from wavesync_motion.robot import Robot; "
+               "robot = Robot.load('g1'); library = GestureLibrary.default('g1'); "
+               "_lookahead.helper(robot, library, wait_s=60.0); "
+               "digest = t._digest(t._stream(StreamingPlanner(robot, library, seed=6), t.HISTORY_FEED)); "
+               "h = _lookahead.helper(robot, library, start=False); "
+               "print(json.dumps({'digest': digest, 'helper': h is not None}))")
+
+
+def test_look_ahead_helper_gives_the_same_chunks():
+    """With the look-ahead helper process (two CPUs) and without it (WAVESYNC_WORKERS=1,
+    the look-ahead in the planner's thread), the chunks are the same bytes."""
+    import os
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parent.parent
+    runs = {}
+    for workers in ("2", "1"):
+        env = {**os.environ, "WAVESYNC_WORKERS": workers}
+        out = subprocess.run([sys.executable, "-c", _HELPER_RUN], capture_output=True, text=True, check=True,
+                             cwd=root, env=env).stdout.strip().splitlines()[-1]
+        runs[workers] = json.loads(out)
+    assert runs["2"]["helper"] and not runs["1"]["helper"]
+    assert runs["2"]["digest"] == runs["1"]["digest"]
+
+
+def test_look_ahead_helper_prepares_off_the_planner_thread(g1, g1_library, monkeypatch):
+    """The guesses are prepared in the helper: the planner's process never runs a
+    preparation for them, and finds them in its clips' caches. A helper that dies is
+    replaced by the planner's own thread, with the same chunks."""
+    import os
+    import signal
+    import threading
+
+    from wavesync_motion import _lookahead, gesture
+
+    if threading.active_count() > 1:
+        pytest.skip("this test process runs other threads: no helper is forked beside them")
+    helper = _lookahead.helper(g1, g1_library, wait_s=60.0)
+    assert helper is not None and helper.alive and helper.ready
+    calls = []
+    original = gesture._prepare_retimed
+    monkeypatch.setattr(gesture, "_prepare_retimed", lambda *a, **k: calls.append(1) or original(*a, **k))
+    text = "Hello everyone, welcome to our research space and the big screen."
+    head = text.split(" ")[:-1]
+    planner = StreamingPlanner(g1, g1_library, seed=911)
+    for w in head:
+        assert planner.feed(w + " ") == []
+    _wait_for_helper(g1, g1_library)
+    final = [(j, s) for j, s in enumerate(script_from_text(text, g1_library.vocabulary(), g1_library.types())
+                                           .segments) if s.action]
+    assert not calls and all(_is_prepared(g1, g1_library, s, j, 911) for j, s in final[:-1])
+    # the helper dies mid-sentence: the planner goes on alone, the chunks unchanged
+    pieces = [w + " " for w in THREE.split(" ")]
+    killed = StreamingPlanner(g1, g1_library, seed=912)
+    chunks = []
+    for k, w in enumerate(pieces):
+        if k == 3:
+            os.kill(helper.pid, signal.SIGKILL)
+        chunks += killed.feed(w)
+    chunks += killed.close()
+    assert not helper.alive
+    monkeypatch.undo()
+    _lookahead._HELPERS.clear()                  # the next planners: a fresh helper, or none
+    alone = _stream(StreamingPlanner(g1, g1_library, seed=912, prepare_ahead=False), pieces)
+    assert len(chunks) == 4 and _digest(chunks) == _digest(alone)

@@ -103,6 +103,7 @@ __all__ = [
     "crossover_violations",
     "load_library",
     "plan_dialogue",
+    "gesture_jobs",
     "prepare_gestures",
 ]
 
@@ -717,11 +718,36 @@ def prepare_gestures(script: Script, robot: Robot, library, *, mode: str = "flue
     Raises:
         InputError, InfeasibleGesture: as :func:`plan_dialogue` would.
     """
+    jobs = gesture_jobs(script, robot, library, mode=mode, seed=seed, first_segment=first_segment,
+                        segments=segments)
+    for raw, retime in dict.fromkeys((raw, retime) for *_, raw, retime in jobs):     # in parallel on long scripts
+        prepare_many([(clip, style, style_seed) for clip, style, style_seed, r, t in jobs if (r, t) == (raw, retime)],
+                     robot, raw=raw, retime=retime)
+
+
+def gesture_jobs(script: Script, robot: Robot, library, *, mode: str = "fluent", seed: int = 0,
+                 first_segment: int = 0, segments: Collection[int] | None = None
+                 ) -> list[tuple[Any, str | None, int, bool, bool]]:
+    """What :func:`prepare_gestures` of the same arguments prepares, as
+    ``(clip, emotion, style seed, raw, retime)`` arguments of :func:`~.gesture.prepare`:
+    the segments' gestures, then ``fluent``'s fallback beats (one per emotion, for the
+    gestures that are not the beat itself, as :func:`plan_dialogue` prepares them).
+
+    Raises:
+        InputError: as :func:`plan_dialogue` would.
+    """
     picked, _ = _pick_gestures(script, robot, library, seed, first_segment)
     if segments is not None:
         wanted = set(segments)
         picked = [p for p in picked if p[0] in wanted]
-    _prepare_picked(picked, _fallback_clip(library) if mode == "fluent" else None, robot, mode, seed)
+    raw, retime = mode == "no_dmp", mode == "fluent"
+    jobs = [(clip, seg.emotion, seg_seed, raw, retime) for _, seg, clip, _, seg_seed in picked]
+    beat = _fallback_clip(library) if mode == "fluent" else None
+    if beat is not None:
+        fb_seed = _segment_seed(seed, FALLBACK_SEED_SEGMENT)
+        jobs += [(beat, seg.emotion, fb_seed, False, True) for _, seg, clip, _, _ in picked
+                 if str(beat.label) != str(clip.label)]
+    return jobs
 
 
 # --------------------------------------------------------------------------- fluent helpers

@@ -234,6 +234,9 @@ class Service:
         self.work_dir = Path(tempfile.mkdtemp(prefix="wavesync-serve-")) if work_dir is None else Path(work_dir)
         self.work_dir.mkdir(parents=True, exist_ok=True)
         self.outputs: collections.OrderedDict[str, Path] = collections.OrderedDict()
+        from . import _lookahead
+
+        _lookahead.start(self.robot, self.library)     # forked now, before this process has threads
         self.lane = PlanLane()
         self.pending = 0
         self.streams = 0

@@ -73,11 +73,13 @@ _END_AT_END_RE = re.compile(_END_RUN + r"\Z")
 
 #: Words in a row at which the last segment of an incomplete sentence must keep its
 #: gesture and emotion before ``prepare_ahead`` prepares it (the other segments' are
-#: prepared at once). Measured on the 20 sentences of ``scenarios/texts.json`` and 118
-#: of the bench's long text (docs/streaming.md): 2 prepares 76 % of the gestures
-#: ahead with 36 % of the preparations wasted, 3 prepares 72 % with 17 % wasted, none
-#: of the last segments 40 % with 1 % wasted.
+#: prepared at once). Replayed on the 118 sentences of the bench's long text
+#: (docs/streaming.md): after 1 word 84 % of the final gestures are prepared ahead, and
+#: 75 % as many preparations wasted; 2: 75 % / 36 %; 3: 72 % / 17 %; never: 40 % / 1 %.
 LOOK_AHEAD_STEADY_WORDS = 3
+#: The same when a look-ahead helper process prepares the guesses (docs/streaming.md):
+#: a wasted guess then costs the helper's core, not the planner's time.
+HELPER_STEADY_WORDS = 1
 
 #: The last white space of a text (the words before it are complete).
 _LAST_SPACE_RE = re.compile(r"\s(?=\S*\Z)")
@@ -346,6 +348,9 @@ class StreamingPlanner:
         if prepare_ahead is not None and not isinstance(prepare_ahead, bool):
             raise InputError("StreamingPlanner", "prepare_ahead", f"expected True or False, got {prepare_ahead!r}")
         ahead = self.prepare_ahead if prepare_ahead is None else prepare_ahead
+        helper = self._helper()
+        if helper is not None:
+            helper.collect()                    # what the look-ahead helper has finished
         if isinstance(text_or_segment, Segment):
             pending = self._pending + self._script(self._buffer) + [text_or_segment]
             self._reset_ahead()
@@ -430,14 +435,15 @@ class StreamingPlanner:
         seen = (last, guess[last].action, guess[last].emotion)
         self._ahead_run = self._ahead_run + 1 if seen == self._ahead_last else 1
         self._ahead_last = seen
-        steady = self._ahead_run >= LOOK_AHEAD_STEADY_WORDS
+        helper = self._helper(start=True)
+        steady = self._ahead_run >= (LOOK_AHEAD_STEADY_WORDS if helper is None else HELPER_STEADY_WORDS)
         # the gestures asked for before (their segment, action and emotion) are prepared;
-        # one new one per word, so that a feed is never longer than about one preparation
+        # in this thread one new one per word, so that a feed stays about one
+        # preparation long (the helper takes them all)
         todo = [j for j in range(len(self._pending), len(guess) if steady else last)
-                if guess[j].action is not None and (j, guess[j].action, guess[j].emotion) not in self._ahead_asked]
-        if todo:
-            j = todo[0]
-            self._ahead_asked.add((j, guess[j].action, guess[j].emotion))
+                if guess[j].action is not None and _gesture_key(guess, j) not in self._ahead_asked]
+        for j in todo if helper is not None else todo[:1]:
+            self._ahead_asked.add(_gesture_key(guess, j))
             self._look_ahead(guess, range(j, j + 1))
 
     def _look_ahead(self, segments: list[Segment], which: range) -> None:
@@ -445,11 +451,47 @@ class StreamingPlanner:
         of ``segments`` would); a failure is left for the commit to meet."""
         if not which:
             return
+        script = Script(segments=tuple(segments))
+        helper = self._helper(start=True)
+        if helper is not None:          # on the other core (docs/streaming.md)
+            keys = frozenset(_gesture_key(segments, j) for j in which if segments[j].action is not None)
+            if keys:
+                helper.submit(script, self.mode, self.seed, self._segments, which, keys)
+            return
         try:
-            prepare_gestures(Script(segments=tuple(segments)), self.robot, self.library, mode=self.mode,
-                             seed=self.seed, first_segment=self._segments, segments=which)
+            prepare_gestures(script, self.robot, self.library, mode=self.mode, seed=self.seed,
+                             first_segment=self._segments, segments=which)
         except WavesyncError:
             pass
+
+    def _helper(self, *, start: bool = False):
+        """The process's look-ahead helper for this robot and library (started when
+        ``start``), or None: the look-ahead then runs in this thread."""
+        if not self.prepare_ahead and not start:
+            return None
+        from . import _lookahead
+
+        return _lookahead.helper(self.robot, self.library, start=start)
+
+    def _prepare_group(self, script: Script) -> None:
+        """The group's gestures, before it is planned (the speech is being
+        synthesized): the helper's jobs for other gestures are cancelled; those it is
+        preparing for the group are waited for while this thread prepares the rest."""
+        helper = self._helper()
+        if helper is not None:
+            keys = {_gesture_key(script.segments, j) for j, seg in enumerate(script.segments) if seg.action}
+            if helper.before_commit(keys):
+                coming = helper.coming()
+                mine = [j for j in range(len(script.segments))
+                        if script.segments[j].action and _gesture_key(script.segments, j) not in coming]
+                try:
+                    if mine:
+                        prepare_gestures(script, self.robot, self.library, mode=self.mode, seed=self.seed,
+                                         first_segment=self._segments, segments=mine)
+                finally:
+                    helper.wait()
+        prepare_gestures(script, self.robot, self.library, mode=self.mode, seed=self.seed,
+                         first_segment=self._segments)
 
     def _params(self, speech: Speech) -> SchedulerParams | None:
         """The scheduler parameters of the next group: ``fluent``'s silence budget is a
@@ -497,16 +539,20 @@ class StreamingPlanner:
         script = Script(segments=tuple(segments))
         finish = self._begin_speech(script)
         try:     # while the helper speaks: the gestures, which depend on the script alone
-            prepare_gestures(script, self.robot, self.library, mode=self.mode, seed=self.seed,
-                             first_segment=self._segments)
+            self._prepare_group(script)
         except WavesyncError:
             pass                 # plan_dialogue meets it again and raises it
         finally:
             speech = finish()
-        res = plan_dialogue(script, speech.timings, self.robot, self.library, mode=self.mode,
-                            alignment=self.alignment, seed=self.seed, rate_hz=self.rate_hz, audio=speech.audio,
-                            sample_rate=speech.sample_rate, scheduler=self._params(speech),
-                            first_segment=self._segments, compose_cache=self._cache)
+        try:
+            res = plan_dialogue(script, speech.timings, self.robot, self.library, mode=self.mode,
+                                alignment=self.alignment, seed=self.seed, rate_hz=self.rate_hz,
+                                audio=speech.audio, sample_rate=speech.sample_rate, scheduler=self._params(speech),
+                                first_segment=self._segments, compose_cache=self._cache)
+        finally:
+            helper = self._helper()
+            if helper is not None:
+                helper.after_commit()        # a look-ahead helper paused for the commit
         sr = int(res.sample_rate or speech.sample_rate)
         tr = res.trajectory
         audio = np.asarray(res.audio if res.audio is not None else speech.audio, dtype=np.int16)
@@ -567,6 +613,11 @@ def shared_compose_cache(robot: Robot, *, jerk: bool) -> ComposeCache:
     if key not in _COMPOSE_CACHES:
         _COMPOSE_CACHES[key] = ComposeCache()
     return _COMPOSE_CACHES[key]
+
+
+def _gesture_key(segments, j: int) -> tuple:
+    """What names segment ``j``'s gesture within its group: (index, action, emotion)."""
+    return j, segments[j].action, segments[j].emotion
 
 
 def _shift_word(w: WordTiming, dt: float) -> WordTiming:
