@@ -107,6 +107,26 @@ def test_g1_gravity_torques_match_pinocchio(g1):
     np.testing.assert_allclose(tm.gravity_torques(qs), want, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("name", ["g1", "talos", "icub", "baxter"])
+def test_reduced_model_gives_the_full_models_torques(name):
+    """RNEA runs on the model reduced to the controlled joints (the locked ones merged
+    into their parents); moving and held still, its torques are the full model's."""
+    from wavesync_motion.dynamics import TorqueModel
+
+    robot = Robot.load(name)
+    model = TorqueModel(robot)
+    assert model._reduced is not None and model._reduced[0].nv == robot.n_joints < robot.model.nv
+    rng = np.random.default_rng(3)
+    lo, hi = np.asarray(robot.lower), np.asarray(robot.upper)
+    q = lo + rng.random((60, robot.n_joints)) * (hi - lo)
+    qd, qdd = rng.normal(size=q.shape), 5.0 * rng.normal(size=q.shape)
+    reduced = model.torques(q, qd, qdd), model.torques(q)
+    model._reduced = None                      # the full model, locked joints at neutral
+    full = model.torques(q, qd, qdd), model.torques(q)
+    for a, b in zip(reduced, full):
+        assert np.max(np.abs(a - b)) <= 1e-9 * max(1.0, float(np.max(np.abs(b))))
+
+
 def test_report_names_the_joint_and_time_of_the_peak(tmp_path):
     r = _two_link(tmp_path, 5.0)
     t = np.linspace(0.0, 1.0, 101)

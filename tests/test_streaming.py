@@ -400,23 +400,21 @@ def test_look_ahead_helper_gives_the_same_chunks():
     assert runs["2"]["digest"] == runs["1"]["digest"]
 
 
-def test_look_ahead_helper_prepares_off_the_planner_thread(g1, g1_library, monkeypatch):
-    """The guesses are prepared in the helper: the planner's process never runs a
-    preparation for them, and finds them in its clips' caches. A helper that dies is
-    replaced by the planner's own thread, with the same chunks."""
+def _helper_off_thread_check() -> None:
+    """The body of the next test, run in a fresh process (one thread: a helper is forked)."""
     import os
     import signal
-    import threading
 
     from wavesync_motion import _lookahead, gesture
+    from wavesync_motion.library import GestureLibrary
+    from wavesync_motion.robot import Robot
 
-    if threading.active_count() > 1:
-        pytest.skip("this test process runs other threads: no helper is forked beside them")
+    g1, g1_library = Robot.load("g1"), GestureLibrary.default("g1")
     helper = _lookahead.helper(g1, g1_library, wait_s=60.0)
     assert helper is not None and helper.alive and helper.ready
     calls = []
     original = gesture._prepare_retimed
-    monkeypatch.setattr(gesture, "_prepare_retimed", lambda *a, **k: calls.append(1) or original(*a, **k))
+    gesture._prepare_retimed = lambda *a, **k: calls.append(1) or original(*a, **k)
     text = "Hello everyone, welcome to our research space and the big screen."
     head = text.split(" ")[:-1]
     planner = StreamingPlanner(g1, g1_library, seed=911)
@@ -425,8 +423,10 @@ def test_look_ahead_helper_prepares_off_the_planner_thread(g1, g1_library, monke
     _wait_for_helper(g1, g1_library)
     final = [(j, s) for j, s in enumerate(script_from_text(text, g1_library.vocabulary(), g1_library.types())
                                            .segments) if s.action]
-    assert not calls and all(_is_prepared(g1, g1_library, s, j, 911) for j, s in final[:-1])
+    assert not calls, "the planner's process prepared a guess itself"
+    assert all(_is_prepared(g1, g1_library, s, j, 911) for j, s in final[:-1])
     # the helper dies mid-sentence: the planner goes on alone, the chunks unchanged
+    gesture._prepare_retimed = original
     pieces = [w + " " for w in THREE.split(" ")]
     killed = StreamingPlanner(g1, g1_library, seed=912)
     chunks = []
@@ -436,7 +436,21 @@ def test_look_ahead_helper_prepares_off_the_planner_thread(g1, g1_library, monke
         chunks += killed.feed(w)
     chunks += killed.close()
     assert not helper.alive
-    monkeypatch.undo()
-    _lookahead._HELPERS.clear()                  # the next planners: a fresh helper, or none
     alone = _stream(StreamingPlanner(g1, g1_library, seed=912, prepare_ahead=False), pieces)
     assert len(chunks) == 4 and _digest(chunks) == _digest(alone)
+    print("ok")
+
+
+def test_look_ahead_helper_prepares_off_the_planner_thread():
+    """The guesses are prepared in the helper: the planner's process never runs a
+    preparation for them, and finds them in its clips' caches. A helper that dies is
+    replaced by the planner's own thread, with the same chunks. (In a fresh process:
+    this one may run other tests' threads, beside which no helper is forked.)"""
+    import os
+    import subprocess
+    import sys
+
+    code = "import sys; sys.path.insert(0, 'tests'); import test_streaming as t; t._helper_off_thread_check()"
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         cwd=Path(__file__).resolve().parent.parent, env={**os.environ, "WAVESYNC_WORKERS": "2"})
+    assert run.returncode == 0 and run.stdout.strip().endswith("ok"), run.stderr[-3000:]

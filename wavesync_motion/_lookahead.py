@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import atexit
 import collections
+import functools
 import io
 import logging
 import multiprocessing
@@ -59,6 +60,16 @@ _READY = -1
 #: The helpers of the process, by (robot, library) identity (None: none can run).
 _HELPERS: dict[tuple[int, int], LookAheadHelper | None] = {}
 _LOCK = threading.Lock()
+
+
+def _locked(method):
+    """``method`` under the helper's lock (planners in several threads share a helper)."""
+    @functools.wraps(method)
+    def locked(self, *args, **kwargs):
+        with self.lock:
+            return method(self, *args, **kwargs)
+
+    return locked
 
 
 class LookAheadHelper:
@@ -87,6 +98,7 @@ class LookAheadHelper:
         self.sent: collections.OrderedDict[int, frozenset] = collections.OrderedDict()
         self.paused = False
         self.ready = False                            # warm (its first preparation built what it needs)
+        self.lock = threading.RLock()                 # planners in several threads share it
         ours, theirs = multiprocessing.Pipe()
         pid = os.fork()
         if pid == 0:                                  # the helper
@@ -105,6 +117,7 @@ class LookAheadHelper:
 
     # ---- the planner's side
 
+    @_locked
     def submit(self, script: Any, mode: str, seed: int, first_segment: int, segments: range,
                keys: frozenset) -> None:
         """Queue the preparation of ``script.segments[i]`` for ``i`` in ``segments`` (as
@@ -117,15 +130,18 @@ class LookAheadHelper:
         if self._send(("job", job, script, mode, seed, first_segment, (segments.start, segments.stop))):
             self.sent[job] = keys
 
+    @_locked
     def collect(self) -> None:
         """Put every result that has arrived into the clips' caches (never waits)."""
         while self.alive and self._poll(0.0):
             self._receive()
 
+    @_locked
     def coming(self) -> set:
         """The gestures of the jobs sent, not cancelled and not yet answered."""
         return set().union(*self.sent.values()) if self.sent else set()
 
+    @_locked
     def before_commit(self, keys: set) -> bool:
         """Cancel the jobs that prepare none of ``keys`` (the group's gestures), and
         pause the helper for the commit when the job it is running is such a guess.
@@ -150,6 +166,7 @@ class LookAheadHelper:
             return False
         return True
 
+    @_locked
     def wait(self, timeout_s: float = WAIT_TIMEOUT_S) -> None:
         """Wait until every job the group needs is answered (their gestures are then
         cached); a helper that takes longer than ``timeout_s`` [s] is stopped."""
@@ -162,12 +179,14 @@ class LookAheadHelper:
                 return
             self._receive()
 
+    @_locked
     def after_commit(self) -> None:
         """Resume a helper paused for the commit."""
         if self.paused:
             self.paused = False
             self._signal(signal.SIGCONT)
 
+    @_locked
     def close(self) -> None:
         """Stop the helper (it exits when its end of the pipe closes)."""
         if self.alive:

@@ -34,10 +34,12 @@ within half an audio sample of ``t0``).
 
 Not thread-safe: one planner per conversation, fed from one thread. Planners in
 several threads share the process's compose cache (:func:`shared_compose_cache`),
-which locks its writes, and the speech helper, which serves one group at a time.
+which locks its writes, the speech helper, which serves one group at a time, and the
+look-ahead helper (``prepare_ahead``), which locks its pipe.
 """
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import re
@@ -236,7 +238,9 @@ class StreamingPlanner:
             the offline scripter), at every word it completes, the gestures it gives the
             sentence so far: every segment's but the last, and the last one's once the
             same gesture and emotion were found for it at
-            :data:`LOOK_AHEAD_STEADY_WORDS` words in a row
+            :data:`LOOK_AHEAD_STEADY_WORDS` words in a row (:data:`HELPER_STEADY_WORDS`
+            when a forked helper process prepares them on another core, which it does
+            where the process has two CPUs and one thread: ``wavesync_motion._lookahead``)
             (docs/streaming.md). Gestures are cached by their exact inputs, so this
             changes when the work is done, never a chunk; a guess that the rest of
             the sentence proves wrong costs its preparation.
@@ -308,6 +312,7 @@ class StreamingPlanner:
         self._ahead_last: tuple | None = None   # the last segment's (index, action, emotion) then
         self._ahead_run = 0                     # at how many words in a row it was found
         self._ahead_asked: set[tuple] = set()   # (index, action, emotion) prepared for the sentence
+        self._token = next(_PLANNERS)           # this planner's jobs, among all on the look-ahead helper
         self._speech_s = 0.0                    # speech committed, pauses excluded [s]
         self._silence_s = 0.0                   # pauses committed (scheduler, composer, lead-ins) [s]
         self.closed = False
@@ -454,7 +459,8 @@ class StreamingPlanner:
         script = Script(segments=tuple(segments))
         helper = self._helper(start=True)
         if helper is not None:          # on the other core (docs/streaming.md)
-            keys = frozenset(_gesture_key(segments, j) for j in which if segments[j].action is not None)
+            keys = frozenset((self._token, *_gesture_key(segments, j)) for j in which
+                             if segments[j].action is not None)
             if keys:
                 helper.submit(script, self.mode, self.seed, self._segments, which, keys)
             return
@@ -479,11 +485,12 @@ class StreamingPlanner:
         preparing for the group are waited for while this thread prepares the rest."""
         helper = self._helper()
         if helper is not None:
-            keys = {_gesture_key(script.segments, j) for j, seg in enumerate(script.segments) if seg.action}
+            keys = {(self._token, *_gesture_key(script.segments, j)) for j, seg in enumerate(script.segments)
+                    if seg.action}
             if helper.before_commit(keys):
                 coming = helper.coming()
                 mine = [j for j in range(len(script.segments))
-                        if script.segments[j].action and _gesture_key(script.segments, j) not in coming]
+                        if script.segments[j].action and (self._token, *_gesture_key(script.segments, j)) not in coming]
                 try:
                     if mine:
                         prepare_gestures(script, self.robot, self.library, mode=self.mode, seed=self.seed,
@@ -597,6 +604,7 @@ class StreamingPlanner:
 
 
 _COMPOSE_CACHES: dict[bytes, ComposeCache] = {}
+_PLANNERS = itertools.count()
 
 
 def shared_compose_cache(robot: Robot, *, jerk: bool) -> ComposeCache:
