@@ -36,6 +36,15 @@ def _stream(planner: StreamingPlanner, pieces) -> list[Chunk]:
     return chunks + planner.close()
 
 
+def _stream_ahead(planner: StreamingPlanner, pieces) -> list[Chunk]:
+    """:func:`_stream` with the look-ahead asked for in every feed (fed back to back, a
+    feed would skip it: ``LOOK_AHEAD_IDLE_S``)."""
+    chunks: list[Chunk] = []
+    for p in pieces:
+        chunks += planner.feed(p, prepare_ahead=True)
+    return chunks + planner.close()
+
+
 @pytest.fixture(scope="module")
 def word_by_word(g1, g1_library):
     """THREE fed word by word, with a copy of every chunk taken when it was returned."""
@@ -339,14 +348,39 @@ def test_gestures_are_prepared_while_their_sentence_arrives(g1, g1_library):
         per_call.feed("screen.", prepare_ahead=1)
     on = StreamingPlanner(g1, g1_library, seed=902)
     for w in head:
-        assert on.feed(w + " ") == []
+        assert on.feed(w + " ", prepare_ahead=True) == []
     _wait_for_helper(g1, g1_library)
     early = [j for j, s in final if j < final[-1][0]]
     assert early and all(_is_prepared(g1, g1_library, s, j, 902) for j, s in final if j in early)
     # the chunks are the same either way: word by word and prepared ahead, or in one piece
-    a = _stream(StreamingPlanner(g1, g1_library, seed=903), [w + " " for w in text.split(" ")])
+    a = _stream_ahead(StreamingPlanner(g1, g1_library, seed=903), [w + " " for w in text.split(" ")])
     b = _stream(StreamingPlanner(g1, g1_library, seed=903, prepare_ahead=False), [text])
     assert _digest(a) == _digest(b)
+
+
+def test_back_to_back_feeds_skip_the_look_ahead(g1, g1_library):
+    """Fragments handed over back to back (the text is already there) are not looked
+    ahead at; with the caller idle between them (an LLM's pace) they are."""
+    import time
+
+    from wavesync_motion import streaming
+
+    text = "Hello everyone, welcome to our research space and the big screen."
+    first = next((j, s) for j, s in enumerate(script_from_text(text, g1_library.vocabulary(),
+                                                                 g1_library.types()).segments) if s.action)
+    head = text.split(" ")[:-1]
+    burst = StreamingPlanner(g1, g1_library, seed=906)
+    burst.feed("")                                   # then every word at once: within LOOK_AHEAD_IDLE_S
+    for w in head:
+        burst.feed(w + " ")
+    _wait_for_helper(g1, g1_library)
+    assert not _is_prepared(g1, g1_library, first[1], first[0], 906)
+    paced = StreamingPlanner(g1, g1_library, seed=907)
+    for w in head:
+        time.sleep(2 * streaming.LOOK_AHEAD_IDLE_S)
+        paced.feed(w + " ")
+    _wait_for_helper(g1, g1_library)
+    assert _is_prepared(g1, g1_library, first[1], first[0], 907)
 
 
 def test_received_segments_are_prepared_at_once(g1, g1_library):
@@ -377,7 +411,7 @@ _HELPER_RUN = ("import json, sys; sys.path.insert(0, 'tests'); import test_strea
                "from wavesync_motion.library import GestureLibrary; from wavesync_motion.robot import Robot; "
                "robot = Robot.load('g1'); library = GestureLibrary.default('g1'); "
                "_lookahead.helper(robot, library, wait_s=60.0); "
-               "digest = t._digest(t._stream(StreamingPlanner(robot, library, seed=6), t.HISTORY_FEED)); "
+               "digest = t._digest(t._stream_ahead(StreamingPlanner(robot, library, seed=6), t.HISTORY_FEED)); "
                "h = _lookahead.helper(robot, library, start=False); "
                "print(json.dumps({'digest': digest, 'helper': h is not None}))")
 
@@ -419,7 +453,7 @@ def _helper_off_thread_check() -> None:
     head = text.split(" ")[:-1]
     planner = StreamingPlanner(g1, g1_library, seed=911)
     for w in head:
-        assert planner.feed(w + " ") == []
+        assert planner.feed(w + " ", prepare_ahead=True) == []
     _wait_for_helper(g1, g1_library)
     final = [(j, s) for j, s in enumerate(script_from_text(text, g1_library.vocabulary(), g1_library.types())
                                            .segments) if s.action]
@@ -433,7 +467,7 @@ def _helper_off_thread_check() -> None:
     for k, w in enumerate(pieces):
         if k == 3:
             os.kill(helper.pid, signal.SIGKILL)
-        chunks += killed.feed(w)
+        chunks += killed.feed(w, prepare_ahead=True)
     chunks += killed.close()
     assert not helper.alive
     alone = _stream(StreamingPlanner(g1, g1_library, seed=912, prepare_ahead=False), pieces)

@@ -43,6 +43,7 @@ import itertools
 import math
 import os
 import re
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -82,6 +83,12 @@ LOOK_AHEAD_STEADY_WORDS = 3
 #: The same when a look-ahead helper process prepares the guesses (docs/streaming.md):
 #: a wasted guess then costs the helper's core, not the planner's time.
 HELPER_STEADY_WORDS = 1
+
+#: A feed that comes less than this after the previous one returned skips the
+#: look-ahead [s]: its caller hands the text over back to back (a text that is already
+#: there, a burst), and a guess would only take time from the commit to come. An LLM's
+#: words come tens of milliseconds apart.
+LOOK_AHEAD_IDLE_S = 0.002
 
 #: The last white space of a text (the words before it are complete).
 _LAST_SPACE_RE = re.compile(r"\s(?=\S*\Z)")
@@ -313,6 +320,7 @@ class StreamingPlanner:
         self._ahead_run = 0                     # at how many words in a row it was found
         self._ahead_asked: set[tuple] = set()   # (index, action, emotion) prepared for the sentence
         self._token = next(_PLANNERS)           # this planner's jobs, among all on the look-ahead helper
+        self._returned_s = -math.inf            # when the last feed returned (perf_counter) [s]
         self._speech_s = 0.0                    # speech committed, pauses excluded [s]
         self._silence_s = 0.0                   # pauses committed (scheduler, composer, lead-ins) [s]
         self.closed = False
@@ -339,20 +347,32 @@ class StreamingPlanner:
 
         Args:
             text_or_segment: the next fragment or segment.
-            prepare_ahead: this call's look-ahead (None: the planner's
-                ``prepare_ahead``). A caller that already holds the next fragment
-                passes False: the look-ahead would only delay it (the service does
-                this for fragments that arrive in a burst). Chunks never depend on it.
+            prepare_ahead: this call's look-ahead. None: the planner's
+                ``prepare_ahead``, except in a call that comes less than
+                :data:`LOOK_AHEAD_IDLE_S` after the previous one returned (fragments
+                handed over back to back: the text is already there, and a guess
+                would only delay the next fragment). A caller that knows it already
+                holds the next fragment passes False (the service does, for a burst).
+                Chunks never depend on it.
 
         Raises:
             InputError: not a str or a Segment, the planner is closed, the received
                 text exceeds the ``TEXT_CHARS`` limit, or the scripter rejects it.
         """
+        try:
+            return self._feed(text_or_segment, prepare_ahead)
+        finally:
+            self._returned_s = time.perf_counter()
+
+    def _feed(self, text_or_segment: str | Segment, prepare_ahead: bool | None) -> list[Chunk]:
+        """:meth:`feed`."""
         if self.closed:
             raise InputError("StreamingPlanner", "feed", "the planner is closed (close() was called)")
         if prepare_ahead is not None and not isinstance(prepare_ahead, bool):
             raise InputError("StreamingPlanner", "prepare_ahead", f"expected True or False, got {prepare_ahead!r}")
         ahead = self.prepare_ahead if prepare_ahead is None else prepare_ahead
+        if prepare_ahead is None and time.perf_counter() - self._returned_s < LOOK_AHEAD_IDLE_S:
+            ahead = False                       # fragments handed over back to back: the text is there
         helper = self._helper()
         if helper is not None:
             helper.collect()                    # what the look-ahead helper has finished
@@ -458,7 +478,9 @@ class StreamingPlanner:
             return
         script = Script(segments=tuple(segments))
         helper = self._helper(start=True)
-        if helper is not None:          # on the other core (docs/streaming.md)
+        if helper is not None:          # on the other core (docs/streaming.md), unless all are here
+            if self._all_prepared(script, which):
+                return
             keys = frozenset((self._token, *_gesture_key(segments, j)) for j in which
                              if segments[j].action is not None)
             if keys:
@@ -469,6 +491,22 @@ class StreamingPlanner:
                              first_segment=self._segments, segments=which)
         except WavesyncError:
             pass
+
+    def _all_prepared(self, script: Script, which: range) -> bool:
+        """Whether the gestures of ``script.segments[i]``, ``i`` in ``which``, are cached."""
+        from .gesture import _cache_slot
+        from .pipeline import gesture_jobs
+
+        try:
+            jobs = gesture_jobs(script, self.robot, self.library, mode=self.mode, seed=self.seed,
+                                first_segment=self._segments, segments=which)
+        except WavesyncError:
+            return False
+        for clip, style, style_seed, raw, retime in jobs:
+            cache, key, _ = _cache_slot(clip, style, self.robot, style_seed, raw, True, retime)
+            if cache is None or key not in cache:
+                return False
+        return True
 
     def _helper(self, *, start: bool = False):
         """The process's look-ahead helper for this robot and library (started when
