@@ -260,6 +260,10 @@ class LookAheadHelper:
                 self._conn.close()
             except OSError:
                 pass
+            try:                                      # reap it if it has exited (no zombie)
+                os.waitpid(self.pid, os.WNOHANG)
+            except ChildProcessError:
+                pass
 
 
 def _serve(conn: Any, shared: list[object], robot: Any, library: Any) -> None:
