@@ -488,3 +488,22 @@ def test_look_ahead_helper_prepares_off_the_planner_thread():
     run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          cwd=Path(__file__).resolve().parent.parent, env={**os.environ, "WAVESYNC_WORKERS": "2"})
     assert run.returncode == 0 and run.stdout.strip().endswith("ok"), run.stderr[-3000:]
+
+
+def test_service_chunk_json_is_to_json(word_by_word):
+    """The service writes a chunk's JSON with orjson from the arrays themselves: the same
+    document, float for float, as the json module writes from ``Chunk.to_json()``, in
+    the same key order; a non-finite trajectory is refused, as json refuses it."""
+    from dataclasses import replace
+
+    from wavesync_motion.service import _chunk_json, _dumps
+
+    _, chunks, _, _ = word_by_word
+    extra = {"type": "chunk", "audio_bytes": 2, "audio_format": "s16le"}
+    for c in chunks:
+        fast, slow = json.loads(_chunk_json(c, extra)), json.loads(_dumps({**c.to_json(), **extra}))
+        assert fast == slow and list(fast) == list(slow)
+    bad = replace(chunks[0], q=np.where(np.arange(chunks[0].q.size).reshape(chunks[0].q.shape) == 5, np.nan,
+                                        chunks[0].q))
+    with pytest.raises(ValueError):
+        _chunk_json(bad, extra)

@@ -639,22 +639,29 @@ def _chunk_json(chunk: Any, extra: dict[str, Any]) -> str:
 
     Written by ``orjson`` when it is installed (the ``serve`` extra): the trajectory
     arrays are ~0.45 MB of text for a 3-s chunk, which the ``json`` module takes
-    ~11 ms to write and ``orjson`` ~0.6 ms, the same numbers (shortest round-trip
-    floats). ``orjson`` writes NaN as null where ``json`` refuses it, so the arrays are
-    checked finite and the other fields go through :func:`_dumps` first.
+    ~11 ms to write (after ~1 ms of ``tolist``) and ``orjson`` ~0.6 ms from the arrays
+    themselves: the same numbers (shortest round-trip floats; tested). ``orjson``
+    writes NaN as null where ``json`` refuses it, so the arrays are checked finite and
+    the other fields go through :func:`_dumps` first.
     """
     import numpy as np
 
-    doc = {**chunk.to_json(), **extra}
     try:
         import orjson
-    except ImportError:                                 # the json module alone: slower, the same text
-        return _dumps(doc)
-    for name in _ARRAY_FIELDS:
-        if not np.all(np.isfinite(getattr(chunk, name))):
-            raise ValueError(f"chunk {chunk.index}: {name} holds a non-finite value")
-    _dumps({k: v for k, v in doc.items() if k not in _ARRAY_FIELDS})
-    return orjson.dumps(doc).decode()
+    except ImportError:                                 # the json module alone: slower, the same numbers
+        return _dumps({**chunk.to_json(), **extra})
+    doc = {**chunk.to_json(arrays=False), **extra}
+    _dumps(doc)                                         # refused where json refuses it
+    out: dict[str, Any] = {}
+    for key, value in doc.items():
+        out[key] = value
+        if key == "joint_names":                        # the arrays where to_json puts them
+            for name in _ARRAY_FIELDS:
+                a = np.ascontiguousarray(getattr(chunk, name), dtype=float)
+                if not np.all(np.isfinite(a)):
+                    raise ValueError(f"chunk {chunk.index}: {name} holds a non-finite value")
+                out[name] = a
+    return orjson.dumps(out, option=orjson.OPT_SERIALIZE_NUMPY).decode()
 
 
 # --------------------------------------------------------------------------- running

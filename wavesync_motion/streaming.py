@@ -193,10 +193,12 @@ class Chunk:
         """``t1 - t0`` [s]."""
         return self.t1 - self.t0
 
-    def to_json(self) -> dict[str, Any]:
+    def to_json(self, *, arrays: bool = True) -> dict[str, Any]:
         """Everything but the audio, JSON-serializable (arrays as lists of floats);
-        ``n_audio_samples`` gives the audio's length."""
-        return {
+        ``n_audio_samples`` gives the audio's length. ``arrays=False`` leaves out the
+        trajectory (``t``, ``q``, ``qd``, ``qdd``), for a writer that takes the arrays
+        as they are."""
+        doc = {
             "index": self.index, "t0": self.t0, "t1": self.t1, "final": self.final,
             "sample_rate": self.sample_rate, "n_audio_samples": int(len(self.audio)), "rate_hz": self.rate_hz,
             "text": self.text, "speech_end_s": self.speech_end_s, "silence_s": self.silence_s,
@@ -204,10 +206,14 @@ class Chunk:
             "words": [{"word": w.text, "start": float(w.start_s), "end": float(w.end_s),
                        "stress_s": float(w.stress_or_centre_s)} for w in self.words],
             "joint_names": list(self.joint_names),
-            "t": self.t.tolist(), "q": self.q.tolist(), "qd": self.qd.tolist(), "qdd": self.qdd.tolist(),
+            "t": None, "q": None, "qd": None, "qdd": None,      # (the keys keep their place in the order)
             "gestures": [dict(g) for g in self.gestures],
             "dropped": [dict(d) for d in self.dropped],
         }
+        if not arrays:
+            return {k: v for k, v in doc.items() if k not in ("t", "q", "qd", "qdd")}
+        doc.update(t=self.t.tolist(), q=self.q.tolist(), qd=self.qd.tolist(), qdd=self.qdd.tolist())
+        return doc
 
 
 def _frozen(a: np.ndarray) -> np.ndarray:
