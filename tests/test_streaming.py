@@ -472,6 +472,15 @@ def _helper_off_thread_check() -> None:
     assert not helper.alive
     alone = _stream(StreamingPlanner(g1, g1_library, seed=912, prepare_ahead=False), pieces)
     assert len(chunks) == 4 and _digest(chunks) == _digest(alone)
+    # a fresh helper splits an audit's self-distance with the planner: the same number
+    from wavesync_motion.feasibility import min_self_distance
+
+    _lookahead._HELPERS.clear()
+    helper = _lookahead.helper(g1, g1_library, wait_s=60.0)
+    assert helper is not None
+    for c in chunks:
+        if len(c.q) >= 2 * _lookahead.SPLIT_MIN_FRAMES:
+            assert helper.self_distance(c.q) == min_self_distance(g1, c.q)
     print("ok")
 
 

@@ -54,8 +54,12 @@ logger = logging.getLogger(__name__)
 #: (a job takes ~30 ms; a helper that takes this long is stuck).
 WAIT_TIMEOUT_S = 30.0
 
-#: The job number of the helper's "warm, ready" message.
-_READY = -1
+#: The job numbers of the helper's "warm, ready" message and of a distance's answer.
+_READY, _DISTANCE = -1, -2
+
+#: Samples below which a trajectory's self-distance is not split with the helper
+#: (each half at least this many; a round trip costs ~0.2 ms).
+SPLIT_MIN_FRAMES = 50
 
 #: The helpers of the process, by (robot, library) identity (None: none can run).
 _HELPERS: dict[tuple[int, int], LookAheadHelper | None] = {}
@@ -180,6 +184,39 @@ class LookAheadHelper:
             self._receive()
 
     @_locked
+    def self_distance(self, q: Any) -> float | None:
+        """The smallest self-distance [m] of the samples ``q`` (T, n_joints), exactly
+        :func:`~.feasibility.min_self_distance`'s: the helper takes the second half of
+        the samples while this thread takes the first (each half's minimum is exact, so
+        their minimum is the whole one's). None when the helper is not idle."""
+        import numpy as np
+
+        from .feasibility import min_self_distance
+
+        q = np.ascontiguousarray(q, dtype=float)
+        self.collect()
+        if not self.alive or self.paused or any(self.sent.values()) or len(q) < 2 * SPLIT_MIN_FRAMES:
+            return None                               # (the helper is busy: all of it here)
+        half = len(q) // 2
+        if not self._send(("distance", q[half:])):
+            return None
+        mine = min_self_distance(self.robot, q[:half])
+        deadline = time.monotonic() + WAIT_TIMEOUT_S
+        while self.alive:
+            if not self._poll(max(0.0, deadline - time.monotonic())):
+                self._kill()
+                return None
+            try:
+                job, payload = pickle.loads(self._conn.recv_bytes())
+            except (OSError, EOFError, ValueError):
+                self._dead()
+                return None
+            if job == _DISTANCE:
+                return None if payload is None else min(mine, float(payload))
+            self._handle(job, payload)
+        return None
+
+    @_locked
     def after_commit(self) -> None:
         """Resume a helper paused for the commit."""
         if self.paused:
@@ -216,12 +253,17 @@ class LookAheadHelper:
             return False
 
     def _receive(self) -> None:
-        from .gesture import _cache_put, _clip_cache
-
         try:
             job, payload = pickle.loads(self._conn.recv_bytes())
         except (OSError, EOFError, ValueError):
             self._dead()
+            return
+        self._handle(job, payload)
+
+    def _handle(self, job: int, payload: Any) -> None:
+        from .gesture import _cache_put, _clip_cache
+
+        if job == _DISTANCE:                          # a late answer nobody waits for
             return
         if job == _READY:
             self.ready = True
@@ -269,6 +311,7 @@ class LookAheadHelper:
 def _serve(conn: Any, shared: list[object], robot: Any, library: Any) -> None:
     """The helper's loop: read every message that has arrived, run the oldest job that
     is not cancelled, send its result; return when the planner's end closes."""
+    from .feasibility import min_self_distance
     from .gesture import _cache_slot, prepare
     from .pipeline import gesture_jobs
 
@@ -292,6 +335,12 @@ def _serve(conn: Any, shared: list[object], robot: Any, library: Any) -> None:
                 return
             if msg[0] == "cancel":
                 cancelled.update(msg[1])
+            elif msg[0] == "distance":                # urgent: answered before any job
+                try:
+                    answer: float | None = float(min_self_distance(robot, msg[1]))
+                except Exception:                     # noqa: BLE001 - the planner computes it then
+                    answer = None
+                conn.send_bytes(pickle.dumps((_DISTANCE, answer), pickle.HIGHEST_PROTOCOL))
             else:
                 queue.append(msg[1:])
         job, script, mode, seed, first_segment, (start, stop) = queue.popleft()

@@ -331,13 +331,18 @@ def crossover_violations(comp: Composition) -> list[int]:
 
 
 def audit_composition(comp: Composition, robot=None, *, stride: int = COLLISION_STRIDE,
-                      distances: dict | None = None) -> Audit:
+                      distances: dict | None = None,
+                      self_distance: Callable[[np.ndarray], float] | None = None) -> Audit:
     """Audit a composition: its limit report, self-distances (with ``robot``) and
     the plan's crossover (Eq. 8) and compression (Eq. 7) rules over played gestures.
 
     ``distances``: a dict (e.g. :attr:`~.compose.ComposeCache.distances`) of the
     smallest self-distance [m] and the torque report by the trajectory's exact samples
-    (and the robot and ``stride``), read and filled: both are pure functions of them."""
+    (and the robot and ``stride``), read and filled: both are pure functions of them.
+    ``self_distance``: ``q (T, n_joints) -> float``, computing exactly what
+    :func:`~.feasibility.min_self_distance` of every sample does, in its own way (the
+    streaming planner's splits the samples with its look-ahead helper); for
+    ``stride`` 1 only."""
     rep = comp.report
     tr = comp.trajectory
     digest = b""
@@ -347,13 +352,18 @@ def audit_composition(comp: Composition, robot=None, *, stride: int = COLLISION_
             a = np.ascontiguousarray(a if a is not None else np.zeros(0), dtype=float)
             h.update(repr(a.shape).encode() + a.tobytes())
         digest = h.digest()
+    def smallest() -> float:
+        if self_distance is not None and int(stride) == 1:
+            return float(self_distance(np.asarray(tr.q)))
+        return min_self_distance(robot, tr.q, stride=stride)
+
     if robot is None:
         dmin = math.inf
     elif distances is None:
-        dmin = min_self_distance(robot, tr.q, stride=stride)
+        dmin = smallest()
     else:
         if ("distance", int(stride), digest) not in distances:
-            distances["distance", int(stride), digest] = min_self_distance(robot, tr.q, stride=stride)
+            distances["distance", int(stride), digest] = smallest()
         dmin = distances["distance", int(stride), digest]
     if rep.max_jerk_ratio is not None:      # jerk-limited: the composer's final check measured it
         rj = rep.max_jerk_ratio
@@ -498,7 +508,8 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
                   sample_rate: int | None = None, scheduler: SchedulerParams | None = None,
                   compose_params: ComposeParams | None = None,
                   collision_stride: int = COLLISION_STRIDE, first_segment: int = 0,
-                  compose_cache: ComposeCache | None = None) -> DialogueResult:
+                  compose_cache: ComposeCache | None = None,
+                  self_distance: Callable[[np.ndarray], float] | None = None) -> DialogueResult:
     """Schedule, compose and audit a dialogue.
 
     Args:
@@ -528,6 +539,8 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
             process): the composer's pure answers and the audit's self-distance are
             looked up by their exact inputs, so the result is the one without it.
             None (default): nothing is kept beyond this call.
+        self_distance: the audit's smallest self-distance of every sample, computed
+            another way (:func:`audit_composition`); None: in this process.
 
     Raises:
         InputError: bad inputs (unknown mode, unalignable timings, missing clip, ...).
@@ -625,7 +638,8 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
     new_timings, new_audio = insert_pauses(timings, audio, sample_rate if audio is not None else None,
                                            [(p.word_index, p.delay_s) for p in comp.plan.pauses])
     audit = audit_composition(comp, robot, stride=collision_stride,
-                              distances=compose_cache.distances if compose_cache is not None else None)
+                              distances=compose_cache.distances if compose_cache is not None else None,
+                              self_distance=self_distance)
     if not audit.ok:
         logger.warning("audit not ok: %s", audit.to_json())
     return DialogueResult(robot.name, comp.plan, comp, comp.trajectory, new_timings, new_audio,

@@ -514,6 +514,15 @@ class StreamingPlanner:
                 return False
         return True
 
+    def _self_distance(self, q: np.ndarray) -> float:
+        """The audit's smallest self-distance [m] of ``q``, half of it in the look-ahead
+        helper when it is idle (the same number: :meth:`~._lookahead.LookAheadHelper.self_distance`)."""
+        from .feasibility import min_self_distance
+
+        helper = self._helper()
+        found = helper.self_distance(q) if helper is not None else None
+        return min_self_distance(self.robot, q) if found is None else found
+
     def _helper(self, *, start: bool = False):
         """The process's look-ahead helper for this robot and library (started when
         ``start``), or None: the look-ahead then runs in this thread."""
@@ -599,7 +608,8 @@ class StreamingPlanner:
             res = plan_dialogue(script, speech.timings, self.robot, self.library, mode=self.mode,
                                 alignment=self.alignment, seed=self.seed, rate_hz=self.rate_hz,
                                 audio=speech.audio, sample_rate=speech.sample_rate, scheduler=self._params(speech),
-                                first_segment=self._segments, compose_cache=self._cache)
+                                first_segment=self._segments, compose_cache=self._cache,
+                                self_distance=self._self_distance)
         finally:
             helper = self._helper()
             if helper is not None:
