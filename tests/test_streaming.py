@@ -309,13 +309,12 @@ def test_own_synthesizer_gives_the_default_chunks(g1, g1_library):
 def _is_prepared(robot, library, segment: Segment, index: int, seed: int) -> bool:
     """Whether the fluent gesture of ``segment``, segment ``index`` of its dialogue, is
     in its clip's cache of prepared gestures."""
-    from wavesync_motion import gesture
+    from wavesync_motion.gesture import is_prepared
     from wavesync_motion.pipeline import _segment_seed
 
     found = library.find(segment.action)
     clip = found[0] if isinstance(found, tuple) else found
-    cache, key, _ = gesture._cache_slot(clip, segment.emotion, robot, _segment_seed(seed, index), False, True, True)
-    return cache is not None and key in cache
+    return is_prepared(clip, segment.emotion, robot, seed=_segment_seed(seed, index), retime=True)
 
 
 def _wait_for_helper(robot, library) -> None:

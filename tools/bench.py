@@ -589,6 +589,11 @@ def _fmt(v: Any, digits: int = 4) -> str:
     return str(v)
 
 
+def _med_max(d: dict[str, Any], name: str) -> str:
+    """``"<name>_ms / <name>_max_ms"`` of a section, as the report prints a median and its maximum."""
+    return f"{_fmt(d[f'{name}_ms'], 3)} / {_fmt(d[f'{name}_max_ms'], 3)}"
+
+
 def rows(res: dict[str, Any]) -> list[tuple[str, str]]:
     """(figure, value) pairs of the detailed table."""
     r: list[tuple[str, str]] = []
@@ -644,16 +649,14 @@ def rows(res: dict[str, Any]) -> list[tuple[str, str]]:
         r.append((f"streaming: first chunk of a first sentence not planned before, after its last word, words "
                   f"{1e3 * st['word_pace_s']:.0f} ms apart, warm [ms] (median / max of "
                   f"{st['first_chunk_sentences']}: held-out and texts.json)",
-                  f"{_fmt(st['first_chunk_ms'], 3)} / {_fmt(st['first_chunk_max_ms'], 3)}"))
+                  _med_max(st, "first_chunk")))
         for name in ("heldout", "texts"):
             if f"{name}_first_chunk_ms" in st:
-                r.append((f"  {name}: median / max [ms]", f"{_fmt(st[f'{name}_first_chunk_ms'], 3)} / "
-                                                           f"{_fmt(st[f'{name}_first_chunk_max_ms'], 3)}"))
+                r.append((f"  {name}: median / max [ms]", _med_max(st, f"{name}_first_chunk")))
         r.append(("  CPU in the planner's process, median [ms]", _fmt(st["first_chunk_cpu_ms"], 3)))
         if "burst_first_chunk_ms" in st:
             r.append((f"  words fed back to back instead ({st['burst_sentences']} sentences of the dialogues): "
-                      f"median / max [ms]", f"{_fmt(st['burst_first_chunk_ms'], 3)} / "
-                                            f"{_fmt(st['burst_first_chunk_max_ms'], 3)}"))
+                      "median / max [ms]", _med_max(st, "burst_first_chunk")))
         r.append((f"streaming: feed of a word that ends no sentence (look-ahead) p50 / p95 / max [ms] "
                   f"({st['word_feeds']} feeds)", f"{_fmt(st['word_feed_p50_ms'], 3)} / "
                   f"{_fmt(st['word_feed_p95_ms'], 3)} / {_fmt(st['word_feed_max_ms'], 3)}"))
@@ -691,9 +694,8 @@ def rows(res: dict[str, Any]) -> list[tuple[str, str]]:
         r.append((f"serve: first chunk over WS /stream after a new sentence's last word, words "
                   f"{1e3 * sv['ws_word_pace_s']:.0f} ms apart, warm [ms] (median / max of "
                   f"{sv['ws_first_chunk_sentences']} held-out)",
-                  f"{_fmt(sv['ws_first_chunk_ms'], 3)} / {_fmt(sv['ws_first_chunk_max_ms'], 3)}"))
-        r.append(("  new sentences, words sent in one burst: median / max [ms]",
-                  f"{_fmt(sv['ws_burst_first_chunk_ms'], 3)} / {_fmt(sv['ws_burst_first_chunk_max_ms'], 3)}"))
+                  _med_max(sv, "ws_first_chunk")))
+        r.append(("  new sentences, words sent in one burst: median / max [ms]", _med_max(sv, "ws_burst_first_chunk")))
         r.append((f"  one sentence repeated {sv['ws_repeats']} times: median / min / max [ms]",
                   f"{_fmt(sv['ws_repeat_first_chunk_ms'], 3)} / {_fmt(sv['ws_repeat_first_chunk_min_ms'], 3)} / "
                   f"{_fmt(sv['ws_repeat_first_chunk_max_ms'], 3)}"))

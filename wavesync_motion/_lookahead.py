@@ -44,6 +44,7 @@ import pickle
 import signal
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 from ._parallel import _Pickler, _Unpickler, workers
@@ -56,6 +57,9 @@ WAIT_TIMEOUT_S = 30.0
 
 #: The job numbers of the helper's "warm, ready" message and of a distance's answer.
 _READY, _DISTANCE = -1, -2
+
+#: A self-distance asked of the helper and not yet answered.
+_PENDING = object()
 
 #: Samples below which a trajectory's self-distance is not split with the helper
 #: (each half at least this many; a round trip costs ~0.2 ms).
@@ -103,6 +107,7 @@ class LookAheadHelper:
         self.paused = False
         self.ready = False                            # warm (its first preparation built what it needs)
         self.lock = threading.RLock()                 # planners in several threads share it
+        self._distance: Any = None                    # the helper's half of a self-distance
         ours, theirs = multiprocessing.Pipe()
         pid = os.fork()
         if pid == 0:                                  # the helper
@@ -174,14 +179,7 @@ class LookAheadHelper:
     def wait(self, timeout_s: float = WAIT_TIMEOUT_S) -> None:
         """Wait until every job the group needs is answered (their gestures are then
         cached); a helper that takes longer than ``timeout_s`` [s] is stopped."""
-        deadline = time.monotonic() + timeout_s
-        while self.alive and any(self.sent.values()):
-            if not self._poll(max(0.0, deadline - time.monotonic())):
-                if self.alive:
-                    logger.warning("look-ahead helper %d did not answer in %.0f s; stopped", self.pid, timeout_s)
-                    self._kill()
-                return
-            self._receive()
+        self._await(lambda: not any(self.sent.values()), timeout_s)
 
     @_locked
     def self_distance(self, q: Any) -> float | None:
@@ -198,23 +196,13 @@ class LookAheadHelper:
         if not self.alive or self.paused or any(self.sent.values()) or len(q) < 2 * SPLIT_MIN_FRAMES:
             return None                               # (the helper is busy: all of it here)
         half = len(q) // 2
+        self._distance = _PENDING
         if not self._send(("distance", q[half:])):
             return None
         mine = min_self_distance(self.robot, q[:half])
-        deadline = time.monotonic() + WAIT_TIMEOUT_S
-        while self.alive:
-            if not self._poll(max(0.0, deadline - time.monotonic())):
-                self._kill()
-                return None
-            try:
-                job, payload = pickle.loads(self._conn.recv_bytes())
-            except (OSError, EOFError, ValueError):
-                self._dead()
-                return None
-            if job == _DISTANCE:
-                return None if payload is None else min(mine, float(payload))
-            self._handle(job, payload)
-        return None
+        self._await(lambda: self._distance is not _PENDING, WAIT_TIMEOUT_S)
+        theirs, self._distance = self._distance, None
+        return None if theirs is None or theirs is _PENDING else min(mine, float(theirs))
 
     @_locked
     def after_commit(self) -> None:
@@ -252,18 +240,28 @@ class LookAheadHelper:
             self._dead()
             return False
 
+    def _await(self, done: Callable[[], bool], timeout_s: float, *, stop: bool = True) -> None:
+        """Receive the helper's messages until ``done()`` or ``timeout_s`` [s] have
+        passed; then, with ``stop``, a helper that has not answered is stopped."""
+        deadline = time.monotonic() + timeout_s
+        while self.alive and not done():
+            if not self._poll(max(0.0, deadline - time.monotonic())):
+                if self.alive and stop:
+                    logger.warning("look-ahead helper %d did not answer in %.0f s; stopped", self.pid, timeout_s)
+                    self._kill()
+                return
+            self._receive()
+
     def _receive(self) -> None:
+        from .gesture import _cache_put, _clip_cache
+
         try:
             job, payload = pickle.loads(self._conn.recv_bytes())
         except (OSError, EOFError, ValueError):
             self._dead()
             return
-        self._handle(job, payload)
-
-    def _handle(self, job: int, payload: Any) -> None:
-        from .gesture import _cache_put, _clip_cache
-
-        if job == _DISTANCE:                          # a late answer nobody waits for
+        if job == _DISTANCE:                          # the answer :meth:`self_distance` waits for
+            self._distance = payload
             return
         if job == _READY:
             self.ready = True
@@ -375,13 +373,9 @@ def helper(robot: Any, library: Any, *, start: bool = True, wait_s: float = 0.0)
         found = _HELPERS.get(key)
         if found is None:
             return None
-        deadline = time.monotonic() + wait_s
-        while found.alive and not found.ready:
+        with found.lock:
             found.collect()                           # its "ready" may have come
-            left = deadline - time.monotonic()
-            if found.ready or left <= 0:
-                break
-            found._poll(min(left, 0.1))
+            found._await(lambda: found.ready, wait_s, stop=False)
         return found if found.alive and found.ready else None
 
 

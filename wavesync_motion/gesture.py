@@ -373,6 +373,13 @@ def prepare_many(jobs: Sequence[tuple[Any, Style | str | None, int]], robot: Rob
             for clip, style, seed in jobs]
 
 
+def is_prepared(clip: Any, style: Style | str | None, robot: Robot, *, seed: int = 0, raw: bool = False,
+                collisions: bool = True, retime: bool = False) -> bool:
+    """Whether :func:`prepare` of these arguments would answer from the clip's cache."""
+    cache, key, _ = _cache_slot(clip, style, robot, seed, raw, collisions, retime)
+    return cache is not None and key in cache
+
+
 def _cache_slot(clip: Any, style: Style | str | None, robot: Robot, seed: int, raw: bool, collisions: bool,
                 retime: bool) -> tuple[dict | None, tuple, Style | None]:
     """(the clip's cache, the key of these arguments in it, the resolved style)."""

@@ -699,18 +699,27 @@ def _pick_gestures(script: Script, robot: Robot, library, seed: int, first_segme
     return picked, missing
 
 
+def _picked_jobs(picked: list[_Picked], beat: Any, seed: int
+                 ) -> tuple[list[tuple[Any, str | None, int]], list[bool], list[tuple[Any, str | None, int]], int]:
+    """What the picked gestures need prepared: their ``(clip, emotion, style seed)``,
+    whether each needs a fallback beat, the beats' jobs (one per gesture that needs
+    one, in order) and the beats' style seed."""
+    # one beat per emotion (its style drawn from the dialogue's seed), prepared once and
+    # shared by every segment: a fallback is small, and most are never played
+    fb_seed = _segment_seed(seed, FALLBACK_SEED_SEGMENT)
+    jobs = [(clip, seg.emotion, seg_seed) for _, seg, clip, _, seg_seed in picked]
+    needs_fb = [beat is not None and str(beat.label) != str(clip.label) for _, _, clip, _, _ in picked]
+    fallbacks = [(beat, seg.emotion, fb_seed) for (_, seg, *_), need in zip(picked, needs_fb) if need]
+    return jobs, needs_fb, fallbacks, fb_seed
+
+
 def _prepare_picked(picked: list[_Picked], beat: Any, robot: Robot, mode: str, seed: int
                     ) -> tuple[list[PreparedGesture], list[bool], list[PreparedGesture], int]:
     """The picked gestures prepared, whether each needs a fallback beat, the beats
     (one per gesture that needs one, in order) and the beats' style seed."""
-    # one beat per emotion (its style drawn from the dialogue's seed), prepared once and
-    # shared by every segment: a fallback is small, and most are never played
-    fb_seed = _segment_seed(seed, FALLBACK_SEED_SEGMENT)
-    styled = prepare_many([(clip, seg.emotion, seg_seed) for _, seg, clip, _, seg_seed in picked], robot,
-                          raw=mode == "no_dmp", retime=mode == "fluent")      # in parallel on long dialogues
-    needs_fb = [beat is not None and beat.label != one.label for one in styled]
-    fallbacks = prepare_many([(beat, seg.emotion, fb_seed) for (_, seg, *_), need in zip(picked, needs_fb)
-                              if need], robot, retime=True)
+    jobs, needs_fb, fallback_jobs, fb_seed = _picked_jobs(picked, beat, seed)
+    styled = prepare_many(jobs, robot, raw=mode == "no_dmp", retime=mode == "fluent")   # in parallel on long dialogues
+    fallbacks = prepare_many(fallback_jobs, robot, retime=True)
     return styled, needs_fb, fallbacks, fb_seed
 
 
@@ -754,14 +763,9 @@ def gesture_jobs(script: Script, robot: Robot, library, *, mode: str = "fluent",
     if segments is not None:
         wanted = set(segments)
         picked = [p for p in picked if p[0] in wanted]
+    jobs, _, fallbacks, _ = _picked_jobs(picked, _fallback_clip(library) if mode == "fluent" else None, seed)
     raw, retime = mode == "no_dmp", mode == "fluent"
-    jobs = [(clip, seg.emotion, seg_seed, raw, retime) for _, seg, clip, _, seg_seed in picked]
-    beat = _fallback_clip(library) if mode == "fluent" else None
-    if beat is not None:
-        fb_seed = _segment_seed(seed, FALLBACK_SEED_SEGMENT)
-        jobs += [(beat, seg.emotion, fb_seed, False, True) for _, seg, clip, _, _ in picked
-                 if str(beat.label) != str(clip.label)]
-    return jobs
+    return [(*job, raw, retime) for job in jobs] + [(*job, False, True) for job in fallbacks]
 
 
 # --------------------------------------------------------------------------- fluent helpers

@@ -322,9 +322,9 @@ class StreamingPlanner:
         self._chunks = 0
         self._sample_rate: int | None = None
         self._ahead_words = 0                   # words of the buffer already looked ahead at
-        self._ahead_last: tuple | None = None   # the last segment's (index, action, emotion) then
+        self._ahead_last: tuple | None = None   # the last segment's gesture (its _key) then
         self._ahead_run = 0                     # at how many words in a row it was found
-        self._ahead_asked: set[tuple] = set()   # (index, action, emotion) prepared for the sentence
+        self._ahead_asked: set[tuple] = set()   # the gestures (_key) prepared for the sentence
         self._token = next(_PLANNERS)           # this planner's jobs, among all on the look-ahead helper
         self._returned_s = -math.inf            # when the last feed returned (perf_counter) [s]
         self._speech_s = 0.0                    # speech committed, pauses excluded [s]
@@ -440,6 +440,11 @@ class StreamingPlanner:
     def _held(self, pending: list[Segment]) -> bool:
         return sum(len(s.words) for s in pending) < self.min_words
 
+    def _key(self, segments, j: int) -> tuple:
+        """What names segment ``j``'s gesture within its group, among every planner's
+        on the look-ahead helper: (planner, index, action, emotion)."""
+        return self._token, j, segments[j].action, segments[j].emotion
+
     def _reset_ahead(self) -> None:
         """A sentence was completed: the look-ahead starts afresh on the text after it."""
         self._ahead_words, self._ahead_last, self._ahead_run = 0, None, 0
@@ -463,7 +468,7 @@ class StreamingPlanner:
         if len(guess) <= len(self._pending):
             return
         last = len(guess) - 1
-        seen = (last, guess[last].action, guess[last].emotion)
+        seen = self._key(guess, last)
         self._ahead_run = self._ahead_run + 1 if seen == self._ahead_last else 1
         self._ahead_last = seen
         helper = self._helper(start=True)
@@ -472,9 +477,9 @@ class StreamingPlanner:
         # in this thread one new one per word, so that a feed stays about one
         # preparation long (the helper takes them all)
         todo = [j for j in range(len(self._pending), len(guess) if steady else last)
-                if guess[j].action is not None and _gesture_key(guess, j) not in self._ahead_asked]
+                if guess[j].action is not None and self._key(guess, j) not in self._ahead_asked]
         for j in todo if helper is not None else todo[:1]:
-            self._ahead_asked.add(_gesture_key(guess, j))
+            self._ahead_asked.add(self._key(guess, j))
             self._look_ahead(guess, range(j, j + 1))
 
     def _look_ahead(self, segments: list[Segment], which: range) -> None:
@@ -487,8 +492,7 @@ class StreamingPlanner:
         if helper is not None:          # on the other core (docs/streaming.md), unless all are here
             if self._all_prepared(script, which):
                 return
-            keys = frozenset((self._token, *_gesture_key(segments, j)) for j in which
-                             if segments[j].action is not None)
+            keys = frozenset(self._key(segments, j) for j in which if segments[j].action is not None)
             if keys:
                 helper.submit(script, self.mode, self.seed, self._segments, which, keys)
             return
@@ -500,7 +504,7 @@ class StreamingPlanner:
 
     def _all_prepared(self, script: Script, which: range) -> bool:
         """Whether the gestures of ``script.segments[i]``, ``i`` in ``which``, are cached."""
-        from .gesture import _cache_slot
+        from .gesture import is_prepared
         from .pipeline import gesture_jobs
 
         try:
@@ -508,11 +512,8 @@ class StreamingPlanner:
                                 first_segment=self._segments, segments=which)
         except WavesyncError:
             return False
-        for clip, style, style_seed, raw, retime in jobs:
-            cache, key, _ = _cache_slot(clip, style, self.robot, style_seed, raw, True, retime)
-            if cache is None or key not in cache:
-                return False
-        return True
+        return all(is_prepared(clip, style, self.robot, seed=style_seed, raw=raw, retime=retime)
+                   for clip, style, style_seed, raw, retime in jobs)
 
     def _self_distance(self, q: np.ndarray) -> float:
         """The audit's smallest self-distance [m] of ``q``, half of it in the look-ahead
@@ -538,12 +539,11 @@ class StreamingPlanner:
         preparing for the group are waited for while this thread prepares the rest."""
         helper = self._helper()
         if helper is not None:
-            keys = {(self._token, *_gesture_key(script.segments, j)) for j, seg in enumerate(script.segments)
-                    if seg.action}
+            group = script.segments
+            keys = {self._key(group, j) for j, seg in enumerate(group) if seg.action}
             if helper.before_commit(keys):
                 coming = helper.coming()
-                mine = [j for j in range(len(script.segments))
-                        if script.segments[j].action and (self._token, *_gesture_key(script.segments, j)) not in coming]
+                mine = [j for j, seg in enumerate(group) if seg.action and self._key(group, j) not in coming]
                 try:
                     if mine:
                         prepare_gestures(script, self.robot, self.library, mode=self.mode, seed=self.seed,
@@ -675,11 +675,6 @@ def shared_compose_cache(robot: Robot, *, jerk: bool) -> ComposeCache:
     if key not in _COMPOSE_CACHES:
         _COMPOSE_CACHES[key] = ComposeCache()
     return _COMPOSE_CACHES[key]
-
-
-def _gesture_key(segments, j: int) -> tuple:
-    """What names segment ``j``'s gesture within its group: (index, action, emotion)."""
-    return j, segments[j].action, segments[j].emotion
 
 
 def _shift_word(w: WordTiming, dt: float) -> WordTiming:
