@@ -3,7 +3,7 @@
     python examples/audit_library.py [OUT_DIR] [--library DIR] [--robot g1] [--all-emotions]
 
 Every clip is checked as the scheduler would play it: prepared with the same function
-as the pipeline (``wavesync_motion.gesture.prepare``), at the identity style and at
+as the pipeline (``wavesync_motion.gestures.preparation.prepare``), at the identity style and at
 the largest amplitude (``--all-emotions``: also at the corners of every emotion's
 ranges), at its nominal duration and at the shortest duration the scheduler may give
 it. Writes ``OUT_DIR/audit.json`` (default: a temporary folder); exit code 1 when any
@@ -17,9 +17,9 @@ import sys
 import tempfile
 from pathlib import Path
 
-from wavesync_motion import audit
-from wavesync_motion.library import default_folder
-from wavesync_motion.robot import Robot
+from wavesync_motion.checks import audit
+from wavesync_motion.gestures.library import default_folder
+from wavesync_motion.robot_model.robot import Robot
 
 
 def main(argv: list[str]) -> int:

@@ -22,20 +22,20 @@ def pytest_report_header(config):
 
 @pytest.fixture(scope="session")
 def g1():
-    from wavesync_motion.robot import Robot
+    from wavesync_motion.robot_model.robot import Robot
 
     return Robot.load("g1")
 
 
 @pytest.fixture(scope="session")
 def talos():
-    from wavesync_motion.robot import Robot
+    from wavesync_motion.robot_model.robot import Robot
 
     return Robot.load("talos")
 
 
 @pytest.fixture(scope="session")
 def g1_retargeter(g1):
-    from wavesync_motion.retargeting import Retargeter, RetargetOptions
+    from wavesync_motion.mocap.retargeting import Retargeter, RetargetOptions
 
     return Retargeter(g1, RetargetOptions(self_collision=True))

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wavesync_motion.robot import (
+from wavesync_motion.robot_model.robot import (
     DROP_NEUTRAL_CLEARANCE,
     PAIRS_FILE_FORMAT,
     SHIPPED_PAIRS_FOLDER,
@@ -92,7 +92,7 @@ def _near(curation: CollisionCuration):
 
 
 def test_the_dropped_pair_is_reported_with_its_distance_and_the_asymmetry_warned(twin, caplog):
-    with caplog.at_level(logging.INFO, logger="wavesync_motion.robot"):
+    with caplog.at_level(logging.INFO, logger="wavesync_motion.robot_model.robot"):
         curation = curate_collision_pairs(twin)
     near = _near(curation)
     assert set(near) == {("left_forearm", "left_thigh")}
@@ -197,7 +197,7 @@ def _clip_with_failures(tmp_path, g1, monkeypatch):
     """A robot-space clip 3 frames above a position limit, with a one-frame 0.4 rad
     jump on 12 joints (velocity spikes) and 96 penetrating frames in 24 runs of 4
     (self-collision distances planted)."""
-    from wavesync_motion import audit
+    from wavesync_motion.checks import audit
 
     n = 200
     q = np.tile(np.asarray(g1.neutral), (n, 1))
@@ -218,7 +218,8 @@ def _clip_with_failures(tmp_path, g1, monkeypatch):
 
 
 def test_audit_counts_failed_checks_with_the_frames_they_affect(tmp_path, g1, monkeypatch, capsys):
-    from wavesync_motion import audit
+    from wavesync_motion.checks import audit
+    from wavesync_motion.cli import audit as audit_cli
 
     path = _clip_with_failures(tmp_path, g1, monkeypatch)
     res = audit.audit(path, "g1")
@@ -231,7 +232,7 @@ def test_audit_counts_failed_checks_with_the_frames_they_affect(tmp_path, g1, mo
     pen = [e for e in res["excursions"] if e.kind == "penetration"]
     assert len(pen) == 24 and all(e.last_frame - e.first_frame == 3 for e in pen)   # runs, not frames
 
-    assert audit.main([str(path), "--robot", "g1"]) == 1
+    assert audit_cli.main([str(path), "--robot", "g1"]) == 1
     out = capsys.readouterr().out.splitlines()
     assert len(out) <= audit.SCREEN_LINES
     last = out[-1]
@@ -239,14 +240,14 @@ def test_audit_counts_failed_checks_with_the_frames_they_affect(tmp_path, g1, mo
     assert "position_margin_rad (3 frame(s))" in last and "self_distance_m (96 frame(s))" in last
     assert any("more run(s)" in line and "--all" in line for line in out)
 
-    assert audit.main([str(path), "--robot", "g1", "--all"]) == 1
+    assert audit_cli.main([str(path), "--robot", "g1", "--all"]) == 1
     full = capsys.readouterr().out.splitlines()
     assert len(full) > len(out) and not any("more run(s)" in line for line in full)
     assert sum("penetration" in line for line in full) == 24
 
 
 def test_audit_table_keeps_one_screen_worst_first():
-    from wavesync_motion import audit
+    from wavesync_motion.checks import audit
 
     findings = [audit.Finding(f"clip{i}", "identity", f"check{k}", 0.5, 1.0, audit.OK)
                 for i in range(30) for k in range(14)]
@@ -266,14 +267,14 @@ def test_audit_table_keeps_one_screen_worst_first():
 @pytest.fixture(scope="module")
 def g1_without_beat_and_our(g1):
     """The shipped G1 library minus ``beat`` (its only beat) and ``our`` (a deictic)."""
-    from wavesync_motion.library import GestureLibrary
+    from wavesync_motion.gestures.library import GestureLibrary
 
     shipped = GestureLibrary.default("g1")
     return GestureLibrary(g1, [c for c in shipped if c.label not in ("beat", "our")])
 
 
 def test_find_falls_back_within_type_or_to_no_gesture(g1_without_beat_and_our):
-    from wavesync_motion.library import GestureLibrary
+    from wavesync_motion.gestures.library import GestureLibrary
 
     lib = g1_without_beat_and_our
     assert lib.default_label is None                       # no beat: no default, not an iconic

@@ -15,8 +15,14 @@ import pytest
 from wavesync_motion import _paths
 from wavesync_motion._errors import InputError, ProfileError
 from wavesync_motion.cli import main
-from wavesync_motion.library import build_command, default_folder
-from wavesync_motion.robot import Robot, build_collision_model, resolve_mesh, urdf_meshes, urdf_with_resolved_meshes
+from wavesync_motion.gestures.library import build_command, default_folder
+from wavesync_motion.robot_model.robot import (
+    Robot,
+    build_collision_model,
+    resolve_mesh,
+    urdf_meshes,
+    urdf_with_resolved_meshes,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMOS = ROOT / "retarget" / "demos"
@@ -192,7 +198,7 @@ def test_a_missing_mesh_is_one_line_naming_the_urdf_link_and_path(tmp_path, capf
             call()
         msg = str(err.value)
         assert msg.startswith(f"{urdf}: link ") and "./meshes/" in msg and "not found" in msg and "\n" not in msg
-    from wavesync_motion.preview import preview_visuals
+    from wavesync_motion.outputs.preview import preview_visuals
 
     with pytest.raises(ProfileError) as err:
         preview_visuals(robot, cache_dir=tmp_path / "cache")
@@ -218,7 +224,7 @@ def test_relative_meshes_through_retarget_and_preview(tmp_path, capfd):
     assert main(["retarget", str(DEMOS / "beat.npz"), "--robot", str(profile), "--out", str(out)]) == 0, \
         capfd.readouterr().err
     assert out.is_file()
-    from wavesync_motion.preview import preview_visuals
+    from wavesync_motion.outputs.preview import preview_visuals
 
     visuals = preview_visuals(robot)
     assert len([v for v in visuals if v.kind == "mesh"]) == len(preview_visuals(Robot.load("g1")))

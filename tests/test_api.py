@@ -31,7 +31,7 @@ def test_exported_functions_are_not_shadowed_by_submodules():
 
     modules = {m.name for m in pkgutil.iter_modules(wavesync_motion.__path__)}
     assert not modules & set(wavesync_motion.__all__)
-    importlib.import_module("wavesync_motion.dialogue")
+    importlib.import_module("wavesync_motion.pipeline.say")
     assert callable(wavesync_motion.say) and not isinstance(wavesync_motion.say, type(wavesync_motion))
 
 

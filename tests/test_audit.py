@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wavesync_motion import audit
+from wavesync_motion.checks import audit
+from wavesync_motion.cli import audit as audit_cli
 
 #: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
 pytestmark = pytest.mark.numerics
@@ -26,8 +27,8 @@ def _raise_motion(robot, amplitude: float = -0.6, n: int = 61) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def clip(g1):
-    from wavesync_motion.library import GestureLibrary
-    from wavesync_motion.retargeting import RobotMotion
+    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.mocap.retargeting import RobotMotion
 
     lib = GestureLibrary(g1)
     return lib.add_robot_clip(RobotMotion(g1.joint_names, _raise_motion(g1), FPS),
@@ -43,7 +44,7 @@ def _write_clip(path: Path, robot, q: np.ndarray) -> Path:
 
 def test_clean_robot_clip_passes(tmp_path, g1, capsys):
     p = _write_clip(tmp_path / "ok.npz", g1, _raise_motion(g1))
-    assert audit.main([str(p), "--no-collisions"]) == 0
+    assert audit_cli.main([str(p), "--no-collisions"]) == 0
     assert "no limit excursions" in capsys.readouterr().out
 
 
@@ -60,7 +61,7 @@ def test_planted_position_and_velocity_excursions_by_joint_and_frame(tmp_path, g
     assert {e.first_frame for e in vel} <= {19, 22}          # the jumps in and out of the plateau
     assert res["violations"] > 0
     out_json = tmp_path / "bad.json"
-    assert audit.main([str(p), "--no-collisions", "--json", str(out_json)]) == 1
+    assert audit_cli.main([str(p), "--no-collisions", "--json", str(out_json)]) == 1
     assert "left_elbow_joint" in capsys.readouterr().out
     data = json.loads(out_json.read_text())
     assert not data["ok"] and any(e["kind"] == "above_upper" for e in data["excursions"])
@@ -78,7 +79,7 @@ def test_library_clip_at_every_style_case_passes(clip):
 
 
 def test_library_clip_too_fast_is_caught(clip, g1, tmp_path):
-    from wavesync_motion.library import Clip
+    from wavesync_motion.gestures.library import Clip
 
     data = copy.deepcopy(dict(clip.to_dict()))
     fast = 0.05 * data["nominal_duration_s"]                  # far below the TOPP-RA minimum
@@ -95,11 +96,11 @@ def test_library_clip_too_fast_is_caught(clip, g1, tmp_path):
     # the same through the command line, on a clip file
     path = tmp_path / "raise.json"
     path.write_text(json.dumps(data))
-    assert audit.main([str(path), "--robot", "g1", "--no-emotions", "--no-collisions"]) == 1
+    assert audit_cli.main([str(path), "--robot", "g1", "--no-emotions", "--no-collisions"]) == 1
 
 
 def test_stale_topp_minimum_is_caught(clip, g1):
-    from wavesync_motion.library import Clip
+    from wavesync_motion.gestures.library import Clip
 
     data = copy.deepcopy(dict(clip.to_dict()))
     data["topp_min_duration_s"] = 0.5 * data["topp_min_duration_s"]
@@ -110,7 +111,7 @@ def test_stale_topp_minimum_is_caught(clip, g1):
 # ----------------------------------------------------------------- schedules
 
 def _plan(mode: str = "full"):
-    from wavesync_motion.wavefront import GestureRequest, SchedulerParams, Word, schedule
+    from wavesync_motion.planning.wavefront import GestureRequest, SchedulerParams, Word, schedule
 
     words = [Word(0.0, 0.35, 1.0, 0), Word(0.35, 0.7, 0.4, 0), Word(0.85, 1.2, 1.0, 1), Word(1.2, 1.55, 0.2, 1)]
     gestures = [GestureRequest(0, 2.0, 0.5, 0.9, (0, 0), "raise"), GestureRequest(1, 2.0, 0.45, 1.1, (2, 2), "raise")]
@@ -133,7 +134,7 @@ def test_clean_schedule_output_passes(tmp_path, g1):
     assert res["kind"] == "schedule"
     assert res["violations"] == 0, [f for f in res["findings"] if f.violated]
     assert any(f.check == "crossover_height" for f in res["findings"])
-    assert audit.main([str(out), "--no-collisions"]) == 0
+    assert audit_cli.main([str(out), "--no-collisions"]) == 0
 
 
 def test_planted_schedule_violations_are_caught(tmp_path, g1):
@@ -165,12 +166,12 @@ def test_no_wavefront_crossover_breaks_are_ablation_not_violation(tmp_path, g1):
 
 def test_plots_are_written(tmp_path, g1):
     p = _write_clip(tmp_path / "ok.npz", g1, _raise_motion(g1))
-    assert audit.main([str(p), "--no-collisions", "--plots", str(tmp_path / "plots")]) == 0
+    assert audit_cli.main([str(p), "--no-collisions", "--plots", str(tmp_path / "plots")]) == 0
     assert (tmp_path / "plots" / "ok.png").stat().st_size > 1000
 
 
 def test_bad_target_exit_code_2(tmp_path):
-    assert audit.main([str(tmp_path / "nothing.txt")]) == 2
+    assert audit_cli.main([str(tmp_path / "nothing.txt")]) == 2
 
 
 def test_wavesync_audit_and_evaluate_commands(tmp_path, capsys):

@@ -1,12 +1,12 @@
 """The self-collision queries skip pairs by motion bounds, and still return the
-brute-force minimum bit for bit (wavesync_motion.broadphase, feasibility)."""
+brute-force minimum bit for bit (wavesync_motion.robot_model.broadphase, feasibility)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from wavesync_motion import feasibility
-from wavesync_motion.feasibility import self_collision_distances
+from wavesync_motion.checks import feasibility
+from wavesync_motion.checks.feasibility import self_collision_distances
 
 
 def _brute(robot, q):

@@ -19,8 +19,8 @@ import pytest
 
 from wavesync_motion import Robot, load_amass
 from wavesync_motion._paths import project_root
-from wavesync_motion.retargeting import Retargeter
-from wavesync_motion.robot import box_as_convex, build_collision_model
+from wavesync_motion.mocap.retargeting import Retargeter
+from wavesync_motion.robot_model.robot import box_as_convex, build_collision_model
 
 ROBOT = "baxter"                      # ten boxes (its grippers) among its collision geometry
 CLIP = "retarget/demos/our.npz"       # its hands work near the body: the IK sees the boxes
@@ -31,10 +31,10 @@ _RETARGET = textwrap.dedent("""
     import sys
     import numpy as np
     from wavesync_motion import Robot, load_amass
-    from wavesync_motion.retargeting import Retargeter
+    from wavesync_motion.mocap.retargeting import Retargeter
     robot = Robot.load({robot!r})
     if {history!r}:
-        from wavesync_motion.feasibility import self_collision_distances
+        from wavesync_motion.checks.feasibility import self_collision_distances
         self_collision_distances(robot, robot.neutral[None])
     q = Retargeter(robot).retarget(load_amass({clip!r}))[0].q
     sys.stdout.write(np.ascontiguousarray(q).tobytes().hex())
@@ -65,7 +65,7 @@ def baxter():
 
 def test_query_then_retarget_equals_a_fresh_process(baxter):
     """Self-distance query, box query, then a new Retargeter: the fresh processes' bytes."""
-    from wavesync_motion.feasibility import self_collision_distances
+    from wavesync_motion.checks.feasibility import self_collision_distances
 
     self_collision_distances(baxter, baxter.neutral[None])
     _box_query_along_an_axis()

@@ -7,7 +7,9 @@ import numpy as np
 import pytest
 
 from wavesync_motion._errors import InfeasibleGesture
-from wavesync_motion.compose import (
+from wavesync_motion.checks.feasibility import check_limits, uniform_scaling_min_duration
+from wavesync_motion.gestures.dmp import DMP, Modulation, max_amplitude
+from wavesync_motion.planning.compose import (
     Blend,
     ComposeParams,
     DMPMotion,
@@ -19,9 +21,7 @@ from wavesync_motion.compose import (
     compose,
     quintic_blend,
 )
-from wavesync_motion.dmp import DMP, Modulation, max_amplitude
-from wavesync_motion.feasibility import check_limits, uniform_scaling_min_duration
-from wavesync_motion.wavefront import GestureRequest, SchedulerParams, Word, schedule
+from wavesync_motion.planning.wavefront import GestureRequest, SchedulerParams, Word, schedule
 
 #: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
 pytestmark = pytest.mark.numerics

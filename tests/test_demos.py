@@ -16,7 +16,7 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 from wavesync_motion._errors import InputError
-from wavesync_motion.smpl import JOINT_INDEX, default_skeleton, forward_kinematics, load_amass
+from wavesync_motion.mocap.smpl import JOINT_INDEX, default_skeleton, forward_kinematics, load_amass
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 DEMOS_DIR = PROJECT_ROOT / "retarget" / "demos"

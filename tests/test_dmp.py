@@ -1,4 +1,4 @@
-"""Tests of wavesync_motion.dmp: reproduction, exact tau scaling, Eq. 5, style ops, limits."""
+"""Tests of wavesync_motion.gestures.dmp: reproduction, exact tau scaling, Eq. 5, style ops, limits."""
 from __future__ import annotations
 
 import json
@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wavesync_motion import InfeasibleGesture, InputError
-from wavesync_motion.dmp import (
+from wavesync_motion.checks.feasibility import position_report
+from wavesync_motion.gestures.dmp import (
     ANTICIPATION_HALF_WIDTH,
     DMP,
     OFFSET_RAMP_FRACTION,
@@ -19,7 +20,6 @@ from wavesync_motion.dmp import (
     _basis,
     max_amplitude,
 )
-from wavesync_motion.feasibility import position_report
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 from bench_dmp import gesture_clip  # noqa: E402  (the benchmark's clip is the test's clip)
@@ -326,7 +326,7 @@ def test_fit_rejects_bad_input():
 def test_basis_responses_on_a_grid_are_kept_and_are_the_computed_ones(clip):
     """A grid asked for again is answered from the basis's cache (the same read-only
     array), equal to computing it; short queries and many grids stay bounded."""
-    from wavesync_motion import dmp as dmp_mod
+    from wavesync_motion.gestures import dmp as dmp_mod
 
     Y, dt, _ = clip
     basis = DMP.fit(Y, dt, n_basis=40)._basis

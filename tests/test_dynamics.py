@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from wavesync_motion._errors import InfeasibleGesture, ProfileError
-from wavesync_motion.dynamics import sampled_derivatives
-from wavesync_motion.robot import Robot, RobotProfile
+from wavesync_motion.robot_model.dynamics import sampled_derivatives
+from wavesync_motion.robot_model.robot import Robot, RobotProfile
 
 #: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
 pytestmark = pytest.mark.numerics
@@ -111,7 +111,7 @@ def test_g1_gravity_torques_match_pinocchio(g1):
 def test_reduced_model_gives_the_full_models_torques(name):
     """RNEA runs on the model reduced to the controlled joints (the locked ones merged
     into their parents); moving and held still, its torques are the full model's."""
-    from wavesync_motion.dynamics import TorqueModel
+    from wavesync_motion.robot_model.dynamics import TorqueModel
 
     robot = Robot.load(name)
     model = TorqueModel(robot)
@@ -139,7 +139,7 @@ def test_report_names_the_joint_and_time_of_the_peak(tmp_path):
 
 
 def test_topp_ra_slows_a_path_until_its_torques_fit(tmp_path):
-    from wavesync_motion.feasibility import topp_min_duration
+    from wavesync_motion.checks.feasibility import topp_min_duration
 
     s = np.linspace(0.0, 1.0, 60)[:, None]
     path = np.hstack([-1.2 + 2.4 * s, 0.8 * np.sin(np.pi * s)])           # a sweep of both joints
@@ -155,7 +155,7 @@ def test_topp_ra_slows_a_path_until_its_torques_fit(tmp_path):
     import toppra.algorithm as algo
     import toppra.constraint as constraint
 
-    from wavesync_motion.feasibility import _torque_constraint, hold_free_parameter
+    from wavesync_motion.checks.feasibility import _torque_constraint, hold_free_parameter
 
     qk, ss = hold_free_parameter(path)
     inst = algo.TOPPRA([constraint.JointVelocityConstraint(np.column_stack([-0.8 * v, 0.8 * v])),
@@ -170,7 +170,7 @@ def test_topp_ra_slows_a_path_until_its_torques_fit(tmp_path):
 
 
 def test_gravity_beyond_the_limit_is_refused_with_the_joint(tmp_path):
-    from wavesync_motion.feasibility import topp_min_duration
+    from wavesync_motion.checks.feasibility import topp_min_duration
 
     r = _two_link(tmp_path, 4.0, "[limits.effort]\ndefault = 2.0\n")    # the arm cannot hold itself out
     path = np.column_stack([np.linspace(-0.2, 0.2, 30), np.zeros(30)])
@@ -197,14 +197,15 @@ def _raise_motion(robot, n: int = 61) -> np.ndarray:
 
 
 def test_planted_over_torque_clip_fails_the_audit(tmp_path, g1, capsys):
-    from wavesync_motion import audit
+    from wavesync_motion.checks import audit
+    from wavesync_motion.cli import audit as audit_cli
 
     weak = _tiny_effort_g1(tmp_path, 1.0)          # above the neutral pose's 0.44 N·m, below a raised arm's
     clip = tmp_path / "raise.npz"
     np.savez(clip, joint_names=np.array(g1.joint_names), q=_raise_motion(g1), fps=np.float64(30.0))
-    assert audit.main([str(clip), "--robot", "g1", "--no-collisions"]) == 0
+    assert audit_cli.main([str(clip), "--robot", "g1", "--no-collisions"]) == 0
     capsys.readouterr()
-    assert audit.main([str(clip), "--robot", str(weak.profile.path), "--no-collisions"]) == 1
+    assert audit_cli.main([str(clip), "--robot", str(weak.profile.path), "--no-collisions"]) == 1
     out = capsys.readouterr().out
     assert "torque_ratio" in out and "1 violation(s)" in out
     res = audit.audit(clip, str(weak.profile.path), collisions=False)
@@ -213,12 +214,12 @@ def test_planted_over_torque_clip_fails_the_audit(tmp_path, g1, capsys):
 
 
 def test_planted_over_torque_is_refused_by_the_library_and_the_composer(tmp_path, g1):
-    from wavesync_motion.compose import InfeasibleTrajectory, JointLimits, compose
-    from wavesync_motion.gesture import prepare
-    from wavesync_motion.library import DemoRejected, GestureLibrary
-    from wavesync_motion.retargeting import RobotMotion
-    from wavesync_motion.wavefront import GestureRequest, schedule
-    from wavesync_motion.words import Word
+    from wavesync_motion.gestures.library import DemoRejected, GestureLibrary
+    from wavesync_motion.gestures.preparation import prepare
+    from wavesync_motion.mocap.retargeting import RobotMotion
+    from wavesync_motion.planning.compose import InfeasibleTrajectory, JointLimits, compose
+    from wavesync_motion.planning.wavefront import GestureRequest, schedule
+    from wavesync_motion.speech.words import Word
 
     weak = _tiny_effort_g1(tmp_path, 1.0)
     motion = RobotMotion(g1.joint_names, _raise_motion(g1), 30.0)
@@ -248,7 +249,7 @@ def test_blends_are_slowed_until_their_torques_fit(tmp_path, jerk):
     unenforced."""
     from dataclasses import replace
 
-    from wavesync_motion.compose import (
+    from wavesync_motion.planning.compose import (
         BLEND_LIMIT_FRACTION,
         ComposeParams,
         JointLimits,
@@ -288,8 +289,9 @@ def test_enforcement_can_be_turned_off_in_the_profile(tmp_path):
 def test_fluent_g1_scene_stays_within_the_effort_limits(g1):
     """The lead-in of the casual scene accelerated the shoulder past its 25 N·m; the
     composer now slows that blend."""
+    from wavesync_motion.pipeline.plan.plan import load_library
+
     from wavesync_motion import Script, plan_dialogue
-    from wavesync_motion.pipeline import load_library
     from wavesync_motion.speech import synthesize
 
     g1_library = load_library(g1)

@@ -5,7 +5,7 @@ import json
 
 import pytest
 
-from wavesync_motion import evaluation as evaluate
+from wavesync_motion.checks import evaluation as evaluate
 
 
 @pytest.fixture(scope="module")

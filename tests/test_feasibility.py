@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from wavesync_motion._errors import InfeasibleGesture, InputError
-from wavesync_motion.feasibility import (
+from wavesync_motion.checks.feasibility import (
     STATIC_PATH_TOL_RAD,
     ToppraError,
     check_limits,

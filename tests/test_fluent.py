@@ -8,18 +8,18 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from wavesync_motion.pipeline.plan.plan import load_library, plan_dialogue
 
-from wavesync_motion.compose import JointLimits
-from wavesync_motion.feasibility import check_limits
-from wavesync_motion.gesture import _direction, prepare
-from wavesync_motion.jerkmove import RUCKIG_LIMIT_FRACTION, JerkLimitedMove, jerk_limited_move
-from wavesync_motion.pipeline import load_library, plan_dialogue
-from wavesync_motion.retiming import RetimedMotion, retime
-from wavesync_motion.script import Script
+from wavesync_motion.checks.feasibility import check_limits
+from wavesync_motion.gestures.preparation import _direction, prepare
+from wavesync_motion.gestures.retiming import RetimedMotion, retime
+from wavesync_motion.planning.compose import JointLimits
+from wavesync_motion.planning.jerkmove import RUCKIG_LIMIT_FRACTION, JerkLimitedMove, jerk_limited_move
+from wavesync_motion.planning.wavefront import GestureRequest, SchedulerParams, schedule
+from wavesync_motion.scripting.script import Script
 from wavesync_motion.speech import Timings
 from wavesync_motion.speech.prosody import intensity
-from wavesync_motion.wavefront import GestureRequest, SchedulerParams, schedule
-from wavesync_motion.words import Word
+from wavesync_motion.speech.words import Word
 
 LABELS = ("hello", "welcome", "stop", "point", "think", "you", "big", "small", "present", "wait")
 

@@ -11,15 +11,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from wavesync_motion.pipeline.plan.say import OUTPUT_FILES
 
 from wavesync_motion import _io
 from wavesync_motion._errors import InputError, OutputError, ProfileError
 from wavesync_motion.cli import EXIT_IO_ERROR, main
-from wavesync_motion.dialogue import OUTPUT_FILES
-from wavesync_motion.library import GestureLibrary
-from wavesync_motion.preview import embed, export_html
-from wavesync_motion.robot import Robot
-from wavesync_motion.trajectory import Trajectory
+from wavesync_motion.gestures.library import GestureLibrary
+from wavesync_motion.outputs.preview import embed, export_html
+from wavesync_motion.planning.trajectory import Trajectory
+from wavesync_motion.robot_model.robot import Robot
 
 ROOT = Path(__file__).resolve().parents[1]
 TEXT = "Hello there, please stop."

@@ -1,17 +1,17 @@
-"""numpy's batched forward kinematics agrees with Pinocchio's (wavesync_motion.kinematics)."""
+"""numpy's batched forward kinematics agrees with Pinocchio's (wavesync_motion.robot_model.kinematics)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from wavesync_motion.kinematics import joint_placements
+from wavesync_motion.robot_model.kinematics import joint_placements
 
 
 @pytest.mark.parametrize("name", ["g1", "talos", "icub"])      # iCub: unaligned revolute joints
 def test_joint_placements_match_pinocchio(name):
     import pinocchio as pin
 
-    from wavesync_motion.robot import Robot
+    from wavesync_motion.robot_model.robot import Robot
 
     robot = Robot.load(name)
     model, data = robot.model, robot.model.createData()

@@ -13,8 +13,8 @@ import pytest
 
 from wavesync_motion import _paths
 from wavesync_motion._errors import InputError
-from wavesync_motion.feasibility import ToppraFailure
-from wavesync_motion.library import (
+from wavesync_motion.checks.feasibility import ToppraFailure
+from wavesync_motion.gestures.library import (
     MANIFEST,
     Clip,
     DemoRejected,
@@ -29,8 +29,8 @@ from wavesync_motion.library import (
     retrieval_key,
     stale_message,
 )
-from wavesync_motion.retargeting import RobotMotion
-from wavesync_motion.style import EMOTION_RANGES, Style
+from wavesync_motion.gestures.style import EMOTION_RANGES, Style
+from wavesync_motion.mocap.retargeting import RobotMotion
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMOS = _paths.data_dir("retarget") / "demos"
@@ -75,7 +75,7 @@ def test_find_falls_through_label_synonym_tag_fallback(g1_library, word, label, 
 
 
 def test_fallback_is_logged_and_get_is_exact(g1_library, caplog):
-    with caplog.at_level(logging.INFO, logger="wavesync_motion.library"):
+    with caplog.at_level(logging.INFO, logger="wavesync_motion.gestures.library"):
         g1_library.find("quantum chromodynamics")
     assert "no gesture for 'quantum chromodynamics'" in caplog.text
     assert g1_library.get("hello").label == "hello"
@@ -170,7 +170,7 @@ def test_every_clip_reproduces_its_demonstration_within_1_percent(g1_library, ta
     """Recomputed from the stored DMP (at the nominal duration, tau maps time exactly)
     against the stored keyframes: RMS error <= 1% of each joint's range of motion
     (at least MIN_RANGE_OF_MOTION, for joints the demonstration holds still)."""
-    from wavesync_motion.dmp import MIN_RANGE_OF_MOTION
+    from wavesync_motion.gestures.dmp import MIN_RANGE_OF_MOTION
 
     for lib in (g1_library, talos_library):
         for clip in lib:
@@ -275,7 +275,7 @@ def test_build_rejects_each_bad_demonstration_kind(tmp_path):
 
 
 def test_unreachable_and_infeasible_are_rejected(g1, g1_retargeter, monkeypatch):
-    import wavesync_motion.library as library
+    import wavesync_motion.gestures.library as library
 
     demo = DEMOS / "beat.npz"
     monkeypatch.setattr(library, "UNREACHABLE_HAND_ERROR_FRACTION", 0.01)   # 4 mm on the G1
@@ -287,7 +287,7 @@ def test_unreachable_and_infeasible_are_rejected(g1, g1_retargeter, monkeypatch)
     def no_topp(*args, label="gesture", **kwargs):
         raise ToppraFailure(label, "FailUncontrollable", "test")
 
-    import wavesync_motion.gesture as gesture
+    import wavesync_motion.gestures.preparation as gesture
 
     monkeypatch.setattr(gesture, "topp_min_duration", no_topp)
     with pytest.raises(DemoRejected, match="infeasible under g1's limits: TOPP-RA returned FailUncontrollable") as err:
@@ -413,7 +413,7 @@ def test_a_changed_demonstration_makes_the_library_stale(tmp_path, g1, g1_retarg
     with np.load(demos / "beat.npz") as z:
         data = {k: z[k] for k in z.files}
     data["poses"] = data["poses"].copy()
-    from wavesync_motion.smpl import JOINT_INDEX
+    from wavesync_motion.mocap.smpl import JOINT_INDEX
 
     elbow = 3 * JOINT_INDEX["right_elbow"]
     data["poses"][10:20, elbow:elbow + 3] += 0.2     # the right elbow's keyframes move
@@ -441,7 +441,7 @@ def test_a_changed_demonstration_makes_the_library_stale(tmp_path, g1, g1_retarg
 
 
 def test_staleness_sees_the_build_version_and_the_settings(tmp_path, g1, monkeypatch):
-    import wavesync_motion.library as library
+    import wavesync_motion.gestures.library as library
 
     folder = tmp_path / "lib"
     shutil.copytree(LIBRARY / "g1", folder)
@@ -514,7 +514,7 @@ def test_malformed_manifest_is_a_clear_error(g1_library, tmp_path, damage, field
 
 
 def test_a_clip_whose_dmp_cuts_into_the_body_is_rejected(g1, g1_retargeter, monkeypatch):
-    import wavesync_motion.feasibility as feasibility
+    import wavesync_motion.checks.feasibility as feasibility
 
     real = feasibility.self_collision_distances
     frames = int(np.load(DEMOS / "beat.npz")["poses"].shape[0])

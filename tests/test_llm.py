@@ -11,10 +11,10 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
 
-from wavesync_motion import llm as llm_mod
 from wavesync_motion._errors import InputError
 from wavesync_motion.cli import main
-from wavesync_motion.llm import LLMConfig, LLMError, script_from_llm
+from wavesync_motion.scripting import llm as llm_mod
+from wavesync_motion.scripting.llm import LLMConfig, LLMError, script_from_llm
 
 TEXT = "Hello everyone, welcome to our lab."
 GOOD = {"sequence": [
@@ -470,7 +470,7 @@ def test_cli_timeout_is_validated(monkeypatch, capsys):
 
 # --- streaming (server-sent events, a line-delimited script) ---------------------------------------------
 
-from wavesync_motion.llm import stream_script_from_llm  # noqa: E402
+from wavesync_motion.scripting.llm import stream_script_from_llm  # noqa: E402
 
 #: pause between two streamed tokens [s] (a local model on CPU: 10-50 tokens/s)
 TOKEN_DELAY_S = 0.005
@@ -601,8 +601,9 @@ def test_stream_deadline_and_unreachable(sse):
 
 
 def test_streamed_segments_feed_the_planner(sse, g1):
-    from wavesync_motion.pipeline import load_library
-    from wavesync_motion.streaming import StreamingPlanner
+    from wavesync_motion.pipeline.plan.plan import load_library
+
+    from wavesync_motion.live.streaming import StreamingPlanner
 
     library = load_library(g1)
     srv = sse(LINES)

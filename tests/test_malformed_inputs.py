@@ -22,8 +22,8 @@ from wavesync_motion import _paths
 from wavesync_motion._errors import InputError, ProfileError
 from wavesync_motion._io import parse_json, write_npz_atomic
 from wavesync_motion.cli import main
-from wavesync_motion.robot import Robot, build_collision_model
-from wavesync_motion.smpl import FRAME_RATE_RANGE_HZ
+from wavesync_motion.mocap.smpl import FRAME_RATE_RANGE_HZ
+from wavesync_motion.robot_model.robot import Robot, build_collision_model
 from wavesync_motion.speech import SAMPLE_RATE_RANGE_HZ, read_wav
 
 SCENE = _paths.data_dir("scenarios") / "s1_greeting.json"
@@ -242,7 +242,7 @@ def test_build_without_demonstrations_writes_nothing(tmp_path, capsys):
 
 
 def test_an_empty_library_is_never_saved_or_loaded(tmp_path, g1):
-    from wavesync_motion.library import MANIFEST, GestureLibrary
+    from wavesync_motion.gestures.library import MANIFEST, GestureLibrary
 
     with pytest.raises(InputError, match="clips: the g1 library has no clips; nothing written"):
         GestureLibrary(g1).save(tmp_path / "lib")

@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wavesync_motion import InputError
-from wavesync_motion.metrics import (
+from wavesync_motion.checks.metrics import (
     ScenarioScores,
     consensus,
     energy_prominence,

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from wavesync_motion.pipeline.plan.plan import load_library, plan_dialogue
 
-from wavesync_motion.feasibility import check_limits, self_collision_distances
-from wavesync_motion.pipeline import load_library, plan_dialogue
-from wavesync_motion.script import Script
+from wavesync_motion.checks.feasibility import check_limits, self_collision_distances
+from wavesync_motion.scripting.script import Script
 from wavesync_motion.speech import read_wav, synthesize
 from wavesync_motion.speech.prosody import INTENSITY_STEP_S, intensity
 
@@ -133,7 +133,7 @@ def test_ablations_write_feasible_trajectories(mode, g1, g1_library, speeches):
 
 
 def test_failed_write_leaves_nothing(tmp_path, monkeypatch, g1, g1_library, speeches):
-    import wavesync_motion.plots as plots
+    import wavesync_motion.outputs.plots as plots
 
     script, sp = speeches["s5_thinking"]
     res = plan_dialogue(script, sp.timings, g1, g1_library)
@@ -159,7 +159,7 @@ def _brute_force_min_distance(robot, q: np.ndarray) -> float:
     import coal
     import pinocchio as pin
 
-    from wavesync_motion.robot import build_collision_model
+    from wavesync_motion.robot_model.robot import build_collision_model
 
     geom = build_collision_model(robot)
     data, gdata = robot.model.createData(), pin.GeometryData(geom)
@@ -238,8 +238,9 @@ def test_blends_keep_clear_of_the_body(mode, alignment, g1, g1_library, speeches
 
 
 def test_compose_checks_blends_with_the_clearance_function(g1, g1_library, speeches, monkeypatch):
-    import wavesync_motion.pipeline as pipeline
-    from wavesync_motion import compose as compose_mod
+    import wavesync_motion.pipeline.plan.plan as pipeline
+
+    from wavesync_motion.planning import compose as compose_mod
 
     script, sp = speeches["s2_casual"]
     seen = []

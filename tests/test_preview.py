@@ -19,7 +19,7 @@ import pytest
 
 from wavesync_motion import InputError
 from wavesync_motion.cli import main
-from wavesync_motion.preview import (
+from wavesync_motion.outputs.preview import (
     DEFAULT_MAX_FACES,
     Trajectory,
     _quat_xyzw,
@@ -134,7 +134,7 @@ def test_visuals_are_placed_as_pinocchio_places_them(name):
     """Our URDF reading against pin.buildGeomFromUrdf (which loads the full meshes)."""
     import pinocchio as pin
 
-    from wavesync_motion.robot import Robot, _package_dirs
+    from wavesync_motion.robot_model.robot import Robot, _package_dirs
 
     robot = Robot.load(name)
     geom = pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.VISUAL,

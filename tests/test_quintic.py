@@ -1,10 +1,10 @@
-"""The one quintic Hermite (wavesync_motion.quintic): boundary values, shapes, the difference form."""
+"""The one quintic Hermite (wavesync_motion.gestures.quintic): boundary values, shapes, the difference form."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from wavesync_motion import quintic
+from wavesync_motion.gestures import quintic
 
 pytestmark = pytest.mark.numerics
 

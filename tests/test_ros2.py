@@ -16,8 +16,8 @@ mcap_decoder = pytest.importorskip("mcap_ros2.decoder")
 
 from ruamel.yaml import YAML  # noqa: E402  (a dependency of rosbags)
 
-from wavesync_motion import ros2  # noqa: E402
 from wavesync_motion.cli import main  # noqa: E402
+from wavesync_motion.outputs import ros2  # noqa: E402
 
 TEXT = "Hello everyone, welcome to our research space."   # the quick-start sentence: two gestures
 NS = 10**9

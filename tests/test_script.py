@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wavesync_motion import InputError
-from wavesync_motion.script import DEFAULT_WEIGHT, Script, Segment, normalize_word, tokenize
+from wavesync_motion.scripting.script import DEFAULT_WEIGHT, Script, Segment, normalize_word, tokenize
 
 #: Two of the paper authors' scene files (S4, S5), verbatim; the shared folder's
 #: five are tested too when present.

@@ -9,9 +9,10 @@ from pathlib import Path
 import pytest
 
 from wavesync_motion import _paths
-from wavesync_motion.library import GestureLibrary
-from wavesync_motion.script import Script, Segment, normalize_word
-from wavesync_motion.scripter import (
+from wavesync_motion.checks.semantic import grounding_stats, labeled_stats, library_lexicon, paper_emphases
+from wavesync_motion.gestures.library import GestureLibrary
+from wavesync_motion.scripting.script import Script, Segment, normalize_word
+from wavesync_motion.scripting.scripter import (
     DEFAULT_TYPES,
     DEFAULT_VOCABULARY,
     NO_END_WORDS,
@@ -21,7 +22,6 @@ from wavesync_motion.scripter import (
     grounding_notes,
     script_from_text,
 )
-from wavesync_motion.semantic import grounding_stats, labeled_stats, library_lexicon, paper_emphases
 
 LABELED = Path(__file__).parent / "data" / "semantic_sentences.json"
 
@@ -219,7 +219,7 @@ def test_paper_scenes_separately(library, lexicon):
 
 
 def test_report_command_runs(capsys):
-    from wavesync_motion.semantic import main
+    from wavesync_motion.checks.semantic import main
 
     assert main([]) == 0
     out = capsys.readouterr().out

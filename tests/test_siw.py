@@ -7,8 +7,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wavesync_motion import InputError
-from wavesync_motion.plots import plot_siw
-from wavesync_motion.siw import DEFAULT_SIGMA_S, SIW, peaks, segment_contribution, siw, wave_scale, word_centers
+from wavesync_motion.outputs.plots import plot_siw
+from wavesync_motion.planning.siw import (
+    DEFAULT_SIGMA_S,
+    SIW,
+    peaks,
+    segment_contribution,
+    siw,
+    wave_scale,
+    word_centers,
+)
 
 
 def brute(t, c, w, sigma):

@@ -11,7 +11,7 @@ from test_retargeting import arm_demo, save_amass
 
 from wavesync_motion import _paths
 from wavesync_motion._errors import ProfileError
-from wavesync_motion.retargeting import (
+from wavesync_motion.mocap.retargeting import (
     REFERENCE_ARM_LENGTH_M,
     UNREACHABLE_HAND_ERROR_FRACTION,
     WORKSPACE_SCALES,
@@ -24,7 +24,7 @@ from wavesync_motion.retargeting import (
     scale_targets,
     size_scaling,
 )
-from wavesync_motion.robot import Robot
+from wavesync_motion.robot_model.robot import Robot
 
 G1_PROFILE = _paths.data_dir("robots") / "g1.toml"
 LIBRARY = _paths.data_dir("library")
@@ -107,7 +107,7 @@ def test_size_scaling_scales_weights_and_thresholds_with_the_arm():
 
 
 def test_g1_and_talos_are_not_scaled(g1, talos):
-    from wavesync_motion.library import build_settings
+    from wavesync_motion.gestures.library import build_settings
 
     for robot in (g1, talos):
         assert size_scaling(arm_length(robot)).factor == 1.0
@@ -179,7 +179,7 @@ def test_a_small_robot_retargets_to_its_reach_with_a_similarity(small_robot, sma
 
 
 def test_a_small_robot_clip_records_its_similarity(small_robot, small_retargeter, tmp_path):
-    from wavesync_motion.library import GestureLibrary, Sidecar, build_clip
+    from wavesync_motion.gestures.library import GestureLibrary, Sidecar, build_clip
 
 
     demo = save_amass(tmp_path / "raise.npz", arm_demo(raise_deg=110.0, elbow_deg=100.0))
@@ -204,7 +204,7 @@ def test_icub_profile_loads():
 
 
 def test_icub_ships_a_current_library_of_at_least_18_clips():
-    from wavesync_motion.library import MIN_SIMILARITY, GestureLibrary, library_staleness
+    from wavesync_motion.gestures.library import MIN_SIMILARITY, GestureLibrary, library_staleness
 
     folder = LIBRARY / "icub"
     assert not library_staleness(folder, "icub", DEMOS)
@@ -216,7 +216,7 @@ def test_icub_ships_a_current_library_of_at_least_18_clips():
 
 
 def test_icub_ships_its_curated_collision_pairs(tmp_path, monkeypatch):
-    from wavesync_motion.robot import SHIPPED_PAIRS_FOLDER, curate_collision_pairs
+    from wavesync_motion.robot_model.robot import SHIPPED_PAIRS_FOLDER, curate_collision_pairs
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))     # nothing cached: the shipped file is read
     icub = Robot(Robot.load("icub").profile)
@@ -255,7 +255,7 @@ def test_baxter_profile_loads_and_follows_the_path_faster_than_its_limits():
 def test_baxter_ships_a_current_library_of_at_least_15_clips():
     """18 of 21 are kinematically feasible; three (big, tall, wide) need more than the
     URDF's 50 N·m at a shoulder (s1) to hold the arm against gravity, and are rejected."""
-    from wavesync_motion.library import GestureLibrary, library_staleness
+    from wavesync_motion.gestures.library import GestureLibrary, library_staleness
 
     folder = LIBRARY / "baxter"
     assert not library_staleness(folder, "baxter", DEMOS)
@@ -270,7 +270,7 @@ def test_baxter_ships_a_current_library_of_at_least_15_clips():
 @pytest.mark.parametrize("table, field", [('fit_to_reach = "yes"', "retarget.fit_to_reach"),
                                           ("velocity_stretch = 0.5", "retarget.velocity_stretch")])
 def test_bad_retarget_settings_are_one_line_errors(tmp_path, table, field):
-    from wavesync_motion.robot import RobotProfile
+    from wavesync_motion.robot_model.robot import RobotProfile
 
     profile = tmp_path / "bad.toml"
     profile.write_text(G1_PROFILE.read_text() + f"\n[retarget]\n{table}\n")

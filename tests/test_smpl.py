@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 
 from wavesync_motion import InputError
 from wavesync_motion._io import write_npz_atomic
-from wavesync_motion.smpl import (
+from wavesync_motion.mocap.smpl import (
     JOINT_INDEX,
     N_JOINTS,
     PARENTS,

@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 
 from wavesync_motion import InputError
 from wavesync_motion.cli import main
-from wavesync_motion.script import Script
-from wavesync_motion.scripter import script_from_text
+from wavesync_motion.scripting.script import Script
+from wavesync_motion.scripting.scripter import script_from_text
 from wavesync_motion.speech import (
     Timings,
     Word,
@@ -261,7 +261,7 @@ def test_speak_command(tmp_path, capsys):
 
 
 def test_1800_word_dialogue_end_to_end():
-    from wavesync_motion.siw import SIW
+    from wavesync_motion.planning.siw import SIW
 
     text = ("Our robot waves hello to everyone in the room and then it points at the very large screen. "
             "Attention, do not touch the cables! ") * 75
@@ -329,7 +329,8 @@ def test_alignment_matches_numbers_written_either_way():
 
 def test_one_word_type_with_the_timing_aliases():
     import wavesync_motion as ws
-    from wavesync_motion import wavefront, words
+    from wavesync_motion.planning import wavefront
+    from wavesync_motion.speech import words
 
     assert ws.Word is ws.WordTiming is words.Word is wavefront.Word
     w = Word(0.2, 0.6, stress_s=0.3, text="hello")

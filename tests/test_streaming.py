@@ -7,14 +7,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from wavesync_motion.pipeline.plan.plan import load_library, plan_dialogue
 
 from wavesync_motion import InputError
-from wavesync_motion.feasibility import check_limits
-from wavesync_motion.pipeline import load_library, plan_dialogue
-from wavesync_motion.script import Script, Segment
-from wavesync_motion.scripter import script_from_text
+from wavesync_motion.checks.feasibility import check_limits
+from wavesync_motion.live.streaming import Chunk, StreamingPlanner, complete_prefix
+from wavesync_motion.scripting.script import Script, Segment
+from wavesync_motion.scripting.scripter import script_from_text
 from wavesync_motion.speech import synthesize
-from wavesync_motion.streaming import Chunk, StreamingPlanner, complete_prefix
 
 #: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
 pytestmark = pytest.mark.numerics
@@ -278,10 +278,10 @@ def test_chunks_do_not_depend_on_what_the_process_planned_before(g1, g1_library)
     import subprocess
     import sys
 
-    from wavesync_motion import streaming
+    from wavesync_motion.live import streaming
 
     code = ("import json, sys; sys.path.insert(0, 'tests'); import test_streaming as t; "
-            "from wavesync_motion.streaming import StreamingPlanner; "
+            "from wavesync_motion.live.streaming import StreamingPlanner; "
             "print(t._digest(t._stream(StreamingPlanner('g1', seed=2), t.HISTORY_FEED)))")
     fresh = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                            cwd=Path(__file__).resolve().parent.parent).stdout.split()[-1]
@@ -309,8 +309,9 @@ def test_own_synthesizer_gives_the_default_chunks(g1, g1_library):
 def _is_prepared(robot, library, segment: Segment, index: int, seed: int) -> bool:
     """Whether the fluent gesture of ``segment``, segment ``index`` of its dialogue, is
     in its clip's cache of prepared gestures."""
-    from wavesync_motion.gesture import is_prepared
-    from wavesync_motion.pipeline import _segment_seed
+    from wavesync_motion.pipeline.plan.plan import _segment_seed
+
+    from wavesync_motion.gestures.preparation import is_prepared
 
     found = library.find(segment.action)
     clip = found[0] if isinstance(found, tuple) else found
@@ -319,7 +320,7 @@ def _is_prepared(robot, library, segment: Segment, index: int, seed: int) -> boo
 
 def _wait_for_helper(robot, library) -> None:
     """Let the look-ahead helper (if the process has one) finish and hand over its jobs."""
-    from wavesync_motion import _lookahead
+    from wavesync_motion.live import lookahead as _lookahead
 
     helper = _lookahead.helper(robot, library, start=False)
     if helper is not None:
@@ -362,7 +363,7 @@ def test_back_to_back_feeds_skip_the_look_ahead(g1, g1_library):
     ahead at; with the caller idle between them (an LLM's pace) they are."""
     import time
 
-    from wavesync_motion import streaming
+    from wavesync_motion.live import streaming
 
     text = "Hello everyone, welcome to our research space and the big screen."
     first = next((j, s) for j, s in enumerate(script_from_text(text, g1_library.vocabulary(),
@@ -406,8 +407,8 @@ def test_own_scripter_sees_complete_sentences_only(g1, g1_library):
 
 
 _HELPER_RUN = ("import json, sys; sys.path.insert(0, 'tests'); import test_streaming as t; "
-               "from wavesync_motion import _lookahead; from wavesync_motion.streaming import StreamingPlanner; "
-               "from wavesync_motion.library import GestureLibrary; from wavesync_motion.robot import Robot; "
+               "from wavesync_motion import _lookahead; from wavesync_motion.live.streaming import StreamingPlanner; "
+               "from wavesync_motion.gestures.library import GestureLibrary; from wavesync_motion.robot_model.robot import Robot; "
                "robot = Robot.load('g1'); library = GestureLibrary.default('g1'); "
                "_lookahead.helper(robot, library, wait_s=60.0); "
                "digest = t._digest(t._stream_ahead(StreamingPlanner(robot, library, seed=6), t.HISTORY_FEED)); "
@@ -438,9 +439,10 @@ def _helper_off_thread_check() -> None:
     import os
     import signal
 
-    from wavesync_motion import _lookahead, gesture
-    from wavesync_motion.library import GestureLibrary
-    from wavesync_motion.robot import Robot
+    from wavesync_motion.gestures import preparation as gesture
+    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.live import lookahead as _lookahead
+    from wavesync_motion.robot_model.robot import Robot
 
     g1, g1_library = Robot.load("g1"), GestureLibrary.default("g1")
     helper = _lookahead.helper(g1, g1_library, wait_s=60.0)
@@ -472,7 +474,7 @@ def _helper_off_thread_check() -> None:
     alone = _stream(StreamingPlanner(g1, g1_library, seed=912, prepare_ahead=False), pieces)
     assert len(chunks) == 4 and _digest(chunks) == _digest(alone)
     # a fresh helper splits an audit's self-distance with the planner: the same number
-    from wavesync_motion.feasibility import min_self_distance
+    from wavesync_motion.checks.feasibility import min_self_distance
 
     _lookahead._HELPERS.clear()
     helper = _lookahead.helper(g1, g1_library, wait_s=60.0)
@@ -504,7 +506,7 @@ def test_service_chunk_json_is_to_json(word_by_word):
     the same key order; a non-finite trajectory is refused, as json refuses it."""
     from dataclasses import replace
 
-    from wavesync_motion.service import _chunk_json, _dumps
+    from wavesync_motion.live.service import _chunk_json, _dumps
 
     _, chunks, _, _ = word_by_word
     extra = {"type": "chunk", "audio_bytes": 2, "audio_format": "s16le"}

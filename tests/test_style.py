@@ -1,4 +1,4 @@
-"""Tests of wavesync_motion.style: coverage, ranges, ordering, seeding, limit capping."""
+"""Tests of wavesync_motion.gestures.style: coverage, ranges, ordering, seeding, limit capping."""
 from __future__ import annotations
 
 import logging
@@ -9,9 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wavesync_motion import InputError
-from wavesync_motion.dmp import DMP
-from wavesync_motion.feasibility import position_report
-from wavesync_motion.style import (
+from wavesync_motion.checks.feasibility import position_report
+from wavesync_motion.gestures.dmp import DMP
+from wavesync_motion.gestures.style import (
     EMOTION_ALIASES,
     EMOTION_RANGES,
     Style,
@@ -40,7 +40,7 @@ def _clip(n_joints: int = 8, duration_s: float = 2.0, fps: float = 50.0):
 
 @pytest.mark.parametrize("emotion", sorted(set(SCENE_EMOTIONS + ISSUE_EMOTIONS)))
 def test_every_required_emotion_is_known(emotion, caplog):
-    with caplog.at_level(logging.WARNING, logger="wavesync_motion.style"):
+    with caplog.at_level(logging.WARNING, logger="wavesync_motion.gestures.style"):
         key = resolve_emotion(emotion)
     assert key in EMOTION_RANGES and not caplog.records
     assert emotion in known_emotions()
@@ -53,7 +53,7 @@ def test_aliases_point_to_table_entries():
 
 
 def test_unknown_emotion_falls_back_to_neutral_with_warning(caplog):
-    with caplog.at_level(logging.WARNING, logger="wavesync_motion.style"):
+    with caplog.at_level(logging.WARNING, logger="wavesync_motion.gestures.style"):
         style = style_for_emotion("flabbergasted", seed=3)
     assert style.emotion == "neutral"
     assert any("flabbergasted" in r.getMessage() for r in caplog.records)
@@ -125,7 +125,7 @@ def test_cap_style_to_limits(caplog):
     direction[0] = 1.0
     nominal_q = dmp.rollout(rate_hz=100, tau=style.tau, modulation=style.modulation(dmp, direction, 0.5)).q
     assert not position_report(nominal_q, lower, upper).ok  # a 1.3x excursion leaves a 3 cm margin
-    with caplog.at_level(logging.INFO, logger="wavesync_motion.style"):   # logged (info), not silent
+    with caplog.at_level(logging.INFO, logger="wavesync_motion.gestures.style"):   # logged (info), not silent
         capped = cap_style_to_limits(style, dmp, lower, upper, direction=direction, label="wave")
     assert capped.amplitude < style.amplitude and "wave" in caplog.text
     assert 0 < capped.offset < style.offset  # the offset alone left the 3 cm margin on joint 0

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from wavesync_motion import InputError
-from wavesync_motion.timeline import Pause, merge_pauses, pause_per_word, pause_samples, word_shifts
+from wavesync_motion.planning.timeline import Pause, merge_pauses, pause_per_word, pause_samples, word_shifts
 
 
 def test_a_pause_moves_its_word_and_every_later_one():

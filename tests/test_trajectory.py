@@ -1,4 +1,4 @@
-"""The one Trajectory type and the trajectory.npz reader (wavesync_motion.trajectory)."""
+"""The one Trajectory type and the trajectory.npz reader (wavesync_motion.planning.trajectory)."""
 from __future__ import annotations
 
 import numpy as np
@@ -6,7 +6,7 @@ import pytest
 
 import wavesync_motion as ws
 from wavesync_motion import InputError
-from wavesync_motion.trajectory import TRAJECTORY_FILE, Trajectory, load_trajectory
+from wavesync_motion.planning.trajectory import TRAJECTORY_FILE, Trajectory, load_trajectory
 
 
 def _arrays(n: int = 50, rate: float = 100.0) -> dict[str, np.ndarray]:
@@ -16,7 +16,8 @@ def _arrays(n: int = 50, rate: float = 100.0) -> dict[str, np.ndarray]:
 
 
 def test_one_type_for_the_composer_the_file_and_the_preview():
-    from wavesync_motion import compose, preview
+    from wavesync_motion.outputs import preview
+    from wavesync_motion.planning import compose
 
     assert ws.Trajectory is Trajectory is compose.Trajectory is preview.Trajectory
     assert ws.load_trajectory is load_trajectory is preview.load_trajectory

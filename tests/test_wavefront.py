@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 from scipy.integrate import trapezoid
 
 from wavesync_motion._errors import InputError
-from wavesync_motion.plots import plot_pulses
-from wavesync_motion.wavefront import (
+from wavesync_motion.outputs.plots import plot_pulses
+from wavesync_motion.planning.wavefront import (
     GestureRequest,
     Plan,
     SchedulerParams,

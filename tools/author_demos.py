@@ -50,7 +50,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from wavesync_motion._errors import InputError
 from wavesync_motion._io import write_npz_atomic, write_text_atomic
-from wavesync_motion.smpl import JOINT_INDEX, JOINT_NAMES, N_JOINTS
+from wavesync_motion.mocap.smpl import JOINT_INDEX, JOINT_NAMES, N_JOINTS
 
 #: Project root (this file lives in ``<root>/tools/``).
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
@@ -67,7 +67,7 @@ FPS = 30.0
 MIN_DURATION_S = 1.2
 MAX_DURATION_S = 3.0
 #: Pelvis height of the standing subject [m]: 0.530 H for the default 1.70 m body
-#: (the hip-joint height of ``wavesync_motion.smpl``'s anthropometric table).
+#: (the hip-joint height of ``wavesync_motion.mocap.smpl``'s anthropometric table).
 PELVIS_HEIGHT_M = 0.530 * 1.70
 #: Root orientation: +90° about x maps SMPL's y-up rest frame to AMASS's z-up world
 #: (y → z, z → −y): the subject stands upright and faces −y.

@@ -22,7 +22,7 @@ Sections (each a median of repeated runs; the machine is recorded):
 * ``ros2``      -- ``wavesync export OUT --ros2-bag DIR`` of the quick-start sentence's
   output folder, in process with the robot loaded: reading the folder and writing
   the bag (median, and the first call with the ``rosbags`` import), and the YAML;
-* ``streaming`` -- :class:`~wavesync_motion.streaming.StreamingPlanner`, warm, in process:
+* ``streaming`` -- :class:`~wavesync_motion.live.streaming.StreamingPlanner`, warm, in process:
   latency from the moment a first sentence's text is complete (its last word
   arrives, the words :data:`STREAM_WORD_PACE_S` apart like an LLM's; a word that
   arrives while the planner is busy waits, and that counts) to its committed chunk,
@@ -179,12 +179,13 @@ def bench_speech_section(quick: bool) -> dict[str, Any]:
 
 def bench_pipeline_section(quick: bool) -> dict[str, Any]:
     """S2 plan (schedule + compose + audit) warm, text -> trajectory warm, stage breakdown."""
+    from wavesync_motion.pipeline.plan.plan import plan_dialogue
+
     from wavesync_motion._paths import project_root
-    from wavesync_motion.library import GestureLibrary
-    from wavesync_motion.pipeline import plan_dialogue
-    from wavesync_motion.robot import Robot
-    from wavesync_motion.script import Script
-    from wavesync_motion.scripter import script_from_text
+    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.robot_model.robot import Robot
+    from wavesync_motion.scripting.script import Script
+    from wavesync_motion.scripting.scripter import script_from_text
     from wavesync_motion.speech import synthesize
 
     repeats = 3 if quick else 15
@@ -238,7 +239,7 @@ def bench_pipeline_section(quick: bool) -> dict[str, Any]:
         for name, fn in (("script_s", st_script), ("tts_s", st_tts), ("schedule_compose_audit_s", st_plan),
                          ("write_outputs_s", st_write)):
             stages[name] = _median_time(fn, repeats)
-        from wavesync_motion.preview import export_html
+        from wavesync_motion.outputs.preview import export_html
 
         wav = tmp / "out" / "speech.wav"
         export_html(tmp / "out", robot, tmp / "preview.html", audio=wav if wav.is_file() else None)  # mesh cache
@@ -280,9 +281,10 @@ def bench_say_section(quick: bool) -> dict[str, Any]:
 
 def bench_ros2_section(quick: bool) -> dict[str, Any]:
     """The ROS 2 outputs of the quick-start sentence: read the output folder + write the bag."""
-    from wavesync_motion import ros2
-    from wavesync_motion.dialogue import say
-    from wavesync_motion.robot import Robot
+    from wavesync_motion.pipeline.plan.say import say
+
+    from wavesync_motion.outputs import ros2
+    from wavesync_motion.robot_model.robot import Robot
 
     tmp = Path(tempfile.mkdtemp(prefix="wavesync-ros2-"))
     try:
@@ -318,11 +320,12 @@ def bench_torque_section(quick: bool) -> dict[str, Any]:
     and slowed, the final check) and with ``enforce = false``, side by side."""
     import dataclasses
 
+    from wavesync_motion.pipeline.plan.plan import plan_dialogue
+
     from wavesync_motion._paths import project_root
-    from wavesync_motion.library import GestureLibrary
-    from wavesync_motion.pipeline import plan_dialogue
-    from wavesync_motion.robot import Robot
-    from wavesync_motion.script import Script
+    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.robot_model.robot import Robot
+    from wavesync_motion.scripting.script import Script
     from wavesync_motion.speech import synthesize
 
     repeats = 5 if quick else 15
@@ -407,9 +410,9 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
     """First-chunk latency (warm) and a long streamed dialogue's real-time factor."""
     from wavesync_motion._errors import WavesyncError
     from wavesync_motion._paths import data_dir
-    from wavesync_motion.library import GestureLibrary
-    from wavesync_motion.robot import Robot
-    from wavesync_motion.streaming import StreamingPlanner
+    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.live.streaming import StreamingPlanner
+    from wavesync_motion.robot_model.robot import Robot
 
     robot = Robot.load("g1")
     library = GestureLibrary.default("g1")
@@ -495,9 +498,9 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
 def bench_fluency_section(quick: bool) -> dict[str, Any]:
     """``fluent`` against ``full`` (see the module doc)."""
     from wavesync_motion._paths import data_dir
-    from wavesync_motion.evaluation import QUICK_SCENARIOS, fluency, load_scenarios
-    from wavesync_motion.library import GestureLibrary
-    from wavesync_motion.robot import Robot
+    from wavesync_motion.checks.evaluation import QUICK_SCENARIOS, fluency, load_scenarios
+    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.robot_model.robot import Robot
     from wavesync_motion.speech import synthesize
 
     robot = Robot.load("g1")

@@ -18,7 +18,7 @@ import time
 
 import numpy as np
 
-from wavesync_motion.dmp import DEFAULT_N_BASIS, DMP, _basis
+from wavesync_motion.gestures.dmp import DEFAULT_N_BASIS, DMP, _basis
 
 N_JOINTS = 17
 DURATION_S = 3.0

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from wavesync_motion import _paths
-from wavesync_motion.library import MANIFEST, build_library
+from wavesync_motion.gestures.library import MANIFEST, build_library
 
 TARGET_S = 60.0
 REPEATS = 3

@@ -27,12 +27,13 @@ def _median_ms(fn: Callable[[], Any], repeats: int) -> float:
 
 def run(quick: bool = False) -> dict[str, Any]:
     """S2 schedule + compose + audit, warm; returns a JSON-ready dict of medians [ms]."""
+    from wavesync_motion.pipeline.plan.plan import audit_composition, load_library, plan_dialogue
+
     from wavesync_motion._paths import project_root
-    from wavesync_motion.compose import JointLimits, compose
-    from wavesync_motion.feasibility import self_collision_distances
-    from wavesync_motion.pipeline import audit_composition, load_library, plan_dialogue
-    from wavesync_motion.robot import Robot
-    from wavesync_motion.script import Script
+    from wavesync_motion.checks.feasibility import self_collision_distances
+    from wavesync_motion.planning.compose import JointLimits, compose
+    from wavesync_motion.robot_model.robot import Robot
+    from wavesync_motion.scripting.script import Script
     from wavesync_motion.speech import synthesize
 
     repeats = 5 if quick else 30
@@ -55,8 +56,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     # the composer on the scheduler's own plan: recover it by re-running the schedule-only path
     from dataclasses import replace
 
+    from wavesync_motion.planning.wavefront import GestureRequest, SchedulerParams, schedule
     from wavesync_motion.speech import align
-    from wavesync_motion.wavefront import GestureRequest, SchedulerParams, schedule
 
     timings = align(script, speech.timings)
     words = [replace(w, alpha=a, segment=s)

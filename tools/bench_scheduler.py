@@ -5,7 +5,7 @@
 
 prints one JSON object:
 
-* ``scheduler``: median latency of :func:`wavesync_motion.wavefront.schedule`
+* ``scheduler``: median latency of :func:`wavesync_motion.planning.wavefront.schedule`
   (inputs built beforehand) for n = 3, 14, 100, 1000, 10000 random gestures, and
   the growth exponent b of ``time ~ n**b`` fitted on n >= 100 (1 = linear);
 * ``topp``: median TOPP-RA time per 7- and 17-joint gesture;
@@ -31,8 +31,8 @@ from typing import Any
 import numpy as np
 from bench_timing import median_seconds
 
-from wavesync_motion.feasibility import topp_min_duration
-from wavesync_motion.wavefront import GestureRequest, SchedulerParams, Word, schedule
+from wavesync_motion.checks.feasibility import topp_min_duration
+from wavesync_motion.planning.wavefront import GestureRequest, SchedulerParams, Word, schedule
 
 SIZES = (3, 14, 100, 1000, 10000)
 """Numbers of gestures of the latency benchmark."""

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from wavesync_motion.scripter import script_from_text
-from wavesync_motion.siw import SIW
+from wavesync_motion.planning.siw import SIW
+from wavesync_motion.scripting.scripter import script_from_text
 from wavesync_motion.speech import synthesize
 
 #: 20 words.

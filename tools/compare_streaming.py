@@ -6,7 +6,7 @@ Items: the paper's scenes S1-S5 (their scripts fed segment by segment), the
 multi-sentence dialogues of ``scenarios/texts.json`` and a long dialogue (the text of
 ``tools/bench.py``'s ``long`` section, 600 words here; ``--quick`` skips it), the
 texts fed word by word to the offline scripter. The offline plan is
-:func:`~wavesync_motion.pipeline.plan_dialogue` of the whole script, eSpeak NG
+:func:`~wavesync_motion.pipeline.plan.plan_dialogue` of the whole script, eSpeak NG
 speaking it at once. Per item:
 
 * ``chunks``: committed chunks (the empty final one not counted);
@@ -40,7 +40,8 @@ LONG_WORDS = 600
 
 
 def _offline(script, robot, library, seed: int):
-    from wavesync_motion.pipeline import plan_dialogue
+    from wavesync_motion.pipeline.plan.plan import plan_dialogue
+
     from wavesync_motion.speech import synthesize
 
     sp = synthesize(script)
@@ -60,7 +61,7 @@ def _played(gestures) -> dict[int, tuple[str, float]]:
 
 def compare_item(name: str, pieces, script, robot, library, *, seed: int = 0, min_words: int = 0) -> dict[str, Any]:
     """Stream ``pieces`` (text fragments or segments) and plan ``script`` offline; the figures."""
-    from wavesync_motion.streaming import StreamingPlanner
+    from wavesync_motion.live.streaming import StreamingPlanner
 
     off = _offline(script, robot, library, seed)
     planner = StreamingPlanner(robot, library, seed=seed, min_words=min_words)
@@ -102,10 +103,10 @@ def compare_item(name: str, pieces, script, robot, library, *, seed: int = 0, mi
 
 def run(quick: bool = False, min_words: int = 0, seed: int = 0) -> dict[str, Any]:
     from wavesync_motion._paths import data_dir
-    from wavesync_motion.library import GestureLibrary
-    from wavesync_motion.robot import Robot
-    from wavesync_motion.script import Script
-    from wavesync_motion.scripter import script_from_text
+    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.robot_model.robot import Robot
+    from wavesync_motion.scripting.script import Script
+    from wavesync_motion.scripting.scripter import script_from_text
 
     robot = Robot.load("g1")
     library = GestureLibrary.default("g1")

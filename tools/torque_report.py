@@ -2,7 +2,7 @@
 
     python tools/torque_report.py [--robots g1,talos,icub,baxter] [--scenes g1,talos]
 
-Per library clip: max |tau| / effort limit (RNEA, :mod:`wavesync_motion.dynamics`) of the
+Per library clip: max |tau| / effort limit (RNEA, :mod:`wavesync_motion.robot_model.dynamics`) of the
 identity-style rollout at its nominal duration D0 and at the shortest duration the
 scheduler may give it, L = max(rho_D D0, D_TOPP, D_uniform), and the same with gravity
 alone (the robot held still at each sample). Per scene (``scenarios/s*.json``, offline
@@ -21,9 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def library_rows(robot_name: str) -> list[tuple]:
-    from wavesync_motion.gesture import prepare
-    from wavesync_motion.library import GestureLibrary
-    from wavesync_motion.wavefront import DEFAULT_RHO_D
+    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.gestures.preparation import prepare
+    from wavesync_motion.planning.wavefront import DEFAULT_RHO_D
 
     lib = GestureLibrary.default(robot_name)
     tm = lib.robot.torque_model
@@ -45,7 +45,7 @@ def library_rows(robot_name: str) -> list[tuple]:
 
 def scene_rows(robot_name: str) -> list[tuple]:
     import wavesync_motion as ws
-    from wavesync_motion.script import Script
+    from wavesync_motion.scripting.script import Script
 
     robot = ws.Robot.load(robot_name)
     library = ws.GestureLibrary.default(robot_name)

@@ -17,79 +17,79 @@ from ._errors import WavesyncError as WavesyncError
 # The names of ``_LAZY`` below, imported for type checkers only (at run time they
 # resolve lazily in ``__getattr__``); tests/test_api.py checks that both lists agree.
 if TYPE_CHECKING:
-    from .compose import Composition as Composition
-    from .compose import InfeasibleBlend as InfeasibleBlend
-    from .compose import InfeasibleTrajectory as InfeasibleTrajectory
-    from .compose import JointLimits as JointLimits
-    from .dialogue import SayResult as SayResult
-    from .dialogue import say as say
-    from .dmp import DMP as DMP
-    from .dmp import Modulation as Modulation
-    from .dmp import Rollout as Rollout
-    from .feasibility import LimitReport as LimitReport
-    from .feasibility import ToppraError as ToppraError
-    from .feasibility import ToppraFailure as ToppraFailure
-    from .feasibility import check_limits as check_limits
-    from .feasibility import position_report as position_report
-    from .feasibility import self_collision_distances as self_collision_distances
-    from .feasibility import topp_min_duration as topp_min_duration
-    from .gesture import PreparedGesture as PreparedGesture
-    from .gesture import prepare as prepare
-    from .library import Clip as Clip
-    from .library import DemoRejected as DemoRejected
-    from .library import GestureLibrary as GestureLibrary
-    from .library import UnknownGesture as UnknownGesture
-    from .llm import LLMConfig as LLMConfig
-    from .llm import LLMError as LLMError
-    from .metrics import consensus as consensus
-    from .metrics import event_weighted as event_weighted
-    from .metrics import hbs as hbs
-    from .metrics import jerk as jerk
-    from .metrics import pam as pam
-    from .metrics import scenario_average as scenario_average
-    from .metrics import scenario_scores as scenario_scores
-    from .pipeline import Audit as Audit
-    from .pipeline import DialogueResult as DialogueResult
-    from .pipeline import plan_dialogue as plan_dialogue
-    from .preview import export_html as export_html
-    from .preview import serve as serve
-    from .retargeting import Retargeter as Retargeter
-    from .retargeting import RetargetOptions as RetargetOptions
-    from .retargeting import RetargetReport as RetargetReport
-    from .retargeting import RobotMotion as RobotMotion
-    from .retargeting import load_robot_motion as load_robot_motion
-    from .robot import Robot as Robot
-    from .robot import RobotProfile as RobotProfile
-    from .script import Script as Script
-    from .script import Segment as Segment
-    from .scripter import script_from_text as script_from_text
-    from .siw import DEFAULT_SIGMA_S as DEFAULT_SIGMA_S
-    from .siw import SIW as SIW
-    from .smpl import HumanMotion as HumanMotion
-    from .smpl import Skeleton as Skeleton
-    from .smpl import default_skeleton as default_skeleton
-    from .smpl import forward_kinematics as forward_kinematics
-    from .smpl import load_amass as load_amass
+    from .checks.feasibility import LimitReport as LimitReport
+    from .checks.feasibility import ToppraError as ToppraError
+    from .checks.feasibility import ToppraFailure as ToppraFailure
+    from .checks.feasibility import check_limits as check_limits
+    from .checks.feasibility import position_report as position_report
+    from .checks.feasibility import self_collision_distances as self_collision_distances
+    from .checks.feasibility import topp_min_duration as topp_min_duration
+    from .checks.metrics import consensus as consensus
+    from .checks.metrics import event_weighted as event_weighted
+    from .checks.metrics import hbs as hbs
+    from .checks.metrics import jerk as jerk
+    from .checks.metrics import pam as pam
+    from .checks.metrics import scenario_average as scenario_average
+    from .checks.metrics import scenario_scores as scenario_scores
+    from .gestures.dmp import DMP as DMP
+    from .gestures.dmp import Modulation as Modulation
+    from .gestures.dmp import Rollout as Rollout
+    from .gestures.library import Clip as Clip
+    from .gestures.library import DemoRejected as DemoRejected
+    from .gestures.library import GestureLibrary as GestureLibrary
+    from .gestures.library import UnknownGesture as UnknownGesture
+    from .gestures.preparation import PreparedGesture as PreparedGesture
+    from .gestures.preparation import prepare as prepare
+    from .gestures.style import Style as Style
+    from .gestures.style import cap_style_to_limits as cap_style_to_limits
+    from .gestures.style import style_for_emotion as style_for_emotion
+    from .live.streaming import Chunk as Chunk
+    from .live.streaming import StreamingPlanner as StreamingPlanner
+    from .mocap.retargeting import Retargeter as Retargeter
+    from .mocap.retargeting import RetargetOptions as RetargetOptions
+    from .mocap.retargeting import RetargetReport as RetargetReport
+    from .mocap.retargeting import RobotMotion as RobotMotion
+    from .mocap.retargeting import load_robot_motion as load_robot_motion
+    from .mocap.smpl import HumanMotion as HumanMotion
+    from .mocap.smpl import Skeleton as Skeleton
+    from .mocap.smpl import default_skeleton as default_skeleton
+    from .mocap.smpl import forward_kinematics as forward_kinematics
+    from .mocap.smpl import load_amass as load_amass
+    from .outputs.preview import export_html as export_html
+    from .outputs.preview import serve as serve
+    from .pipeline.plan import Audit as Audit
+    from .pipeline.plan import DialogueResult as DialogueResult
+    from .pipeline.plan import plan_dialogue as plan_dialogue
+    from .pipeline.say import SayResult as SayResult
+    from .pipeline.say import say as say
+    from .planning.compose import Composition as Composition
+    from .planning.compose import InfeasibleBlend as InfeasibleBlend
+    from .planning.compose import InfeasibleTrajectory as InfeasibleTrajectory
+    from .planning.compose import JointLimits as JointLimits
+    from .planning.siw import DEFAULT_SIGMA_S as DEFAULT_SIGMA_S
+    from .planning.siw import SIW as SIW
+    from .planning.trajectory import Trajectory as Trajectory
+    from .planning.trajectory import load_trajectory as load_trajectory
+    from .planning.wavefront import GestureRequest as GestureRequest
+    from .planning.wavefront import Plan as Plan
+    from .planning.wavefront import ScheduledGesture as ScheduledGesture
+    from .planning.wavefront import SchedulerParams as SchedulerParams
+    from .planning.wavefront import schedule as schedule
+    from .robot_model.robot import Robot as Robot
+    from .robot_model.robot import RobotProfile as RobotProfile
+    from .scripting.llm import LLMConfig as LLMConfig
+    from .scripting.llm import LLMError as LLMError
+    from .scripting.script import Script as Script
+    from .scripting.script import Segment as Segment
+    from .scripting.scripter import script_from_text as script_from_text
     from .speech import Speech as Speech
     from .speech import Timings as Timings
     from .speech import align as align
     from .speech import insert_pauses as insert_pauses
     from .speech import load_timings as load_timings
     from .speech import synthesize as synthesize
-    from .streaming import Chunk as Chunk
-    from .streaming import StreamingPlanner as StreamingPlanner
-    from .style import Style as Style
-    from .style import cap_style_to_limits as cap_style_to_limits
-    from .style import style_for_emotion as style_for_emotion
-    from .trajectory import Trajectory as Trajectory
-    from .trajectory import load_trajectory as load_trajectory
-    from .wavefront import GestureRequest as GestureRequest
-    from .wavefront import Plan as Plan
-    from .wavefront import ScheduledGesture as ScheduledGesture
-    from .wavefront import SchedulerParams as SchedulerParams
-    from .wavefront import schedule as schedule
-    from .words import Word as Word
-    from .words import WordTiming as WordTiming
+    from .speech.words import Word as Word
+    from .speech.words import WordTiming as WordTiming
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 
@@ -98,39 +98,39 @@ __version__ = "0.1.0"
 #: public name → submodule that defines it
 _LAZY = {
     # robots and demonstrations
-    "Robot": "robot", "RobotProfile": "robot",
-    "HumanMotion": "smpl", "Skeleton": "smpl", "default_skeleton": "smpl", "forward_kinematics": "smpl",
-    "load_amass": "smpl",
-    "RetargetOptions": "retargeting", "RetargetReport": "retargeting", "Retargeter": "retargeting",
-    "RobotMotion": "retargeting", "load_robot_motion": "retargeting",
+    "Robot": "robot_model.robot", "RobotProfile": "robot_model.robot",
+    "HumanMotion": "mocap.smpl", "Skeleton": "mocap.smpl", "default_skeleton": "mocap.smpl", "forward_kinematics": "mocap.smpl",
+    "load_amass": "mocap.smpl",
+    "RetargetOptions": "mocap.retargeting", "RetargetReport": "mocap.retargeting", "Retargeter": "mocap.retargeting",
+    "RobotMotion": "mocap.retargeting", "load_robot_motion": "mocap.retargeting",
     # motion primitives and style
-    "DMP": "dmp", "Modulation": "dmp", "Rollout": "dmp",
-    "Style": "style", "cap_style_to_limits": "style", "style_for_emotion": "style",
+    "DMP": "gestures.dmp", "Modulation": "gestures.dmp", "Rollout": "gestures.dmp",
+    "Style": "gestures.style", "cap_style_to_limits": "gestures.style", "style_for_emotion": "gestures.style",
     # speech and semantics
-    "Script": "script", "Segment": "script", "script_from_text": "scripter",
-    "LLMConfig": "llm", "LLMError": "llm",
-    "Speech": "speech", "Timings": "speech", "Word": "words", "WordTiming": "words", "align": "speech",
+    "Script": "scripting.script", "Segment": "scripting.script", "script_from_text": "scripting.scripter",
+    "LLMConfig": "scripting.llm", "LLMError": "scripting.llm",
+    "Speech": "speech", "Timings": "speech", "Word": "speech.words", "WordTiming": "speech.words", "align": "speech",
     "insert_pauses": "speech", "load_timings": "speech", "synthesize": "speech",
-    "DEFAULT_SIGMA_S": "siw", "SIW": "siw",
+    "DEFAULT_SIGMA_S": "planning.siw", "SIW": "planning.siw",
     # scheduling and feasibility
-    "GestureRequest": "wavefront", "Plan": "wavefront", "ScheduledGesture": "wavefront",
-    "SchedulerParams": "wavefront", "schedule": "wavefront",
-    "LimitReport": "feasibility", "ToppraError": "feasibility", "ToppraFailure": "feasibility",
-    "check_limits": "feasibility", "position_report": "feasibility",
-    "self_collision_distances": "feasibility", "topp_min_duration": "feasibility",
+    "GestureRequest": "planning.wavefront", "Plan": "planning.wavefront", "ScheduledGesture": "planning.wavefront",
+    "SchedulerParams": "planning.wavefront", "schedule": "planning.wavefront",
+    "LimitReport": "checks.feasibility", "ToppraError": "checks.feasibility", "ToppraFailure": "checks.feasibility",
+    "check_limits": "checks.feasibility", "position_report": "checks.feasibility",
+    "self_collision_distances": "checks.feasibility", "topp_min_duration": "checks.feasibility",
     # gesture library
-    "Clip": "library", "DemoRejected": "library", "GestureLibrary": "library", "UnknownGesture": "library",
-    "PreparedGesture": "gesture", "prepare": "gesture",
+    "Clip": "gestures.library", "DemoRejected": "gestures.library", "GestureLibrary": "gestures.library", "UnknownGesture": "gestures.library",
+    "PreparedGesture": "gestures.preparation", "prepare": "gestures.preparation",
     # composition and the whole pipeline
-    "Composition": "compose", "InfeasibleBlend": "compose", "InfeasibleTrajectory": "compose",
-    "JointLimits": "compose", "Trajectory": "trajectory", "load_trajectory": "trajectory",
-    "Audit": "pipeline", "DialogueResult": "pipeline", "plan_dialogue": "pipeline",
-    "SayResult": "dialogue", "say": "dialogue",
-    "Chunk": "streaming", "StreamingPlanner": "streaming",
+    "Composition": "planning.compose", "InfeasibleBlend": "planning.compose", "InfeasibleTrajectory": "planning.compose",
+    "JointLimits": "planning.compose", "Trajectory": "planning.trajectory", "load_trajectory": "planning.trajectory",
+    "Audit": "pipeline.plan", "DialogueResult": "pipeline.plan", "plan_dialogue": "pipeline.plan",
+    "SayResult": "pipeline.say", "say": "pipeline.say",
+    "Chunk": "live.streaming", "StreamingPlanner": "live.streaming",
     # evaluation and preview
-    "consensus": "metrics", "event_weighted": "metrics", "hbs": "metrics", "jerk": "metrics", "pam": "metrics",
-    "scenario_average": "metrics", "scenario_scores": "metrics",
-    "export_html": "preview", "serve": "preview",
+    "consensus": "checks.metrics", "event_weighted": "checks.metrics", "hbs": "checks.metrics", "jerk": "checks.metrics", "pam": "checks.metrics",
+    "scenario_average": "checks.metrics", "scenario_scores": "checks.metrics",
+    "export_html": "outputs.preview", "serve": "outputs.preview",
 }
 
 __all__ = sorted([

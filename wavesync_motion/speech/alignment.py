@@ -16,9 +16,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from .._errors import InputError
-from ..script import Script, normalize_word
-from ..words import Word
+from ..scripting.script import Script, normalize_word
 from .timings import Timings
+from .words import Word
 
 __all__ = ["FUZZY_MATCH_RATIO", "MIN_ALIGNED_FRACTION", "align"]
 

@@ -10,7 +10,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from ..words import Word
+from .words import Word
 
 __all__ = ["ENERGY_HOP_S", "ENERGY_WINDOW_S", "energy_envelope", "energy_stress"]
 

@@ -1,6 +1,6 @@
 """Silences inserted into timed speech at word boundaries (no time-stretching).
 
-The shift of the words is :mod:`~wavesync_motion.timeline`'s; this module validates
+The shift of the words is :mod:`~wavesync_motion.planning.timeline`'s; this module validates
 the pauses, rounds them to whole samples and puts the zeros into the audio, in the
 gap before each delayed word. Audio has shape (n_samples,); times are in seconds.
 """
@@ -13,7 +13,7 @@ from dataclasses import replace
 import numpy as np
 
 from .._errors import InputError
-from ..timeline import Pause, pause_samples, word_shifts
+from ..planning.timeline import Pause, pause_samples, word_shifts
 from .timings import Timings
 
 __all__ = ["insert_pauses", "pause_positions"]

@@ -1,6 +1,6 @@
 """Offline text-to-speech with word and stress times (eSpeak NG).
 
-:func:`synthesize` speaks a text or a :class:`~wavesync_motion.script.Script` and
+:func:`synthesize` speaks a text or a :class:`~wavesync_motion.scripting.script.Script` and
 times every word: it starts at its first WORD event, ends at its last sample louder
 than :data:`SILENCE_REL_AMPLITUDE` of the peak before the next word starts, and its
 ``stress_s`` is the onset of its primary-stressed phoneme (else secondary, else its
@@ -20,11 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._errors import InputError
-from ..script import Script, tokenize
-from ..words import Word
+from ..scripting.script import Script, tokenize
 from ._espeak import EV_WORD, sample_rate, synthesize_pieces_begin
 from .alignment import align
 from .timings import STRESS_PHONEMES, Timings
+from .words import Word
 
 __all__ = ["DEFAULT_RATE_WPM", "MAX_CHUNK_CHARS", "RATE_RANGE_WPM", "SILENCE_REL_AMPLITUDE", "Speech",
            "clean_for_speech", "synthesize", "synthesize_begin"]

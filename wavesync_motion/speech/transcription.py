@@ -10,8 +10,7 @@ from pathlib import Path
 
 from .._errors import WavesyncError
 from .energy import energy_stress
-from .formats import timings_from_obj
-from .timings import STRESS_ENERGY, Timings
+from .timings import STRESS_ENERGY, Timings, timings_from_obj
 from .wav import read_wav
 
 __all__ = ["transcribe"]
