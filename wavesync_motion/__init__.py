@@ -95,43 +95,34 @@ logging.getLogger(__name__).addHandler(logging.NullHandler())
 
 __version__ = "0.1.0"
 
-#: public name → submodule that defines it
-_LAZY = {
-    # robots and demonstrations
-    "Robot": "robot_model.robot", "RobotProfile": "robot_model.robot",
-    "HumanMotion": "mocap.smpl", "Skeleton": "mocap.smpl", "default_skeleton": "mocap.smpl", "forward_kinematics": "mocap.smpl",
-    "load_amass": "mocap.smpl",
-    "RetargetOptions": "mocap.retargeting", "RetargetReport": "mocap.retargeting", "Retargeter": "mocap.retargeting",
-    "RobotMotion": "mocap.retargeting", "load_robot_motion": "mocap.retargeting",
-    # motion primitives and style
-    "DMP": "gestures.dmp", "Modulation": "gestures.dmp", "Rollout": "gestures.dmp",
-    "Style": "gestures.style", "cap_style_to_limits": "gestures.style", "style_for_emotion": "gestures.style",
-    # speech and semantics
-    "Script": "scripting.script", "Segment": "scripting.script", "script_from_text": "scripting.scripter",
-    "LLMConfig": "scripting.llm", "LLMError": "scripting.llm",
-    "Speech": "speech", "Timings": "speech", "Word": "speech.words", "WordTiming": "speech.words", "align": "speech",
-    "insert_pauses": "speech", "load_timings": "speech", "synthesize": "speech",
-    "DEFAULT_SIGMA_S": "planning.siw", "SIW": "planning.siw",
-    # scheduling and feasibility
-    "GestureRequest": "planning.wavefront", "Plan": "planning.wavefront", "ScheduledGesture": "planning.wavefront",
-    "SchedulerParams": "planning.wavefront", "schedule": "planning.wavefront",
-    "LimitReport": "checks.feasibility", "ToppraError": "checks.feasibility", "ToppraFailure": "checks.feasibility",
-    "check_limits": "checks.feasibility", "position_report": "checks.feasibility",
-    "self_collision_distances": "checks.feasibility", "topp_min_duration": "checks.feasibility",
-    # gesture library
-    "Clip": "gestures.library", "DemoRejected": "gestures.library", "GestureLibrary": "gestures.library", "UnknownGesture": "gestures.library",
-    "PreparedGesture": "gestures.preparation", "prepare": "gestures.preparation",
-    # composition and the whole pipeline
-    "Composition": "planning.compose", "InfeasibleBlend": "planning.compose", "InfeasibleTrajectory": "planning.compose",
-    "JointLimits": "planning.compose", "Trajectory": "planning.trajectory", "load_trajectory": "planning.trajectory",
-    "Audit": "pipeline.plan", "DialogueResult": "pipeline.plan", "plan_dialogue": "pipeline.plan",
-    "SayResult": "pipeline.say", "say": "pipeline.say",
-    "Chunk": "live.streaming", "StreamingPlanner": "live.streaming",
-    # evaluation and preview
-    "consensus": "checks.metrics", "event_weighted": "checks.metrics", "hbs": "checks.metrics", "jerk": "checks.metrics", "pam": "checks.metrics",
-    "scenario_average": "checks.metrics", "scenario_scores": "checks.metrics",
-    "export_html": "outputs.preview", "serve": "outputs.preview",
+#: submodule -> the public names it defines, in pipeline order (one line per module)
+_EXPORTS: dict[str, tuple[str, ...]] = {
+    "robot_model.robot": ("Robot", "RobotProfile",),
+    "mocap.smpl": ("HumanMotion", "Skeleton", "default_skeleton", "forward_kinematics", "load_amass",),
+    "mocap.retargeting": ("RetargetOptions", "RetargetReport", "Retargeter", "RobotMotion", "load_robot_motion",),
+    "gestures.dmp": ("DMP", "Modulation", "Rollout",),
+    "gestures.style": ("Style", "cap_style_to_limits", "style_for_emotion",),
+    "gestures.library": ("Clip", "DemoRejected", "GestureLibrary", "UnknownGesture",),
+    "gestures.preparation": ("PreparedGesture", "prepare",),
+    "speech.words": ("Word", "WordTiming",),
+    "speech": ("Speech", "Timings", "align", "insert_pauses", "load_timings", "synthesize",),
+    "scripting.script": ("Script", "Segment",),
+    "scripting.scripter": ("script_from_text",),
+    "scripting.llm": ("LLMConfig", "LLMError",),
+    "planning.siw": ("DEFAULT_SIGMA_S", "SIW",),
+    "planning.wavefront": ("GestureRequest", "Plan", "ScheduledGesture", "SchedulerParams", "schedule",),
+    "planning.compose": ("Composition", "InfeasibleBlend", "InfeasibleTrajectory", "JointLimits",),
+    "planning.trajectory": ("Trajectory", "load_trajectory",),
+    "checks.feasibility": ("LimitReport", "ToppraError", "ToppraFailure", "check_limits", "position_report",
+                          "self_collision_distances", "topp_min_duration",),
+    "pipeline.plan": ("Audit", "DialogueResult", "plan_dialogue",),
+    "pipeline.say": ("SayResult", "say",),
+    "live.streaming": ("Chunk", "StreamingPlanner",),
+    "checks.metrics": ("consensus", "event_weighted", "hbs", "jerk", "pam", "scenario_average", "scenario_scores",),
+    "outputs.preview": ("export_html", "serve",),
 }
+#: public name -> submodule that defines it
+_LAZY = {name: module for module, names in _EXPORTS.items() for name in names}
 
 __all__ = sorted([
     "InfeasibleGesture", "InputError", "ProfileError", "WavesyncError", "__version__", *_LAZY,
