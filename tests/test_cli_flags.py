@@ -1,7 +1,7 @@
 """One option vocabulary across commands: ``--rate-hz`` and ``--rate-wpm``.
 
-The retired ``--rate`` is still accepted as a hidden alias with a deprecation
-warning on stderr.
+The retired ``--rate`` is gone: it is rejected (exit 2), and no option is accepted
+abbreviated, so it cannot live on as a prefix of ``--rate-wpm``.
 """
 from __future__ import annotations
 
@@ -24,19 +24,28 @@ def _subparsers(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentP
 
 
 @pytest.mark.parametrize("command", sorted(NEW))
-def test_new_flag_parses_and_old_flag_warns(command, capsys):
+def test_new_flag_parses_and_the_removed_one_is_rejected(command, capsys):
     flag, dest, value = NEW[command]
     args = build_parser().parse_args([*BASE[command], flag, str(value)])
     assert getattr(args, dest) == value
     assert capsys.readouterr().err == ""
-    args = build_parser().parse_args([*BASE[command], "--rate", str(value)])
-    assert getattr(args, dest) == value and not hasattr(args, "rate")
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--rate is deprecated" in err[0] and flag in err[0]
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args([*BASE[command], "--rate", str(value)])
+    assert exc.value.code == 2
+    assert "--rate" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("command", sorted(NEW))
-def test_defaults_survive_the_alias(command):
+def test_no_option_is_accepted_abbreviated(command, capsys):
+    flag, _, value = NEW[command]
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args([*BASE[command], flag[:-1], str(value)])
+    assert exc.value.code == 2
+    assert "unrecognized arguments" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", sorted(NEW))
+def test_rate_defaults(command):
     from wavesync_motion.planning.compose import DEFAULT_RATE_HZ
 
     _, dest, _ = NEW[command]
@@ -59,6 +68,7 @@ def test_speak_rate_wpm_reaches_the_synthesizer(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["speak", "Hello everyone, welcome.", "--out", str(out), "--rate-wpm", "140"]) == 0
     assert json.loads((out / "timings.json").read_text())["rate_wpm"] == 140
-    assert main(["speak", "Hello everyone, welcome.", "--out", str(out), "--rate", "200"]) == 0
-    assert json.loads((out / "timings.json").read_text())["rate_wpm"] == 200
-    assert "deprecated" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["speak", "Hello everyone, welcome.", "--out", str(out), "--rate", "200"])
+    assert exc.value.code == 2
+    assert json.loads((out / "timings.json").read_text())["rate_wpm"] == 140   # nothing was overwritten

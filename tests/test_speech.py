@@ -327,14 +327,16 @@ def test_alignment_matches_numbers_written_either_way():
     assert [w.start_s for w in out.words] == [w.start_s for w in timed.words]   # all matched, none interpolated
 
 
-def test_one_word_type_with_the_timing_aliases():
+def test_one_word_type_without_the_removed_aliases():
     import wavesync_motion as ws
     from wavesync_motion.planning import wavefront
     from wavesync_motion.speech import words
 
     assert ws.Word is ws.WordTiming is words.Word is wavefront.Word
     w = Word(0.2, 0.6, stress_s=0.3, text="hello")
-    assert (w.word, w.start, w.end, w.center) == ("hello", 0.2, 0.6, w.centre_s) and w.centre_s == pytest.approx(0.4)
+    assert (w.text, w.start_s, w.end_s) == ("hello", 0.2, 0.6) and w.centre_s == pytest.approx(0.4)
+    for removed in ("word", "start", "end", "center"):      # the short names are gone
+        assert not hasattr(w, removed), removed
     assert Word(0.2, 0.6).stress_or_centre_s == w.centre_s
     assert Timings((Word(0.2, 0.6, text="a"),)).to_json()["words"][0]["stress_s"] == 0.4
 

@@ -32,12 +32,15 @@ def build_parser() -> argparse.ArgumentParser:
         prog="wavesync",
         description="Humanoid robots that gesture in time with their speech (WaveSync): speak a text with "
                     "synchronized gestures, or run one stage of the pipeline.",
-        epilog="Start with: wavesync say \"Hello everyone, welcome to our research space.\" --out out/hello")
+        epilog="Start with: wavesync say \"Hello everyone, welcome to our research space.\" --out out/hello",
+        allow_abbrev=False)
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
     parser.add_argument("--version", action="version", version=f"wavesync-motion {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMANDS:
         importlib.import_module(f"wavesync_motion.cli.{name}").register(sub)
+    for command in sub.choices.values():   # an option is spelt out: no prefix stands in for it
+        command.allow_abbrev = False
     return parser
 
 

@@ -15,7 +15,6 @@ import sys
 import time
 from pathlib import Path
 
-from ._common import add_deprecated_alias
 from .export import add_ros2_options
 
 EXIT_AUDIT_FAILED = 1
@@ -55,7 +54,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--voice", default="en", help="eSpeak NG voice (default: en)")
     p.add_argument("--rate-wpm", type=int, default=None, metavar="WPM",
                    help=f"speaking rate [words per minute] (default: {DEFAULT_RATE_WPM})")
-    add_deprecated_alias(p, "--rate", "--rate-wpm", dest="rate_wpm", type=int)
     p.add_argument("--llm", action="store_true", help="script the text with an OpenAI-compatible LLM server")
     p.add_argument("--llm-url", help="LLM server URL (or WAVESYNC_LLM_URL)")
     p.add_argument("--llm-model", help="LLM model name (or WAVESYNC_LLM_MODEL)")

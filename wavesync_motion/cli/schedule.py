@@ -15,7 +15,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from ._common import add_deprecated_alias
 from .export import add_ros2_options
 
 EXIT_AUDIT_FAILED = 1
@@ -41,7 +40,6 @@ def register(subparsers) -> None:
     p.add_argument("--seed", type=int, default=0, help="style seed (default: 0)")
     p.add_argument("--rate-hz", type=float, default=DEFAULT_RATE_HZ, metavar="HZ",
                    help=f"control rate of the trajectory [Hz] (default: {DEFAULT_RATE_HZ:g})")
-    add_deprecated_alias(p, "--rate", "--rate-hz", dest="rate_hz", type=float)
     p.add_argument("--out", type=Path, required=True, help="output folder")
     add_ros2_options(p)
     p.set_defaults(func=run)

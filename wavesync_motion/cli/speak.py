@@ -10,7 +10,6 @@ from pathlib import Path
 
 from .._errors import InputError
 from .._io import check_output_folder, staged_outputs, write_json_atomic
-from ._common import add_deprecated_alias
 
 
 def register(subparsers) -> None:
@@ -25,7 +24,6 @@ def register(subparsers) -> None:
     p.add_argument("--voice", default="en", help="eSpeak NG voice (default: en)")
     p.add_argument("--rate-wpm", type=int, default=None, metavar="WPM",
                    help=f"speaking rate [words per minute] (default: {DEFAULT_RATE_WPM})")
-    add_deprecated_alias(p, "--rate", "--rate-wpm", dest="rate_wpm", type=int)
     p.set_defaults(func=run)
 
 

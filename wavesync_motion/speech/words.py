@@ -49,27 +49,6 @@ class Word:
         """``stress_s``, or :attr:`centre_s` when the stress time is unknown [s]."""
         return self.centre_s if self.stress_s is None else self.stress_s
 
-    # Read-only aliases under the short names of WordTiming (word, start, end, center).
-    @property
-    def word(self) -> str:
-        """Alias of :attr:`text`."""
-        return self.text
-
-    @property
-    def start(self) -> float:
-        """Alias of :attr:`start_s` [s]."""
-        return self.start_s
-
-    @property
-    def end(self) -> float:
-        """Alias of :attr:`end_s` [s]."""
-        return self.end_s
-
-    @property
-    def center(self) -> float:
-        """Alias of :attr:`centre_s` [s]."""
-        return self.centre_s
-
 
 #: The speech timings' name of :class:`Word` (the same class).
 WordTiming = Word
