@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from wavesync_motion.pipeline.plan.plan import load_library, plan_dialogue
+from wavesync_motion.pipeline.plan import load_library, plan_dialogue
 
 from wavesync_motion.checks.feasibility import check_limits
 from wavesync_motion.gestures.preparation import _direction, prepare

@@ -11,13 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from wavesync_motion.pipeline.plan.say import OUTPUT_FILES
 
-from wavesync_motion import _io
-from wavesync_motion._errors import InputError, OutputError, ProfileError
+from wavesync_motion import _io, limits
+from wavesync_motion._errors import InputError, LimitExceeded, OutputError, ProfileError
 from wavesync_motion.cli import EXIT_IO_ERROR, main
 from wavesync_motion.gestures.library import GestureLibrary
 from wavesync_motion.outputs.preview import embed, export_html
+from wavesync_motion.pipeline.say import OUTPUT_FILES
 from wavesync_motion.planning.trajectory import Trajectory
 from wavesync_motion.robot_model.robot import Robot
 
@@ -221,6 +221,49 @@ def test_a_huge_script_is_rejected_before_it_is_read(tmp_path, capsys):
 def test_a_huge_text_is_rejected(tmp_path, capsys):
     assert main(["say", "hello " * 20_000, "--out", str(tmp_path / "o"), "-q"]) == 2
     _one_line_error(capsys, "TEXT_CHARS")
+
+
+#: 16,666 words in 99,996 characters, no sentence punctuation: within TEXT_CHARS, over WORDS
+MANY_WORDS = "abcde " * 16_666
+
+
+def test_a_text_over_the_word_limit_fails_at_once(tmp_path, capsys):
+    import time
+
+    assert len(MANY_WORDS) <= limits.limit("TEXT_CHARS") < 1e6
+    t0 = time.perf_counter()
+    assert main(["say", MANY_WORDS, "--out", str(tmp_path / "o"), "-q"]) == 2
+    elapsed = time.perf_counter() - t0
+    line = _one_line_error(capsys, "WORDS", "16,666 words", "WAVESYNC_MAX_WORDS")
+    assert elapsed < 1.0, (elapsed, line)
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("entry", ["say", "script_from_text", "synthesize"])
+def test_every_text_entry_point_checks_the_word_limit_first(entry, tmp_path):
+    import time
+
+    import wavesync_motion as ws
+
+    call = {"say": lambda: ws.say(MANY_WORDS, out_dir=tmp_path / "o"),
+            "script_from_text": lambda: ws.script_from_text(MANY_WORDS),
+            "synthesize": lambda: ws.synthesize(MANY_WORDS)}[entry]
+    t0 = time.perf_counter()
+    with pytest.raises(LimitExceeded, match="exceeds the limit WORDS = 10,000"):
+        call()
+    assert time.perf_counter() - t0 < 1.0
+    assert not (tmp_path / "o").exists()
+
+
+def test_text_chars_follows_a_raised_word_limit(monkeypatch):
+    assert limits.limit("TEXT_CHARS") == limits.CHARS_PER_WORD * limits.limit("WORDS") == 100_000
+    monkeypatch.setenv("WAVESYNC_MAX_WORDS", "20000")
+    assert limits.limit("TEXT_CHARS") == 200_000
+    limits.check_text(MANY_WORDS, "text")                   # within both limits now
+    monkeypatch.setenv("WAVESYNC_MAX_TEXT_CHARS", "50000")   # set on its own: its own value
+    assert limits.limit("TEXT_CHARS") == 50_000
+    with pytest.raises(LimitExceeded, match="TEXT_CHARS"):
+        limits.check_text(MANY_WORDS, "text")
 
 
 def test_timings_beyond_the_timeline_limit_and_too_many_words(tmp_path, capsys):

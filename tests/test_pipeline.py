@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from wavesync_motion.pipeline.plan.plan import load_library, plan_dialogue
+from wavesync_motion.pipeline.plan import load_library, plan_dialogue
 
 from wavesync_motion.checks.feasibility import check_limits, self_collision_distances
 from wavesync_motion.scripting.script import Script
@@ -238,7 +238,7 @@ def test_blends_keep_clear_of_the_body(mode, alignment, g1, g1_library, speeches
 
 
 def test_compose_checks_blends_with_the_clearance_function(g1, g1_library, speeches, monkeypatch):
-    import wavesync_motion.pipeline.plan.plan as pipeline
+    import wavesync_motion.pipeline.plan as pipeline
 
     from wavesync_motion.planning import compose as compose_mod
 

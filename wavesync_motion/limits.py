@@ -12,8 +12,9 @@ limit                      default    what
 ========================  =========  =======================================================
 ``JSON_BYTES``             16 MB      any JSON input file (script, timings, schedule, ...)
 ``SCRIPT_BYTES``           2 MB       a script file (about 50,000 words of scene-file JSON)
-``TEXT_CHARS``             100,000    a text to speak or script (about 15,000 words)
-``WORDS``                  10,000     words of one script or timings file (about an hour)
+``TEXT_CHARS``             100,000    a text to speak or script: ``CHARS_PER_WORD`` (10) characters per
+                                      word of ``WORDS``, and it follows ``WORDS`` when only that is raised
+``WORDS``                  10,000     words of one text, script or timings file (about an hour)
 ``TIMELINE_S``             3,600 s    the end of any word timing or trajectory
 ``FRAMES``                 200,000    frames of a demonstration or robot-space clip
 ``NPZ_MEMBER_BYTES``       1 GB       one array of an ``.npz`` (declared size, before reading)
@@ -30,7 +31,7 @@ import os
 
 from ._errors import InputError, LimitExceeded
 
-__all__ = ["DEFAULTS", "check", "limit"]
+__all__ = ["CHARS_PER_WORD", "DEFAULTS", "check", "check_text", "count_words", "limit"]
 
 DEFAULTS: dict[str, float] = {
     "JSON_BYTES": 16e6,
@@ -45,6 +46,12 @@ DEFAULTS: dict[str, float] = {
     "STREAM_MESSAGE_BYTES": 65536,
 }
 """The default of every limit (see the module doc)."""
+
+CHARS_PER_WORD = 10
+"""Characters per word that ``TEXT_CHARS`` allows a text of ``WORDS`` words (English
+averages about 6 with the space and punctuation): unless set on its own,
+``TEXT_CHARS`` is ``CHARS_PER_WORD`` times ``WORDS``, so the two never disagree
+about an ordinary text, and the cheap character count bounds the word count's work."""
 
 MIN_RATE_HZ = 1.0
 """The lowest control rate [Hz]."""
@@ -62,6 +69,8 @@ def limit(name: str) -> float:
     """
     raw = os.environ.get(_env(name))
     if raw is None:
+        if name == "TEXT_CHARS" and _env("WORDS") in os.environ:
+            return CHARS_PER_WORD * limit("WORDS")
         return DEFAULTS[name]
     try:
         value = float(raw)
@@ -87,3 +96,21 @@ def check(name: str, value: float, source: str | os.PathLike, field: str = "", w
         shown = what or f"{value:,.0f}"
         raise LimitExceeded(source, field, f"{shown} exceeds the limit {name} = {cap:,.0f} "
                                         f"(raise it with {_env(name)}=N)")
+
+
+def count_words(text: str) -> int:
+    """The words of ``text`` as the ``WORDS`` limit counts them: whitespace-separated."""
+    return len(text.split())
+
+
+def check_text(text: str, source: str | os.PathLike, field: str = "") -> None:
+    """Check a text against ``TEXT_CHARS`` and then ``WORDS``, before any work on it
+    (scripting, synthesis, planning): each is a one-line :class:`LimitExceeded`.
+
+    Args:
+        text: the text to speak or script.
+        source, field: where it came from, for the error.
+    """
+    check("TEXT_CHARS", len(text), source, field, f"{len(text):,} characters")
+    n = count_words(text)
+    check("WORDS", n, source, field, f"{n:,} words")

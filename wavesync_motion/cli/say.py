@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("text", "", "nothing to say: the text is empty")
     # the declared size limits, before the heavy imports (robot, speech, scheduler)
     if args.text is not None:
-        limits.check("TEXT_CHARS", len(args.text), "text", "", f"{len(args.text):,} characters")
+        limits.check_text(args.text, "text", "")
     if args.script is not None and Path(args.script).is_file():
         size = Path(args.script).stat().st_size
         limits.check("SCRIPT_BYTES", size, args.script, "", f"{size:,} bytes")

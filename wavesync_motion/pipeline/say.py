@@ -117,7 +117,7 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
     if text is not None and (not isinstance(text, str) or not text.strip()):
         raise InputError("text", "", "nothing to say: the text is empty")
     if text is not None:
-        limits.check("TEXT_CHARS", len(text), "text", "", f"{len(text):,} characters")
+        limits.check_text(text, "text", "")
     times: dict[str, float] = {}
     current: list = []  # [stage name, start time] of the running stage
 

@@ -718,7 +718,7 @@ def script_from_text(text: str, vocabulary: Mapping[str, Iterable[str]] | None =
     """
     if not isinstance(text, str):
         raise InputError("text", "", f"expected a string, got {type(text).__name__}")
-    limits.check("TEXT_CHARS", len(text), "text", "", f"{len(text):,} characters")
+    limits.check_text(text, "text")
     toks = _tokens(text)
     if not toks:
         raise InputError("text", "", f"no words in {text[:60]!r}")

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import limits
 from .._errors import InputError
 from ..scripting.script import Script, tokenize
 from ._espeak import EV_WORD, sample_rate, synthesize_pieces_begin
@@ -151,6 +152,8 @@ def synthesize_begin(text_or_script: str | Script, voice: str = "en", rate_wpm: 
     text = script.text if script is not None else text_or_script
     if not isinstance(text, str):
         raise InputError("text", "", f"expected a string or a Script, got {type(text).__name__}")
+    if script is None:
+        limits.check_text(text, "text")   # a script was checked when it was read
     if isinstance(rate_wpm, bool) or not isinstance(rate_wpm, (int, float)) or \
             not RATE_RANGE_WPM[0] <= rate_wpm <= RATE_RANGE_WPM[1]:
         raise InputError("rate", "", f"speaking rate must be within {RATE_RANGE_WPM} words per minute, "
