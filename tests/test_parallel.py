@@ -95,9 +95,8 @@ def test_prepare_many_in_workers_equals_prepare(g1, g1_library, monkeypatch):
 def test_hand_overs_in_workers_and_from_a_memo_give_the_serial_composition(g1, g1_library, monkeypatch):
     """Hand-overs computed side by side, or looked up in a memo of an earlier
     composition, give the composition of one process, bit for bit."""
-    from wavesync_motion.pipeline.plan import plan_dialogue
-
     from wavesync_motion import _paths
+    from wavesync_motion.pipeline.plan import plan_dialogue
     from wavesync_motion.planning import compose as compose_mod
     from wavesync_motion.scripting.script import Script
     from wavesync_motion.speech import synthesize
@@ -124,7 +123,6 @@ def test_a_composition_from_a_memo_is_the_fresh_one(g1, g1_library, monkeypatch)
     """The pipeline's memo (states, blends, hand-overs) answers a second composition
     of the same plan exactly as a fresh composition would."""
     import wavesync_motion.pipeline.plan as pipeline
-
     from wavesync_motion import _paths
     from wavesync_motion.planning import compose as compose_mod
     from wavesync_motion.scripting.script import Script

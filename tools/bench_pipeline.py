@@ -27,10 +27,9 @@ def _median_ms(fn: Callable[[], Any], repeats: int) -> float:
 
 def run(quick: bool = False) -> dict[str, Any]:
     """S2 schedule + compose + audit, warm; returns a JSON-ready dict of medians [ms]."""
-    from wavesync_motion.pipeline.plan import audit_composition, load_library, plan_dialogue
-
     from wavesync_motion._paths import project_root
     from wavesync_motion.checks.feasibility import self_collision_distances
+    from wavesync_motion.pipeline.plan import audit_composition, load_library, plan_dialogue
     from wavesync_motion.planning.compose import JointLimits, compose
     from wavesync_motion.robot_model.robot import Robot
     from wavesync_motion.scripting.script import Script
