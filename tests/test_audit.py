@@ -111,7 +111,8 @@ def test_stale_topp_minimum_is_caught(clip, g1):
 # ----------------------------------------------------------------- schedules
 
 def _plan(mode: str = "full"):
-    from wavesync_motion.planning.wavefront import GestureRequest, SchedulerParams, Word, schedule
+    from wavesync_motion.planning.schedule_types import GestureRequest, SchedulerParams
+    from wavesync_motion.planning.wavefront import Word, schedule
 
     words = [Word(0.0, 0.35, 1.0, 0), Word(0.35, 0.7, 0.4, 0), Word(0.85, 1.2, 1.0, 1), Word(1.2, 1.55, 0.2, 1)]
     gestures = [GestureRequest(0, 2.0, 0.5, 0.9, (0, 0), "raise"), GestureRequest(1, 2.0, 0.45, 1.1, (2, 2), "raise")]

@@ -37,7 +37,7 @@ def test_new_flag_parses_and_old_flag_warns(command, capsys):
 
 @pytest.mark.parametrize("command", sorted(NEW))
 def test_defaults_survive_the_alias(command):
-    from wavesync_motion.planning.compose import DEFAULT_RATE_HZ
+    from wavesync_motion.planning.composition.params import DEFAULT_RATE_HZ
 
     _, dest, _ = NEW[command]
     args = build_parser().parse_args(BASE[command])

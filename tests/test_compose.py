@@ -9,19 +9,13 @@ import pytest
 from wavesync_motion._errors import InfeasibleGesture
 from wavesync_motion.checks.feasibility import check_limits, uniform_scaling_min_duration
 from wavesync_motion.gestures.dmp import DMP, Modulation, max_amplitude
-from wavesync_motion.planning.compose import (
-    Blend,
-    ComposeParams,
-    DMPMotion,
-    GesturePiece,
-    InfeasibleBlend,
-    InfeasibleTrajectory,
-    JointLimits,
-    KeyframeMotion,
-    compose,
-    quintic_blend,
-)
-from wavesync_motion.planning.wavefront import GestureRequest, SchedulerParams, Word, schedule
+from wavesync_motion.planning.composition.blends import Blend, InfeasibleBlend, quintic_blend
+from wavesync_motion.planning.composition.composer import InfeasibleTrajectory, compose
+from wavesync_motion.planning.composition.motions import DMPMotion, KeyframeMotion
+from wavesync_motion.planning.composition.params import ComposeParams, JointLimits
+from wavesync_motion.planning.composition.pieces import GesturePiece
+from wavesync_motion.planning.schedule_types import GestureRequest, SchedulerParams
+from wavesync_motion.planning.wavefront import Word, schedule
 
 #: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
 pytestmark = pytest.mark.numerics

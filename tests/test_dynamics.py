@@ -217,8 +217,10 @@ def test_planted_over_torque_is_refused_by_the_library_and_the_composer(tmp_path
     from wavesync_motion.gestures.library import DemoRejected, GestureLibrary
     from wavesync_motion.gestures.preparation import prepare
     from wavesync_motion.mocap.retargeting import RobotMotion
-    from wavesync_motion.planning.compose import InfeasibleTrajectory, JointLimits, compose
-    from wavesync_motion.planning.wavefront import GestureRequest, schedule
+    from wavesync_motion.planning.composition.composer import InfeasibleTrajectory, compose
+    from wavesync_motion.planning.composition.params import JointLimits
+    from wavesync_motion.planning.schedule_types import GestureRequest
+    from wavesync_motion.planning.wavefront import schedule
     from wavesync_motion.speech.words import Word
 
     weak = _tiny_effort_g1(tmp_path, 1.0)
@@ -249,16 +251,9 @@ def test_blends_are_slowed_until_their_torques_fit(tmp_path, jerk):
     unenforced."""
     from dataclasses import replace
 
-    from wavesync_motion.planning.compose import (
-        BLEND_LIMIT_FRACTION,
-        ComposeParams,
-        JointLimits,
-        _shortest_move,
-        _shortest_move_kinematic,
-        _shortest_quintic,
-        _shortest_quintic_kinematic,
-        blend_torque_ratio,
-    )
+    from wavesync_motion.planning.composition.blends import shortest_move_kinematic, shortest_quintic_kinematic
+    from wavesync_motion.planning.composition.params import BLEND_LIMIT_FRACTION, ComposeParams, JointLimits
+    from wavesync_motion.planning.composition.torque import blend_torque_ratio, shortest_move, shortest_quintic
 
     robot = _two_link(tmp_path, 20.0, "[limits.effort.joint]\nj1 = 25.0\n")
     assert robot.torque_limited                    # enforced by default
@@ -267,15 +262,15 @@ def test_blends_are_slowed_until_their_torques_fit(tmp_path, jerk):
     zero = np.zeros(2)
     a, b = (np.array([-1.5, 0.0]), zero, zero), (np.array([0.0, 0.3]), zero, zero)
     if jerk:
-        fast, slow = _shortest_move_kinematic(a, b, 0.0, lim, p), _shortest_move(a, b, 0.0, lim, p)
+        fast, slow = shortest_move_kinematic(a, b, 0.0, lim, p), shortest_move(a, b, 0.0, lim, p)
     else:
-        fast, slow = _shortest_quintic_kinematic(a, b, 0.0, lim, p, 10.0), _shortest_quintic(a, b, 0.0, lim, p, 10.0)
+        fast, slow = shortest_quintic_kinematic(a, b, 0.0, lim, p, 10.0), shortest_quintic(a, b, 0.0, lim, p, 10.0)
     assert fast is not None and slow is not None
     assert blend_torque_ratio(fast, lim) > 2.0
     assert blend_torque_ratio(slow, lim) <= BLEND_LIMIT_FRACTION and slow[0] > fast[0]
     # without the torque model (a profile with enforce = false) the blend is the kinematic one
     free = replace(lim, torque=None)
-    again = _shortest_move(a, b, 0.0, free, p) if jerk else _shortest_quintic(a, b, 0.0, free, p, 10.0)
+    again = shortest_move(a, b, 0.0, free, p) if jerk else shortest_quintic(a, b, 0.0, free, p, 10.0)
     assert again is not None and again[0] == fast[0]
 
 

@@ -13,9 +13,10 @@ from wavesync_motion.pipeline.plan.plan import load_library, plan_dialogue
 from wavesync_motion.checks.feasibility import check_limits
 from wavesync_motion.gestures.preparation import _direction, prepare
 from wavesync_motion.gestures.retiming import RetimedMotion, retime
-from wavesync_motion.planning.compose import JointLimits
+from wavesync_motion.planning.composition.params import JointLimits
 from wavesync_motion.planning.jerkmove import RUCKIG_LIMIT_FRACTION, JerkLimitedMove, jerk_limited_move
-from wavesync_motion.planning.wavefront import GestureRequest, SchedulerParams, schedule
+from wavesync_motion.planning.schedule_types import GestureRequest, SchedulerParams
+from wavesync_motion.planning.wavefront import schedule
 from wavesync_motion.scripting.script import Script
 from wavesync_motion.speech import Timings
 from wavesync_motion.speech.prosody import intensity

@@ -98,7 +98,7 @@ def test_hand_overs_in_workers_and_from_a_memo_give_the_serial_composition(g1, g
     from wavesync_motion.pipeline.plan.plan import plan_dialogue
 
     from wavesync_motion import _paths
-    from wavesync_motion.planning import compose as compose_mod
+    from wavesync_motion.planning.composition import composer
     from wavesync_motion.scripting.script import Script
     from wavesync_motion.speech import synthesize
 
@@ -110,11 +110,11 @@ def test_hand_overs_in_workers_and_from_a_memo_give_the_serial_composition(g1, g
 
     monkeypatch.setenv(_parallel.WORKERS_ENV, "1")
     serial = run()
-    monkeypatch.setattr(compose_mod, "_PARALLEL_HANDOVERS", 2)
+    monkeypatch.setattr(composer, "_PARALLEL_HANDOVERS", 2)
     monkeypatch.setenv(_parallel.WORKERS_ENV, "2")
     calls = []
-    original = compose_mod.fork_map
-    monkeypatch.setattr(compose_mod, "fork_map", lambda fn, n, **kw: calls.append(n) or original(fn, n, **kw))
+    original = composer.fork_map
+    monkeypatch.setattr(composer, "fork_map", lambda fn, n, **kw: calls.append(n) or original(fn, n, **kw))
     forked = run()
     assert calls and np.array_equal(forked.trajectory.q, serial.trajectory.q)
     assert forked.schedule_json() == serial.schedule_json()
@@ -126,13 +126,13 @@ def test_a_composition_from_a_memo_is_the_fresh_one(g1, g1_library, monkeypatch)
     import wavesync_motion.pipeline.plan.plan as pipeline
 
     from wavesync_motion import _paths
-    from wavesync_motion.planning import compose as compose_mod
+    from wavesync_motion.planning.composition import composer
     from wavesync_motion.scripting.script import Script
     from wavesync_motion.speech import synthesize
 
     script = Script.from_json(_paths.data_dir("scenarios") / "s2_casual.json")
     sp = synthesize(script)
-    original = compose_mod.compose
+    original = composer.compose
     checked = []
 
     def spy(plan, motions, limits, params=None, clearance=None, memo=None):

@@ -240,11 +240,11 @@ def test_blends_keep_clear_of_the_body(mode, alignment, g1, g1_library, speeches
 def test_compose_checks_blends_with_the_clearance_function(g1, g1_library, speeches, monkeypatch):
     import wavesync_motion.pipeline.plan.plan as pipeline
 
-    from wavesync_motion.planning import compose as compose_mod
+    from wavesync_motion.planning.composition import composer
 
     script, sp = speeches["s2_casual"]
     seen = []
-    original = compose_mod.compose
+    original = composer.compose
 
     def spy(plan, motions, limits, params=None, clearance=None, memo=None):
         def wrapped(q):

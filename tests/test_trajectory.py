@@ -17,9 +17,9 @@ def _arrays(n: int = 50, rate: float = 100.0) -> dict[str, np.ndarray]:
 
 def test_one_type_for_the_composer_the_file_and_the_preview():
     from wavesync_motion.outputs import preview
-    from wavesync_motion.planning import compose
+    from wavesync_motion.planning.composition import composer
 
-    assert ws.Trajectory is Trajectory is compose.Trajectory is preview.Trajectory
+    assert ws.Trajectory is Trajectory is composer.Trajectory is preview.Trajectory
     assert ws.load_trajectory is load_trajectory is preview.load_trajectory
 
 

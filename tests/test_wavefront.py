@@ -13,18 +13,9 @@ from scipy.integrate import trapezoid
 
 from wavesync_motion._errors import InputError
 from wavesync_motion.outputs.plots import plot_pulses
-from wavesync_motion.planning.wavefront import (
-    GestureRequest,
-    Plan,
-    SchedulerParams,
-    Word,
-    crossover_height,
-    crossover_time,
-    min_peak_gap,
-    overlap_objective,
-    pulse,
-    schedule,
-)
+from wavesync_motion.planning.pulses import crossover_height, crossover_time, min_peak_gap, overlap_objective, pulse
+from wavesync_motion.planning.schedule_types import GestureRequest, Plan, SchedulerParams
+from wavesync_motion.planning.wavefront import Word, schedule
 
 #: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
 pytestmark = pytest.mark.numerics

@@ -31,7 +31,8 @@ def run(quick: bool = False) -> dict[str, Any]:
 
     from wavesync_motion._paths import project_root
     from wavesync_motion.checks.feasibility import self_collision_distances
-    from wavesync_motion.planning.compose import JointLimits, compose
+    from wavesync_motion.planning.composition.composer import compose
+    from wavesync_motion.planning.composition.params import JointLimits
     from wavesync_motion.robot_model.robot import Robot
     from wavesync_motion.scripting.script import Script
     from wavesync_motion.speech import synthesize
@@ -56,7 +57,8 @@ def run(quick: bool = False) -> dict[str, Any]:
     # the composer on the scheduler's own plan: recover it by re-running the schedule-only path
     from dataclasses import replace
 
-    from wavesync_motion.planning.wavefront import GestureRequest, SchedulerParams, schedule
+    from wavesync_motion.planning.schedule_types import GestureRequest, SchedulerParams
+    from wavesync_motion.planning.wavefront import schedule
     from wavesync_motion.speech import align
 
     timings = align(script, speech.timings)

@@ -32,7 +32,8 @@ import numpy as np
 from bench_timing import median_seconds
 
 from wavesync_motion.checks.feasibility import topp_min_duration
-from wavesync_motion.planning.wavefront import GestureRequest, SchedulerParams, Word, schedule
+from wavesync_motion.planning.schedule_types import GestureRequest, SchedulerParams
+from wavesync_motion.planning.wavefront import Word, schedule
 
 SIZES = (3, 14, 100, 1000, 10000)
 """Numbers of gestures of the latency benchmark."""

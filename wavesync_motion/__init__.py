@@ -62,18 +62,18 @@ if TYPE_CHECKING:
     from .pipeline.plan import plan_dialogue as plan_dialogue
     from .pipeline.say import SayResult as SayResult
     from .pipeline.say import say as say
-    from .planning.compose import Composition as Composition
-    from .planning.compose import InfeasibleBlend as InfeasibleBlend
-    from .planning.compose import InfeasibleTrajectory as InfeasibleTrajectory
-    from .planning.compose import JointLimits as JointLimits
+    from .planning.composition.blends import InfeasibleBlend as InfeasibleBlend
+    from .planning.composition.composer import Composition as Composition
+    from .planning.composition.composer import InfeasibleTrajectory as InfeasibleTrajectory
+    from .planning.composition.params import JointLimits as JointLimits
+    from .planning.schedule_types import GestureRequest as GestureRequest
+    from .planning.schedule_types import Plan as Plan
+    from .planning.schedule_types import ScheduledGesture as ScheduledGesture
+    from .planning.schedule_types import SchedulerParams as SchedulerParams
     from .planning.siw import DEFAULT_SIGMA_S as DEFAULT_SIGMA_S
     from .planning.siw import SIW as SIW
     from .planning.trajectory import Trajectory as Trajectory
     from .planning.trajectory import load_trajectory as load_trajectory
-    from .planning.wavefront import GestureRequest as GestureRequest
-    from .planning.wavefront import Plan as Plan
-    from .planning.wavefront import ScheduledGesture as ScheduledGesture
-    from .planning.wavefront import SchedulerParams as SchedulerParams
     from .planning.wavefront import schedule as schedule
     from .robot_model.robot import Robot as Robot
     from .robot_model.robot import RobotProfile as RobotProfile
@@ -110,8 +110,11 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "scripting.scripter": ("script_from_text",),
     "scripting.llm": ("LLMConfig", "LLMError",),
     "planning.siw": ("DEFAULT_SIGMA_S", "SIW",),
-    "planning.wavefront": ("GestureRequest", "Plan", "ScheduledGesture", "SchedulerParams", "schedule",),
-    "planning.compose": ("Composition", "InfeasibleBlend", "InfeasibleTrajectory", "JointLimits",),
+    "planning.schedule_types": ("GestureRequest", "Plan", "ScheduledGesture", "SchedulerParams",),
+    "planning.wavefront": ("schedule",),
+    "planning.composition.params": ("JointLimits",),
+    "planning.composition.blends": ("InfeasibleBlend",),
+    "planning.composition.composer": ("Composition", "InfeasibleTrajectory",),
     "planning.trajectory": ("Trajectory", "load_trajectory",),
     "checks.feasibility": ("LimitReport", "ToppraError", "ToppraFailure", "check_limits", "position_report",
                           "self_collision_distances", "topp_min_duration",),

@@ -60,8 +60,9 @@ from ..gestures.library import Clip, GestureLibrary
 from ..gestures.preparation import IDENTITY_STYLE, PreparedGesture, prepare
 from ..gestures.style import EMOTION_RANGES, Style
 from ..mocap.retargeting import load_robot_motion
+from ..planning.pulses import crossover_height, crossover_time
+from ..planning.schedule_types import DEFAULT_RHO_D
 from ..planning.trajectory import load_trajectory as read_trajectory
-from ..planning.wavefront import DEFAULT_RHO_D, crossover_height, crossover_time
 from ..robot_model.robot import Robot, recorded_robot
 from .feasibility import _differences, check_limits, self_collision_distances
 

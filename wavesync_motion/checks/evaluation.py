@@ -61,8 +61,8 @@ from .._paths import data_dir
 from ..gestures.library import GestureLibrary
 from ..outputs.plots import plot_jerk, plot_timelines
 from ..pipeline.plan import plan_dialogue
-from ..planning.compose import KeyframeMotion
-from ..planning.wavefront import MODES
+from ..planning.composition.motions import KeyframeMotion
+from ..planning.schedule_types import MODES
 from ..robot_model.robot import Robot
 from ..scripting.script import Script
 from ..scripting.scripter import script_from_text

@@ -29,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
     """The audit's command-line options (shared by ``wavesync audit`` and ``tools/audit_feasibility.py``)."""
-    from ..planning.wavefront import DEFAULT_RHO_D  # light: the scheduler is numbers only
+    from ..planning.schedule_types import DEFAULT_RHO_D  # light: the scheduler is numbers only
 
     ap.add_argument("target", help="LIBRARY_DIR, OUT_DIR (schedule.json + trajectory.npz), CLIP.json or CLIP.npz")
     ap.add_argument("--robot", default=None, help="robot profile (default: the one the target names, else g1)")

@@ -35,7 +35,7 @@ SUMMARY_LINES = 20
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from ..planning.wavefront import ALIGNMENTS, MODES
+    from ..planning.schedule_types import ALIGNMENTS, MODES
     from ..scripting.llm import DEFAULT_TIMEOUT_S, TIMEOUT_ENV
     from ..speech import DEFAULT_RATE_WPM
 

@@ -22,8 +22,8 @@ EXIT_AUDIT_FAILED = 1
 
 
 def register(subparsers) -> None:
-    from ..planning.compose import DEFAULT_RATE_HZ
-    from ..planning.wavefront import ALIGNMENTS, MODES
+    from ..planning.composition.params import DEFAULT_RATE_HZ
+    from ..planning.schedule_types import ALIGNMENTS, MODES
 
     p = subparsers.add_parser("schedule", help="schedule gestures against timed speech and compose the trajectory",
                               description=__doc__.splitlines()[0])

@@ -68,7 +68,8 @@ from ..mocap.retargeting import (
 from ..mocap.retargeting import UNREACHABLE_HAND_ERROR_FRACTION as _UNREACHABLE_FRACTION
 from ..mocap.smpl import is_robot_motion_file, load_amass
 from ..numerics import ATOL, ROLLOUT_ATOL_RAD, close, compare_records
-from ..planning.compose import DMPMotion, JointLimits
+from ..planning.composition.motions import DMPMotion
+from ..planning.composition.params import JointLimits
 from ..robot_model.robot import Robot
 from .dmp import DMP, SMOOTH_FIT_N_BASIS, SMOOTH_FIT_RIDGE_RANGE, Modulation
 from .preparation import POSITION_MARGIN_RAD, PreparedGesture, cap_style, path_bounds, prepare, resolve_style

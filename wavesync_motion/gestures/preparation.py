@@ -44,7 +44,8 @@ from ..checks.feasibility import (
     topp_min_duration,
     uniform_scaling_min_duration,
 )
-from ..planning.compose import DMPMotion, GestureMotion, JointLimits, KeyframeMotion
+from ..planning.composition.motions import DMPMotion, GestureMotion, KeyframeMotion
+from ..planning.composition.params import JointLimits
 from . import retiming
 from .style import Style, cap_style_to_limits, style_for_emotion
 
@@ -105,8 +106,8 @@ class PreparedGesture:
     Attributes:
         label: the clip's label.
         style: the capped style that :attr:`motion` plays, or None for raw keyframes.
-        motion: what the composer plays (:class:`~.compose.DMPMotion` or
-            :class:`~.compose.KeyframeMotion`).
+        motion: what the composer plays (:class:`~.motions.DMPMotion` or
+            :class:`~.motions.KeyframeMotion`).
         nominal_duration_s: D0 [s]: the clip's duration / the style's tempo, slowed
             to the lower bound where the robot's limits demand.
         stroke_phase: φ in (0, 1).

@@ -10,7 +10,7 @@ coefficients, so the second derivative (divided by ``T^2``) loses no digits to
 cancellation.  Rest to rest the quintic is the minimum-jerk profile
 ``p0 + (p1 - p0)(10u^3 - 15u^4 + 6u^5)``.
 
-Used by the composer's blends (:mod:`.compose`) and the DMP's interpolation of its
+Used by the composer's blends (:mod:`~.composition.blends`) and the DMP's interpolation of its
 basis responses on the phase grid (:mod:`.dmp`).  All functions are vectorized: any
 number of intervals and of columns (joints, bases) at once.
 """

@@ -388,7 +388,7 @@ def retime(dmp: DMP, modulation: Modulation, velocity: np.ndarray, acceleration:
 
 @dataclass(frozen=True, eq=False)
 class RetimedMotion:
-    """A styled DMP played along a :class:`PhaseShape` (a :class:`~.compose.GestureMotion`).
+    """A styled DMP played along a :class:`PhaseShape` (a :class:`~.motions.GestureMotion`).
 
     Attributes:
         dmp: the clip's DMP.

@@ -363,7 +363,7 @@ class Service:
             LimitExceeded: a text longer than ``TEXT_CHARS``.
         """
         from .._io import brief, parse_json
-        from ..planning.wavefront import MODES
+        from ..planning.schedule_types import MODES
         from ..scripting.script import _PairsDict
 
         try:
@@ -485,7 +485,7 @@ class Service:
             InputError: an unknown mode or a seed that is not an integer in [0, 2**63).
         """
         from .._io import brief
-        from ..planning.wavefront import MODES
+        from ..planning.schedule_types import MODES
 
         mode = query.get("mode", "fluent")
         if mode not in MODES:

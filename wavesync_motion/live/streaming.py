@@ -53,8 +53,9 @@ import numpy as np
 from .. import limits
 from .._errors import InputError, WavesyncError
 from ..pipeline.plan import DEFAULT_RATE_HZ, load_library, plan_dialogue, prepare_gestures
-from ..planning.compose import ComposeCache, JointLimits, _limits_fingerprint
-from ..planning.wavefront import SchedulerParams
+from ..planning.composition.cache import ComposeCache, limits_fingerprint
+from ..planning.composition.params import JointLimits
+from ..planning.schedule_types import SchedulerParams
 from ..robot_model.robot import Robot
 from ..scripting.script import Script, Segment, tokenize
 from ..speech import Speech
@@ -268,7 +269,7 @@ class StreamingPlanner:
                  rate_wpm: int = DEFAULT_RATE_WPM, scheduler: SchedulerParams | None = None,
                  synthesizer: Callable[[Script], Speech] | None = None, min_words: int = 0,
                  prepare_ahead: bool = True):
-        from ..planning.wavefront import ALIGNMENTS, MODES
+        from ..planning.schedule_types import ALIGNMENTS, MODES
 
         if mode not in MODES:
             raise InputError("StreamingPlanner", "mode", f"expected one of {MODES}, got {mode!r}")
@@ -662,7 +663,7 @@ _PLANNERS = itertools.count()
 
 
 def shared_compose_cache(robot: Robot, *, jerk: bool) -> ComposeCache:
-    """The process's :class:`~.compose.ComposeCache` for ``robot``'s limits (with its jerk
+    """The process's :class:`~.cache.ComposeCache` for ``robot``'s limits (with its jerk
     limits when ``jerk``: the ``fluent`` mode), shared by every planner's groups.
 
     Its answers are keyed by their exact inputs (see the class), so a chunk is the same
@@ -671,7 +672,7 @@ def shared_compose_cache(robot: Robot, *, jerk: bool) -> ComposeCache:
     conversation) is answered without composing again.
     """
     limits = JointLimits.from_robot(robot, jerk=jerk)
-    key = _limits_fingerprint(limits) + robot.profile_hash.encode()
+    key = limits_fingerprint(limits) + robot.profile_hash.encode()
     if key not in _COMPOSE_CACHES:
         _COMPOSE_CACHES[key] = ComposeCache()
     return _COMPOSE_CACHES[key]

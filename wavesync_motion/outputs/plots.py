@@ -19,8 +19,9 @@ import numpy as np
 from .._errors import InputError
 from .._io import atomic_path
 from ..checks.metrics import jerk
+from ..planning.pulses import crossover_time, pulse
+from ..planning.schedule_types import Plan
 from ..planning.siw import SIW
-from ..planning.wavefront import Plan, crossover_time, pulse
 
 __all__ = ["MAX_FIGURE_WIDTH_IN", "MAX_LEGEND_ENTRIES", "MAX_PLOT_POINTS", "plot_jerk", "plot_joints",
            "plot_pulses", "plot_siw", "plot_timelines"]

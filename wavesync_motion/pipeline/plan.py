@@ -18,7 +18,7 @@ Steps (``docs/composition.md``):
    ``fluent`` also retimes it, prepares the library's beat as its fallback and
    targets the emphasized word's intensity peak (:mod:`.speech.prosody`);
 3. schedule (:func:`~.wavefront.schedule`);
-4. compose (:func:`~.compose.compose`), which may add pauses of its own; ``fluent``:
+4. compose (:func:`~.composer.compose`), which may add pauses of its own; ``fluent``:
    when the composed result breaks the pause budget or the co-articulation rule,
    the gesture there is replaced by its beat or dropped (recorded in
    ``plan.dropped``) and steps 3-4 run again;
@@ -59,23 +59,16 @@ from ..checks.feasibility import jerk_ratio, min_self_distance, self_collision_c
 from ..gestures.dmp import DMP
 from ..gestures.library import GestureLibrary
 from ..gestures.preparation import STYLE_CLEARANCE_M, PreparedGesture, prepare_many
-from ..planning.compose import (
-    DEFAULT_RATE_HZ,
-    FINE_TRIM_STEPS,
-    ComposeCache,
-    ComposeMemo,
-    ComposeParams,
-    Composition,
-    GestureMotion,
-    JointLimits,
-    Trajectory,
-    compose,
-    rest_to_rest_time,
-)
+from ..planning.composition.blends import rest_to_rest_time
+from ..planning.composition.cache import ComposeCache, ComposeMemo
+from ..planning.composition.composer import Composition, compose
+from ..planning.composition.motions import GestureMotion
+from ..planning.composition.params import DEFAULT_RATE_HZ, FINE_TRIM_STEPS, ComposeParams, JointLimits
+from ..planning.fluent import FLUENT_START_SHARE
 from ..planning.jerkmove import jerk_limited_move
-from ..planning.wavefront import (
+from ..planning.pulses import crossover_height
+from ..planning.schedule_types import (
     ALIGNMENTS,
-    FLUENT_START_SHARE,
     MODES,
     Alignment,
     DroppedGesture,
@@ -83,9 +76,9 @@ from ..planning.wavefront import (
     Mode,
     Plan,
     SchedulerParams,
-    crossover_height,
-    schedule,
 )
+from ..planning.trajectory import Trajectory
+from ..planning.wavefront import schedule
 from ..robot_model.robot import Robot
 from ..scripting.script import Script
 from ..speech import Timings, align, insert_pauses, load_timings, write_wav
@@ -312,7 +305,7 @@ def crossover_violations(comp: Composition) -> list[int]:
     ``fluent``: a co-articulated pair may overlap beyond rho_C; the rule then holds on
     the played windows, where both pulses reach over the shared transition: the time
     between the windows may take at most
-    :attr:`~.wavefront.SchedulerParams.coarticulation_fraction` of the peak gap.
+    :attr:`~.schedule_types.SchedulerParams.coarticulation_fraction` of the peak gap.
     """
     plan = comp.plan
     played = [(j, w) for j, w in enumerate(comp.windows) if w is not None]
@@ -336,7 +329,7 @@ def audit_composition(comp: Composition, robot=None, *, stride: int = COLLISION_
     """Audit a composition: its limit report, self-distances (with ``robot``) and
     the plan's crossover (Eq. 8) and compression (Eq. 7) rules over played gestures.
 
-    ``distances``: a dict (e.g. :attr:`~.compose.ComposeCache.distances`) of the
+    ``distances``: a dict (e.g. :attr:`~.cache.ComposeCache.distances`) of the
     smallest self-distance [m] and the torque report by the trajectory's exact samples
     (and the robot and ``stride``), read and filled: both are pure functions of them.
     ``self_distance``: ``q (T, n_joints) -> float``, computing exactly what
@@ -534,7 +527,7 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
             that is planned piece by piece (:mod:`.streaming`): segment ``j`` draws
             the style seed of segment ``first_segment + j``, so a piece styles its
             gestures as the whole dialogue planned at once would. 0 for a whole script.
-        compose_cache: a :class:`~.compose.ComposeCache` shared with other dialogues
+        compose_cache: a :class:`~.cache.ComposeCache` shared with other dialogues
             planned under the same robot and mode (:mod:`.streaming` keeps one per
             process): the composer's pure answers and the audit's self-distance are
             looked up by their exact inputs, so the result is the one without it.
@@ -664,7 +657,7 @@ _CLEARANCES: dict[tuple, Callable[[np.ndarray], float]] = {}
 
 def _clearance(robot: Robot) -> Callable[[np.ndarray], float]:
     """One clearance function per robot profile and collision pairs, so that a
-    :class:`~.compose.ComposeCache` answers its questions across dialogues."""
+    :class:`~.cache.ComposeCache` answers its questions across dialogues."""
     key = (robot.profile_hash, tuple(tuple(p) for p in robot.collision_pairs))
     if key not in _CLEARANCES:
         _CLEARANCES[key] = _clearance_function(robot)
@@ -825,7 +818,7 @@ def _transition(robot: Robot, limits: JointLimits, cp: ComposeParams, shared: di
     jerk-limited move between the two stroke poses at rest (the rest pose for None),
     at least the composer's shortest blend. ``shared``: a dict of these estimates by
     the exact poses and parameters, kept across dialogues under the same limits
-    (:attr:`~.compose.ComposeCache.transitions`)."""
+    (:attr:`~.cache.ComposeCache.transitions`)."""
     rest = np.asarray(robot.neutral, dtype=float)
     zero = np.zeros_like(rest)
     cache: dict[tuple[int, int], float] = {}

@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from .._errors import InputError
 
-__all__ = ["DEFAULT_SIGMA_S", "Peak", "SIW", "peaks", "segment_contribution", "siw", "wave_scale",
+__all__ = ["DEFAULT_SIGMA_S", "Peak", "SIW", "peaks", "raw_sum", "segment_contribution", "siw", "wave_scale",
            "word_centers"]
 
 #: Default Gaussian width sigma [s]. Two equal Gaussians a distance d apart form two
@@ -66,7 +66,7 @@ def _arrays(centers, weights, sigma) -> tuple[np.ndarray, np.ndarray, float]:
     return c[order], w[order], float(sigma)
 
 
-def _raw(t: np.ndarray, c: np.ndarray, w: np.ndarray, sigma: float) -> np.ndarray:
+def raw_sum(t: np.ndarray, c: np.ndarray, w: np.ndarray, sigma: float) -> np.ndarray:
     """Unnormalized sum at times ``t`` (any shape); ``c`` sorted. Kernels truncated
     at :data:`KERNEL_SUPPORT_SIGMAS`."""
     t = np.asarray(t, dtype=float)
@@ -134,7 +134,7 @@ def wave_scale(centers: npt.ArrayLike, weights: npt.ArrayLike, sigma: float = DE
     """Maximum over all t of the unnormalized sum (the normalization constant); 0 if all weights are 0."""
     c, w, sigma = _arrays(centers, weights, sigma)
     m = _modes(c, w, sigma)
-    return float(_raw(m, c, w, sigma).max()) if len(m) else 0.0
+    return float(raw_sum(m, c, w, sigma).max()) if len(m) else 0.0
 
 
 def siw(t: np.ndarray, centers: npt.ArrayLike, weights: npt.ArrayLike, sigma: float = DEFAULT_SIGMA_S,
@@ -153,7 +153,7 @@ def siw(t: np.ndarray, centers: npt.ArrayLike, weights: npt.ArrayLike, sigma: fl
     """
     c, w, sigma = _arrays(centers, weights, sigma)
     scale = wave_scale(c, w, sigma) if scale is None else float(scale)
-    raw = _raw(np.asarray(t, dtype=float), c, w, sigma)
+    raw = raw_sum(np.asarray(t, dtype=float), c, w, sigma)
     return raw / scale if scale > 0 else raw
 
 
@@ -190,7 +190,7 @@ def peaks(centers: npt.ArrayLike, weights: npt.ArrayLike, sigma: float = DEFAULT
     m = _modes(c, w, sigma)
     if len(m) == 0:
         return ()
-    vals = _raw(m, c, w, sigma)
+    vals = raw_sum(m, c, w, sigma)
     if scale is None:
         scale = float(vals.max())
     vals = vals / scale if scale > 0 else vals

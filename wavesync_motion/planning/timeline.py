@@ -5,7 +5,7 @@ every later word and everything timed with them by ``delay_s``; pauses
 accumulate along the words, and pauses before the same word add up. This is the one
 implementation of that rule, used by the scheduler's delays
 (:func:`~.wavefront.schedule`), the composer's delays and lead-in
-(:func:`~.compose.compose`) and the silences inserted into the audio
+(:func:`~.composer.compose`) and the silences inserted into the audio
 (:func:`~.speech.insert_pauses`).
 
 All times are in seconds; word indices count from 0 in speaking order.
