@@ -46,7 +46,7 @@ def test_no_option_is_accepted_abbreviated(command, capsys):
 
 @pytest.mark.parametrize("command", sorted(NEW))
 def test_rate_defaults(command):
-    from wavesync_motion.planning.compose import DEFAULT_RATE_HZ
+    from wavesync_motion.planning.composition.params import DEFAULT_RATE_HZ
 
     _, dest, _ = NEW[command]
     args = build_parser().parse_args(BASE[command])
