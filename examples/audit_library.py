@@ -19,7 +19,7 @@ from pathlib import Path
 
 from wavesync_motion.checks import audit
 from wavesync_motion.gestures.library import default_folder
-from wavesync_motion.robot_model.robot import Robot
+from wavesync_motion.robot_model.model import Robot
 
 
 def main(argv: list[str]) -> int:

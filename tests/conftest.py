@@ -22,14 +22,14 @@ def pytest_report_header(config):
 
 @pytest.fixture(scope="session")
 def g1():
-    from wavesync_motion.robot_model.robot import Robot
+    from wavesync_motion.robot_model.model import Robot
 
     return Robot.load("g1")
 
 
 @pytest.fixture(scope="session")
 def talos():
-    from wavesync_motion.robot_model.robot import Robot
+    from wavesync_motion.robot_model.model import Robot
 
     return Robot.load("talos")
 

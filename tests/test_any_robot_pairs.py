@@ -8,15 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wavesync_motion.robot_model.robot import (
+from wavesync_motion.robot_model.collision_pairs import (
     DROP_NEUTRAL_CLEARANCE,
     PAIRS_FILE_FORMAT,
     SHIPPED_PAIRS_FOLDER,
     CollisionCuration,
-    Robot,
     curate_collision_pairs,
     mirror_link,
 )
+from wavesync_motion.robot_model.model import Robot
 
 #: Shoulder-roll angles of the neutral pose [rad]: the forearms hang by the thighs,
 #: the left one ~4.6 mm from its thigh, the right one ~5.6 mm (clearance: 5 mm).
@@ -92,7 +92,7 @@ def _near(curation: CollisionCuration):
 
 
 def test_the_dropped_pair_is_reported_with_its_distance_and_the_asymmetry_warned(twin, caplog):
-    with caplog.at_level(logging.INFO, logger="wavesync_motion.robot_model.robot"):
+    with caplog.at_level(logging.INFO, logger="wavesync_motion.robot_model.collision_pairs"):
         curation = curate_collision_pairs(twin)
     near = _near(curation)
     assert set(near) == {("left_forearm", "left_thigh")}

@@ -16,13 +16,9 @@ from wavesync_motion import _paths
 from wavesync_motion._errors import InputError, ProfileError
 from wavesync_motion.cli import main
 from wavesync_motion.gestures.library import build_command, default_folder
-from wavesync_motion.robot_model.robot import (
-    Robot,
-    build_collision_model,
-    resolve_mesh,
-    urdf_meshes,
-    urdf_with_resolved_meshes,
-)
+from wavesync_motion.robot_model.collision import build_collision_model
+from wavesync_motion.robot_model.meshes import resolve_mesh, urdf_meshes, urdf_with_resolved_meshes
+from wavesync_motion.robot_model.model import Robot
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMOS = ROOT / "retarget" / "demos"

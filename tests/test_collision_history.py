@@ -20,7 +20,7 @@ import pytest
 from wavesync_motion import Robot, load_amass
 from wavesync_motion._paths import project_root
 from wavesync_motion.mocap.retargeting import Retargeter
-from wavesync_motion.robot_model.robot import box_as_convex, build_collision_model
+from wavesync_motion.robot_model.collision import box_as_convex, build_collision_model
 
 ROBOT = "baxter"                      # ten boxes (its grippers) among its collision geometry
 CLIP = "retarget/demos/our.npz"       # its hands work near the body: the IK sees the boxes

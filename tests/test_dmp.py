@@ -11,7 +11,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wavesync_motion import InfeasibleGesture, InputError
-from wavesync_motion.checks.feasibility import position_report
 from wavesync_motion.gestures.dmp import (
     ANTICIPATION_HALF_WIDTH,
     DMP,
@@ -20,6 +19,7 @@ from wavesync_motion.gestures.dmp import (
     _basis,
     max_amplitude,
 )
+from wavesync_motion.robot_model.joint_limits import position_report
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 from bench_dmp import gesture_clip  # noqa: E402  (the benchmark's clip is the test's clip)

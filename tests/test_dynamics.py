@@ -9,7 +9,8 @@ import pytest
 
 from wavesync_motion._errors import InfeasibleGesture, ProfileError
 from wavesync_motion.robot_model.dynamics import sampled_derivatives
-from wavesync_motion.robot_model.robot import Robot, RobotProfile
+from wavesync_motion.robot_model.model import Robot
+from wavesync_motion.robot_model.profile import RobotProfile
 
 #: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
 pytestmark = pytest.mark.numerics

@@ -19,7 +19,7 @@ from wavesync_motion.cli import EXIT_IO_ERROR, main
 from wavesync_motion.gestures.library import GestureLibrary
 from wavesync_motion.outputs.preview import embed, export_html
 from wavesync_motion.planning.trajectory import Trajectory
-from wavesync_motion.robot_model.robot import Robot
+from wavesync_motion.robot_model.model import Robot
 
 ROOT = Path(__file__).resolve().parents[1]
 TEXT = "Hello there, please stop."

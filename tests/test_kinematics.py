@@ -11,7 +11,7 @@ from wavesync_motion.robot_model.kinematics import joint_placements
 def test_joint_placements_match_pinocchio(name):
     import pinocchio as pin
 
-    from wavesync_motion.robot_model.robot import Robot
+    from wavesync_motion.robot_model.model import Robot
 
     robot = Robot.load(name)
     model, data = robot.model, robot.model.createData()

@@ -23,7 +23,8 @@ from wavesync_motion._errors import InputError, ProfileError
 from wavesync_motion._io import parse_json, write_npz_atomic
 from wavesync_motion.cli import main
 from wavesync_motion.mocap.smpl import FRAME_RATE_RANGE_HZ
-from wavesync_motion.robot_model.robot import Robot, build_collision_model
+from wavesync_motion.robot_model.collision import build_collision_model
+from wavesync_motion.robot_model.model import Robot
 from wavesync_motion.speech import SAMPLE_RATE_RANGE_HZ, read_wav
 
 SCENE = _paths.data_dir("scenarios") / "s1_greeting.json"

@@ -159,7 +159,7 @@ def _brute_force_min_distance(robot, q: np.ndarray) -> float:
     import coal
     import pinocchio as pin
 
-    from wavesync_motion.robot_model.robot import build_collision_model
+    from wavesync_motion.robot_model.collision import build_collision_model
 
     geom = build_collision_model(robot)
     data, gdata = robot.model.createData(), pin.GeometryData(geom)

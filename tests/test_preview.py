@@ -134,11 +134,12 @@ def test_visuals_are_placed_as_pinocchio_places_them(name):
     """Our URDF reading against pin.buildGeomFromUrdf (which loads the full meshes)."""
     import pinocchio as pin
 
-    from wavesync_motion.robot_model.robot import Robot, _package_dirs
+    from wavesync_motion.robot_model.meshes import resolved_package_dirs
+    from wavesync_motion.robot_model.model import Robot
 
     robot = Robot.load(name)
     geom = pin.buildGeomFromUrdf(robot.model, str(robot.urdf_path), pin.GeometryType.VISUAL,
-                                 package_dirs=_package_dirs())
+                                 package_dirs=resolved_package_dirs())
     ref = {o.name: o for o in geom.geometryObjects}
     mine = preview_visuals(robot)
     assert sorted(ref) == sorted(v.name for v in mine)

@@ -198,7 +198,7 @@ def test_human_t_pose_maps_onto_the_robot_t_pose(name):
     exactly. A swapped axis, sign or scale would be off by tens of centimetres."""
     from wavesync_motion.mocap.retargeting import compute_targets
     from wavesync_motion.mocap.smpl import default_skeleton, forward_kinematics
-    from wavesync_motion.robot_model.robot import Robot
+    from wavesync_motion.robot_model.model import Robot
 
     robot, skeleton = Robot.load(name), default_skeleton()
     poses = np.zeros((1, 22, 3))

@@ -9,7 +9,7 @@ import pytest
 
 from wavesync_motion import ProfileError
 from wavesync_motion._paths import cmeel_share, data_dir
-from wavesync_motion.robot_model.robot import JERK_PER_ACCELERATION_HZ, Robot
+from wavesync_motion.robot_model.model import JERK_PER_ACCELERATION_HZ, Robot
 
 
 def test_builtin_robots(g1, talos):
@@ -138,7 +138,12 @@ def test_shipped_collision_pairs_match_a_fresh_curation(g1, talos):
     """robots/collision_pairs/ spares a fresh machine the curation; it must not be stale."""
     import json
 
-    from wavesync_motion.robot_model.robot import SHIPPED_PAIRS_FOLDER, CollisionCuration, Robot, curate_collision_pairs
+    from wavesync_motion.robot_model.collision_pairs import (
+        SHIPPED_PAIRS_FOLDER,
+        CollisionCuration,
+        curate_collision_pairs,
+    )
+    from wavesync_motion.robot_model.model import Robot
 
     for robot in (g1, talos, Robot.load("baxter")):     # Baxter: boxes (as convex hulls) among its geometry
         shipped = robot.profile.path.parent / SHIPPED_PAIRS_FOLDER / robot.collision_pairs_file_name

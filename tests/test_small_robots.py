@@ -24,7 +24,7 @@ from wavesync_motion.mocap.retargeting import (
     scale_targets,
     size_scaling,
 )
-from wavesync_motion.robot_model.robot import Robot
+from wavesync_motion.robot_model.model import Robot
 
 G1_PROFILE = _paths.data_dir("robots") / "g1.toml"
 LIBRARY = _paths.data_dir("library")
@@ -216,7 +216,7 @@ def test_icub_ships_a_current_library_of_at_least_18_clips():
 
 
 def test_icub_ships_its_curated_collision_pairs(tmp_path, monkeypatch):
-    from wavesync_motion.robot_model.robot import SHIPPED_PAIRS_FOLDER, curate_collision_pairs
+    from wavesync_motion.robot_model.collision_pairs import SHIPPED_PAIRS_FOLDER, curate_collision_pairs
 
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))     # nothing cached: the shipped file is read
     icub = Robot(Robot.load("icub").profile)
@@ -270,7 +270,7 @@ def test_baxter_ships_a_current_library_of_at_least_15_clips():
 @pytest.mark.parametrize("table, field", [('fit_to_reach = "yes"', "retarget.fit_to_reach"),
                                           ("velocity_stretch = 0.5", "retarget.velocity_stretch")])
 def test_bad_retarget_settings_are_one_line_errors(tmp_path, table, field):
-    from wavesync_motion.robot_model.robot import RobotProfile
+    from wavesync_motion.robot_model.profile import RobotProfile
 
     profile = tmp_path / "bad.toml"
     profile.write_text(G1_PROFILE.read_text() + f"\n[retarget]\n{table}\n")

@@ -9,7 +9,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wavesync_motion import InputError
-from wavesync_motion.checks.feasibility import position_report
 from wavesync_motion.gestures.dmp import DMP
 from wavesync_motion.gestures.style import (
     EMOTION_ALIASES,
@@ -21,6 +20,7 @@ from wavesync_motion.gestures.style import (
     resolve_emotion,
     style_for_emotion,
 )
+from wavesync_motion.robot_model.joint_limits import position_report
 
 #: Every ``emotion`` value of the paper's scene files (scenarios s1-s5) and the common emotion names.
 SCENE_EMOTIONS = ["confident", "friendly", "happy", "neutral", "serious", "surprised", "thinking"]

@@ -183,7 +183,7 @@ def bench_pipeline_section(quick: bool) -> dict[str, Any]:
 
     from wavesync_motion._paths import project_root
     from wavesync_motion.gestures.library import GestureLibrary
-    from wavesync_motion.robot_model.robot import Robot
+    from wavesync_motion.robot_model.model import Robot
     from wavesync_motion.scripting.script import Script
     from wavesync_motion.scripting.scripter import script_from_text
     from wavesync_motion.speech import synthesize
@@ -284,7 +284,7 @@ def bench_ros2_section(quick: bool) -> dict[str, Any]:
     from wavesync_motion.pipeline.plan.say import say
 
     from wavesync_motion.outputs import ros2
-    from wavesync_motion.robot_model.robot import Robot
+    from wavesync_motion.robot_model.model import Robot
 
     tmp = Path(tempfile.mkdtemp(prefix="wavesync-ros2-"))
     try:
@@ -324,7 +324,7 @@ def bench_torque_section(quick: bool) -> dict[str, Any]:
 
     from wavesync_motion._paths import project_root
     from wavesync_motion.gestures.library import GestureLibrary
-    from wavesync_motion.robot_model.robot import Robot
+    from wavesync_motion.robot_model.model import Robot
     from wavesync_motion.scripting.script import Script
     from wavesync_motion.speech import synthesize
 
@@ -412,7 +412,7 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
     from wavesync_motion._paths import data_dir
     from wavesync_motion.gestures.library import GestureLibrary
     from wavesync_motion.live.streaming import StreamingPlanner
-    from wavesync_motion.robot_model.robot import Robot
+    from wavesync_motion.robot_model.model import Robot
 
     robot = Robot.load("g1")
     library = GestureLibrary.default("g1")
@@ -500,7 +500,7 @@ def bench_fluency_section(quick: bool) -> dict[str, Any]:
     from wavesync_motion._paths import data_dir
     from wavesync_motion.checks.evaluation import QUICK_SCENARIOS, fluency, load_scenarios
     from wavesync_motion.gestures.library import GestureLibrary
-    from wavesync_motion.robot_model.robot import Robot
+    from wavesync_motion.robot_model.model import Robot
     from wavesync_motion.speech import synthesize
 
     robot = Robot.load("g1")

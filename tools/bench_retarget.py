@@ -22,7 +22,7 @@ import numpy as np
 from wavesync_motion._paths import data_dir
 from wavesync_motion.mocap.retargeting import Retargeter, RetargetOptions
 from wavesync_motion.mocap.smpl import load_amass
-from wavesync_motion.robot_model.robot import Robot
+from wavesync_motion.robot_model.model import Robot
 
 
 def _demos(quick: bool):

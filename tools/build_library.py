@@ -91,7 +91,7 @@ def no_clips_message(demos: Path, result: BuildResult) -> str:
 def check(args: argparse.Namespace) -> int:
     """``--check``: exit 0 when the library is current, 1 (with the reasons) when stale."""
     try:
-        from wavesync_motion.robot_model.robot import Robot
+        from wavesync_motion.robot_model.model import Robot
 
         robot = Robot.load(args.robot)
         out = Path(args.out) if args.out else default_folder(robot)
@@ -129,7 +129,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         from wavesync_motion._io import check_output_folder
-        from wavesync_motion.robot_model.robot import Robot
+        from wavesync_motion.robot_model.model import Robot
 
         robot = Robot.load(args.robot)     # a bad profile or an unwritable --out fails before any IK
         out = Path(args.out) if args.out else default_folder(robot)

@@ -16,12 +16,12 @@ import sys
 
 from wavesync_motion._errors import WavesyncError
 from wavesync_motion._io import write_text_atomic
-from wavesync_motion.robot_model.robot import (
+from wavesync_motion.robot_model.collision_pairs import (
     DROP_NEUTRAL_CLEARANCE,
     SHIPPED_PAIRS_FOLDER,
-    Robot,
     curate_collision_pairs,
 )
+from wavesync_motion.robot_model.model import Robot
 
 
 def main(argv: list[str] | None = None) -> int:

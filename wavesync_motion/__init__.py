@@ -21,7 +21,6 @@ if TYPE_CHECKING:
     from .checks.feasibility import ToppraError as ToppraError
     from .checks.feasibility import ToppraFailure as ToppraFailure
     from .checks.feasibility import check_limits as check_limits
-    from .checks.feasibility import position_report as position_report
     from .checks.feasibility import self_collision_distances as self_collision_distances
     from .checks.feasibility import topp_min_duration as topp_min_duration
     from .checks.metrics import consensus as consensus
@@ -75,8 +74,9 @@ if TYPE_CHECKING:
     from .planning.wavefront import ScheduledGesture as ScheduledGesture
     from .planning.wavefront import SchedulerParams as SchedulerParams
     from .planning.wavefront import schedule as schedule
-    from .robot_model.robot import Robot as Robot
-    from .robot_model.robot import RobotProfile as RobotProfile
+    from .robot_model.joint_limits import position_report as position_report
+    from .robot_model.model import Robot as Robot
+    from .robot_model.profile import RobotProfile as RobotProfile
     from .scripting.llm import LLMConfig as LLMConfig
     from .scripting.llm import LLMError as LLMError
     from .scripting.script import Script as Script
@@ -97,7 +97,9 @@ __version__ = "0.1.0"
 
 #: submodule -> the public names it defines, in pipeline order (one line per module)
 _EXPORTS: dict[str, tuple[str, ...]] = {
-    "robot_model.robot": ("Robot", "RobotProfile",),
+    "robot_model.profile": ("RobotProfile",),
+    "robot_model.model": ("Robot",),
+    "robot_model.joint_limits": ("position_report",),
     "mocap.smpl": ("HumanMotion", "Skeleton", "default_skeleton", "forward_kinematics", "load_amass",),
     "mocap.retargeting": ("RetargetOptions", "RetargetReport", "Retargeter", "RobotMotion", "load_robot_motion",),
     "gestures.dmp": ("DMP", "Modulation", "Rollout",),
@@ -113,8 +115,8 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "planning.wavefront": ("GestureRequest", "Plan", "ScheduledGesture", "SchedulerParams", "schedule",),
     "planning.compose": ("Composition", "InfeasibleBlend", "InfeasibleTrajectory", "JointLimits",),
     "planning.trajectory": ("Trajectory", "load_trajectory",),
-    "checks.feasibility": ("LimitReport", "ToppraError", "ToppraFailure", "check_limits", "position_report",
-                          "self_collision_distances", "topp_min_duration",),
+    "checks.feasibility": ("LimitReport", "ToppraError", "ToppraFailure", "check_limits", "self_collision_distances",
+                          "topp_min_duration",),
     "pipeline.plan": ("Audit", "DialogueResult", "plan_dialogue",),
     "pipeline.say": ("SayResult", "say",),
     "live.streaming": ("Chunk", "StreamingPlanner",),

@@ -62,7 +62,7 @@ from ..gestures.style import EMOTION_RANGES, Style
 from ..mocap.retargeting import load_robot_motion
 from ..planning.trajectory import load_trajectory as read_trajectory
 from ..planning.wavefront import DEFAULT_RHO_D, crossover_height, crossover_time
-from ..robot_model.robot import Robot, recorded_robot
+from ..robot_model.model import Robot, recorded_robot
 from .feasibility import _differences, check_limits, self_collision_distances
 
 logger = logging.getLogger(__name__)

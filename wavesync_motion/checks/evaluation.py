@@ -63,7 +63,7 @@ from ..outputs.plots import plot_jerk, plot_timelines
 from ..pipeline.plan import plan_dialogue
 from ..planning.compose import KeyframeMotion
 from ..planning.wavefront import MODES
-from ..robot_model.robot import Robot
+from ..robot_model.model import Robot
 from ..scripting.script import Script
 from ..scripting.scripter import script_from_text
 from ..speech import synthesize

@@ -28,6 +28,8 @@ import numpy as np
 from .._errors import InfeasibleGesture, InputError
 from .._parallel import MIN_ITEMS_PER_WORKER, fork_map, workers
 from ..robot_model.broadphase import lever_arms
+from ..robot_model.collision import build_collision_model
+from ..robot_model.joint_limits import position_report
 
 if TYPE_CHECKING:
     from ..robot_model.dynamics import TorqueModel, TorqueReport
@@ -38,7 +40,6 @@ __all__ = [
     "DEFAULT_LIMIT_MARGIN",
     "JointWorst",
     "LimitReport",
-    "PositionReport",
     "ToppraError",
     "ToppraFailure",
     "check_limits",
@@ -46,7 +47,6 @@ __all__ = [
     "min_self_distance",
     "self_collision_clear",
     "third_differences",
-    "position_report",
     "self_collision_distances",
     "topp_min_duration",
     "uniform_scaling_min_duration",
@@ -73,10 +73,6 @@ joints fails, a 1 mrad bump succeeds); they are answered without the solver by
 the analytic lower bound ``max_j max(e_j / v_j, sqrt(2 e_j / a_j))`` of the
 largest excursions e_j (reaching e_j from rest), which is below 0.05 s at 1 mrad
 under gesture-scale limits -- far below any rho_D * D0."""
-
-POSITION_TOL_RAD = 1e-9
-"""Slack [rad] before a position counts as outside its limits (rounding only)."""
-
 
 class ToppraFailure(InfeasibleGesture):
     """TOPP-RA failed to parametrize a gesture's path.
@@ -381,65 +377,6 @@ class JointWorst:
     position_frame: int
 
 
-@dataclass(frozen=True, eq=False)
-class PositionReport:
-    """Position-limit excursions of a trajectory (reported, never clamped).
-
-    Attributes:
-        ok: True when every sample is within ``[lower, upper]`` (+ tolerance).
-        below: how far each joint goes below its lower limit (>= 0) [rad], shape (n_joints,).
-        above: how far each joint goes above its upper limit (>= 0) [rad], shape (n_joints,).
-        violations: number of (frame, joint) samples outside the limits.
-        frames: indices of the frames with a violation, sorted.
-        joints: names of the joints that leave their limits, in joint order.
-    """
-
-    ok: bool
-    below: np.ndarray
-    above: np.ndarray
-    violations: int
-    frames: tuple[int, ...]
-    joints: tuple[str, ...]
-
-    @property
-    def excess_rad(self) -> float:
-        """The largest excursion beyond a limit [rad] (0 when within)."""
-        return float(max(self.below.max(initial=0.0), self.above.max(initial=0.0)))
-
-    def describe(self) -> str:
-        """The violating joints and the largest excursion, e.g. ``"elbow, wrist (0.031 rad)"``."""
-        return f"{', '.join(self.joints)} ({self.excess_rad:.3g} rad)" if self.joints else "within limits"
-
-
-def position_report(q: np.ndarray, lower: np.ndarray, upper: np.ndarray, *, tolerance: float = POSITION_TOL_RAD,
-                    joint_names: Sequence[str] | None = None, source: str = "position_report") -> PositionReport:
-    """Position-limit excursions of ``q`` (does not clamp).
-
-    Args:
-        q: positions [rad], shape (n_frames, n_joints).
-        lower, upper: limits [rad], shape (n_joints,).
-        tolerance: excursion [rad] still counted as within (a solver sitting on a limit).
-        joint_names: names for :attr:`PositionReport.joints` (default ``joint<i>``).
-        source: name used in errors.
-    """
-    q = np.asarray(q, dtype=float)
-    if q.ndim != 2:
-        raise InputError(source, "q", f"expected shape (n_frames, n_joints), got {q.shape}")
-    n = q.shape[1]
-    lo, hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
-    if lo.shape != (n,) or hi.shape != (n,):
-        raise InputError(source, "lower/upper", f"expected shape ({n},), got {lo.shape} and {hi.shape}")
-    if np.any(lo > hi):
-        raise InputError(source, "lower/upper", "a lower limit exceeds its upper limit")
-    names = tuple(joint_names) if joint_names is not None else tuple(f"joint{i}" for i in range(n))
-    bad = (q < lo - tolerance) | (q > hi + tolerance)
-    below = np.maximum(lo - q.min(axis=0, initial=np.inf), 0.0)   # 0 for no frames
-    above = np.maximum(q.max(axis=0, initial=-np.inf) - hi, 0.0)
-    frames = tuple(int(f) for f in np.flatnonzero(bad.any(axis=1)))
-    joints = tuple(names[j] for j in np.flatnonzero(bad.any(axis=0)))
-    return PositionReport(not bad.any(), below, above, int(bad.sum()), frames, joints)
-
-
 @dataclass(frozen=True)
 class LimitReport:
     """Limit check of a sampled trajectory (see :func:`check_limits`)."""
@@ -595,8 +532,6 @@ def _collision_setup(robot, pairs: Sequence[Sequence[str]]) -> tuple:
     """
     import pinocchio as pin
 
-    from ..robot_model.robot import build_collision_model  # robot imports this module
-
     key = (robot.profile_hash, tuple(tuple(p) for p in pairs))
     hit = _COLLISION_CACHE.get(key)
     if hit is not None:
@@ -634,7 +569,7 @@ def self_collision_distances(robot, q: np.ndarray, pairs=None, stride: int = 1, 
     smooth trajectories.
 
     Args:
-        robot: a :class:`~.robot.Robot`.
+        robot: a :class:`~.model.Robot`.
         q: controlled joint angles in [rad], shape (n_frames, n_joints) (or (n_joints,)).
         pairs: link-name pairs (default: ``robot.collision_pairs``).
         stride: evaluate every ``stride``-th frame only (the first and the last
@@ -694,7 +629,7 @@ def self_collision_clear(robot, q: np.ndarray, margin_m: float, pairs=None) -> t
     fail).
 
     Args:
-        robot: a :class:`~.robot.Robot`.
+        robot: a :class:`~.model.Robot`.
         q: controlled joint angles in [rad], shape (n_frames, n_joints).
         margin_m: the clearance [m].
         pairs: link-name pairs (default: ``robot.collision_pairs``).
@@ -733,7 +668,7 @@ def min_self_distance(robot, q: np.ndarray, pairs=None, stride: int = 1) -> floa
     which the arms move away from the body or rest.
 
     Args:
-        robot: a :class:`~.robot.Robot`.
+        robot: a :class:`~.model.Robot`.
         q: controlled joint angles in [rad], shape (n_frames, n_joints) (or (n_joints,)).
         pairs: link-name pairs (default: ``robot.collision_pairs``).
         stride: evaluate every ``stride``-th frame only (the first and the last always).

@@ -182,7 +182,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Print the grounding report (the module docstring); returns 0."""
     from .. import _paths
     from ..pipeline.plan import load_library
-    from ..robot_model.robot import Robot
+    from ..robot_model.model import Robot
 
     p = argparse.ArgumentParser(prog="python -m wavesync_motion.checks.semantic", description=__doc__.splitlines()[0])
     p.add_argument("--labeled", type=Path, default=None, help="labeled sentences (JSON)")

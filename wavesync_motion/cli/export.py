@@ -83,7 +83,8 @@ def run(args: argparse.Namespace) -> int:
     from .._errors import InputError
     from .._io import read_json
     from ..outputs.ros2 import read_output
-    from ..robot_model.robot import DEFAULT_ROBOT, Robot, recorded_robot
+    from ..robot_model.model import Robot, recorded_robot
+    from ..robot_model.profile import DEFAULT_ROBOT
 
     if args.ros2_bag is None and args.ros2_yaml is None:
         raise InputError("export", "", "nothing to write: give --ros2-bag DIR and/or --yaml FILE")

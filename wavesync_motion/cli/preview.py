@@ -49,7 +49,8 @@ def _trajectory_path(out_dir: Path) -> Path:
 
 def run(args: argparse.Namespace) -> int:
     from ..outputs.preview import export_html, load_trajectory, serve
-    from ..robot_model.robot import DEFAULT_ROBOT, Robot, recorded_robot
+    from ..robot_model.model import Robot, recorded_robot
+    from ..robot_model.profile import DEFAULT_ROBOT
 
     path = _trajectory_path(args.out_dir)
     trajectory = load_trajectory(path)

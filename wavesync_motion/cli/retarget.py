@@ -23,7 +23,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..mocap.retargeting import RetargetOptions, retarget_file
     from ..mocap.smpl import default_skeleton
-    from ..robot_model.robot import Robot
+    from ..robot_model.model import Robot
 
     robot = Robot.load(args.robot)
     default_skeleton(args.height)  # validate before the (slow) solver build

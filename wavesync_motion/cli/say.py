@@ -107,7 +107,7 @@ def run(args: argparse.Namespace) -> int:
     robot = args.robot
     ros2 = any(x is not None for x in (args.ros2_bag, args.ros2_yaml, args.ros2_start_time))
     if ros2:                  # before the slow stages: a bad bag folder or start time fails fast
-        from ..robot_model.robot import Robot
+        from ..robot_model.model import Robot
         from .export import check_ros2_options
 
         start_ns = check_ros2_options(args, out)

@@ -50,7 +50,7 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from .._io import check_output_folder
     from ..pipeline.plan import load_library, plan_dialogue
-    from ..robot_model.robot import Robot
+    from ..robot_model.model import Robot
     from ..speech import load_timings, read_wav
 
     check_output_folder(args.out)        # before the work: an --out that cannot be written fails fast

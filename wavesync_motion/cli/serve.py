@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
             from None
     service.check_bind(args.host, args.allow_remote, token)   # before the slow load
     from ..pipeline.plan import load_library
-    from ..robot_model.robot import Robot
+    from ..robot_model.model import Robot
 
     robot = Robot.load(args.robot)
     library = load_library(robot, args.library)

@@ -50,7 +50,7 @@ import numpy as np
 from .. import _paths
 from .._errors import InfeasibleGesture, InputError, WavesyncError
 from .._io import parse_json, read_json, staged_outputs, write_text_atomic
-from ..checks.feasibility import DEFAULT_LIMIT_MARGIN, position_report
+from ..checks.feasibility import DEFAULT_LIMIT_MARGIN
 from ..mocap.retargeting import (
     REACH_REPORT_FIELDS,
     TORQUE_FIELDS,
@@ -69,7 +69,8 @@ from ..mocap.retargeting import UNREACHABLE_HAND_ERROR_FRACTION as _UNREACHABLE_
 from ..mocap.smpl import is_robot_motion_file, load_amass
 from ..numerics import ATOL, ROLLOUT_ATOL_RAD, close, compare_records
 from ..planning.compose import DMPMotion, JointLimits
-from ..robot_model.robot import Robot
+from ..robot_model.joint_limits import position_report
+from ..robot_model.model import Robot
 from .dmp import DMP, SMOOTH_FIT_N_BASIS, SMOOTH_FIT_RIDGE_RANGE, Modulation
 from .preparation import POSITION_MARGIN_RAD, PreparedGesture, cap_style, path_bounds, prepare, resolve_style
 from .style import Style
@@ -477,7 +478,7 @@ class Clip:
 
     Attributes:
         label, type, hands, tags, synonyms: the sidecar's meaning.
-        robot: the :class:`~.robot.Robot` whose limits its rollouts honour.
+        robot: the :class:`~.model.Robot` whose limits its rollouts honour.
         joint_names: joint order of every array, = ``robot.joint_names``.
         fps: frame rate of :attr:`keyframes` [Hz].
         keyframes: the raw retargeted trajectory, shape (n_frames, n_joints) [rad]
@@ -745,7 +746,7 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
     Args:
         demo: the ``.npz`` demonstration; its sidecar is ``demo`` with ``.toml``
             unless ``sidecar`` is given. May be None when ``motion`` is given.
-        robot: the :class:`~.robot.Robot`.
+        robot: the :class:`~.model.Robot`.
         retargeter: a :class:`~.retargeting.Retargeter` for ``robot`` (built if
             needed; reuse one per process, it takes ~1.5 s).
         sidecar: the clip's meaning (overrides the file).
@@ -1279,7 +1280,7 @@ class GestureLibrary:
         Raises:
             InputError: not a valid robot name, or no library for it.
         """
-        from ..robot_model.robot import ROBOT_NAME_PATTERN
+        from ..robot_model.profile import ROBOT_NAME_PATTERN
 
         name = str(robot)
         if not ROBOT_NAME_PATTERN.fullmatch(name):
@@ -1317,7 +1318,7 @@ def _manifest_robot(folder: Path, manifest: Mapping[str, Any], mpath: Path) -> R
     Raises:
         InputError: naming the manifest, with ``--robot`` to pass.
     """
-    from ..robot_model.robot import BUILTIN_ROBOTS, RobotProfile, profile_digest
+    from ..robot_model.profile import BUILTIN_ROBOTS, RobotProfile, profile_digest
 
     name, recorded = manifest["robot"], manifest.get("profile_hash")
     builtin = Robot.load(name) if name in BUILTIN_ROBOTS else None
@@ -1524,7 +1525,7 @@ def library_staleness(folder: str | os.PathLike, robot=None,
 
     Args:
         folder: a ``library/<robot>/`` folder.
-        robot: a :class:`~.robot.Robot`, a name or a profile path (default: the manifest's).
+        robot: a :class:`~.model.Robot`, a name or a profile path (default: the manifest's).
         demos: the demonstrations (default ``retarget/demos``).
         options: the :class:`~.retargeting.RetargetOptions` of the build.
 

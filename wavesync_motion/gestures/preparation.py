@@ -49,7 +49,7 @@ from . import retiming
 from .style import Style, cap_style_to_limits, style_for_emotion
 
 if TYPE_CHECKING:
-    from ..robot_model.robot import Robot
+    from ..robot_model.model import Robot
 
 __all__ = [
     "IDENTITY_STYLE",
@@ -313,7 +313,7 @@ def prepare(clip: Any, style: Style | str | None, robot: Robot, *, seed: int = 0
             ``stroke_phase`` and, for ``raw``, ``keyframes`` and ``fps``).
         style: a :class:`~.style.Style`, an emotion name (drawn with ``seed``) or None
             (the identity style). Ignored with ``raw``.
-        robot: the :class:`~.robot.Robot` whose effective limits apply.
+        robot: the :class:`~.model.Robot` whose effective limits apply.
         seed: seed of the style draw when ``style`` is an emotion name.
         raw: prepare the raw keyframes (the ``no_dmp`` ablation) instead of the DMP.
         collisions: also reduce the style until the path keeps

@@ -84,7 +84,7 @@ class LookAheadHelper:
     """One forked process preparing the gestures of look-ahead jobs (module doc).
 
     Args:
-        robot: the :class:`~.robot.Robot` of the jobs.
+        robot: the :class:`~.model.Robot` of the jobs.
         library: the :class:`~.library.GestureLibrary` of the jobs.
 
     Raises:

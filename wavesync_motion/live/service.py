@@ -210,7 +210,7 @@ class Service:
     """The state of one ``wavesync serve`` process and its aiohttp application.
 
     Args:
-        robot: the loaded :class:`~.robot.Robot`.
+        robot: the loaded :class:`~.model.Robot`.
         library: its :class:`~.library.GestureLibrary`.
         token: the bearer token every request must carry, or None (loopback only).
         keep_outputs: ``/say`` output folders kept (oldest removed beyond).
@@ -344,7 +344,7 @@ class Service:
         """``GET /robots``: the robot this service drives, and the built-in robots."""
         from aiohttp import web
 
-        from ..robot_model.robot import BUILTIN_ROBOTS
+        from ..robot_model.profile import BUILTIN_ROBOTS
 
         r = self.robot
         return web.json_response({

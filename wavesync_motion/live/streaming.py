@@ -55,7 +55,7 @@ from .._errors import InputError, WavesyncError
 from ..pipeline.plan import DEFAULT_RATE_HZ, load_library, plan_dialogue, prepare_gestures
 from ..planning.compose import ComposeCache, JointLimits, _limits_fingerprint
 from ..planning.wavefront import SchedulerParams
-from ..robot_model.robot import Robot
+from ..robot_model.model import Robot
 from ..scripting.script import Script, Segment, tokenize
 from ..speech import Speech
 from ..speech.synthesis import DEFAULT_RATE_WPM, synthesize_begin
@@ -226,7 +226,7 @@ class StreamingPlanner:
     """Plans a dialogue sentence by sentence as its text arrives (module doc).
 
     Args:
-        robot: a :class:`~.robot.Robot`, a robot name or a profile path.
+        robot: a :class:`~.model.Robot`, a robot name or a profile path.
         library: a :class:`~.library.GestureLibrary`, a folder, or None for the robot's
             shipped library.
         mode: ``fluent`` (default), ``full``, ``no_siw``, ``no_dmp`` or ``no_wavefront``.

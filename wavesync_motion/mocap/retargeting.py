@@ -48,7 +48,9 @@ import numpy as np
 from .._errors import InputError
 from .._io import atomic_path, write_json_atomic, write_npz_atomic
 from ..checks.feasibility import check_limits
-from ..robot_model.robot import Robot, native_loading, use_convex_hulls
+from ..robot_model.collision import use_convex_hulls
+from ..robot_model.meshes import native_loading
+from ..robot_model.model import Robot
 from .smpl import (
     JOINT_INDEX,
     HumanMotion,
@@ -299,7 +301,7 @@ class RobotMotion:
         robot: the robot's name ("" when unknown).
         robot_profile: the path of its profile ("" when unknown); with the hash, it
             lets a reader of the saved file load the robot without being told
-            (:func:`~wavesync_motion.robot_model.robot.recorded_robot`).
+            (:func:`~wavesync_motion.robot_model.model.recorded_robot`).
     """
 
     joint_names: tuple[str, ...]
@@ -342,7 +344,7 @@ class RetargetReport:
     "frames_fraction"}`` for joints at a limit in at least
     :data:`LIMITING_FRAME_FRACTION` of the frames. ``hand_orientation``: false when
     the hand orientation tasks were given up. ``calibration``: what the T-pose
-    calibration did (:meth:`~.robot.TposeCalibration.to_json`). ``max_torque_ratio``:
+    calibration did (:meth:`~.model.TposeCalibration.to_json`). ``max_torque_ratio``:
     max |tau| / effort limit of the retargeted motion at the demonstration's rate (RNEA
     on finite differences, :mod:`.dynamics`; 0 without effort limits), peaking at
     ``torque_joint`` at ``torque_time_s`` [s] (:data:`TORQUE_FIELDS`).
@@ -536,7 +538,7 @@ class Retargeter:
         self.robot = robot
         self.options = options
         # PlaCo reads the URDF with every mesh path made absolute by the shared resolver
-        # (robot.resolve_mesh), so it finds the same files as the collision model and
+        # (meshes.resolve_mesh), so it finds the same files as the collision model and
         # the preview; a missing mesh is a one-line ProfileError before PlaCo runs.
         urdf_text = robot.resolved_urdf()
         with native_loading(robot.profile.path, "urdf", f"PlaCo cannot load {robot.urdf_path}"), \

@@ -47,10 +47,10 @@ from .._errors import InputError, ProfileError
 from .._io import captured_native_stderr, native_excerpt, write_npz_atomic, write_text_atomic
 from ..planning.trajectory import Trajectory, load_trajectory
 from ..robot_model.kinematics import joint_placements
-from ..robot_model.robot import mesh_not_found, resolve_mesh
+from ..robot_model.meshes import mesh_not_found, resolve_mesh
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ..robot_model.robot import Robot
+    from ..robot_model.model import Robot
 
 logger = logging.getLogger(__name__)
 
@@ -263,12 +263,12 @@ def _origin(element, urdf: Path, where: str) -> np.ndarray:
 
 
 def _resolve_uri(uri: str, urdf: Path, where: str) -> Path:
-    """The mesh file ``uri`` names: :func:`~.robot.resolve_mesh`, the resolver the IK and
+    """The mesh file ``uri`` names: :func:`~.meshes.resolve_mesh`, the resolver the IK and
     the collision model use (relative to the URDF, ``package://`` in the ROS search).
 
     Raises:
         ProfileError: not found, naming the URDF, the link and the path (as
-            :func:`~.robot.urdf_meshes` does).
+            :func:`~.meshes.urdf_meshes` does).
     """
     path, tried = resolve_mesh(uri, urdf)
     if path is None:

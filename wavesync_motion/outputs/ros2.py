@@ -411,7 +411,7 @@ def write_bag(out_dir: str | os.PathLike | PlanFiles, bag_dir: str | os.PathLike
     Args:
         out_dir: the output folder (or what :func:`read_output` read from it).
         bag_dir: the bag folder to create (or replace, when it is a bag or empty).
-        robot: the :class:`~.robot.Robot` of the plan (all its joints go to ``/joint_states``).
+        robot: the :class:`~.model.Robot` of the plan (all its joints go to ``/joint_states``).
         start_ns: the bag's start time [ns since the Unix epoch].
 
     Returns:

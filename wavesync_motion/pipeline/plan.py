@@ -86,7 +86,7 @@ from ..planning.wavefront import (
     crossover_height,
     schedule,
 )
-from ..robot_model.robot import Robot
+from ..robot_model.model import Robot
 from ..scripting.script import Script
 from ..speech import Timings, align, insert_pauses, load_timings, write_wav
 from ..speech.prosody import intensity
@@ -251,7 +251,7 @@ class Audit:
         torque_joint: the joint where it peaks ("" when none).
         torque_time_s: the time of the peak [s] (NaN when none).
         torque_limited: the robot's effort limits are enforced
-            (:attr:`~.robot.Robot.torque_limited`); only then does
+            (:attr:`~.model.Robot.torque_limited`); only then does
             ``max_torque_ratio`` enter ``ok``.
         ok: all limits respected, no penetration, no crossover or compression violation.
     """
@@ -516,7 +516,7 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
         script: a :class:`~.script.Script` or a path to a script JSON file.
         timings: :class:`~.speech.Timings` (any word list; aligned to the script
             here) or a path readable by :func:`~.speech.load_timings`.
-        robot: a :class:`~.robot.Robot` or a robot name / profile path.
+        robot: a :class:`~.model.Robot` or a robot name / profile path.
         library: anything with ``find(label) -> (clip, how)`` (see the module doc),
             or None for :func:`load_library` of the robot.
         mode: ``fluent`` (default: speech first, docs/fluent.md), ``full`` (the

@@ -29,7 +29,7 @@ from .._parallel import fork_map
 from ..outputs.plots import plot_siw
 from ..outputs.preview import export_html
 from ..planning.siw import SIW
-from ..robot_model.robot import Robot
+from ..robot_model.model import Robot
 from ..scripting.llm import script_from_llm
 from ..scripting.script import Script
 from ..scripting.scripter import grounding_notes, script_from_text
@@ -94,7 +94,7 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
         text: what the robot says; scripted by the offline scripter (default) or by
             ``llm``. Exactly one of ``text`` and ``script`` is given.
         script: a :class:`~.script.Script` or a script JSON path (scene-file format).
-        robot: a :class:`~.robot.Robot`, a robot name or a profile path.
+        robot: a :class:`~.model.Robot`, a robot name or a profile path.
         library: a :class:`~.library.GestureLibrary`, a folder, or None for the
             robot's shipped library.
         out_dir: output folder (created); None writes nothing.

@@ -36,9 +36,10 @@ import numpy as np
 from .. import limits
 from .._errors import InfeasibleGesture, InputError, WavesyncError
 from .._parallel import fork_map
-from ..checks.feasibility import POSITION_TOL_RAD, LimitReport, check_limits
+from ..checks.feasibility import LimitReport, check_limits
 from ..gestures import quintic
 from ..gestures.dmp import DMP, Modulation
+from ..robot_model.joint_limits import POSITION_TOL_RAD
 from .jerkmove import JerkLimitedMove, jerk_limited_move
 from .timeline import Pause, merge_pauses, word_shifts
 from .trajectory import Trajectory
@@ -319,7 +320,7 @@ class JointLimits:
         jerk: [rad/s^3], shape (n_joints,), or None: no jerk limit (the paper's
             modes; the ``fluent`` mode sets it).
         torque: the robot's :class:`~.dynamics.TorqueModel` when its effort limits
-            are enforced (:attr:`~.robot.Robot.torque_limited`), else None.
+            are enforced (:attr:`~.model.Robot.torque_limited`), else None.
     """
 
     lower: np.ndarray
@@ -352,7 +353,7 @@ class JointLimits:
 
     @classmethod
     def from_robot(cls, robot, *, jerk: bool = False) -> JointLimits:
-        """From a :class:`~.robot.Robot` (effective limits, neutral pose; its jerk limits with ``jerk``)."""
+        """From a :class:`~.model.Robot` (effective limits, neutral pose; its jerk limits with ``jerk``)."""
         return cls(robot.lower, robot.upper, robot.velocity_limit, robot.acceleration_limit, robot.neutral,
                    tuple(robot.joint_names), robot.jerk_limit if jerk else None,
                    robot.torque_model if robot.torque_limited else None)

@@ -1,8 +1,8 @@
 """Joint torques of the controlled joints: Pinocchio's RNEA against the effort limits.
 
-The model is the robot's fixed-base Pinocchio model (:attr:`~.robot.Robot.model`):
+The model is the robot's fixed-base Pinocchio model (:attr:`~.model.Robot.model`):
 the base frame does not move, every joint outside the profile's controlled set is
-locked at the neutral pose (position :attr:`~.robot.Robot.neutral_full`, zero
+locked at the neutral pose (position :attr:`~.model.Robot.neutral_full`, zero
 velocity and acceleration), and gravity, 9.81 m/s², points along ``-base.up`` of
 the profile (the base frame's up axis at the neutral pose, expressed in the model's
 root frame). The torque of a controlled joint is then
@@ -14,7 +14,7 @@ is what a torque check needs (the motion is given, the torque is asked), one O(n
 pass per sample, where forward dynamics (ABA) would answer the opposite question.
 
 Limits: the URDF's ``<limit effort>`` of each controlled joint (0 or missing = no
-limit), intersected with the profile's ``[limits.effort]`` (:attr:`~.robot.Robot.effort_limit`).
+limit), intersected with the profile's ``[limits.effort]`` (:attr:`~.model.Robot.effort_limit`).
 Joints without a limit have ``inf`` and never bind.
 
 For a path ``q(s)`` played with phase speed ``sd`` and acceleration ``sdd``,
@@ -27,19 +27,44 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from .._errors import InfeasibleGesture, InputError
+from .profile import RobotProfile
 
-if TYPE_CHECKING:
-    from .robot import Robot
-
-__all__ = ["GRAVITY_M_S2", "TorqueModel", "TorqueReport", "sampled_derivatives"]
+__all__ = ["GRAVITY_M_S2", "DynamicsRobot", "TorqueModel", "TorqueReport", "sampled_derivatives"]
 
 GRAVITY_M_S2 = 9.81
 """Standard gravity [m/s²] (Pinocchio's default magnitude)."""
+
+
+class DynamicsRobot(Protocol):
+    """What a :class:`TorqueModel` reads of a robot (a :class:`~.model.Robot` is one).
+
+    The robot model depends on this module (:attr:`~.model.Robot.torque_model`), not
+    the reverse: a torque model needs only these members.
+    """
+
+    #: the robot's profile (its ``base.frame`` and ``base.up`` give gravity's direction)
+    profile: RobotProfile
+    #: the Pinocchio model (fixed base)
+    model: Any
+    #: controlled joints, in order
+    joint_names: tuple[str, ...]
+    #: effective effort limits, shape (n,) [N·m], ``inf`` where there is none
+    effort_limit: np.ndarray
+    #: the neutral pose as a full configuration, shape (model.nq,) [rad]
+    neutral_full: np.ndarray
+    #: each controlled joint's index into a full configuration, shape (n,)
+    q_index: np.ndarray
+    #: each controlled joint's index into a full velocity, shape (n,)
+    v_index: np.ndarray
+
+    def frame_id(self, frame: str) -> int:
+        """Pinocchio frame index of ``frame``."""
+        ...
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,7 +121,7 @@ class TorqueModel:
         gravity: gravity in the model's root frame [m/s²], shape (3,).
     """
 
-    def __init__(self, robot: Robot):
+    def __init__(self, robot: DynamicsRobot):
         import pinocchio as pin
 
         self.joint_names = tuple(robot.joint_names)
