@@ -30,7 +30,7 @@ from wavesync_motion.gestures.library import (
     stale_message,
 )
 from wavesync_motion.gestures.style import EMOTION_RANGES, Style
-from wavesync_motion.mocap.retargeting import RobotMotion
+from wavesync_motion.mocap.robot_motion import RobotMotion
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMOS = _paths.data_dir("retarget") / "demos"

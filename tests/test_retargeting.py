@@ -10,8 +10,9 @@ from scipy.spatial.transform import Rotation
 from wavesync_motion import InputError
 from wavesync_motion._io import write_npz_atomic
 from wavesync_motion.cli import main
-from wavesync_motion.mocap.retargeting import Targets, load_robot_motion
+from wavesync_motion.mocap.robot_motion import load_robot_motion
 from wavesync_motion.mocap.smpl import HumanMotion
+from wavesync_motion.mocap.targets import Targets
 
 FPS = 30.0
 
@@ -196,8 +197,8 @@ def test_human_t_pose_maps_onto_the_robot_t_pose(name):
     """SMPL's rest T-pose, z-up as in AMASS: every keypoint target lands on the robot's
     own T-pose (profile [tpose]) up to the robot's link offsets, hand orientations
     exactly. A swapped axis, sign or scale would be off by tens of centimetres."""
-    from wavesync_motion.mocap.retargeting import compute_targets
     from wavesync_motion.mocap.smpl import default_skeleton, forward_kinematics
+    from wavesync_motion.mocap.targets import compute_targets
     from wavesync_motion.robot_model.model import Robot
 
     robot, skeleton = Robot.load(name), default_skeleton()

@@ -11,19 +11,18 @@ from test_retargeting import arm_demo, save_amass
 
 from wavesync_motion import _paths
 from wavesync_motion._errors import ProfileError
-from wavesync_motion.mocap.retargeting import (
+from wavesync_motion.mocap.quality import path_similarity
+from wavesync_motion.mocap.reach import (
     REFERENCE_ARM_LENGTH_M,
     UNREACHABLE_HAND_ERROR_FRACTION,
     WORKSPACE_SCALES,
-    Retargeter,
-    RetargetOptions,
-    Targets,
     arm_length,
     clamp_to_reach,
-    path_similarity,
     scale_targets,
     size_scaling,
 )
+from wavesync_motion.mocap.retargeting import Retargeter, RetargetOptions
+from wavesync_motion.mocap.targets import Targets
 from wavesync_motion.robot_model.model import Robot
 
 G1_PROFILE = _paths.data_dir("robots") / "g1.toml"

@@ -44,11 +44,11 @@ if TYPE_CHECKING:
     from .gestures.style import style_for_emotion as style_for_emotion
     from .live.streaming import Chunk as Chunk
     from .live.streaming import StreamingPlanner as StreamingPlanner
+    from .mocap.quality import RetargetReport as RetargetReport
     from .mocap.retargeting import Retargeter as Retargeter
     from .mocap.retargeting import RetargetOptions as RetargetOptions
-    from .mocap.retargeting import RetargetReport as RetargetReport
-    from .mocap.retargeting import RobotMotion as RobotMotion
-    from .mocap.retargeting import load_robot_motion as load_robot_motion
+    from .mocap.robot_motion import RobotMotion as RobotMotion
+    from .mocap.robot_motion import load_robot_motion as load_robot_motion
     from .mocap.smpl import HumanMotion as HumanMotion
     from .mocap.smpl import Skeleton as Skeleton
     from .mocap.smpl import default_skeleton as default_skeleton
@@ -101,7 +101,9 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "robot_model.model": ("Robot",),
     "robot_model.joint_limits": ("position_report",),
     "mocap.smpl": ("HumanMotion", "Skeleton", "default_skeleton", "forward_kinematics", "load_amass",),
-    "mocap.retargeting": ("RetargetOptions", "RetargetReport", "Retargeter", "RobotMotion", "load_robot_motion",),
+    "mocap.retargeting": ("RetargetOptions", "Retargeter",),
+    "mocap.quality": ("RetargetReport",),
+    "mocap.robot_motion": ("RobotMotion", "load_robot_motion",),
     "gestures.dmp": ("DMP", "Modulation", "Rollout",),
     "gestures.style": ("Style", "cap_style_to_limits", "style_for_emotion",),
     "gestures.library": ("Clip", "DemoRejected", "GestureLibrary", "UnknownGesture",),

@@ -59,7 +59,7 @@ from .._io import read_json
 from ..gestures.library import Clip, GestureLibrary
 from ..gestures.preparation import IDENTITY_STYLE, PreparedGesture, prepare
 from ..gestures.style import EMOTION_RANGES, Style
-from ..mocap.retargeting import load_robot_motion
+from ..mocap.robot_motion import load_robot_motion
 from ..planning.trajectory import load_trajectory as read_trajectory
 from ..planning.wavefront import DEFAULT_RHO_D, crossover_height, crossover_time
 from ..robot_model.model import Robot, recorded_robot

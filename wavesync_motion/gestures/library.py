@@ -51,21 +51,11 @@ from .. import _paths
 from .._errors import InfeasibleGesture, InputError, WavesyncError
 from .._io import parse_json, read_json, staged_outputs, write_text_atomic
 from ..checks.feasibility import DEFAULT_LIMIT_MARGIN
-from ..mocap.retargeting import (
-    REACH_REPORT_FIELDS,
-    TORQUE_FIELDS,
-    WORKSPACE_SCALES,
-    Retargeter,
-    RetargetOptions,
-    RobotMotion,
-    arm_length,
-    describe_limits,
-    fits_to_reach,
-    load_robot_motion,
-    motion_limits,
-    size_scaling,
-)
-from ..mocap.retargeting import UNREACHABLE_HAND_ERROR_FRACTION as _UNREACHABLE_FRACTION
+from ..mocap.quality import REACH_REPORT_FIELDS, TORQUE_FIELDS, describe_limits, motion_limits
+from ..mocap.reach import UNREACHABLE_HAND_ERROR_FRACTION as _UNREACHABLE_FRACTION
+from ..mocap.reach import WORKSPACE_SCALES, arm_length, fits_to_reach, size_scaling
+from ..mocap.retargeting import Retargeter, RetargetOptions
+from ..mocap.robot_motion import RobotMotion, load_robot_motion
 from ..mocap.smpl import is_robot_motion_file, load_amass
 from ..numerics import ATOL, ROLLOUT_ATOL_RAD, close, compare_records
 from ..planning.compose import DMPMotion, JointLimits
@@ -158,11 +148,11 @@ error exceeds this fraction of the robot's arm length (shoulder to hand at the
 T-pose): 61 mm on the G1 (0.41 m arm), 95 mm on Talos (0.63 m), 44 mm on iCub
 (0.29 m). Above it the hand misses the gesture's shape (e.g. ``think`` on Talos ends
 16 cm from the chin). On a robot retargeted to its reach the error is against the
-scaled-down targets (:data:`~.retargeting.WORKSPACE_SCALES`)."""
+scaled-down targets (:data:`~.reach.WORKSPACE_SCALES`)."""
 
 MIN_SIMILARITY = 0.8
 """On a robot retargeted to its reach, a clip whose hand paths correlate with the
-demonstration's less than this (:func:`~.retargeting.path_similarity`) is rejected as
+demonstration's less than this (:func:`~.quality.path_similarity`) is rejected as
 ``dissimilar``: its shape is not the gesture's any more."""
 
 NOMINAL_DURATION_MARGIN = 0.05
@@ -671,7 +661,7 @@ def detect_stroke_phase(robot, q: np.ndarray, hands: str) -> float:
 
 
 def _arm_length(robot) -> float:
-    """Shoulder-to-hand distance [m] at the T-pose (:func:`~.retargeting.arm_length`)."""
+    """Shoulder-to-hand distance [m] at the T-pose (:func:`~.reach.arm_length`)."""
     return arm_length(robot)
 
 
@@ -750,7 +740,7 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
         retargeter: a :class:`~.retargeting.Retargeter` for ``robot`` (built if
             needed; reuse one per process, it takes ~1.5 s).
         sidecar: the clip's meaning (overrides the file).
-        motion: a :class:`~.retargeting.RobotMotion` to add directly (skips IK).
+        motion: a :class:`~.robot_motion.RobotMotion` to add directly (skips IK).
 
     Returns:
         ``(clip, timings)``; timings (``ik_frames_per_s``, ``build_s``) are for the
@@ -1000,8 +990,8 @@ class GestureLibrary:
 
         Args:
             motion: a ``.npz`` path (``joint_names``, ``q`` (T, n) [rad], ``fps``
-                [Hz]; validated with :func:`~.retargeting.load_robot_motion`) or a
-                :class:`~.retargeting.RobotMotion`.
+                [Hz]; validated with :func:`~.robot_motion.load_robot_motion`) or a
+                :class:`~.robot_motion.RobotMotion`.
             sidecar: a :class:`Sidecar`, a sidecar mapping or a sidecar ``.toml`` path.
 
         Raises:
