@@ -9,7 +9,8 @@ import pytest
 
 from wavesync_motion._errors import InfeasibleGesture, ProfileError
 from wavesync_motion.robot_model.dynamics import sampled_derivatives
-from wavesync_motion.robot_model.robot import Robot, RobotProfile
+from wavesync_motion.robot_model.model import Robot
+from wavesync_motion.robot_model.profile import RobotProfile
 
 #: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
 pytestmark = pytest.mark.numerics
@@ -216,7 +217,7 @@ def test_planted_over_torque_clip_fails_the_audit(tmp_path, g1, capsys):
 def test_planted_over_torque_is_refused_by_the_library_and_the_composer(tmp_path, g1):
     from wavesync_motion.gestures.library import DemoRejected, GestureLibrary
     from wavesync_motion.gestures.preparation import prepare
-    from wavesync_motion.mocap.retargeting import RobotMotion
+    from wavesync_motion.mocap.robot_motion import RobotMotion
     from wavesync_motion.planning.composition.composer import InfeasibleTrajectory, compose
     from wavesync_motion.planning.composition.params import JointLimits
     from wavesync_motion.planning.schedule_types import GestureRequest

@@ -32,7 +32,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     from wavesync_motion.pipeline.plan import audit_composition, load_library, plan_dialogue
     from wavesync_motion.planning.composition.composer import compose
     from wavesync_motion.planning.composition.params import JointLimits
-    from wavesync_motion.robot_model.robot import Robot
+    from wavesync_motion.robot_model.model import Robot
     from wavesync_motion.scripting.script import Script
     from wavesync_motion.speech import synthesize
 

@@ -59,11 +59,11 @@ from .._io import read_json
 from ..gestures.library import Clip, GestureLibrary
 from ..gestures.preparation import IDENTITY_STYLE, PreparedGesture, prepare
 from ..gestures.style import EMOTION_RANGES, Style
-from ..mocap.retargeting import load_robot_motion
+from ..mocap.robot_motion import load_robot_motion
 from ..planning.pulses import crossover_height, crossover_time
 from ..planning.schedule_types import DEFAULT_RHO_D
 from ..planning.trajectory import load_trajectory as read_trajectory
-from ..robot_model.robot import Robot, recorded_robot
+from ..robot_model.model import Robot, recorded_robot
 from .feasibility import _differences, check_limits, self_collision_distances
 
 logger = logging.getLogger(__name__)

@@ -18,7 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..._errors import InfeasibleGesture
-from ...checks.feasibility import POSITION_TOL_RAD
+from ...robot_model.joint_limits import POSITION_TOL_RAD
 from ..schedule_types import Plan, ScheduledGesture
 from .cache import HANDOVER_KEY_S
 from .context import Context, Windows
