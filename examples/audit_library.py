@@ -18,7 +18,7 @@ import tempfile
 from pathlib import Path
 
 from wavesync_motion.checks import audit
-from wavesync_motion.gestures.library import default_folder
+from wavesync_motion.gestures.location import default_folder
 from wavesync_motion.robot_model.robot import Robot
 
 

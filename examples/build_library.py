@@ -16,7 +16,7 @@ import tempfile
 from pathlib import Path
 
 import wavesync_motion as ws
-from wavesync_motion.gestures.library import build_library
+from wavesync_motion.gestures.build import build_library
 
 DEMOS = Path(__file__).resolve().parents[1] / "retarget" / "demos"
 LABELS = ("hello", "point", "stop")   # any of the demonstrations in DEMOS

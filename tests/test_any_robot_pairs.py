@@ -267,14 +267,14 @@ def test_audit_table_keeps_one_screen_worst_first():
 @pytest.fixture(scope="module")
 def g1_without_beat_and_our(g1):
     """The shipped G1 library minus ``beat`` (its only beat) and ``our`` (a deictic)."""
-    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.gestures.store import GestureLibrary
 
     shipped = GestureLibrary.default("g1")
     return GestureLibrary(g1, [c for c in shipped if c.label not in ("beat", "our")])
 
 
 def test_find_falls_back_within_type_or_to_no_gesture(g1_without_beat_and_our):
-    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.gestures.store import GestureLibrary
 
     lib = g1_without_beat_and_our
     assert lib.default_label is None                       # no beat: no default, not an iconic

@@ -15,7 +15,7 @@ import pytest
 from wavesync_motion import _paths
 from wavesync_motion._errors import InputError, ProfileError
 from wavesync_motion.cli import main
-from wavesync_motion.gestures.library import build_command, default_folder
+from wavesync_motion.gestures.location import build_command, default_folder
 from wavesync_motion.robot_model.robot import (
     Robot,
     build_collision_model,

@@ -27,7 +27,7 @@ def _raise_motion(robot, amplitude: float = -0.6, n: int = 61) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def clip(g1):
-    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.gestures.store import GestureLibrary
     from wavesync_motion.mocap.retargeting import RobotMotion
 
     lib = GestureLibrary(g1)
@@ -79,7 +79,7 @@ def test_library_clip_at_every_style_case_passes(clip):
 
 
 def test_library_clip_too_fast_is_caught(clip, g1, tmp_path):
-    from wavesync_motion.gestures.library import Clip
+    from wavesync_motion.gestures.clip import Clip
 
     data = copy.deepcopy(dict(clip.to_dict()))
     fast = 0.05 * data["nominal_duration_s"]                  # far below the TOPP-RA minimum
@@ -100,7 +100,7 @@ def test_library_clip_too_fast_is_caught(clip, g1, tmp_path):
 
 
 def test_stale_topp_minimum_is_caught(clip, g1):
-    from wavesync_motion.gestures.library import Clip
+    from wavesync_motion.gestures.clip import Clip
 
     data = copy.deepcopy(dict(clip.to_dict()))
     data["topp_min_duration_s"] = 0.5 * data["topp_min_duration_s"]

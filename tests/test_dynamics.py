@@ -214,8 +214,9 @@ def test_planted_over_torque_clip_fails_the_audit(tmp_path, g1, capsys):
 
 
 def test_planted_over_torque_is_refused_by_the_library_and_the_composer(tmp_path, g1):
-    from wavesync_motion.gestures.library import DemoRejected, GestureLibrary
+    from wavesync_motion.gestures.errors import DemoRejected
     from wavesync_motion.gestures.preparation import prepare
+    from wavesync_motion.gestures.store import GestureLibrary
     from wavesync_motion.mocap.retargeting import RobotMotion
     from wavesync_motion.planning.compose import InfeasibleTrajectory, JointLimits, compose
     from wavesync_motion.planning.wavefront import GestureRequest, schedule

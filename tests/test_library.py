@@ -14,21 +14,15 @@ import pytest
 from wavesync_motion import _paths
 from wavesync_motion._errors import InputError
 from wavesync_motion.checks.feasibility import ToppraFailure
-from wavesync_motion.gestures.library import (
-    MANIFEST,
-    Clip,
-    DemoRejected,
-    GestureLibrary,
-    Sidecar,
-    UnknownGesture,
-    build_clip,
-    build_library,
-    compare_libraries,
-    dumps_json,
-    library_staleness,
-    retrieval_key,
-    stale_message,
-)
+from wavesync_motion.gestures.build import build_library
+from wavesync_motion.gestures.canonical_json import dumps_json
+from wavesync_motion.gestures.clip import Clip
+from wavesync_motion.gestures.clip_build import build_clip
+from wavesync_motion.gestures.errors import DemoRejected, UnknownGesture
+from wavesync_motion.gestures.retrieval import retrieval_key
+from wavesync_motion.gestures.sidecar import Sidecar
+from wavesync_motion.gestures.staleness import compare_libraries, library_staleness, stale_message
+from wavesync_motion.gestures.store import MANIFEST, GestureLibrary
 from wavesync_motion.gestures.style import EMOTION_RANGES, Style
 from wavesync_motion.mocap.retargeting import RobotMotion
 
@@ -75,7 +69,7 @@ def test_find_falls_through_label_synonym_tag_fallback(g1_library, word, label, 
 
 
 def test_fallback_is_logged_and_get_is_exact(g1_library, caplog):
-    with caplog.at_level(logging.INFO, logger="wavesync_motion.gestures.library"):
+    with caplog.at_level(logging.INFO, logger="wavesync_motion.gestures.store"):
         g1_library.find("quantum chromodynamics")
     assert "no gesture for 'quantum chromodynamics'" in caplog.text
     assert g1_library.get("hello").label == "hello"
@@ -275,10 +269,10 @@ def test_build_rejects_each_bad_demonstration_kind(tmp_path):
 
 
 def test_unreachable_and_infeasible_are_rejected(g1, g1_retargeter, monkeypatch):
-    import wavesync_motion.gestures.library as library
+    import wavesync_motion.gestures.clip_build as clip_build
 
     demo = DEMOS / "beat.npz"
-    monkeypatch.setattr(library, "UNREACHABLE_HAND_ERROR_FRACTION", 0.01)   # 4 mm on the G1
+    monkeypatch.setattr(clip_build, "UNREACHABLE_HAND_ERROR_FRACTION", 0.01)   # 4 mm on the G1
     with pytest.raises(DemoRejected, match="unreachable on g1: hand error p95") as err:
         build_clip(demo, g1, g1_retargeter)
     assert err.value.kind == "unreachable" and err.value.field == "motion"
@@ -441,15 +435,16 @@ def test_a_changed_demonstration_makes_the_library_stale(tmp_path, g1, g1_retarg
 
 
 def test_staleness_sees_the_build_version_and_the_settings(tmp_path, g1, monkeypatch):
-    import wavesync_motion.gestures.library as library
+    import wavesync_motion.gestures.clip_build as clip_build
+    import wavesync_motion.gestures.staleness as staleness
 
     folder = tmp_path / "lib"
     shutil.copytree(LIBRARY / "g1", folder)
-    monkeypatch.setattr(library, "BUILD_VERSION", library.BUILD_VERSION + 1)
-    assert library_staleness(folder, g1, DEMOS) == [f"build version {library.BUILD_VERSION - 1} -> "
-                                                    f"{library.BUILD_VERSION}"]
+    monkeypatch.setattr(staleness, "BUILD_VERSION", staleness.BUILD_VERSION + 1)
+    assert library_staleness(folder, g1, DEMOS) == [f"build version {staleness.BUILD_VERSION - 1} -> "
+                                                    f"{staleness.BUILD_VERSION}"]
     monkeypatch.undo()
-    monkeypatch.setattr(library, "NOMINAL_DURATION_MARGIN", 0.1)
+    monkeypatch.setattr(clip_build, "NOMINAL_DURATION_MARGIN", 0.1)
     assert library_staleness(folder, g1, DEMOS) == ["the build settings changed"]
     monkeypatch.undo()
     manifest = json.loads((folder / MANIFEST).read_text())

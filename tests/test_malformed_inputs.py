@@ -242,7 +242,7 @@ def test_build_without_demonstrations_writes_nothing(tmp_path, capsys):
 
 
 def test_an_empty_library_is_never_saved_or_loaded(tmp_path, g1):
-    from wavesync_motion.gestures.library import MANIFEST, GestureLibrary
+    from wavesync_motion.gestures.store import MANIFEST, GestureLibrary
 
     with pytest.raises(InputError, match="clips: the g1 library has no clips; nothing written"):
         GestureLibrary(g1).save(tmp_path / "lib")

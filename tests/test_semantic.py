@@ -10,7 +10,7 @@ import pytest
 
 from wavesync_motion import _paths
 from wavesync_motion.checks.semantic import grounding_stats, labeled_stats, library_lexicon, paper_emphases
-from wavesync_motion.gestures.library import GestureLibrary
+from wavesync_motion.gestures.store import GestureLibrary
 from wavesync_motion.scripting.script import Script, Segment, normalize_word
 from wavesync_motion.scripting.scripter import (
     DEFAULT_TYPES,

@@ -107,7 +107,7 @@ def test_size_scaling_scales_weights_and_thresholds_with_the_arm():
 
 
 def test_g1_and_talos_are_not_scaled(g1, talos):
-    from wavesync_motion.gestures.library import build_settings
+    from wavesync_motion.gestures.clip_build import build_settings
 
     for robot in (g1, talos):
         assert size_scaling(arm_length(robot)).factor == 1.0
@@ -179,7 +179,9 @@ def test_a_small_robot_retargets_to_its_reach_with_a_similarity(small_robot, sma
 
 
 def test_a_small_robot_clip_records_its_similarity(small_robot, small_retargeter, tmp_path):
-    from wavesync_motion.gestures.library import GestureLibrary, Sidecar, build_clip
+    from wavesync_motion.gestures.clip_build import build_clip
+    from wavesync_motion.gestures.sidecar import Sidecar
+    from wavesync_motion.gestures.store import GestureLibrary
 
 
     demo = save_amass(tmp_path / "raise.npz", arm_demo(raise_deg=110.0, elbow_deg=100.0))
@@ -204,7 +206,9 @@ def test_icub_profile_loads():
 
 
 def test_icub_ships_a_current_library_of_at_least_18_clips():
-    from wavesync_motion.gestures.library import MIN_SIMILARITY, GestureLibrary, library_staleness
+    from wavesync_motion.gestures.clip_build import MIN_SIMILARITY
+    from wavesync_motion.gestures.staleness import library_staleness
+    from wavesync_motion.gestures.store import GestureLibrary
 
     folder = LIBRARY / "icub"
     assert not library_staleness(folder, "icub", DEMOS)
@@ -255,7 +259,8 @@ def test_baxter_profile_loads_and_follows_the_path_faster_than_its_limits():
 def test_baxter_ships_a_current_library_of_at_least_15_clips():
     """18 of 21 are kinematically feasible; three (big, tall, wide) need more than the
     URDF's 50 N·m at a shoulder (s1) to hold the arm against gravity, and are rejected."""
-    from wavesync_motion.gestures.library import GestureLibrary, library_staleness
+    from wavesync_motion.gestures.staleness import library_staleness
+    from wavesync_motion.gestures.store import GestureLibrary
 
     folder = LIBRARY / "baxter"
     assert not library_staleness(folder, "baxter", DEMOS)

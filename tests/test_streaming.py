@@ -408,7 +408,7 @@ def test_own_scripter_sees_complete_sentences_only(g1, g1_library):
 
 _HELPER_RUN = ("import json, sys; sys.path.insert(0, 'tests'); import test_streaming as t; "
                "from wavesync_motion import _lookahead; from wavesync_motion.live.streaming import StreamingPlanner; "
-               "from wavesync_motion.gestures.library import GestureLibrary; from wavesync_motion.robot_model.robot import Robot; "
+               "from wavesync_motion.gestures.store import GestureLibrary; from wavesync_motion.robot_model.robot import Robot; "
                "robot = Robot.load('g1'); library = GestureLibrary.default('g1'); "
                "_lookahead.helper(robot, library, wait_s=60.0); "
                "digest = t._digest(t._stream_ahead(StreamingPlanner(robot, library, seed=6), t.HISTORY_FEED)); "
@@ -440,7 +440,7 @@ def _helper_off_thread_check() -> None:
     import signal
 
     from wavesync_motion.gestures import preparation as gesture
-    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.gestures.store import GestureLibrary
     from wavesync_motion.live import lookahead as _lookahead
     from wavesync_motion.robot_model.robot import Robot
 

@@ -182,7 +182,7 @@ def bench_pipeline_section(quick: bool) -> dict[str, Any]:
     from wavesync_motion.pipeline.plan.plan import plan_dialogue
 
     from wavesync_motion._paths import project_root
-    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.gestures.store import GestureLibrary
     from wavesync_motion.robot_model.robot import Robot
     from wavesync_motion.scripting.script import Script
     from wavesync_motion.scripting.scripter import script_from_text
@@ -323,7 +323,7 @@ def bench_torque_section(quick: bool) -> dict[str, Any]:
     from wavesync_motion.pipeline.plan.plan import plan_dialogue
 
     from wavesync_motion._paths import project_root
-    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.gestures.store import GestureLibrary
     from wavesync_motion.robot_model.robot import Robot
     from wavesync_motion.scripting.script import Script
     from wavesync_motion.speech import synthesize
@@ -410,7 +410,7 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
     """First-chunk latency (warm) and a long streamed dialogue's real-time factor."""
     from wavesync_motion._errors import WavesyncError
     from wavesync_motion._paths import data_dir
-    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.gestures.store import GestureLibrary
     from wavesync_motion.live.streaming import StreamingPlanner
     from wavesync_motion.robot_model.robot import Robot
 
@@ -499,7 +499,7 @@ def bench_fluency_section(quick: bool) -> dict[str, Any]:
     """``fluent`` against ``full`` (see the module doc)."""
     from wavesync_motion._paths import data_dir
     from wavesync_motion.checks.evaluation import QUICK_SCENARIOS, fluency, load_scenarios
-    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.gestures.store import GestureLibrary
     from wavesync_motion.robot_model.robot import Robot
     from wavesync_motion.speech import synthesize
 

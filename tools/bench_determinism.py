@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from wavesync_motion.gestures.dmp import DMP
-from wavesync_motion.gestures.library import GestureLibrary, compare_libraries
+from wavesync_motion.gestures.staleness import compare_libraries
+from wavesync_motion.gestures.store import GestureLibrary
 
 ROOT = Path(__file__).resolve().parents[1]
 DURATIONS = ("nominal_duration_s", "topp_min_duration_s", "uniform_min_duration_s", "demo_duration_s")

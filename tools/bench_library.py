@@ -19,7 +19,8 @@ from pathlib import Path
 from typing import Any
 
 from wavesync_motion import _paths
-from wavesync_motion.gestures.library import MANIFEST, build_library
+from wavesync_motion.gestures.build import build_library
+from wavesync_motion.gestures.store import MANIFEST
 
 TARGET_S = 60.0
 REPEATS = 3

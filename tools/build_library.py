@@ -41,15 +41,10 @@ from pathlib import Path
 from wavesync_motion import _paths
 from wavesync_motion._errors import WavesyncError
 from wavesync_motion._io import write_text_atomic
-from wavesync_motion.gestures.library import (
-    BuildResult,
-    GestureLibrary,
-    build_library,
-    compare_libraries,
-    default_folder,
-    library_staleness,
-    stale_message,
-)
+from wavesync_motion.gestures.build import BuildResult, build_library
+from wavesync_motion.gestures.location import default_folder
+from wavesync_motion.gestures.staleness import compare_libraries, library_staleness, stale_message
+from wavesync_motion.gestures.store import GestureLibrary
 
 
 def table(result: BuildResult) -> list[str]:

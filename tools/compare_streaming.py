@@ -103,7 +103,7 @@ def compare_item(name: str, pieces, script, robot, library, *, seed: int = 0, mi
 
 def run(quick: bool = False, min_words: int = 0, seed: int = 0) -> dict[str, Any]:
     from wavesync_motion._paths import data_dir
-    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.gestures.store import GestureLibrary
     from wavesync_motion.robot_model.robot import Robot
     from wavesync_motion.scripting.script import Script
     from wavesync_motion.scripting.scripter import script_from_text

@@ -21,8 +21,8 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def library_rows(robot_name: str) -> list[tuple]:
-    from wavesync_motion.gestures.library import GestureLibrary
     from wavesync_motion.gestures.preparation import prepare
+    from wavesync_motion.gestures.store import GestureLibrary
     from wavesync_motion.planning.wavefront import DEFAULT_RHO_D
 
     lib = GestureLibrary.default(robot_name)

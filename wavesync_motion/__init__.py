@@ -31,15 +31,15 @@ if TYPE_CHECKING:
     from .checks.metrics import pam as pam
     from .checks.metrics import scenario_average as scenario_average
     from .checks.metrics import scenario_scores as scenario_scores
+    from .gestures.clip import Clip as Clip
     from .gestures.dmp import DMP as DMP
     from .gestures.dmp import Modulation as Modulation
     from .gestures.dmp import Rollout as Rollout
-    from .gestures.library import Clip as Clip
-    from .gestures.library import DemoRejected as DemoRejected
-    from .gestures.library import GestureLibrary as GestureLibrary
-    from .gestures.library import UnknownGesture as UnknownGesture
+    from .gestures.errors import DemoRejected as DemoRejected
+    from .gestures.errors import UnknownGesture as UnknownGesture
     from .gestures.preparation import PreparedGesture as PreparedGesture
     from .gestures.preparation import prepare as prepare
+    from .gestures.store import GestureLibrary as GestureLibrary
     from .gestures.style import Style as Style
     from .gestures.style import cap_style_to_limits as cap_style_to_limits
     from .gestures.style import style_for_emotion as style_for_emotion
@@ -102,7 +102,9 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "mocap.retargeting": ("RetargetOptions", "RetargetReport", "Retargeter", "RobotMotion", "load_robot_motion",),
     "gestures.dmp": ("DMP", "Modulation", "Rollout",),
     "gestures.style": ("Style", "cap_style_to_limits", "style_for_emotion",),
-    "gestures.library": ("Clip", "DemoRejected", "GestureLibrary", "UnknownGesture",),
+    "gestures.errors": ("DemoRejected", "UnknownGesture",),
+    "gestures.clip": ("Clip",),
+    "gestures.store": ("GestureLibrary",),
     "gestures.preparation": ("PreparedGesture", "prepare",),
     "speech.words": ("Word", "WordTiming",),
     "speech": ("Speech", "Timings", "align", "insert_pauses", "load_timings", "synthesize",),

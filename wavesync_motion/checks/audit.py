@@ -56,8 +56,9 @@ import numpy as np
 
 from .._errors import InfeasibleGesture, InputError
 from .._io import read_json
-from ..gestures.library import Clip, GestureLibrary
+from ..gestures.clip import Clip
 from ..gestures.preparation import IDENTITY_STYLE, PreparedGesture, prepare
+from ..gestures.store import GestureLibrary
 from ..gestures.style import EMOTION_RANGES, Style
 from ..mocap.retargeting import load_robot_motion
 from ..planning.trajectory import load_trajectory as read_trajectory

@@ -58,7 +58,7 @@ import numpy as np
 from .._errors import InputError
 from .._io import read_json, write_text_atomic
 from .._paths import data_dir
-from ..gestures.library import GestureLibrary
+from ..gestures.store import GestureLibrary
 from ..outputs.plots import plot_jerk, plot_timelines
 from ..pipeline.plan import plan_dialogue
 from ..planning.compose import KeyframeMotion

@@ -6,7 +6,7 @@ the sentences of ``scenarios/texts.json`` and, separately, the paper's five scen
 
 * **affiliate rate**: of the non-beat gestures, the share whose stroke word (the
   segment's ``emphasized_word``) retrieves that very gesture from the library
-  (:meth:`~wavesync_motion.gestures.library.GestureLibrary.find` by label, synonym or tag);
+  (:meth:`~wavesync_motion.gestures.store.GestureLibrary.find` by label, synonym or tag);
 * **function-word ends**: segments other than a text's last that end on a word of
   :data:`~wavesync_motion.scripting.scripter.NO_END_WORDS`, and (stricter) on any closed-class
   word of :data:`~wavesync_motion.scripting.scripter.FUNCTION_WORDS`;

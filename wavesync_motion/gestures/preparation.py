@@ -13,7 +13,7 @@ One place for what the scheduler needs to know about a gesture before it places 
    a DMP's tau can actually reach.
 
 :func:`prepare` is used by the pipeline, the audit (``wavesync audit``) and the
-library's :class:`~.library.Clip` helpers, so all three see the same numbers. Results
+library's :class:`~.clip.Clip` helpers, so all three see the same numbers. Results
 are cached on the clip, keyed by style, robot and options.
 
 Raw keyframes (the ``no_dmp`` ablation) are prepared by the same function
@@ -309,7 +309,7 @@ def prepare(clip: Any, style: Style | str | None, robot: Robot, *, seed: int = 0
     """Style a clip for ``robot`` and compute its nominal duration and lower bounds.
 
     Args:
-        clip: a library :class:`~.library.Clip` (or anything with ``label``, ``dmp``,
+        clip: a library :class:`~.clip.Clip` (or anything with ``label``, ``dmp``,
             ``stroke_phase`` and, for ``raw``, ``keyframes`` and ``fps``).
         style: a :class:`~.style.Style`, an emotion name (drawn with ``seed``) or None
             (the identity style). Ignored with ``raw``.

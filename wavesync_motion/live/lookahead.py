@@ -85,7 +85,7 @@ class LookAheadHelper:
 
     Args:
         robot: the :class:`~.robot.Robot` of the jobs.
-        library: the :class:`~.library.GestureLibrary` of the jobs.
+        library: the :class:`~.store.GestureLibrary` of the jobs.
 
     Raises:
         OSError: the process cannot be forked.

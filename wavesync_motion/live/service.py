@@ -211,7 +211,7 @@ class Service:
 
     Args:
         robot: the loaded :class:`~.robot.Robot`.
-        library: its :class:`~.library.GestureLibrary`.
+        library: its :class:`~.store.GestureLibrary`.
         token: the bearer token every request must carry, or None (loopback only).
         keep_outputs: ``/say`` output folders kept (oldest removed beyond).
         work_dir: where the output folders go (default: a new temporary folder,

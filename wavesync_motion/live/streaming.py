@@ -227,7 +227,7 @@ class StreamingPlanner:
 
     Args:
         robot: a :class:`~.robot.Robot`, a robot name or a profile path.
-        library: a :class:`~.library.GestureLibrary`, a folder, or None for the robot's
+        library: a :class:`~.store.GestureLibrary`, a folder, or None for the robot's
             shipped library.
         mode: ``fluent`` (default), ``full``, ``no_siw``, ``no_dmp`` or ``no_wavefront``.
         seed: style seed; segment ``j`` of the dialogue draws the style seed it would

@@ -57,8 +57,9 @@ from .._errors import InputError
 from .._io import staged_outputs, write_json_atomic, write_npz_atomic, write_text_atomic
 from ..checks.feasibility import jerk_ratio, min_self_distance, self_collision_clear
 from ..gestures.dmp import DMP
-from ..gestures.library import GestureLibrary
 from ..gestures.preparation import STYLE_CLEARANCE_M, PreparedGesture, prepare_many
+from ..gestures.retrieval import SAME_TYPE_FALLBACK, requested_type
+from ..gestures.store import GestureLibrary
 from ..planning.compose import (
     DEFAULT_RATE_HZ,
     FINE_TRIM_STEPS,
@@ -149,7 +150,7 @@ class ClipLike(Protocol):
 
 def load_library(robot, path: str | os.PathLike | None = None):
     """The gesture library at ``path``, or at ``robot``'s default folder
-    (:func:`~.library.default_folder`: ``library/<name>/`` of the project for a
+    (:func:`~.location.default_folder`: ``library/<name>/`` of the project for a
     profile in ``robots/``, else next to the profile).
 
     Raises:
@@ -782,8 +783,6 @@ def _played_as(pair: tuple[SegmentGesture, SegmentGesture | None], fallback: boo
 def _missing_gesture(segment: int, action: str, clip: Any, robot_name: str) -> DroppedGesture:
     """The record of a gesture the library lacks: replaced by ``clip``, another of its
     type (``library.find``'s ``"type"``), or dropped when ``clip`` is None."""
-    from ..gestures.library import SAME_TYPE_FALLBACK, requested_type
-
     kind = requested_type(action)
     if clip is None:
         if kind is None:

@@ -95,7 +95,7 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
             ``llm``. Exactly one of ``text`` and ``script`` is given.
         script: a :class:`~.script.Script` or a script JSON path (scene-file format).
         robot: a :class:`~.robot.Robot`, a robot name or a profile path.
-        library: a :class:`~.library.GestureLibrary`, a folder, or None for the
+        library: a :class:`~.store.GestureLibrary`, a folder, or None for the
             robot's shipped library.
         out_dir: output folder (created); None writes nothing.
         mode: ``fluent`` (default), ``full`` (the paper), ``no_siw``, ``no_dmp`` or ``no_wavefront``.
