@@ -8,7 +8,8 @@ import pytest
 
 from wavesync_motion._errors import InfeasibleGesture
 from wavesync_motion.checks.feasibility import check_limits, uniform_scaling_min_duration
-from wavesync_motion.gestures.dmp import DMP, Modulation, max_amplitude
+from wavesync_motion.gestures.dmp import DMP, max_amplitude
+from wavesync_motion.gestures.modulation import Modulation
 from wavesync_motion.planning.compose import (
     Blend,
     ComposeParams,

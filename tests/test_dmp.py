@@ -12,14 +12,9 @@ from hypothesis import strategies as st
 
 from wavesync_motion import InfeasibleGesture, InputError
 from wavesync_motion.checks.feasibility import position_report
-from wavesync_motion.gestures.dmp import (
-    ANTICIPATION_HALF_WIDTH,
-    DMP,
-    OFFSET_RAMP_FRACTION,
-    Modulation,
-    _basis,
-    max_amplitude,
-)
+from wavesync_motion.gestures.dmp import DMP, max_amplitude
+from wavesync_motion.gestures.dmp_basis import phase_basis
+from wavesync_motion.gestures.modulation import ANTICIPATION_HALF_WIDTH, OFFSET_RAMP_FRACTION, Modulation
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 from bench_dmp import gesture_clip  # noqa: E402  (the benchmark's clip is the test's clip)
@@ -90,7 +85,7 @@ def test_basis_responses_solve_the_transformation_system():
     from scipy.integrate import solve_ivp
 
     n, alpha = 12, 25.0
-    b = _basis(n, alpha, np.log(100.0), 0.7)
+    b = phase_basis(n, alpha, np.log(100.0), 0.7)
 
     def rhs(s, x):
         phi = b.design(np.array([s]))[0]
@@ -326,7 +321,7 @@ def test_fit_rejects_bad_input():
 def test_basis_responses_on_a_grid_are_kept_and_are_the_computed_ones(clip):
     """A grid asked for again is answered from the basis's cache (the same read-only
     array), equal to computing it; short queries and many grids stay bounded."""
-    from wavesync_motion.gestures import dmp as dmp_mod
+    from wavesync_motion.gestures import dmp_basis as basis_mod
 
     Y, dt, _ = clip
     basis = DMP.fit(Y, dt, n_basis=40)._basis
@@ -335,8 +330,8 @@ def test_basis_responses_on_a_grid_are_kept_and_are_the_computed_ones(clip):
     assert basis.evaluate(grid.copy(), 2) is first and not first.flags.writeable
     assert np.array_equal(first, basis._evaluate(grid, 2))
     assert basis.evaluate(grid, 0) is not first                      # another order, another entry
-    few = np.linspace(0.0, 1.0, dmp_mod._GRID_CACHE_MIN_POINTS - 1)
+    few = np.linspace(0.0, 1.0, basis_mod._GRID_CACHE_MIN_POINTS - 1)
     assert basis.evaluate(few, 0) is not basis.evaluate(few, 0)      # short queries are not kept
-    for n in range(400, 400 + 2 * dmp_mod._GRID_CACHE_ENTRIES):
+    for n in range(400, 400 + 2 * basis_mod._GRID_CACHE_ENTRIES):
         basis.evaluate(np.linspace(0.0, 1.0, n), 0)
-    assert len(basis.__dict__["_grid_cache"]) == dmp_mod._GRID_CACHE_ENTRIES
+    assert len(basis.__dict__["_grid_cache"]) == basis_mod._GRID_CACHE_ENTRIES

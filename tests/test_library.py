@@ -164,7 +164,7 @@ def test_every_clip_reproduces_its_demonstration_within_1_percent(g1_library, ta
     """Recomputed from the stored DMP (at the nominal duration, tau maps time exactly)
     against the stored keyframes: RMS error <= 1% of each joint's range of motion
     (at least MIN_RANGE_OF_MOTION, for joints the demonstration holds still)."""
-    from wavesync_motion.gestures.dmp import MIN_RANGE_OF_MOTION
+    from wavesync_motion.gestures.dmp_fit import MIN_RANGE_OF_MOTION
 
     for lib in (g1_library, talos_library):
         for clip in lib:

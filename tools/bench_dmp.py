@@ -18,7 +18,8 @@ import time
 
 import numpy as np
 
-from wavesync_motion.gestures.dmp import DEFAULT_N_BASIS, DMP, _basis
+from wavesync_motion.gestures.dmp import DEFAULT_N_BASIS, DMP
+from wavesync_motion.gestures.dmp_basis import phase_basis
 
 N_JOINTS = 17
 DURATION_S = 3.0
@@ -73,7 +74,7 @@ def run(quick: bool = False) -> dict:
     t = np.arange(Y.shape[0]) * dt
     n_basis = DEFAULT_N_BASIS
 
-    _basis.cache_clear()
+    phase_basis.cache_clear()
     cold_s, _ = _timed(lambda: _ours(Y, dt, t, n_basis))
     _theirs(Y, dt, t, n_basis)  # warm-up (imports)
 

@@ -33,10 +33,10 @@ if TYPE_CHECKING:
     from .checks.metrics import scenario_scores as scenario_scores
     from .gestures.clip import Clip as Clip
     from .gestures.dmp import DMP as DMP
-    from .gestures.dmp import Modulation as Modulation
     from .gestures.dmp import Rollout as Rollout
     from .gestures.errors import DemoRejected as DemoRejected
     from .gestures.errors import UnknownGesture as UnknownGesture
+    from .gestures.modulation import Modulation as Modulation
     from .gestures.preparation import PreparedGesture as PreparedGesture
     from .gestures.preparation import prepare as prepare
     from .gestures.store import GestureLibrary as GestureLibrary
@@ -100,7 +100,8 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "robot_model.robot": ("Robot", "RobotProfile",),
     "mocap.smpl": ("HumanMotion", "Skeleton", "default_skeleton", "forward_kinematics", "load_amass",),
     "mocap.retargeting": ("RetargetOptions", "RetargetReport", "Retargeter", "RobotMotion", "load_robot_motion",),
-    "gestures.dmp": ("DMP", "Modulation", "Rollout",),
+    "gestures.dmp": ("DMP", "Rollout",),
+    "gestures.modulation": ("Modulation",),
     "gestures.style": ("Style", "cap_style_to_limits", "style_for_emotion",),
     "gestures.errors": ("DemoRejected", "UnknownGesture",),
     "gestures.clip": ("Clip",),

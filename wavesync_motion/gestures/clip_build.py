@@ -53,8 +53,9 @@ from ..mocap.smpl import is_robot_motion_file, load_amass
 from ..planning.compose import DMPMotion, JointLimits
 from .canonical_json import SIGNIFICANT_DIGITS, round_floats
 from .clip import CLIP_FORMAT, Clip
-from .dmp import DMP, SMOOTH_FIT_N_BASIS, SMOOTH_FIT_RIDGE_RANGE, Modulation
+from .dmp import DMP, SMOOTH_FIT_N_BASIS, SMOOTH_FIT_RIDGE_RANGE
 from .errors import DemoRejected
+from .modulation import Modulation
 from .preparation import POSITION_MARGIN_RAD, path_bounds
 from .sidecar import Sidecar
 from .sources import display_path, relative_source

@@ -43,7 +43,8 @@ from scipy.interpolate import CubicSpline, PPoly
 from scipy.ndimage import gaussian_filter1d
 
 from ..checks.feasibility import UNIFORM_BOUND_MARGIN
-from .dmp import DMP, Modulation
+from .dmp import DMP
+from .modulation import Modulation
 
 if TYPE_CHECKING:
     from ..robot_model.dynamics import TorqueModel

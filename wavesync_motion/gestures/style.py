@@ -13,7 +13,7 @@ Parameters and units:
   ``clip duration / tempo``, i.e. the DMP time scale is ``tau = 1 / tempo`` before
   the scheduler compresses it further.
 * ``anticipation``: counter-movement before the stroke, as a fraction of the
-  displacement leading into it (dimensionless, see :class:`~.dmp.Modulation`).
+  displacement leading into it (dimensionless, see :class:`~.modulation.Modulation`).
 * ``offset``: spatial offset in [rad] along the robot's unit posture direction
   (positive = the profile's open/raised direction, negative = closed/lowered).
 * ``perturbation``: relative standard deviation of the Gaussian weight noise
@@ -29,7 +29,8 @@ from types import MappingProxyType
 import numpy as np
 
 from .._errors import InfeasibleGesture, InputError
-from .dmp import DMP, Modulation, max_amplitude
+from .dmp import DMP, max_amplitude
+from .modulation import Modulation
 
 __all__ = [
     "EMOTION_ALIASES",

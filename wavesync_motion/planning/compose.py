@@ -38,7 +38,8 @@ from .._errors import InfeasibleGesture, InputError, WavesyncError
 from .._parallel import fork_map
 from ..checks.feasibility import POSITION_TOL_RAD, LimitReport, check_limits
 from ..gestures import quintic
-from ..gestures.dmp import DMP, Modulation
+from ..gestures.dmp import DMP
+from ..gestures.modulation import Modulation
 from .jerkmove import JerkLimitedMove, jerk_limited_move
 from .timeline import Pause, merge_pauses, word_shifts
 from .trajectory import Trajectory
