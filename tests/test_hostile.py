@@ -15,7 +15,7 @@ import pytest
 from wavesync_motion import _io, limits
 from wavesync_motion._errors import InputError, LimitExceeded, OutputError, ProfileError
 from wavesync_motion.cli import EXIT_IO_ERROR, main
-from wavesync_motion.gestures.library import GestureLibrary
+from wavesync_motion.gestures.store import GestureLibrary
 from wavesync_motion.outputs.preview import embed, export_html
 from wavesync_motion.pipeline.say import OUTPUT_FILES
 from wavesync_motion.planning.trajectory import Trajectory

@@ -180,7 +180,7 @@ def bench_speech_section(quick: bool) -> dict[str, Any]:
 def bench_pipeline_section(quick: bool) -> dict[str, Any]:
     """S2 plan (schedule + compose + audit) warm, text -> trajectory warm, stage breakdown."""
     from wavesync_motion._paths import project_root
-    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.gestures.store import GestureLibrary
     from wavesync_motion.pipeline.plan import plan_dialogue
     from wavesync_motion.robot_model.model import Robot
     from wavesync_motion.scripting.script import Script
@@ -319,7 +319,7 @@ def bench_torque_section(quick: bool) -> dict[str, Any]:
     import dataclasses
 
     from wavesync_motion._paths import project_root
-    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.gestures.store import GestureLibrary
     from wavesync_motion.pipeline.plan import plan_dialogue
     from wavesync_motion.robot_model.model import Robot
     from wavesync_motion.scripting.script import Script
@@ -407,7 +407,7 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
     """First-chunk latency (warm) and a long streamed dialogue's real-time factor."""
     from wavesync_motion._errors import WavesyncError
     from wavesync_motion._paths import data_dir
-    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.gestures.store import GestureLibrary
     from wavesync_motion.live.streaming import StreamingPlanner
     from wavesync_motion.robot_model.model import Robot
 
@@ -496,7 +496,7 @@ def bench_fluency_section(quick: bool) -> dict[str, Any]:
     """``fluent`` against ``full`` (see the module doc)."""
     from wavesync_motion._paths import data_dir
     from wavesync_motion.checks.evaluation import QUICK_SCENARIOS, fluency, load_scenarios
-    from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.gestures.store import GestureLibrary
     from wavesync_motion.robot_model.model import Robot
     from wavesync_motion.speech import synthesize
 
