@@ -28,7 +28,6 @@ def _raise_motion(robot, amplitude: float = -0.6, n: int = 61) -> np.ndarray:
 @pytest.fixture(scope="module")
 def clip(g1):
     from wavesync_motion.gestures.store import GestureLibrary
-    from wavesync_motion.mocap.retargeting import RobotMotion
     from wavesync_motion.mocap.robot_motion import RobotMotion
 
     lib = GestureLibrary(g1)

@@ -8,7 +8,7 @@ import pytest
 
 from wavesync_motion._errors import InfeasibleGesture
 from wavesync_motion.checks.feasibility import check_limits, uniform_scaling_min_duration
-from wavesync_motion.gestures.dmp import DMP, Modulation, max_amplitude
+from wavesync_motion.gestures.dmp import DMP, max_amplitude
 from wavesync_motion.gestures.modulation import Modulation
 from wavesync_motion.planning.composition.blends import Blend, InfeasibleBlend, quintic_blend
 from wavesync_motion.planning.composition.composer import InfeasibleTrajectory, compose
@@ -16,7 +16,7 @@ from wavesync_motion.planning.composition.motions import DMPMotion, KeyframeMoti
 from wavesync_motion.planning.composition.params import ComposeParams, JointLimits
 from wavesync_motion.planning.composition.pieces import GesturePiece
 from wavesync_motion.planning.schedule_types import GestureRequest, SchedulerParams
-from wavesync_motion.planning.wavefront import GestureRequest, SchedulerParams, Word, schedule
+from wavesync_motion.planning.wavefront import Word, schedule
 
 #: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
 pytestmark = pytest.mark.numerics

@@ -11,8 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from wavesync_motion import InfeasibleGesture, InputError
-from wavesync_motion.checks.feasibility import position_report
-from wavesync_motion.gestures.dmp import ANTICIPATION_HALF_WIDTH, DMP, Modulation, max_amplitude
+from wavesync_motion.gestures.dmp import DMP, max_amplitude
 from wavesync_motion.gestures.dmp_basis import phase_basis
 from wavesync_motion.gestures.modulation import ANTICIPATION_HALF_WIDTH, OFFSET_RAMP_FRACTION, Modulation
 from wavesync_motion.robot_model.joint_limits import position_report

@@ -218,12 +218,11 @@ def test_planted_over_torque_is_refused_by_the_library_and_the_composer(tmp_path
     from wavesync_motion.gestures.errors import DemoRejected
     from wavesync_motion.gestures.preparation import prepare
     from wavesync_motion.gestures.store import GestureLibrary
-    from wavesync_motion.mocap.retargeting import RobotMotion
     from wavesync_motion.mocap.robot_motion import RobotMotion
     from wavesync_motion.planning.composition.composer import InfeasibleTrajectory, compose
     from wavesync_motion.planning.composition.params import JointLimits
     from wavesync_motion.planning.schedule_types import GestureRequest
-    from wavesync_motion.planning.wavefront import GestureRequest, schedule
+    from wavesync_motion.planning.wavefront import schedule
     from wavesync_motion.speech.words import Word
 
     weak = _tiny_effort_g1(tmp_path, 1.0)
