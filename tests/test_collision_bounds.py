@@ -1,19 +1,19 @@
 """The self-collision queries skip pairs by motion bounds, and still return the
-brute-force minimum bit for bit (wavesync_motion.robot_model.broadphase, feasibility)."""
+brute-force minimum bit for bit (wavesync_motion.robot_model.broadphase, checks.self_collision)."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from wavesync_motion.checks import feasibility
-from wavesync_motion.checks.feasibility import self_collision_distances
+from wavesync_motion.checks import feasibility, self_collision
+from wavesync_motion.checks.self_collision import self_collision_distances
 
 
 def _brute(robot, q):
     """Every pair, every frame, in one Pinocchio call per frame."""
     import pinocchio as pin
 
-    geom, gdata, data, _ = feasibility._collision_setup(robot, robot.collision_pairs)
+    geom, gdata, data, _ = feasibility.collision_setup(robot, robot.collision_pairs)
     q_full = np.tile(np.asarray(robot.neutral_full, dtype=float), (len(q), 1))
     q_full[:, robot.q_index] = q
     return np.array([gdata.distanceResults[pin.computeDistances(robot.model, data, geom, gdata, x)].min_distance
@@ -23,7 +23,7 @@ def _brute(robot, q):
 def _all_pairs(robot, q):
     import pinocchio as pin
 
-    geom, gdata, data, _ = feasibility._collision_setup(robot, robot.collision_pairs)
+    geom, gdata, data, _ = feasibility.collision_setup(robot, robot.collision_pairs)
     q_full = np.asarray(robot.neutral_full, dtype=float).copy()
     out = []
     for x in q:
@@ -71,7 +71,7 @@ def test_exact_below_is_exact_under_the_ceiling_and_a_bound_above(g1, ceiling):
 
 def test_the_lever_arm_bound_holds_for_every_pair(g1, talos):
     for robot in (g1, talos):
-        geom, _, _, lever = feasibility._collision_setup(robot, robot.collision_pairs)
+        geom, _, _, lever = feasibility.collision_setup(robot, robot.collision_pairs)
         assert lever is not None and lever.shape == (len(geom.collisionPairs), robot.n_joints)
         q0, q1 = _rough(robot, 30, seed=8), _rough(robot, 30, seed=9)
         d0, d1 = _all_pairs(robot, q0), _all_pairs(robot, q1)
@@ -101,11 +101,11 @@ def test_a_model_without_bounds_queries_every_pair(g1, monkeypatch):
 def test_long_trajectories_split_over_workers_give_the_serial_result(g1, monkeypatch):
     q = np.vstack([_smooth(g1, 300, seed=14), _rough(g1, 60, seed=15)])
     serial = self_collision_distances(g1, q)
-    monkeypatch.setattr(feasibility, "_PARALLEL_MIN_FRAMES", 64)
+    monkeypatch.setattr(self_collision, "_PARALLEL_MIN_FRAMES", 64)
     monkeypatch.setenv("WAVESYNC_WORKERS", "2")
     calls = []
-    original = feasibility.fork_map
-    monkeypatch.setattr(feasibility, "fork_map", lambda fn, n, **kw: calls.append(n) or original(fn, n, **kw))
+    original = self_collision.fork_map
+    monkeypatch.setattr(self_collision, "fork_map", lambda fn, n, **kw: calls.append(n) or original(fn, n, **kw))
     assert np.array_equal(self_collision_distances(g1, q), serial)
     assert np.array_equal(self_collision_distances(g1, q, exact_below=0.01)[serial < 0.01], serial[serial < 0.01])
     assert calls == [16, 16]
@@ -119,27 +119,27 @@ def test_trajectory_minimum_is_the_brute_force_minimum(name, kind, request):
     robot = request.getfixturevalue(name)
     q = (_smooth if kind == "smooth" else _rough)(robot, 240, seed=21)
     ref = _brute(robot, q)
-    assert feasibility.min_self_distance(robot, q) == float(ref.min())
+    assert self_collision.min_self_distance(robot, q) == float(ref.min())
     strided = np.append(np.arange(0, len(q), 7), len(q) - 1)
-    assert feasibility.min_self_distance(robot, q, stride=7) == float(ref[strided].min())
+    assert self_collision.min_self_distance(robot, q, stride=7) == float(ref[strided].min())
     # the lowest frame moved to either end, and a trajectory at rest (no frame but the first queried)
     k = int(np.argmin(ref))
     for order in (np.r_[k, np.delete(np.arange(len(q)), k)], np.r_[np.delete(np.arange(len(q)), k), k]):
-        assert feasibility.min_self_distance(robot, q[order]) == float(ref.min())
+        assert self_collision.min_self_distance(robot, q[order]) == float(ref.min())
     rest = np.tile(robot.neutral, (30, 1))
-    assert feasibility.min_self_distance(robot, rest) == float(_brute(robot, rest[:1])[0])
+    assert self_collision.min_self_distance(robot, rest) == float(_brute(robot, rest[:1])[0])
 
 
 def test_trajectory_minimum_without_bounds_and_in_workers(g1, monkeypatch):
     q = np.vstack([_smooth(g1, 300, seed=22), _rough(g1, 60, seed=23)])
     ref = float(_brute(g1, q).min())
-    monkeypatch.setattr(feasibility, "_PARALLEL_MIN_FRAMES", 64)
+    monkeypatch.setattr(self_collision, "_PARALLEL_MIN_FRAMES", 64)
     monkeypatch.setenv("WAVESYNC_WORKERS", "2")
-    assert feasibility.min_self_distance(g1, q) == ref
+    assert self_collision.min_self_distance(g1, q) == ref
     key = next(k for k in feasibility._COLLISION_CACHE if k[0] == g1.profile_hash)
     geom, gdata, data, _ = feasibility._COLLISION_CACHE[key]
     monkeypatch.setitem(feasibility._COLLISION_CACHE, key, (geom, gdata, data, None))
-    assert feasibility.min_self_distance(g1, q) == ref
+    assert self_collision.min_self_distance(g1, q) == ref
 
 
 @pytest.mark.parametrize("margin", [0.002, 0.01, 0.03])
@@ -148,7 +148,7 @@ def test_clearance_check_stops_at_the_first_frame_that_comes_closer(g1, margin, 
     ref = _brute(g1, q)
     full = self_collision_distances(g1, q, exact_below=margin)
     for part in (q, q[:40], q[ref >= margin]):          # failing and clear trajectories
-        clear, d = feasibility.self_collision_clear(g1, part, margin)
+        clear, d = self_collision.self_collision_clear(g1, part, margin)
         expected = float(np.min(self_collision_distances(g1, part, exact_below=margin)))
         assert clear == (expected >= margin)
         if clear:
@@ -156,4 +156,4 @@ def test_clearance_check_stops_at_the_first_frame_that_comes_closer(g1, margin, 
         else:
             first = int(np.argmax(_brute(g1, part) < margin))
             assert d == float(_brute(g1, part[first:first + 1])[0]) < margin
-    assert not feasibility.self_collision_clear(g1, q, margin)[0] and (full < margin).any()
+    assert not self_collision.self_collision_clear(g1, q, margin)[0] and (full < margin).any()

@@ -34,7 +34,7 @@ _RETARGET = textwrap.dedent("""
     from wavesync_motion.mocap.retargeting import Retargeter
     robot = Robot.load({robot!r})
     if {history!r}:
-        from wavesync_motion.checks.feasibility import self_collision_distances
+        from wavesync_motion.checks.self_collision import self_collision_distances
         self_collision_distances(robot, robot.neutral[None])
     q = Retargeter(robot).retarget(load_amass({clip!r}))[0].q
     sys.stdout.write(np.ascontiguousarray(q).tobytes().hex())
@@ -65,7 +65,7 @@ def baxter():
 
 def test_query_then_retarget_equals_a_fresh_process(baxter):
     """Self-distance query, box query, then a new Retargeter: the fresh processes' bytes."""
-    from wavesync_motion.checks.feasibility import self_collision_distances
+    from wavesync_motion.checks.self_collision import self_collision_distances
 
     self_collision_distances(baxter, baxter.neutral[None])
     _box_query_along_an_axis()

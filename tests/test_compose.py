@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from wavesync_motion._errors import InfeasibleGesture
-from wavesync_motion.checks.feasibility import check_limits, uniform_scaling_min_duration
+from wavesync_motion.checks.limit_checks import check_limits, uniform_scaling_min_duration
 from wavesync_motion.gestures.dmp import DMP, Modulation, max_amplitude
 from wavesync_motion.planning.compose import (
     Blend,

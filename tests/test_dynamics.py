@@ -139,7 +139,7 @@ def test_report_names_the_joint_and_time_of_the_peak(tmp_path):
 
 
 def test_topp_ra_slows_a_path_until_its_torques_fit(tmp_path):
-    from wavesync_motion.checks.feasibility import topp_min_duration
+    from wavesync_motion.checks.topp import topp_min_duration
 
     s = np.linspace(0.0, 1.0, 60)[:, None]
     path = np.hstack([-1.2 + 2.4 * s, 0.8 * np.sin(np.pi * s)])           # a sweep of both joints
@@ -155,7 +155,7 @@ def test_topp_ra_slows_a_path_until_its_torques_fit(tmp_path):
     import toppra.algorithm as algo
     import toppra.constraint as constraint
 
-    from wavesync_motion.checks.feasibility import _torque_constraint, hold_free_parameter
+    from wavesync_motion.checks.topp import _torque_constraint, hold_free_parameter
 
     qk, ss = hold_free_parameter(path)
     inst = algo.TOPPRA([constraint.JointVelocityConstraint(np.column_stack([-0.8 * v, 0.8 * v])),
@@ -170,7 +170,7 @@ def test_topp_ra_slows_a_path_until_its_torques_fit(tmp_path):
 
 
 def test_gravity_beyond_the_limit_is_refused_with_the_joint(tmp_path):
-    from wavesync_motion.checks.feasibility import topp_min_duration
+    from wavesync_motion.checks.topp import topp_min_duration
 
     r = _two_link(tmp_path, 4.0, "[limits.effort]\ndefault = 2.0\n")    # the arm cannot hold itself out
     path = np.column_stack([np.linspace(-0.2, 0.2, 30), np.zeros(30)])

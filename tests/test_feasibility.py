@@ -5,13 +5,8 @@ import numpy as np
 import pytest
 
 from wavesync_motion._errors import InfeasibleGesture, InputError
-from wavesync_motion.checks.feasibility import (
-    STATIC_PATH_TOL_RAD,
-    ToppraError,
-    check_limits,
-    topp_min_duration,
-    uniform_scaling_min_duration,
-)
+from wavesync_motion.checks.limit_checks import check_limits, uniform_scaling_min_duration
+from wavesync_motion.checks.topp import STATIC_PATH_TOL_RAD, ToppraFailure, topp_min_duration
 
 #: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
 pytestmark = pytest.mark.numerics
@@ -72,7 +67,7 @@ def test_topp_failure_is_a_typed_error_with_return_code(monkeypatch):
         return original(self, 1e6, sd_end)
 
     monkeypatch.setattr(algo.TOPPRA, "compute_trajectory", uncontrollable)
-    with pytest.raises(ToppraError) as info:
+    with pytest.raises(ToppraFailure) as info:
         topp_min_duration(_gesture(7), np.full(7, 2.0), np.full(7, 8.0), label="wave")
     assert info.value.return_code == "FailUncontrollable"
     assert isinstance(info.value, InfeasibleGesture) and info.value.label == "wave"
@@ -142,3 +137,11 @@ def test_check_limits_validation():
         check_limits(np.array([0.0, 0.0, 1.0]), np.zeros((3, 1)), [0.0], [1.0], [1.0], [1.0])
     with pytest.raises(InputError, match=r"\(3, n_joints\)"):
         check_limits(np.arange(3.0), np.zeros((4, 1)), [0.0], [1.0], [1.0], [1.0])
+
+
+def test_the_removed_alias_toppra_error_is_gone():
+    """``ToppraError`` (the old name of ``ToppraFailure``) was removed, not kept as an alias."""
+    import wavesync_motion as ws
+    from wavesync_motion.checks import topp
+
+    assert not hasattr(ws, "ToppraError") and not hasattr(topp, "ToppraError")

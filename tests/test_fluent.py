@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from wavesync_motion.pipeline.plan.plan import load_library, plan_dialogue
 
-from wavesync_motion.checks.feasibility import check_limits
+from wavesync_motion.checks.limit_checks import check_limits
 from wavesync_motion.gestures.preparation import _direction, prepare
 from wavesync_motion.gestures.retiming import RetimedMotion, retime
 from wavesync_motion.planning.compose import JointLimits

@@ -13,7 +13,7 @@ import pytest
 
 from wavesync_motion import _paths
 from wavesync_motion._errors import InputError
-from wavesync_motion.checks.feasibility import ToppraFailure
+from wavesync_motion.checks.topp import ToppraFailure
 from wavesync_motion.gestures.library import (
     MANIFEST,
     Clip,
@@ -514,18 +514,18 @@ def test_malformed_manifest_is_a_clear_error(g1_library, tmp_path, damage, field
 
 
 def test_a_clip_whose_dmp_cuts_into_the_body_is_rejected(g1, g1_retargeter, monkeypatch):
-    import wavesync_motion.checks.feasibility as feasibility
+    import wavesync_motion.checks.self_collision as self_collision
 
-    real = feasibility.self_collision_distances
+    real = self_collision.self_collision_distances
     frames = int(np.load(DEMOS / "beat.npz")["poses"].shape[0])
     # IK frames in collision: the retargeting report rejects the clip
-    monkeypatch.setattr(feasibility, "self_collision_distances",
+    monkeypatch.setattr(self_collision, "self_collision_distances",
                         lambda robot, q, *a, **k: real(robot, q, *a, **k) - 1.0)
     with pytest.raises(DemoRejected) as err:
         build_clip(DEMOS / "beat.npz", g1, g1_retargeter)
     assert err.value.kind == "collision" and "frames in self-collision" in str(err.value)
     # IK frames clear but the DMP rollout (sampled at another count) cuts into the body
-    monkeypatch.setattr(feasibility, "self_collision_distances",
+    monkeypatch.setattr(self_collision, "self_collision_distances",
                         lambda robot, q, *a, **k: real(robot, q, *a, **k) - (0.0 if len(q) == frames else 1.0))
     with pytest.raises(DemoRejected) as err:
         build_clip(DEMOS / "beat.npz", g1, g1_retargeter)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from wavesync_motion.pipeline.plan.plan import load_library, plan_dialogue
 
-from wavesync_motion.checks.feasibility import check_limits, self_collision_distances
+from wavesync_motion.checks.limit_checks import check_limits
+from wavesync_motion.checks.self_collision import self_collision_distances
 from wavesync_motion.scripting.script import Script
 from wavesync_motion.speech import read_wav, synthesize
 from wavesync_motion.speech.prosody import INTENSITY_STEP_S, intensity

@@ -10,7 +10,7 @@ import pytest
 from wavesync_motion.pipeline.plan.plan import load_library, plan_dialogue
 
 from wavesync_motion import InputError
-from wavesync_motion.checks.feasibility import check_limits
+from wavesync_motion.checks.limit_checks import check_limits
 from wavesync_motion.live.streaming import Chunk, StreamingPlanner, complete_prefix
 from wavesync_motion.scripting.script import Script, Segment
 from wavesync_motion.scripting.scripter import script_from_text
@@ -474,7 +474,7 @@ def _helper_off_thread_check() -> None:
     alone = _stream(StreamingPlanner(g1, g1_library, seed=912, prepare_ahead=False), pieces)
     assert len(chunks) == 4 and _digest(chunks) == _digest(alone)
     # a fresh helper splits an audit's self-distance with the planner: the same number
-    from wavesync_motion.checks.feasibility import min_self_distance
+    from wavesync_motion.checks.self_collision import min_self_distance
 
     _lookahead._HELPERS.clear()
     helper = _lookahead.helper(g1, g1_library, wait_s=60.0)

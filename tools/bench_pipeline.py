@@ -30,7 +30,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     from wavesync_motion.pipeline.plan.plan import audit_composition, load_library, plan_dialogue
 
     from wavesync_motion._paths import project_root
-    from wavesync_motion.checks.feasibility import self_collision_distances
+    from wavesync_motion.checks.self_collision import self_collision_distances
     from wavesync_motion.planning.compose import JointLimits, compose
     from wavesync_motion.robot_model.robot import Robot
     from wavesync_motion.scripting.script import Script

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from bench_timing import median_seconds
 
-from wavesync_motion.checks.feasibility import topp_min_duration
+from wavesync_motion.checks.topp import topp_min_duration
 from wavesync_motion.planning.wavefront import GestureRequest, SchedulerParams, Word, schedule
 
 SIZES = (3, 14, 100, 1000, 10000)

@@ -17,13 +17,9 @@ from ._errors import WavesyncError as WavesyncError
 # The names of ``_LAZY`` below, imported for type checkers only (at run time they
 # resolve lazily in ``__getattr__``); tests/test_api.py checks that both lists agree.
 if TYPE_CHECKING:
-    from .checks.feasibility import LimitReport as LimitReport
-    from .checks.feasibility import ToppraError as ToppraError
-    from .checks.feasibility import ToppraFailure as ToppraFailure
-    from .checks.feasibility import check_limits as check_limits
     from .checks.feasibility import position_report as position_report
-    from .checks.feasibility import self_collision_distances as self_collision_distances
-    from .checks.feasibility import topp_min_duration as topp_min_duration
+    from .checks.limit_checks import LimitReport as LimitReport
+    from .checks.limit_checks import check_limits as check_limits
     from .checks.metrics import consensus as consensus
     from .checks.metrics import event_weighted as event_weighted
     from .checks.metrics import hbs as hbs
@@ -31,6 +27,9 @@ if TYPE_CHECKING:
     from .checks.metrics import pam as pam
     from .checks.metrics import scenario_average as scenario_average
     from .checks.metrics import scenario_scores as scenario_scores
+    from .checks.self_collision import self_collision_distances as self_collision_distances
+    from .checks.topp import ToppraFailure as ToppraFailure
+    from .checks.topp import topp_min_duration as topp_min_duration
     from .gestures.dmp import DMP as DMP
     from .gestures.dmp import Modulation as Modulation
     from .gestures.dmp import Rollout as Rollout
@@ -113,8 +112,10 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "planning.wavefront": ("GestureRequest", "Plan", "ScheduledGesture", "SchedulerParams", "schedule",),
     "planning.compose": ("Composition", "InfeasibleBlend", "InfeasibleTrajectory", "JointLimits",),
     "planning.trajectory": ("Trajectory", "load_trajectory",),
-    "checks.feasibility": ("LimitReport", "ToppraError", "ToppraFailure", "check_limits", "position_report",
-                          "self_collision_distances", "topp_min_duration",),
+    "checks.feasibility": ("position_report",),
+    "checks.topp": ("ToppraFailure", "topp_min_duration",),
+    "checks.limit_checks": ("LimitReport", "check_limits",),
+    "checks.self_collision": ("self_collision_distances",),
     "pipeline.plan": ("Audit", "DialogueResult", "plan_dialogue",),
     "pipeline.say": ("SayResult", "say",),
     "live.streaming": ("Chunk", "StreamingPlanner",),

@@ -63,7 +63,8 @@ from ..mocap.retargeting import load_robot_motion
 from ..planning.trajectory import load_trajectory as read_trajectory
 from ..planning.wavefront import DEFAULT_RHO_D, crossover_height, crossover_time
 from ..robot_model.robot import Robot, recorded_robot
-from .feasibility import _differences, check_limits, self_collision_distances
+from .limit_checks import check_limits, finite_differences
+from .self_collision import self_collision_distances
 
 logger = logging.getLogger(__name__)
 
@@ -170,7 +171,7 @@ def _failing_frames(robot, t: np.ndarray, q: np.ndarray) -> tuple[int, int, int]
     over a velocity limit (intervals) and over an acceleration limit (second
     differences), each counted once whatever the number of joints."""
     pos = (q > robot.upper + 1e-9) | (q < robot.lower - 1e-9)
-    vel, acc = _differences(t, q)
+    vel, acc = finite_differences(t, q)
     over_v = np.abs(vel) / robot.velocity_limit > 1.0 + RATIO_TOL
     over_a = np.abs(acc) / robot.acceleration_limit > 1.0 + RATIO_TOL
     return int(pos.any(axis=1).sum()), int(over_v.any(axis=1).sum()), int(over_a.any(axis=1).sum())
@@ -418,7 +419,7 @@ def _runs(mask: np.ndarray, value: np.ndarray, joint: str, kind: str, offset: in
 
 def excursions(robot, t: np.ndarray, q: np.ndarray) -> list[Excursion]:
     """Every limit excursion of a sampled trajectory, by joint and run of frames."""
-    vel, acc = _differences(t, q)
+    vel, acc = finite_differences(t, q)
     v = np.abs(vel) / robot.velocity_limit
     a = np.abs(acc) / robot.acceleration_limit
     out: list[Excursion] = []

@@ -68,7 +68,7 @@ from ..scripting.script import Script
 from ..scripting.scripter import script_from_text
 from ..speech import synthesize
 from ..speech.prosody import intensity
-from .feasibility import third_differences
+from .limit_checks import third_differences
 from .metrics import (
     DEFAULT_TRIM,
     HBS_TOLERANCE_S,

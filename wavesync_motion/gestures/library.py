@@ -50,7 +50,8 @@ import numpy as np
 from .. import _paths
 from .._errors import InfeasibleGesture, InputError, WavesyncError
 from .._io import parse_json, read_json, staged_outputs, write_text_atomic
-from ..checks.feasibility import DEFAULT_LIMIT_MARGIN, position_report
+from ..checks.feasibility import position_report
+from ..checks.topp import DEFAULT_LIMIT_MARGIN
 from ..mocap.retargeting import (
     REACH_REPORT_FIELDS,
     TORQUE_FIELDS,
@@ -580,7 +581,7 @@ class Clip:
 
     def topp_min_duration(self, style: Style | str | None = None, seed: int = 0) -> float:
         """TOPP-RA minimum duration [s] of the styled path (D_TOPP of the scheduler's
-        lower bound). Raises :class:`~.feasibility.ToppraFailure` when TOPP-RA fails."""
+        lower bound). Raises :class:`~.topp.ToppraFailure` when TOPP-RA fails."""
         return self.prepared(style, seed).topp_min_duration_s
 
     def min_duration(self, style: Style | str | None = None, seed: int = 0) -> float:
@@ -863,7 +864,7 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
     # the profile's margin, but the DMP reproduces them only to ~1% and can cut a
     # corner into the torso; every style is reduced towards this motion, so it must be
     # clear itself.
-    from ..checks.feasibility import self_collision_distances  # looked up per call (tests patch it)
+    from ..checks.self_collision import self_collision_distances  # looked up per call (tests patch it)
 
     if robot.torque_limited:   # the nominal rollout within the effort limits (TOPP-RA bounds the path's fastest)
         t_nom = np.linspace(0.0, nominal, max(8, int(np.ceil(nominal * FEASIBILITY_RATE_HZ)) + 1))

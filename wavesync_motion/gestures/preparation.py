@@ -37,13 +37,9 @@ import numpy as np
 
 from .._errors import InputError
 from .._parallel import fork_map
-from ..checks.feasibility import (
-    UNIFORM_BOUND_MARGIN,
-    ToppraFailure,
-    self_collision_clear,
-    topp_min_duration,
-    uniform_scaling_min_duration,
-)
+from ..checks.limit_checks import UNIFORM_BOUND_MARGIN, uniform_scaling_min_duration
+from ..checks.self_collision import self_collision_clear
+from ..checks.topp import ToppraFailure, topp_min_duration
 from ..planning.compose import DMPMotion, GestureMotion, JointLimits, KeyframeMotion
 from . import retiming
 from .style import Style, cap_style_to_limits, style_for_emotion

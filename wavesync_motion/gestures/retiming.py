@@ -42,7 +42,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline, PPoly
 from scipy.ndimage import gaussian_filter1d
 
-from ..checks.feasibility import UNIFORM_BOUND_MARGIN
+from ..checks.limit_checks import UNIFORM_BOUND_MARGIN
 from .dmp import DMP, Modulation
 
 if TYPE_CHECKING:

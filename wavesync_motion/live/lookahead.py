@@ -184,12 +184,12 @@ class LookAheadHelper:
     @_locked
     def self_distance(self, q: Any) -> float | None:
         """The smallest self-distance [m] of the samples ``q`` (T, n_joints), exactly
-        :func:`~.feasibility.min_self_distance`'s: the helper takes the second half of
+        :func:`~.self_collision.min_self_distance`'s: the helper takes the second half of
         the samples while this thread takes the first (each half's minimum is exact, so
         their minimum is the whole one's). None when the helper is not idle."""
         import numpy as np
 
-        from ..checks.feasibility import min_self_distance
+        from ..checks.self_collision import min_self_distance
 
         q = np.ascontiguousarray(q, dtype=float)
         self.collect()
@@ -309,7 +309,7 @@ class LookAheadHelper:
 def _serve(conn: Any, shared: list[object], robot: Any, library: Any) -> None:
     """The helper's loop: read every message that has arrived, run the oldest job that
     is not cancelled, send its result; return when the planner's end closes."""
-    from ..checks.feasibility import min_self_distance
+    from ..checks.self_collision import min_self_distance
     from ..gestures.preparation import _cache_slot, prepare
     from ..pipeline.plan import gesture_jobs
 

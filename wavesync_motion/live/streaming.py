@@ -518,7 +518,7 @@ class StreamingPlanner:
     def _self_distance(self, q: np.ndarray) -> float:
         """The audit's smallest self-distance [m] of ``q``, half of it in the look-ahead
         helper when it is idle (the same number: :meth:`~._lookahead.LookAheadHelper.self_distance`)."""
-        from ..checks.feasibility import min_self_distance
+        from ..checks.self_collision import min_self_distance
 
         helper = self._helper()
         found = helper.self_distance(q) if helper is not None else None

@@ -30,7 +30,7 @@ acceleration and jerk limits, :mod:`.retiming`; the rest of this paragraph is th
 paper's modes.) The bound given to the scheduler as ``topp_min_duration_s`` is
 ``max(D_TOPP, D_uniform)`` of the styled clip (the scheduler takes the max with
 rho_D * D0): D_TOPP is TOPP-RA's optimal *non-uniform* retiming, but a DMP's tau
-scales time *uniformly*, for which :func:`~.feasibility.uniform_scaling_min_duration`
+scales time *uniformly*, for which :func:`~.limit_checks.uniform_scaling_min_duration`
 is the exact bound, and it is never below D_TOPP.  ``schedule.json`` reports both
 (``topp_min_duration_s`` is TOPP-RA's own value, ``uniform_min_duration_s`` the
 uniform one, ``lower_bound_s`` the scheduler's L_j).
@@ -55,7 +55,8 @@ import numpy as np
 
 from .._errors import InputError
 from .._io import staged_outputs, write_json_atomic, write_npz_atomic, write_text_atomic
-from ..checks.feasibility import jerk_ratio, min_self_distance, self_collision_clear
+from ..checks.limit_checks import jerk_ratio
+from ..checks.self_collision import min_self_distance, self_collision_clear
 from ..gestures.dmp import DMP
 from ..gestures.library import GestureLibrary
 from ..gestures.preparation import STYLE_CLEARANCE_M, PreparedGesture, prepare_many
@@ -340,7 +341,7 @@ def audit_composition(comp: Composition, robot=None, *, stride: int = COLLISION_
     smallest self-distance [m] and the torque report by the trajectory's exact samples
     (and the robot and ``stride``), read and filled: both are pure functions of them.
     ``self_distance``: ``q (T, n_joints) -> float``, computing exactly what
-    :func:`~.feasibility.min_self_distance` of every sample does, in its own way (the
+    :func:`~.self_collision.min_self_distance` of every sample does, in its own way (the
     streaming planner's splits the samples with its look-ahead helper); for
     ``stride`` 1 only."""
     rep = comp.report

@@ -13,7 +13,7 @@ position, velocity and acceleration limits on a fine grid (at
 lengthened by *delaying* the next gesture, every later gesture and every later
 word (a pause, exactly like the scheduler's Eq. 10 delay); if no length up to
 :data:`MAX_BLEND_S` works, :class:`InfeasibleBlend` is raised.  The sampled result
-is checked once more (:func:`~.feasibility.check_limits`) and
+is checked once more (:func:`~.limit_checks.check_limits`) and
 :class:`InfeasibleTrajectory` is raised rather than returned when it fails.
 
 Gestures are consumed through the small :class:`GestureMotion` protocol
@@ -36,7 +36,8 @@ import numpy as np
 from .. import limits
 from .._errors import InfeasibleGesture, InputError, WavesyncError
 from .._parallel import fork_map
-from ..checks.feasibility import POSITION_TOL_RAD, LimitReport, check_limits
+from ..checks.feasibility import POSITION_TOL_RAD
+from ..checks.limit_checks import LimitReport, check_limits
 from ..gestures import quintic
 from ..gestures.dmp import DMP, Modulation
 from .jerkmove import JerkLimitedMove, jerk_limited_move
@@ -193,7 +194,7 @@ class InfeasibleTrajectory(WavesyncError):
     """The composed, sampled trajectory violates the limits (it is never written).
 
     Args:
-        report: the failed :class:`~.feasibility.LimitReport`.
+        report: the failed :class:`~.limit_checks.LimitReport`.
     """
 
     def __init__(self, report: LimitReport):
@@ -805,7 +806,7 @@ class Composition:
             (its crossover window minus the blends' trims), or None if not played.
         lead_in_s: silence in [s] inserted before the first word so that the motion
             (rest -> first gesture) starts at t >= 0; included in the plan's pauses.
-        report: :func:`~.feasibility.check_limits` of the sampled trajectory.
+        report: :func:`~.limit_checks.check_limits` of the sampled trajectory.
         timeline: the blends and the played windows as one piecewise function
             (what ``trajectory`` samples).
     """

@@ -22,7 +22,7 @@ the joints between the pair's two bodies (zero elsewhere). A pair is queried aga
 only when that bound falls below what the caller needs (the smallest distance found
 so far in the frame, or a clearance), so the minimum returned is the brute-force
 minimum, bit for bit (the exact queries are history-free: see
-:func:`~.feasibility.self_collision_distances`).
+:func:`~.self_collision.self_collision_distances`).
 
 Only revolute joints (aligned or unaligned) are bounded. A model whose pairs move
 through another joint type gets no bounds (``None``), and every pair is queried.
