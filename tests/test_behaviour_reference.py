@@ -27,9 +27,8 @@ pytestmark = pytest.mark.numerics
 
 def run_scenes() -> dict[str, np.ndarray]:
     """``{"<scene>/<mode>/schedule": JSON text, ".../t", ".../q"}`` for every scene and mode."""
-    from wavesync_motion.pipeline.plan.plan import plan_dialogue
-
     from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.pipeline.plan import plan_dialogue
     from wavesync_motion.robot_model.robot import Robot
     from wavesync_motion.scripting.script import Script
     from wavesync_motion.speech import synthesize

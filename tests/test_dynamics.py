@@ -289,9 +289,8 @@ def test_enforcement_can_be_turned_off_in_the_profile(tmp_path):
 def test_fluent_g1_scene_stays_within_the_effort_limits(g1):
     """The lead-in of the casual scene accelerated the shoulder past its 25 N·m; the
     composer now slows that blend."""
-    from wavesync_motion.pipeline.plan.plan import load_library
-
     from wavesync_motion import Script, plan_dialogue
+    from wavesync_motion.pipeline.segment_gestures import load_library
     from wavesync_motion.speech import synthesize
 
     g1_library = load_library(g1)

@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from wavesync_motion.pipeline.plan.plan import load_library, plan_dialogue
 
 from wavesync_motion.checks.limit_checks import check_limits
 from wavesync_motion.gestures.preparation import _direction, prepare
 from wavesync_motion.gestures.retiming import RetimedMotion, retime
+from wavesync_motion.pipeline.plan import plan_dialogue
+from wavesync_motion.pipeline.segment_gestures import load_library
 from wavesync_motion.planning.compose import JointLimits
 from wavesync_motion.planning.jerkmove import RUCKIG_LIMIT_FRACTION, JerkLimitedMove, jerk_limited_move
 from wavesync_motion.planning.wavefront import GestureRequest, SchedulerParams, schedule

@@ -11,13 +11,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from wavesync_motion.pipeline.plan.say import OUTPUT_FILES
 
 from wavesync_motion import _io
 from wavesync_motion._errors import InputError, OutputError, ProfileError
 from wavesync_motion.cli import EXIT_IO_ERROR, main
 from wavesync_motion.gestures.library import GestureLibrary
 from wavesync_motion.outputs.preview import embed, export_html
+from wavesync_motion.pipeline.say import OUTPUT_FILES
 from wavesync_motion.planning.trajectory import Trajectory
 from wavesync_motion.robot_model.robot import Robot
 

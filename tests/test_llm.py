@@ -601,9 +601,8 @@ def test_stream_deadline_and_unreachable(sse):
 
 
 def test_streamed_segments_feed_the_planner(sse, g1):
-    from wavesync_motion.pipeline.plan.plan import load_library
-
     from wavesync_motion.live.streaming import StreamingPlanner
+    from wavesync_motion.pipeline.segment_gestures import load_library
 
     library = load_library(g1)
     srv = sse(LINES)

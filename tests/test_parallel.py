@@ -17,7 +17,7 @@ _log = logging.getLogger("wavesync_motion.test_parallel")
 
 @pytest.fixture(scope="module")
 def g1_library(g1):
-    from wavesync_motion.pipeline.plan.plan import load_library
+    from wavesync_motion.pipeline.segment_gestures import load_library
 
     return load_library(g1)
 
@@ -95,9 +95,8 @@ def test_prepare_many_in_workers_equals_prepare(g1, g1_library, monkeypatch):
 def test_hand_overs_in_workers_and_from_a_memo_give_the_serial_composition(g1, g1_library, monkeypatch):
     """Hand-overs computed side by side, or looked up in a memo of an earlier
     composition, give the composition of one process, bit for bit."""
-    from wavesync_motion.pipeline.plan.plan import plan_dialogue
-
     from wavesync_motion import _paths
+    from wavesync_motion.pipeline.plan import plan_dialogue
     from wavesync_motion.planning import compose as compose_mod
     from wavesync_motion.scripting.script import Script
     from wavesync_motion.speech import synthesize
@@ -123,8 +122,7 @@ def test_hand_overs_in_workers_and_from_a_memo_give_the_serial_composition(g1, g
 def test_a_composition_from_a_memo_is_the_fresh_one(g1, g1_library, monkeypatch):
     """The pipeline's memo (states, blends, hand-overs) answers a second composition
     of the same plan exactly as a fresh composition would."""
-    import wavesync_motion.pipeline.plan.plan as pipeline
-
+    import wavesync_motion.pipeline.plan as pipeline
     from wavesync_motion import _paths
     from wavesync_motion.planning import compose as compose_mod
     from wavesync_motion.scripting.script import Script

@@ -6,10 +6,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from wavesync_motion.pipeline.plan.plan import load_library, plan_dialogue
 
 from wavesync_motion.checks.limit_checks import check_limits
 from wavesync_motion.checks.self_collision import self_collision_distances
+from wavesync_motion.pipeline.plan import plan_dialogue
+from wavesync_motion.pipeline.segment_gestures import load_library
 from wavesync_motion.scripting.script import Script
 from wavesync_motion.speech import read_wav, synthesize
 from wavesync_motion.speech.prosody import INTENSITY_STEP_S, intensity
@@ -239,8 +240,7 @@ def test_blends_keep_clear_of_the_body(mode, alignment, g1, g1_library, speeches
 
 
 def test_compose_checks_blends_with_the_clearance_function(g1, g1_library, speeches, monkeypatch):
-    import wavesync_motion.pipeline.plan.plan as pipeline
-
+    import wavesync_motion.pipeline.plan as pipeline
     from wavesync_motion.planning import compose as compose_mod
 
     script, sp = speeches["s2_casual"]

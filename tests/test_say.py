@@ -7,9 +7,9 @@ import stat
 
 import numpy as np
 import pytest
-from wavesync_motion.pipeline.plan.say import OUTPUT_FILES, say, slug
 
 from wavesync_motion.cli import main
+from wavesync_motion.pipeline.say import OUTPUT_FILES, say, slug
 
 TEXT = "Hello everyone, welcome to our research space."
 

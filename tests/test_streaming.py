@@ -7,11 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from wavesync_motion.pipeline.plan.plan import load_library, plan_dialogue
 
 from wavesync_motion import InputError
 from wavesync_motion.checks.limit_checks import check_limits
 from wavesync_motion.live.streaming import Chunk, StreamingPlanner, complete_prefix
+from wavesync_motion.pipeline.plan import plan_dialogue
+from wavesync_motion.pipeline.segment_gestures import load_library
 from wavesync_motion.scripting.script import Script, Segment
 from wavesync_motion.scripting.scripter import script_from_text
 from wavesync_motion.speech import synthesize
@@ -309,9 +310,8 @@ def test_own_synthesizer_gives_the_default_chunks(g1, g1_library):
 def _is_prepared(robot, library, segment: Segment, index: int, seed: int) -> bool:
     """Whether the fluent gesture of ``segment``, segment ``index`` of its dialogue, is
     in its clip's cache of prepared gestures."""
-    from wavesync_motion.pipeline.plan.plan import _segment_seed
-
     from wavesync_motion.gestures.preparation import is_prepared
+    from wavesync_motion.pipeline.segment_gestures import _segment_seed
 
     found = library.find(segment.action)
     clip = found[0] if isinstance(found, tuple) else found

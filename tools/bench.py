@@ -179,10 +179,9 @@ def bench_speech_section(quick: bool) -> dict[str, Any]:
 
 def bench_pipeline_section(quick: bool) -> dict[str, Any]:
     """S2 plan (schedule + compose + audit) warm, text -> trajectory warm, stage breakdown."""
-    from wavesync_motion.pipeline.plan.plan import plan_dialogue
-
     from wavesync_motion._paths import project_root
     from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.pipeline.plan import plan_dialogue
     from wavesync_motion.robot_model.robot import Robot
     from wavesync_motion.scripting.script import Script
     from wavesync_motion.scripting.scripter import script_from_text
@@ -281,9 +280,8 @@ def bench_say_section(quick: bool) -> dict[str, Any]:
 
 def bench_ros2_section(quick: bool) -> dict[str, Any]:
     """The ROS 2 outputs of the quick-start sentence: read the output folder + write the bag."""
-    from wavesync_motion.pipeline.plan.say import say
-
     from wavesync_motion.outputs import ros2
+    from wavesync_motion.pipeline.say import say
     from wavesync_motion.robot_model.robot import Robot
 
     tmp = Path(tempfile.mkdtemp(prefix="wavesync-ros2-"))
@@ -320,10 +318,9 @@ def bench_torque_section(quick: bool) -> dict[str, Any]:
     and slowed, the final check) and with ``enforce = false``, side by side."""
     import dataclasses
 
-    from wavesync_motion.pipeline.plan.plan import plan_dialogue
-
     from wavesync_motion._paths import project_root
     from wavesync_motion.gestures.library import GestureLibrary
+    from wavesync_motion.pipeline.plan import plan_dialogue
     from wavesync_motion.robot_model.robot import Robot
     from wavesync_motion.scripting.script import Script
     from wavesync_motion.speech import synthesize

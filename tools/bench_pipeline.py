@@ -27,10 +27,11 @@ def _median_ms(fn: Callable[[], Any], repeats: int) -> float:
 
 def run(quick: bool = False) -> dict[str, Any]:
     """S2 schedule + compose + audit, warm; returns a JSON-ready dict of medians [ms]."""
-    from wavesync_motion.pipeline.plan.plan import audit_composition, load_library, plan_dialogue
-
     from wavesync_motion._paths import project_root
     from wavesync_motion.checks.self_collision import self_collision_distances
+    from wavesync_motion.pipeline.dialogue_audit import audit_composition
+    from wavesync_motion.pipeline.plan import plan_dialogue
+    from wavesync_motion.pipeline.segment_gestures import load_library
     from wavesync_motion.planning.compose import JointLimits, compose
     from wavesync_motion.robot_model.robot import Robot
     from wavesync_motion.scripting.script import Script

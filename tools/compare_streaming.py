@@ -40,8 +40,7 @@ LONG_WORDS = 600
 
 
 def _offline(script, robot, library, seed: int):
-    from wavesync_motion.pipeline.plan.plan import plan_dialogue
-
+    from wavesync_motion.pipeline.plan import plan_dialogue
     from wavesync_motion.speech import synthesize
 
     sp = synthesize(script)

@@ -56,9 +56,9 @@ if TYPE_CHECKING:
     from .mocap.smpl import load_amass as load_amass
     from .outputs.preview import export_html as export_html
     from .outputs.preview import serve as serve
-    from .pipeline.plan import Audit as Audit
-    from .pipeline.plan import DialogueResult as DialogueResult
+    from .pipeline.dialogue_audit import Audit as Audit
     from .pipeline.plan import plan_dialogue as plan_dialogue
+    from .pipeline.result import DialogueResult as DialogueResult
     from .pipeline.say import SayResult as SayResult
     from .pipeline.say import say as say
     from .planning.compose import Composition as Composition
@@ -116,7 +116,9 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "checks.topp": ("ToppraFailure", "topp_min_duration",),
     "checks.limit_checks": ("LimitReport", "check_limits",),
     "checks.self_collision": ("self_collision_distances",),
-    "pipeline.plan": ("Audit", "DialogueResult", "plan_dialogue",),
+    "pipeline.dialogue_audit": ("Audit",),
+    "pipeline.result": ("DialogueResult",),
+    "pipeline.plan": ("plan_dialogue",),
     "pipeline.say": ("SayResult", "say",),
     "live.streaming": ("Chunk", "StreamingPlanner",),
     "checks.metrics": ("consensus", "event_weighted", "hbs", "jerk", "pam", "scenario_average", "scenario_scores",),

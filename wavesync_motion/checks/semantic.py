@@ -181,7 +181,7 @@ def _report(name: str, st: GroundingStats, out: list[str]) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Print the grounding report (the module docstring); returns 0."""
     from .. import _paths
-    from ..pipeline.plan import load_library
+    from ..pipeline.segment_gestures import load_library
     from ..robot_model.robot import Robot
 
     p = argparse.ArgumentParser(prog="python -m wavesync_motion.checks.semantic", description=__doc__.splitlines()[0])

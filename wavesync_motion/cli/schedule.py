@@ -49,7 +49,8 @@ def register(subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from .._io import check_output_folder
-    from ..pipeline.plan import load_library, plan_dialogue
+    from ..pipeline.plan import plan_dialogue
+    from ..pipeline.segment_gestures import load_library
     from ..robot_model.robot import Robot
     from ..speech import load_timings, read_wav
 

@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
         raise InputError("serve", "", f"the service needs aiohttp ({exc}): pip install 'wavesync-motion[serve]'") \
             from None
     service.check_bind(args.host, args.allow_remote, token)   # before the slow load
-    from ..pipeline.plan import load_library
+    from ..pipeline.segment_gestures import load_library
     from ..robot_model.robot import Robot
 
     robot = Robot.load(args.robot)

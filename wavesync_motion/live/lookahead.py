@@ -130,7 +130,7 @@ class LookAheadHelper:
     def submit(self, script: Any, mode: str, seed: int, first_segment: int, segments: range,
                keys: frozenset) -> None:
         """Queue the preparation of ``script.segments[i]`` for ``i`` in ``segments`` (as
-        :func:`~.pipeline.prepare_gestures` would); ``keys`` name its gestures."""
+        :func:`~.segment_gestures.prepare_gestures` would); ``keys`` name its gestures."""
         self.collect()                                # (a result the helper is sending)
         if not self.alive:
             return
@@ -311,7 +311,7 @@ def _serve(conn: Any, shared: list[object], robot: Any, library: Any) -> None:
     is not cancelled, send its result; return when the planner's end closes."""
     from ..checks.self_collision import min_self_distance
     from ..gestures.preparation import _cache_slot, prepare
-    from ..pipeline.plan import gesture_jobs
+    from ..pipeline.segment_gestures import gesture_jobs
 
     logging.disable(logging.CRITICAL)
     os.environ["WAVESYNC_WORKERS"] = "1"              # no pools of its own

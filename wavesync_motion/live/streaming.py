@@ -16,7 +16,7 @@ is complete it plans that sentence, speech and motion, and returns it as a
 **Commit rule** (``docs/streaming.md``). A chunk is one *commit group*: the sentences
 that became complete in one :meth:`StreamingPlanner.feed` call (or the rest, at
 :meth:`~StreamingPlanner.close`). The group is scripted, spoken and planned exactly as
-:func:`~.pipeline.plan_dialogue` plans a whole dialogue, with the whole group as the
+:func:`~.plan.plan_dialogue` plans a whole dialogue, with the whole group as the
 scheduler's look-ahead; its trajectory starts and ends at the rest pose with zero
 velocity and acceleration, so chunks join C2 whatever comes next, and nothing in a
 committed chunk depends on text that arrives later. The price: a gesture is never
@@ -52,7 +52,8 @@ import numpy as np
 
 from .. import limits
 from .._errors import InputError, WavesyncError
-from ..pipeline.plan import DEFAULT_RATE_HZ, load_library, plan_dialogue, prepare_gestures
+from ..pipeline.plan import DEFAULT_RATE_HZ, plan_dialogue
+from ..pipeline.segment_gestures import load_library, prepare_gestures
 from ..planning.compose import ComposeCache, JointLimits, _limits_fingerprint
 from ..planning.wavefront import SchedulerParams
 from ..robot_model.robot import Robot
@@ -157,7 +158,7 @@ class Chunk:
         dropped: gestures replaced or dropped in this chunk (``schedule.json``'s
             ``dropped`` records, ``segment`` counted over the whole dialogue).
         rate_hz: the trajectory's sample rate [Hz].
-        audit_ok: the group's audit verdict (:attr:`~.pipeline.Audit.ok`); True for an
+        audit_ok: the group's audit verdict (:attr:`~.dialogue_audit.Audit.ok`); True for an
             empty chunk.
         speech_end_s: end of the group's speech on the global timeline [s] (``t0``
             for an empty chunk); after it ``audio`` is silent.
@@ -239,7 +240,7 @@ class StreamingPlanner:
             only (the offline one also on incomplete ones, see ``prepare_ahead``).
         alignment: ``stroke`` (default) or ``overlap``.
         voice, rate_wpm: eSpeak NG voice and speaking rate [words/min].
-        scheduler: scheduler parameters (as :func:`~.pipeline.plan_dialogue`).
+        scheduler: scheduler parameters (as :func:`~.plan.plan_dialogue`).
         synthesizer: script -> :class:`~.speech.Speech` of one commit group; None is
             eSpeak NG (:func:`~.speech.synthesize` with ``voice`` and ``rate_wpm``).
         min_words: look-ahead floor: complete sentences are held back until the group
@@ -505,7 +506,7 @@ class StreamingPlanner:
     def _all_prepared(self, script: Script, which: range) -> bool:
         """Whether the gestures of ``script.segments[i]``, ``i`` in ``which``, are cached."""
         from ..gestures.preparation import is_prepared
-        from ..pipeline.plan import gesture_jobs
+        from ..pipeline.segment_gestures import gesture_jobs
 
         try:
             jobs = gesture_jobs(script, self.robot, self.library, mode=self.mode, seed=self.seed,

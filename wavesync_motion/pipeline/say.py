@@ -33,7 +33,8 @@ from ..robot_model.robot import Robot
 from ..scripting.llm import script_from_llm
 from ..scripting.script import Script
 from ..scripting.scripter import grounding_notes, script_from_text
-from .plan import DEFAULT_RATE_HZ, load_library, plan_dialogue
+from .plan import DEFAULT_RATE_HZ, plan_dialogue
+from .segment_gestures import load_library
 
 logger = logging.getLogger(__name__)
 
