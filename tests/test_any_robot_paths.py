@@ -198,7 +198,7 @@ def test_a_missing_mesh_is_one_line_naming_the_urdf_link_and_path(tmp_path, capf
             call()
         msg = str(err.value)
         assert msg.startswith(f"{urdf}: link ") and "./meshes/" in msg and "not found" in msg and "\n" not in msg
-    from wavesync_motion.outputs.preview import preview_visuals
+    from wavesync_motion.outputs.preview.visuals import preview_visuals
 
     with pytest.raises(ProfileError) as err:
         preview_visuals(robot, cache_dir=tmp_path / "cache")
@@ -224,7 +224,7 @@ def test_relative_meshes_through_retarget_and_preview(tmp_path, capfd):
     assert main(["retarget", str(DEMOS / "beat.npz"), "--robot", str(profile), "--out", str(out)]) == 0, \
         capfd.readouterr().err
     assert out.is_file()
-    from wavesync_motion.outputs.preview import preview_visuals
+    from wavesync_motion.outputs.preview.visuals import preview_visuals
 
     visuals = preview_visuals(robot)
     assert len([v for v in visuals if v.kind == "mesh"]) == len(preview_visuals(Robot.load("g1")))

@@ -16,7 +16,7 @@ from wavesync_motion import _io
 from wavesync_motion._errors import InputError, OutputError, ProfileError
 from wavesync_motion.cli import EXIT_IO_ERROR, main
 from wavesync_motion.gestures.library import GestureLibrary
-from wavesync_motion.outputs.preview import embed, export_html
+from wavesync_motion.outputs.preview.page import embed, export_html
 from wavesync_motion.pipeline.say import OUTPUT_FILES
 from wavesync_motion.planning.trajectory import Trajectory
 from wavesync_motion.robot_model.robot import Robot

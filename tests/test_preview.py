@@ -19,15 +19,11 @@ import pytest
 
 from wavesync_motion import InputError
 from wavesync_motion.cli import main
-from wavesync_motion.outputs.preview import (
-    DEFAULT_MAX_FACES,
-    Trajectory,
-    _quat_xyzw,
-    _read_stl,
-    export_html,
-    load_trajectory,
-    preview_visuals,
-)
+from wavesync_motion.outputs.preview.animation import _quat_xyzw
+from wavesync_motion.outputs.preview.meshes import DEFAULT_MAX_FACES, _read_stl
+from wavesync_motion.outputs.preview.page import export_html
+from wavesync_motion.outputs.preview.visuals import preview_visuals
+from wavesync_motion.planning.trajectory import Trajectory, load_trajectory
 
 RATE_HZ = 100.0
 WAVE_S = 2.0

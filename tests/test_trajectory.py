@@ -16,11 +16,11 @@ def _arrays(n: int = 50, rate: float = 100.0) -> dict[str, np.ndarray]:
 
 
 def test_one_type_for_the_composer_the_file_and_the_preview():
-    from wavesync_motion.outputs import preview
+    from wavesync_motion.outputs.preview import page, viewer
     from wavesync_motion.planning import compose
 
-    assert ws.Trajectory is Trajectory is compose.Trajectory is preview.Trajectory
-    assert ws.load_trajectory is load_trajectory is preview.load_trajectory
+    assert ws.Trajectory is Trajectory is compose.Trajectory is page.Trajectory is viewer.Trajectory
+    assert ws.load_trajectory is load_trajectory is page.load_trajectory is viewer.load_trajectory
 
 
 def test_file_round_trip(tmp_path):

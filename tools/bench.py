@@ -238,7 +238,7 @@ def bench_pipeline_section(quick: bool) -> dict[str, Any]:
         for name, fn in (("script_s", st_script), ("tts_s", st_tts), ("schedule_compose_audit_s", st_plan),
                          ("write_outputs_s", st_write)):
             stages[name] = _median_time(fn, repeats)
-        from wavesync_motion.outputs.preview import export_html
+        from wavesync_motion.outputs.preview.page import export_html
 
         wav = tmp / "out" / "speech.wav"
         export_html(tmp / "out", robot, tmp / "preview.html", audio=wav if wav.is_file() else None)  # mesh cache

@@ -54,8 +54,8 @@ if TYPE_CHECKING:
     from .mocap.smpl import default_skeleton as default_skeleton
     from .mocap.smpl import forward_kinematics as forward_kinematics
     from .mocap.smpl import load_amass as load_amass
-    from .outputs.preview import export_html as export_html
-    from .outputs.preview import serve as serve
+    from .outputs.preview.page import export_html as export_html
+    from .outputs.preview.viewer import serve as serve
     from .pipeline.dialogue_audit import Audit as Audit
     from .pipeline.plan import plan_dialogue as plan_dialogue
     from .pipeline.result import DialogueResult as DialogueResult
@@ -122,7 +122,8 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "pipeline.say": ("SayResult", "say",),
     "live.streaming": ("Chunk", "StreamingPlanner",),
     "checks.metrics": ("consensus", "event_weighted", "hbs", "jerk", "pam", "scenario_average", "scenario_scores",),
-    "outputs.preview": ("export_html", "serve",),
+    "outputs.preview.page": ("export_html",),
+    "outputs.preview.viewer": ("serve",),
 }
 #: public name -> submodule that defines it
 _LAZY = {name: module for module, names in _EXPORTS.items() for name in names}

@@ -14,7 +14,8 @@ from .._errors import InputError
 
 
 def register(subparsers) -> None:
-    from ..outputs.preview import DEFAULT_FPS, DEFAULT_MAX_FACES
+    from ..outputs.preview.meshes import DEFAULT_MAX_FACES
+    from ..outputs.preview.scene import DEFAULT_FPS
 
     p = subparsers.add_parser("preview", help="preview a trajectory in Meshcat (HTML file or live viewer)",
                               description="Preview OUT_DIR/trajectory.npz in Meshcat: a self-contained HTML "
@@ -48,7 +49,9 @@ def _trajectory_path(out_dir: Path) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..outputs.preview import export_html, load_trajectory, serve
+    from ..outputs.preview.page import export_html
+    from ..outputs.preview.viewer import serve
+    from ..planning.trajectory import load_trajectory
     from ..robot_model.robot import DEFAULT_ROBOT, Robot, recorded_robot
 
     path = _trajectory_path(args.out_dir)

@@ -27,7 +27,7 @@ from .._errors import InputError
 from .._io import check_output_folder, clean_stale, stage_hook, staged_outputs, write_json_atomic
 from .._parallel import fork_map
 from ..outputs.plots import plot_siw
-from ..outputs.preview import export_html
+from ..outputs.preview.page import export_html
 from ..planning.siw import SIW
 from ..robot_model.robot import Robot
 from ..scripting.llm import script_from_llm
