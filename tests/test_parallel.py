@@ -17,7 +17,7 @@ _log = logging.getLogger("wavesync_motion.test_parallel")
 
 @pytest.fixture(scope="module")
 def g1_library(g1):
-    from wavesync_motion.pipeline.plan import load_library
+    from wavesync_motion.pipeline.segment_gestures import load_library
 
     return load_library(g1)
 

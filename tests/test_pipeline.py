@@ -7,8 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from wavesync_motion.checks.feasibility import check_limits, self_collision_distances
-from wavesync_motion.pipeline.plan import load_library, plan_dialogue
+from wavesync_motion.checks.limit_checks import check_limits
+from wavesync_motion.checks.self_collision import self_collision_distances
+from wavesync_motion.pipeline.plan import plan_dialogue
+from wavesync_motion.pipeline.segment_gestures import load_library
 from wavesync_motion.scripting.script import Script
 from wavesync_motion.speech import read_wav, synthesize
 from wavesync_motion.speech.prosody import INTENSITY_STEP_S, intensity

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from bench_timing import median_seconds
 
-from wavesync_motion.checks.feasibility import topp_min_duration
+from wavesync_motion.checks.topp import topp_min_duration
 from wavesync_motion.planning.schedule_types import GestureRequest, SchedulerParams
 from wavesync_motion.planning.wavefront import Word, schedule
 

@@ -17,12 +17,8 @@ from ._errors import WavesyncError as WavesyncError
 # The names of ``_LAZY`` below, imported for type checkers only (at run time they
 # resolve lazily in ``__getattr__``); tests/test_api.py checks that both lists agree.
 if TYPE_CHECKING:
-    from .checks.feasibility import LimitReport as LimitReport
-    from .checks.feasibility import ToppraError as ToppraError
-    from .checks.feasibility import ToppraFailure as ToppraFailure
-    from .checks.feasibility import check_limits as check_limits
-    from .checks.feasibility import self_collision_distances as self_collision_distances
-    from .checks.feasibility import topp_min_duration as topp_min_duration
+    from .checks.limit_checks import LimitReport as LimitReport
+    from .checks.limit_checks import check_limits as check_limits
     from .checks.metrics import consensus as consensus
     from .checks.metrics import event_weighted as event_weighted
     from .checks.metrics import hbs as hbs
@@ -30,6 +26,9 @@ if TYPE_CHECKING:
     from .checks.metrics import pam as pam
     from .checks.metrics import scenario_average as scenario_average
     from .checks.metrics import scenario_scores as scenario_scores
+    from .checks.self_collision import self_collision_distances as self_collision_distances
+    from .checks.topp import ToppraFailure as ToppraFailure
+    from .checks.topp import topp_min_duration as topp_min_duration
     from .gestures.clip import Clip as Clip
     from .gestures.dmp import DMP as DMP
     from .gestures.dmp import Rollout as Rollout
@@ -54,11 +53,11 @@ if TYPE_CHECKING:
     from .mocap.smpl import default_skeleton as default_skeleton
     from .mocap.smpl import forward_kinematics as forward_kinematics
     from .mocap.smpl import load_amass as load_amass
-    from .outputs.preview import export_html as export_html
-    from .outputs.preview import serve as serve
-    from .pipeline.plan import Audit as Audit
-    from .pipeline.plan import DialogueResult as DialogueResult
+    from .outputs.preview.page import export_html as export_html
+    from .outputs.preview.viewer import serve as serve
+    from .pipeline.dialogue_audit import Audit as Audit
     from .pipeline.plan import plan_dialogue as plan_dialogue
+    from .pipeline.result import DialogueResult as DialogueResult
     from .pipeline.say import SayResult as SayResult
     from .pipeline.say import say as say
     from .planning.composition.blends import InfeasibleBlend as InfeasibleBlend
@@ -123,13 +122,17 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "planning.composition.blends": ("InfeasibleBlend",),
     "planning.composition.composer": ("Composition", "InfeasibleTrajectory",),
     "planning.trajectory": ("Trajectory", "load_trajectory",),
-    "checks.feasibility": ("LimitReport", "ToppraError", "ToppraFailure", "check_limits", "self_collision_distances",
-                          "topp_min_duration",),
-    "pipeline.plan": ("Audit", "DialogueResult", "plan_dialogue",),
+    "checks.topp": ("ToppraFailure", "topp_min_duration",),
+    "checks.limit_checks": ("LimitReport", "check_limits",),
+    "checks.self_collision": ("self_collision_distances",),
+    "pipeline.dialogue_audit": ("Audit",),
+    "pipeline.result": ("DialogueResult",),
+    "pipeline.plan": ("plan_dialogue",),
     "pipeline.say": ("SayResult", "say",),
     "live.streaming": ("Chunk", "StreamingPlanner",),
     "checks.metrics": ("consensus", "event_weighted", "hbs", "jerk", "pam", "scenario_average", "scenario_scores",),
-    "outputs.preview": ("export_html", "serve",),
+    "outputs.preview.page": ("export_html",),
+    "outputs.preview.viewer": ("serve",),
 }
 #: public name -> submodule that defines it
 _LAZY = {name: module for module, names in _EXPORTS.items() for name in names}

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from .._errors import InfeasibleGesture, InputError
-from ..checks.feasibility import DEFAULT_LIMIT_MARGIN, position_report
+from ..checks.topp import DEFAULT_LIMIT_MARGIN
 from ..mocap.quality import REACH_REPORT_FIELDS, TORQUE_FIELDS, describe_limits, motion_limits
 from ..mocap.reach import UNREACHABLE_HAND_ERROR_FRACTION as _UNREACHABLE_FRACTION
 from ..mocap.retargeting import (
@@ -49,6 +49,7 @@ from ..mocap.robot_motion import load_robot_motion
 from ..mocap.smpl import is_robot_motion_file, load_amass
 from ..planning.composition.motions import DMPMotion
 from ..planning.composition.params import JointLimits
+from ..robot_model.joint_limits import position_report
 from .canonical_json import SIGNIFICANT_DIGITS, round_floats
 from .clip import CLIP_FORMAT, Clip
 from .dmp import DMP, SMOOTH_FIT_N_BASIS, SMOOTH_FIT_RIDGE_RANGE
@@ -339,7 +340,7 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
     # the profile's margin, but the DMP reproduces them only to ~1% and can cut a
     # corner into the torso; every style is reduced towards this motion, so it must be
     # clear itself.
-    from ..checks.feasibility import self_collision_distances  # looked up per call (tests patch it)
+    from ..checks.self_collision import self_collision_distances  # looked up per call (tests patch it)
 
     if robot.torque_limited:   # the nominal rollout within the effort limits (TOPP-RA bounds the path's fastest)
         t_nom = np.linspace(0.0, nominal, max(8, int(np.ceil(nominal * FEASIBILITY_RATE_HZ)) + 1))

@@ -130,7 +130,7 @@ class LookAheadHelper:
     def submit(self, script: Any, mode: str, seed: int, first_segment: int, segments: range,
                keys: frozenset) -> None:
         """Queue the preparation of ``script.segments[i]`` for ``i`` in ``segments`` (as
-        :func:`~.pipeline.prepare_gestures` would); ``keys`` name its gestures."""
+        :func:`~.segment_gestures.prepare_gestures` would); ``keys`` name its gestures."""
         self.collect()                                # (a result the helper is sending)
         if not self.alive:
             return
@@ -184,12 +184,12 @@ class LookAheadHelper:
     @_locked
     def self_distance(self, q: Any) -> float | None:
         """The smallest self-distance [m] of the samples ``q`` (T, n_joints), exactly
-        :func:`~.feasibility.min_self_distance`'s: the helper takes the second half of
+        :func:`~.self_collision.min_self_distance`'s: the helper takes the second half of
         the samples while this thread takes the first (each half's minimum is exact, so
         their minimum is the whole one's). None when the helper is not idle."""
         import numpy as np
 
-        from ..checks.feasibility import min_self_distance
+        from ..checks.self_collision import min_self_distance
 
         q = np.ascontiguousarray(q, dtype=float)
         self.collect()
@@ -309,9 +309,9 @@ class LookAheadHelper:
 def _serve(conn: Any, shared: list[object], robot: Any, library: Any) -> None:
     """The helper's loop: read every message that has arrived, run the oldest job that
     is not cancelled, send its result; return when the planner's end closes."""
-    from ..checks.feasibility import min_self_distance
+    from ..checks.self_collision import min_self_distance
     from ..gestures.preparation import _cache_slot, prepare
-    from ..pipeline.plan import gesture_jobs
+    from ..pipeline.segment_gestures import gesture_jobs
 
     logging.disable(logging.CRITICAL)
     os.environ["WAVESYNC_WORKERS"] = "1"              # no pools of its own

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..checks.feasibility import check_limits
+from ..checks.limit_checks import check_limits
 from ..robot_model.model import Robot
 from .robot_motion import RobotMotion
 
@@ -240,6 +240,6 @@ def self_distances(robot: Robot, q: np.ndarray, pairs=None) -> np.ndarray:
         shape (n_frames,) [m]; negative values are penetrations (convex hulls).
         See :func:`~.feasibility.self_collision_distances`, which this calls.
     """
-    from ..checks.feasibility import self_collision_distances  # looked up per call (tests patch it)
+    from ..checks.self_collision import self_collision_distances  # looked up per call (tests patch it)
 
     return self_collision_distances(robot, q, pairs)

@@ -27,13 +27,14 @@ from .._errors import InputError
 from .._io import check_output_folder, clean_stale, stage_hook, staged_outputs, write_json_atomic
 from .._parallel import fork_map
 from ..outputs.plots import plot_siw
-from ..outputs.preview import export_html
+from ..outputs.preview.page import export_html
 from ..planning.siw import SIW
 from ..robot_model.model import Robot
 from ..scripting.llm import script_from_llm
 from ..scripting.script import Script
 from ..scripting.scripter import grounding_notes, script_from_text
-from .plan import DEFAULT_RATE_HZ, load_library, plan_dialogue
+from .plan import DEFAULT_RATE_HZ, plan_dialogue
+from .segment_gestures import load_library
 
 logger = logging.getLogger(__name__)
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..._errors import InputError, WavesyncError
 from ..._parallel import fork_map
-from ...checks.feasibility import LimitReport, check_limits
+from ...checks.limit_checks import LimitReport, check_limits
 from ..schedule_types import Plan, ScheduledWord
 from ..timeline import Pause, merge_pauses, word_shifts
 from ..trajectory import Trajectory
