@@ -13,8 +13,9 @@ import pytest
 
 from wavesync_motion._errors import InputError
 from wavesync_motion.cli import main
-from wavesync_motion.scripting import llm as llm_mod
-from wavesync_motion.scripting.llm import LLMConfig, LLMError, script_from_llm
+from wavesync_motion.scripting import llm_config, llm_http
+from wavesync_motion.scripting.llm import script_from_llm
+from wavesync_motion.scripting.llm_config import LLMConfig, LLMError
 
 TEXT = "Hello everyone, welcome to our lab."
 GOOD = {"sequence": [
@@ -391,7 +392,7 @@ def test_redirects_are_not_followed(serve):
 
 
 def test_oversized_answer_is_refused(serve, monkeypatch):
-    monkeypatch.setattr(llm_mod, "MAX_RESPONSE_BYTES", 1000)
+    monkeypatch.setattr(llm_http, "MAX_RESPONSE_BYTES", 1000)
     srv = serve([(200, b" " * 5000 + CHAT_BODY)])
     with pytest.raises(LLMError, match="more than 1000 bytes"):
         script_from_llm(TEXT, cfg(srv.url))
@@ -423,7 +424,7 @@ def test_timeout_from_env_and_arguments(monkeypatch):
     monkeypatch.setenv("WAVESYNC_LLM_URL", "http://h:1")
     monkeypatch.setenv("WAVESYNC_LLM_MODEL", "m")
     monkeypatch.delenv("WAVESYNC_LLM_TIMEOUT", raising=False)
-    assert LLMConfig.from_env().timeout_s == llm_mod.DEFAULT_TIMEOUT_S
+    assert LLMConfig.from_env().timeout_s == llm_config.DEFAULT_TIMEOUT_S
     monkeypatch.setenv("WAVESYNC_LLM_TIMEOUT", "2.5")
     assert LLMConfig.from_env().timeout_s == 2.5
     assert LLMConfig.from_env(timeout_s=7).timeout_s == 7
@@ -470,7 +471,7 @@ def test_cli_timeout_is_validated(monkeypatch, capsys):
 
 # --- streaming (server-sent events, a line-delimited script) ---------------------------------------------
 
-from wavesync_motion.scripting.llm import stream_script_from_llm  # noqa: E402
+from wavesync_motion.scripting.llm_stream import stream_script_from_llm  # noqa: E402
 
 #: pause between two streamed tokens [s] (a local model on CPU: 10-50 tokens/s)
 TOKEN_DELAY_S = 0.005
@@ -601,9 +602,8 @@ def test_stream_deadline_and_unreachable(sse):
 
 
 def test_streamed_segments_feed_the_planner(sse, g1):
-    from wavesync_motion.pipeline.plan.plan import load_library
-
     from wavesync_motion.live.streaming import StreamingPlanner
+    from wavesync_motion.pipeline.plan import load_library
 
     library = load_library(g1)
     srv = sse(LINES)

@@ -7,7 +7,8 @@ from hypothesis import strategies as st
 
 from wavesync_motion import InputError
 from wavesync_motion.scripting.script import Script, normalize_word
-from wavesync_motion.scripting.scripter import DEFAULT_VOCABULARY, FALLBACK_LABEL, script_from_text
+from wavesync_motion.scripting.scripter import script_from_text
+from wavesync_motion.scripting.vocabulary import DEFAULT_VOCABULARY, FALLBACK_LABEL
 
 #: The paper's Table 1: the five dialogues and, per gesture event, its emphasized
 #: word(s) as (occurrence-in-text, phrase). 14 events.

@@ -11,17 +11,12 @@ import pytest
 from wavesync_motion import _paths
 from wavesync_motion.checks.semantic import grounding_stats, labeled_stats, library_lexicon, paper_emphases
 from wavesync_motion.gestures.library import GestureLibrary
+from wavesync_motion.scripting.grounding import ground_script, ground_segment, grounding_notes
 from wavesync_motion.scripting.script import Script, Segment, normalize_word
-from wavesync_motion.scripting.scripter import (
-    DEFAULT_TYPES,
-    DEFAULT_VOCABULARY,
-    NO_END_WORDS,
-    depicts,
-    ground_script,
-    ground_segment,
-    grounding_notes,
-    script_from_text,
-)
+from wavesync_motion.scripting.scripter import script_from_text
+from wavesync_motion.scripting.segmentation import NO_END_WORDS
+from wavesync_motion.scripting.senses import depicts
+from wavesync_motion.scripting.vocabulary import DEFAULT_TYPES, DEFAULT_VOCABULARY
 
 LABELED = Path(__file__).parent / "data" / "semantic_sentences.json"
 

@@ -77,8 +77,8 @@ if TYPE_CHECKING:
     from .planning.wavefront import schedule as schedule
     from .robot_model.robot import Robot as Robot
     from .robot_model.robot import RobotProfile as RobotProfile
-    from .scripting.llm import LLMConfig as LLMConfig
-    from .scripting.llm import LLMError as LLMError
+    from .scripting.llm_config import LLMConfig as LLMConfig
+    from .scripting.llm_config import LLMError as LLMError
     from .scripting.script import Script as Script
     from .scripting.script import Segment as Segment
     from .scripting.scripter import script_from_text as script_from_text
@@ -108,7 +108,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "speech": ("Speech", "Timings", "align", "insert_pauses", "load_timings", "synthesize",),
     "scripting.script": ("Script", "Segment",),
     "scripting.scripter": ("script_from_text",),
-    "scripting.llm": ("LLMConfig", "LLMError",),
+    "scripting.llm_config": ("LLMConfig", "LLMError",),
     "planning.siw": ("DEFAULT_SIGMA_S", "SIW",),
     "planning.wavefront": ("GestureRequest", "Plan", "ScheduledGesture", "SchedulerParams", "schedule",),
     "planning.compose": ("Composition", "InfeasibleBlend", "InfeasibleTrajectory", "JointLimits",),

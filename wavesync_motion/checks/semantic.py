@@ -8,8 +8,8 @@ the sentences of ``scenarios/texts.json`` and, separately, the paper's five scen
   segment's ``emphasized_word``) retrieves that very gesture from the library
   (:meth:`~wavesync_motion.gestures.library.GestureLibrary.find` by label, synonym or tag);
 * **function-word ends**: segments other than a text's last that end on a word of
-  :data:`~wavesync_motion.scripting.scripter.NO_END_WORDS`, and (stricter) on any closed-class
-  word of :data:`~wavesync_motion.scripting.scripter.FUNCTION_WORDS`;
+  :data:`~wavesync_motion.scripting.segmentation.NO_END_WORDS`, and (stricter) on any closed-class
+  word of :data:`~wavesync_motion.scripting.word_classes.FUNCTION_WORDS`;
 * for the labeled set: sentences segmented exactly as labeled, and expected segments
   whose stroke word and gesture are one of the labeled pairs;
 * for the paper's scenes: emphasized words of the reference scene files found in
@@ -26,7 +26,9 @@ from pathlib import Path
 from typing import Any
 
 from ..scripting.script import Script, normalize_word
-from ..scripting.scripter import FUNCTION_WORDS, NO_END_WORDS, script_from_text
+from ..scripting.scripter import script_from_text
+from ..scripting.segmentation import NO_END_WORDS
+from ..scripting.word_classes import FUNCTION_WORDS
 
 __all__ = ["GroundingStats", "LabeledStats", "grounding_stats", "labeled_stats", "library_lexicon", "main",
            "paper_emphases"]

@@ -36,7 +36,7 @@ SUMMARY_LINES = 20
 
 def register(sub: argparse._SubParsersAction) -> None:
     from ..planning.wavefront import ALIGNMENTS, MODES
-    from ..scripting.llm import DEFAULT_TIMEOUT_S, TIMEOUT_ENV
+    from ..scripting.llm_config import DEFAULT_TIMEOUT_S, TIMEOUT_ENV
     from ..speech import DEFAULT_RATE_WPM
 
     p = sub.add_parser("say", help="speak a text with synchronized gestures (the main job)",
@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
         out = Path("out") / slug(args.text if args.text is not None else args.script.stem)
     llm = None
     if args.llm:
-        from ..scripting.llm import LLMConfig
+        from ..scripting.llm_config import LLMConfig
 
         llm = LLMConfig.from_env(args.llm_url, args.llm_model, timeout_s=args.llm_timeout)
     robot = args.robot

@@ -30,9 +30,10 @@ from ..outputs.plots import plot_siw
 from ..outputs.preview import export_html
 from ..planning.siw import SIW
 from ..robot_model.robot import Robot
+from ..scripting.grounding import grounding_notes
 from ..scripting.llm import script_from_llm
 from ..scripting.script import Script
-from ..scripting.scripter import grounding_notes, script_from_text
+from ..scripting.scripter import script_from_text
 from .plan import DEFAULT_RATE_HZ, load_library, plan_dialogue
 
 logger = logging.getLogger(__name__)
@@ -67,7 +68,7 @@ class SayResult:
         files: the written files.
         stage_s: wall time of each stage [s].
         grounding: one line per gesture whose stroke moved onto its lexical affiliate,
-            or whose gesture no word of its segment names (:func:`~.scripter.grounding_notes`).
+            or whose gesture no word of its segment names (:func:`~.grounding.grounding_notes`).
     """
 
     script: Any
@@ -102,7 +103,7 @@ def say(text: str | None = None, *, script=None, robot="g1", library=None, out_d
         alignment: ``stroke`` (default) or ``overlap`` (the paper's Eq. 6).
         seed: style seed; the same inputs and seed give the same outputs.
         voice, rate_wpm: eSpeak NG voice and speaking rate [words/min].
-        llm: an :class:`~.llm.LLMConfig` to script ``text`` with an LLM.
+        llm: an :class:`~.llm_config.LLMConfig` to script ``text`` with an LLM.
         llm_fallback: use the offline scripter when the LLM fails.
         preview: also write ``preview.html`` (offline Meshcat animation with audio).
         rate_hz: control rate of the trajectory [Hz] (default 100).
