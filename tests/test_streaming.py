@@ -506,14 +506,14 @@ def test_service_chunk_json_is_to_json(word_by_word):
     the same key order; a non-finite trajectory is refused, as json refuses it."""
     from dataclasses import replace
 
-    from wavesync_motion.live.service import _chunk_json, _dumps
+    from wavesync_motion.live.wire import chunk_json, dumps
 
     _, chunks, _, _ = word_by_word
     extra = {"type": "chunk", "audio_bytes": 2, "audio_format": "s16le"}
     for c in chunks:
-        fast, slow = json.loads(_chunk_json(c, extra)), json.loads(_dumps({**c.to_json(), **extra}))
+        fast, slow = json.loads(chunk_json(c, extra)), json.loads(dumps({**c.to_json(), **extra}))
         assert fast == slow and list(fast) == list(slow)
     bad = replace(chunks[0], q=np.where(np.arange(chunks[0].q.size).reshape(chunks[0].q.shape) == 5, np.nan,
                                         chunks[0].q))
     with pytest.raises(ValueError):
-        _chunk_json(bad, extra)
+        chunk_json(bad, extra)

@@ -18,7 +18,8 @@ TOKEN_ENV = "WAVESYNC_SERVE_TOKEN"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    from ..live.service import DEFAULT_HOST, DEFAULT_PORT, KEEP_OUTPUTS, MAX_PENDING  # light: aiohttp loads on use
+    from ..live.binding import DEFAULT_HOST, DEFAULT_PORT
+    from ..live.service import KEEP_OUTPUTS, MAX_PENDING  # light: aiohttp loads on use
 
     p = sub.add_parser("serve", help="a local HTTP + WebSocket service (POST /say, WS /stream)",
                        description=__doc__.splitlines()[0])
@@ -48,7 +49,9 @@ def run(args: argparse.Namespace) -> int:
     except ImportError as exc:
         raise InputError("serve", "", f"the service needs aiohttp ({exc}): pip install 'wavesync-motion[serve]'") \
             from None
-    service.check_bind(args.host, args.allow_remote, token)   # before the slow load
+    from ..live.binding import check_bind
+
+    check_bind(args.host, args.allow_remote, token)   # before the slow load
     from ..pipeline.plan import load_library
     from ..robot_model.robot import Robot
 

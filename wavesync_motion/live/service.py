@@ -13,9 +13,10 @@ answers:
 The wire protocol, the error codes and the security model are in docs/serve.md.
 Planning is CPU-bound and not made for concurrent threads (the pipeline's memos and
 :func:`~wavesync_motion._parallel.fork_map`'s forked workers share process state),
-so every planning job runs on one worker thread, :class:`PlanLane`, off the event
-loop: ``/health`` answers while a ``/say`` runs, and stream fragments go ahead of
-queued ``/say`` jobs.
+so every planning job runs on one worker thread, :class:`~.lane.PlanLane`, off the
+event loop: ``/health`` answers while a ``/say`` runs, and stream fragments go ahead
+of queued ``/say`` jobs. Each stream is a :class:`~.stream_session.StreamSession`;
+where the service may listen is :mod:`~.binding`'s rule.
 """
 from __future__ import annotations
 
@@ -24,42 +25,33 @@ import base64
 import collections
 import contextlib
 import dataclasses
-import functools
 import hmac
-import ipaddress
 import itertools
-import json
 import logging
 import os
-import queue
 import re
 import secrets
 import shutil
 import tempfile
-import threading
 import time
 from collections.abc import Callable, Mapping
-from concurrent.futures import Future
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import TYPE_CHECKING, Any
 
 from .. import __version__, limits
 from .._errors import InputError, LimitExceeded, OutputError, WavesyncError
+from .binding import DEFAULT_HOST, DEFAULT_PORT
+from .lane import SAY_PRIORITY, PlanLane
+from .stream_session import StreamSession
+from .wire import dumps
 
 if TYPE_CHECKING:   # aiohttp is imported where used: ``wavesync --help`` should not pay for it
     from aiohttp import web
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_HOST", "DEFAULT_PORT", "KEEP_OUTPUTS", "MAX_PENDING", "PlanLane", "Service", "check_bind",
-           "is_loopback", "run"]
+__all__ = ["KEEP_OUTPUTS", "MAX_PENDING", "Service", "run"]
 
-T = TypeVar("T")
-
-DEFAULT_HOST = "127.0.0.1"
-"""The default address: loopback, reachable from this machine only."""
-DEFAULT_PORT = 8765
-"""The default TCP port."""
 KEEP_OUTPUTS = 32
 """``/say`` output folders kept in the server's temporary folder; the oldest is removed
 beyond this count (about 3.5 MB each with the preview)."""
@@ -80,97 +72,7 @@ CONTENT_TYPES = {".json": "application/json", ".wav": "audio/wav", ".npz": "appl
 WARM_TEXT = "Hello everyone, welcome."
 """Planned once at start-up (:meth:`Service.warm`): a cold first plan takes ~2 s (imports,
 eSpeak NG, collision models), a warm one ~0.2 s."""
-STREAM_PRIORITY, SAY_PRIORITY = 0, 1
-"""Job priorities on the :class:`PlanLane` (lower first): stream fragments are live."""
-STREAM_INBOX_MESSAGES = 256
-"""Messages a stream reads ahead of its planner (then the socket waits: backpressure)."""
 _ID = re.compile(r"^[0-9]{6}-[0-9a-f]{8}$")
-_LOCAL_NAMES = ("localhost",)
-
-
-# --------------------------------------------------------------------------- binding
-
-
-def is_loopback(host: str) -> bool:
-    """Whether ``host`` (an address or ``localhost``) can only be reached from this machine.
-
-    A host name other than ``localhost`` counts as remote: what it resolves to is up to
-    the resolver, not to this check.
-    """
-    if host.lower() in _LOCAL_NAMES:
-        return True
-    try:
-        return ipaddress.ip_address(host.strip("[]")).is_loopback
-    except ValueError:
-        return False
-
-
-def check_bind(host: str, allow_remote: bool, token: str | None) -> None:
-    """Refuse a bind that would expose the service without protection.
-
-    Args:
-        host: the address to listen on.
-        allow_remote: the explicit ``--allow-remote`` flag.
-        token: the bearer token (None: no token).
-
-    Raises:
-        InputError: a non-loopback ``host`` without ``allow_remote``, or without a token;
-            an empty token.
-    """
-    if token is not None and not token.strip():
-        raise InputError("--token", "", "the token is empty")
-    if is_loopback(host):
-        return
-    if not allow_remote:
-        raise InputError("--host", "", f"{host!r} is not a loopback address: other machines could reach the "
-                                       "service; pass --allow-remote (and --token) to bind it anyway")
-    if token is None:
-        raise InputError("--token", "", f"binding {host!r} (--allow-remote) needs a token: anyone on the network "
-                                        "could drive the robot otherwise")
-
-
-# --------------------------------------------------------------------------- the planning lane
-
-
-class PlanLane:
-    """One worker thread that runs planning jobs in priority order, then arrival order.
-
-    Args:
-        name: the thread's name.
-    """
-
-    def __init__(self, name: str = "wavesync-plan"):
-        self._jobs: queue.PriorityQueue = queue.PriorityQueue()
-        self._order = itertools.count()
-        self._thread = threading.Thread(target=self._work, name=name, daemon=True)
-        self._thread.start()
-
-    def submit(self, priority: int, fn: Callable[[], T]) -> Future[T]:
-        """Queue ``fn`` (lower ``priority`` first); its future resolves on the lane's thread."""
-        future: Future[T] = Future()
-        self._jobs.put((priority, next(self._order), fn, future))
-        return future
-
-    async def run(self, priority: int, fn: Callable[[], T]) -> T:
-        """Await ``fn`` run on the lane."""
-        return await asyncio.wrap_future(self.submit(priority, fn))
-
-    def close(self) -> None:
-        """Finish the queued jobs, then stop the thread."""
-        self._jobs.put((max(STREAM_PRIORITY, SAY_PRIORITY) + 1, next(self._order), None, None))
-        self._thread.join()
-
-    def _work(self) -> None:
-        while True:
-            _, _, fn, future = self._jobs.get()
-            if fn is None:
-                return
-            if not future.set_running_or_notify_cancel():
-                continue
-            try:
-                future.set_result(fn())
-            except BaseException as exc:        # handed to the awaiting request
-                future.set_exception(exc)
 
 
 # --------------------------------------------------------------------------- the service
@@ -429,7 +331,7 @@ class Service:
             self.pending -= 1
         self._register(out_id, self.work_dir / out_id)     # here, on the loop: the registry has one thread
         self.served += 1
-        return web.json_response(answer, dumps=_dumps)
+        return web.json_response(answer, dumps=dumps)
 
     def _plan_say(self, req: _Say, out_id: str) -> dict[str, Any]:
         """Run :func:`~.dialogue.say` into a new output folder (on the lane's thread)."""
@@ -511,160 +413,15 @@ class Service:
         self.streams += 1
         self._sockets.add(ws)
         try:
-            await StreamSession(self, ws, mode, seed).run()
+            await StreamSession(self.lane, self.robot, self.library, ws, mode, seed).run()
         finally:
             self._sockets.discard(ws)
             self.streams -= 1
         return ws
 
 
-class StreamSession:
-    """One WebSocket stream: feeds a planner, sends each committed chunk (docs/serve.md).
-
-    Args:
-        service: the :class:`Service` (robot, library, planning lane).
-        ws: the prepared WebSocket.
-        mode, seed: the planner's mode and style seed.
-    """
-
-    def __init__(self, service: Service, ws: web.WebSocketResponse, mode: str, seed: int):
-        self.service = service
-        self.ws = ws
-        self.mode = mode
-        self.seed = seed
-        self.planner: Any = None
-        self.chars = 0
-        self.sent = 0
-        self.t_end_s = 0.0
-
-    async def run(self) -> None:
-        """Serve the stream until the client closes it, sends ``{"close": true}`` or errs."""
-        from aiohttp import WSMsgType
-
-        from .streaming import StreamingPlanner
-
-        lane = self.service.lane
-        # messages are read as they arrive, so that a fragment fed while the next one
-        # is already here skips the planner's look-ahead (it would only delay it)
-        inbox: asyncio.Queue = asyncio.Queue(maxsize=STREAM_INBOX_MESSAGES)
-
-        async def read() -> None:
-            try:
-                async for message in self.ws:
-                    await inbox.put(message)
-            except (ConnectionResetError, OSError) as exc:      # the client went away
-                logger.debug("stream: reading stopped: %s", exc)
-            finally:
-                await inbox.put(None)
-
-        reader = asyncio.create_task(read())
-        try:
-            self.planner = await lane.run(STREAM_PRIORITY, lambda: StreamingPlanner(
-                self.service.robot, self.service.library, mode=self.mode, seed=self.seed))
-            while (msg := await inbox.get()) is not None:
-                if msg.type == WSMsgType.TEXT:
-                    fragment, close = self._parse(msg.data)
-                elif msg.type == WSMsgType.BINARY:
-                    raise InputError("stream", "message", "binary messages are not accepted: send text fragments")
-                else:                                 # ERROR (too large, broken frame): aiohttp closes the socket
-                    break
-                if fragment:
-                    self.chars += len(fragment)
-                    limits.check("TEXT_CHARS", self.chars, "stream", "text", f"{self.chars:,} characters")
-                    feed = functools.partial(self.planner.feed, fragment, prepare_ahead=inbox.empty())
-                    await self._send(await lane.run(STREAM_PRIORITY, feed))
-                if close:
-                    await self._send(await lane.run(STREAM_PRIORITY, self.planner.close))
-                    await self.ws.send_json({"type": "end", "chunks": self.sent, "duration_s": self.t_end_s,
-                                             "characters": self.chars})
-                    await self.ws.close()
-                    return
-        except WavesyncError as exc:
-            await self._fail(exc, 1009 if isinstance(exc, LimitExceeded) else 1008)
-        except ConnectionResetError:                  # the client went away mid-send: nothing to answer
-            logger.debug("stream: the client disconnected after %d chunk(s)", self.sent)
-        except Exception:
-            logger.exception("stream failed")
-            await self._fail(None, 1011)
-        finally:
-            reader.cancel()
-
-    def _parse(self, data: str) -> tuple[str, bool]:
-        """A text message: ``(fragment, close)``. A message starting with ``{`` is JSON
-        (``{"text": ...}`` and/or ``{"close": true}``); any other is a raw fragment."""
-        from .._io import brief, parse_json
-
-        if not data.lstrip().startswith("{"):
-            return data, False
-        obj = parse_json(data, "stream")
-        unknown = sorted(set(obj) - {"text", "close"})
-        if unknown:
-            raise InputError("stream", unknown[0], "unknown field; expected 'text' and/or 'close'")
-        text = obj.get("text", "")
-        if not isinstance(text, str):
-            raise InputError("stream", "text", f"expected a string, got {brief(text)}")
-        close = obj.get("close", False)
-        if not isinstance(close, bool):
-            raise InputError("stream", "close", f"expected true or false, got {brief(close)}")
-        return text, close
-
-    async def _send(self, chunks: list) -> None:
-        """Each chunk: its JSON (``type: chunk``), then its audio as one binary message."""
-        for chunk in chunks:
-            audio = chunk.audio.astype("<i2", copy=False).tobytes()
-            await self.ws.send_str(_chunk_json(chunk, {"type": "chunk", "audio_bytes": len(audio),
-                                                       "audio_format": "s16le"}))
-            await self.ws.send_bytes(audio)
-            self.sent += 1
-            self.t_end_s = float(chunk.t1)
-
-    async def _fail(self, exc: WavesyncError | None, code: int) -> None:
-        message = str(exc) if exc is not None else "stream: internal error while planning (see the server log)"
-        with contextlib.suppress(ConnectionError, RuntimeError):
-            if not self.ws.closed:
-                await self.ws.send_json({"type": "error", "error": message})
-                await self.ws.close(code=code, message=message[:120].encode())
-
-
-def _dumps(obj: Any) -> str:
-    return json.dumps(obj, allow_nan=False, separators=(",", ":"))
-
-
-#: A chunk's JSON fields that hold its trajectory (most of its bytes).
-_ARRAY_FIELDS = ("t", "q", "qd", "qdd")
-
-
-def _chunk_json(chunk: Any, extra: dict[str, Any]) -> str:
-    """A chunk's JSON message: :meth:`~.streaming.Chunk.to_json` and ``extra``.
-
-    Written by ``orjson`` when it is installed (the ``serve`` extra): the trajectory
-    arrays are ~0.45 MB of text for a 3-s chunk, which the ``json`` module takes
-    ~11 ms to write (after ~1 ms of ``tolist``) and ``orjson`` ~0.6 ms from the arrays
-    themselves: the same numbers (shortest round-trip floats; tested). ``orjson``
-    writes NaN as null where ``json`` refuses it, so the arrays are checked finite and
-    the other fields go through :func:`_dumps` first.
-    """
-    import numpy as np
-
-    try:
-        import orjson
-    except ImportError:                                 # the json module alone: slower, the same numbers
-        return _dumps({**chunk.to_json(), **extra})
-    doc = {**chunk.to_json(arrays=False), **extra}
-    _dumps(doc)                                         # refused where json refuses it
-    out: dict[str, Any] = {}
-    for key, value in doc.items():
-        out[key] = value
-        if key == "joint_names":                        # the arrays where to_json puts them
-            for name in _ARRAY_FIELDS:
-                a = np.ascontiguousarray(getattr(chunk, name), dtype=float)
-                if not np.all(np.isfinite(a)):
-                    raise ValueError(f"chunk {chunk.index}: {name} holds a non-finite value")
-                out[name] = a
-    return orjson.dumps(out, option=orjson.OPT_SERIALIZE_NUMPY).decode()
-
-
 # --------------------------------------------------------------------------- running
+
 
 
 def run(service: Service, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
@@ -673,7 +430,7 @@ def run(service: Service, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
 
     Args:
         service: the :class:`Service`.
-        host: the address to listen on (checked with :func:`check_bind` by the caller).
+        host: the address to listen on (checked with :func:`~.binding.check_bind` by the caller).
         port: the TCP port (0: any free port).
         ready: called with the bound host and port once the socket listens and the
             service is warm (:meth:`Service.warm`).
