@@ -7,11 +7,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from wavesync_motion.pipeline.plan.plan import load_library, plan_dialogue
 
 from wavesync_motion import InputError
 from wavesync_motion.checks.feasibility import check_limits
-from wavesync_motion.live.streaming import Chunk, StreamingPlanner, complete_prefix
+from wavesync_motion.live.chunk import Chunk
+from wavesync_motion.live.sentences import complete_prefix
+from wavesync_motion.live.streaming import StreamingPlanner
+from wavesync_motion.pipeline.plan import load_library, plan_dialogue
 from wavesync_motion.scripting.script import Script, Segment
 from wavesync_motion.scripting.scripter import script_from_text
 from wavesync_motion.speech import synthesize
@@ -309,9 +311,8 @@ def test_own_synthesizer_gives_the_default_chunks(g1, g1_library):
 def _is_prepared(robot, library, segment: Segment, index: int, seed: int) -> bool:
     """Whether the fluent gesture of ``segment``, segment ``index`` of its dialogue, is
     in its clip's cache of prepared gestures."""
-    from wavesync_motion.pipeline.plan.plan import _segment_seed
-
     from wavesync_motion.gestures.preparation import is_prepared
+    from wavesync_motion.pipeline.plan import _segment_seed
 
     found = library.find(segment.action)
     clip = found[0] if isinstance(found, tuple) else found
@@ -407,7 +408,7 @@ def test_own_scripter_sees_complete_sentences_only(g1, g1_library):
 
 
 _HELPER_RUN = ("import json, sys; sys.path.insert(0, 'tests'); import test_streaming as t; "
-               "from wavesync_motion import _lookahead; from wavesync_motion.live.streaming import StreamingPlanner; "
+               "from wavesync_motion.live import lookahead as _lookahead; from wavesync_motion.live.streaming import StreamingPlanner; "
                "from wavesync_motion.gestures.library import GestureLibrary; from wavesync_motion.robot_model.robot import Robot; "
                "robot = Robot.load('g1'); library = GestureLibrary.default('g1'); "
                "_lookahead.helper(robot, library, wait_s=60.0); "

@@ -43,7 +43,7 @@ if TYPE_CHECKING:
     from .gestures.style import Style as Style
     from .gestures.style import cap_style_to_limits as cap_style_to_limits
     from .gestures.style import style_for_emotion as style_for_emotion
-    from .live.streaming import Chunk as Chunk
+    from .live.chunk import Chunk as Chunk
     from .live.streaming import StreamingPlanner as StreamingPlanner
     from .mocap.retargeting import Retargeter as Retargeter
     from .mocap.retargeting import RetargetOptions as RetargetOptions
@@ -117,7 +117,8 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
                           "self_collision_distances", "topp_min_duration",),
     "pipeline.plan": ("Audit", "DialogueResult", "plan_dialogue",),
     "pipeline.say": ("SayResult", "say",),
-    "live.streaming": ("Chunk", "StreamingPlanner",),
+    "live.chunk": ("Chunk",),
+    "live.streaming": ("StreamingPlanner",),
     "checks.metrics": ("consensus", "event_weighted", "hbs", "jerk", "pam", "scenario_average", "scenario_scores",),
     "outputs.preview": ("export_html", "serve",),
 }

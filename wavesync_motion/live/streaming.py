@@ -3,8 +3,8 @@
 A robot in conversation speaks before the whole answer exists (an LLM streams its
 tokens). :class:`StreamingPlanner` takes the text piece by piece (any fragment, down to
 one character, or whole :class:`~.script.Segment` objects), and as soon as a sentence
-is complete it plans that sentence, speech and motion, and returns it as a
-:class:`Chunk` that never changes afterwards::
+is complete (:func:`~.sentences.complete_prefix`) it plans that sentence, speech and
+motion, and returns it as a :class:`~.chunk.Chunk` that never changes afterwards::
 
     planner = StreamingPlanner("g1", seed=0)
     for fragment in token_stream:
@@ -24,13 +24,8 @@ compressed or delayed for a gesture of a later group, each group's arm returns t
 before the next group speaks, and each group may have its own lead-in pause.
 Streaming a whole text in one piece is therefore one group: the offline plan.
 
-**Timeline.** Chunk ``k`` covers ``[t0, t1)`` on one global clock; ``t0`` is the
-previous chunk's ``t1`` (the first is 0). ``t1`` lies on the trajectory's sample grid
-(``n / rate_hz``) and is at least the end of the group's trajectory and of its audio:
-the trajectory is held at rest and the audio padded with silence up to it. Audio
-sample ``i`` of the concatenated audio plays at ``i / sample_rate``; a chunk's audio is
-samples ``round(t0 * sample_rate)`` to ``round(t1 * sample_rate)`` (so its start is
-within half an audio sample of ``t0``).
+**Timeline** (:mod:`~.chunk`). Chunk ``k`` covers ``[t0, t1)`` on one global clock;
+``t0`` is the previous chunk's ``t1`` (the first is 0).
 
 Not thread-safe: one planner per conversation, fed from one thread. Planners in
 several threads share the process's compose cache (:func:`shared_compose_cache`),
@@ -45,8 +40,7 @@ import os
 import re
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
-from typing import Any
+from dataclasses import replace
 
 import numpy as np
 
@@ -59,20 +53,10 @@ from ..robot_model.robot import Robot
 from ..scripting.script import Script, Segment, tokenize
 from ..speech import Speech
 from ..speech.synthesis import DEFAULT_RATE_WPM, synthesize_begin
-from ..speech.words import WordTiming
+from .chunk import Chunk, frozen_array, shift_gesture, shift_word
+from .sentences import complete_prefix, ends_sentence
 
-__all__ = ["Chunk", "StreamingPlanner", "complete_prefix", "shared_compose_cache"]
-
-#: Characters that close a sentence (the offline scripter's sentence ends).
-SENTENCE_END_CHARS = ".!?\u2026"
-#: Characters that may follow the closing punctuation and still belong to the sentence.
-CLOSING_CHARS = "\"')]}\u201d\u2019\u00bb"
-
-_END_RUN = f"[{re.escape(SENTENCE_END_CHARS)}]+[{re.escape(CLOSING_CHARS)}]*"
-#: A sentence end followed by white space: the next sentence has begun.
-_END_BEFORE_SPACE_RE = re.compile(_END_RUN + r"(?=\s)")
-#: A sentence end at the very end of the text received so far.
-_END_AT_END_RE = re.compile(_END_RUN + r"\Z")
+__all__ = ["StreamingPlanner", "shared_compose_cache"]
 
 #: Words in a row at which the last segment of an incomplete sentence must keep its
 #: gesture and emotion before ``prepare_ahead`` prepares it (the other segments' are
@@ -92,134 +76,6 @@ LOOK_AHEAD_IDLE_S = 0.002
 
 #: The last white space of a text (the words before it are complete).
 _LAST_SPACE_RE = re.compile(r"\s(?=\S*\Z)")
-
-#: Schedule fields that are times on the dialogue's clock [s] (shifted to the global
-#: timeline in :attr:`Chunk.gestures`); the other ``*_s`` fields are durations.
-_GESTURE_TIME_FIELDS = ("target_s", "peak_s", "start_s", "end_s", "crossover_in_s", "crossover_out_s")
-
-
-def complete_prefix(text: str) -> int:
-    """Length of the longest prefix of ``text`` that consists of complete sentences.
-
-    A sentence is complete when its closing punctuation (``. ! ? …``, with any closing
-    quotes or brackets after it) is followed by white space, or ends the text. At the
-    end of the text a closing run is held back when more of it may still come: a
-    single ``.`` after a digit (``"3."`` of ``"3.5"``) and ``".."`` (an ellipsis being
-    typed); ``"..."``, ``"!"``, ``"?"`` and ``"."`` after a letter complete it.
-
-    Args:
-        text: the text received so far.
-
-    Returns:
-        The number of characters (0 when no sentence is complete).
-    """
-    end = 0
-    for m in _END_BEFORE_SPACE_RE.finditer(text):
-        end = m.end()
-    tail = _END_AT_END_RE.search(text)
-    if tail is not None:
-        run = tail.group(0).rstrip(CLOSING_CHARS)
-        before = text[:tail.start()][-1:]
-        held = run == ".." or (run == "." and before.isdigit())
-        if not held:
-            end = len(text)
-    return end
-
-
-def _ends_sentence(text: str) -> bool:
-    return _END_AT_END_RE.search(text.rstrip()) is not None
-
-
-@dataclass(frozen=True, eq=False)
-class Chunk:
-    """One committed piece of a streamed dialogue: speech and motion over ``[t0, t1)``.
-
-    Attributes:
-        index: 0, 1, 2, ... per planner.
-        t0: start on the global timeline [s] (the previous chunk's ``t1``; the first is 0.0).
-        t1: commit time [s]: everything before it is final.
-        audio: speech samples covering ``[t0, t1)``, int16, shape (n_samples,), mono;
-            silence after the group's speech.
-        sample_rate: of ``audio`` [Hz].
-        words: the words committed in this chunk, times on the global timeline [s].
-        t: trajectory sample times [s], shape (N,), in ``[t0, t1)`` at ``rate_hz``.
-        q: joint positions [rad], shape (N, n_joints).
-        qd: joint velocities [rad/s], shape (N, n_joints).
-        qdd: joint accelerations [rad/s^2], shape (N, n_joints).
-        joint_names: the joints of ``q``'s columns, shape (n_joints,).
-        gestures: the gestures planned in this chunk, as in ``schedule.json`` with
-            times shifted to the global timeline, ``segment`` counted over the whole
-            dialogue and ``stroke_s`` (the stroke peak, = ``peak_s``) added;
-            ``played_s`` is the window the trajectory plays, global [s].
-        final: True on the last chunk (from :meth:`StreamingPlanner.close`).
-        text: the text this chunk speaks (its segments' texts joined by spaces).
-        segments: the script segments committed in this chunk.
-        dropped: gestures replaced or dropped in this chunk (``schedule.json``'s
-            ``dropped`` records, ``segment`` counted over the whole dialogue).
-        rate_hz: the trajectory's sample rate [Hz].
-        audit_ok: the group's audit verdict (:attr:`~.pipeline.Audit.ok`); True for an
-            empty chunk.
-        speech_end_s: end of the group's speech on the global timeline [s] (``t0``
-            for an empty chunk); after it ``audio`` is silent.
-        silence_s: the pauses the group's plan inserted into its speech (scheduler,
-            composer, lead-in) [s].
-
-    Every array is read-only.
-    """
-
-    index: int
-    t0: float
-    t1: float
-    audio: np.ndarray
-    sample_rate: int
-    words: tuple[WordTiming, ...]
-    t: np.ndarray
-    q: np.ndarray
-    qd: np.ndarray
-    qdd: np.ndarray
-    joint_names: tuple[str, ...]
-    gestures: tuple[dict, ...]
-    final: bool
-    text: str = ""
-    segments: tuple[Segment, ...] = ()
-    dropped: tuple[dict, ...] = ()
-    rate_hz: float = DEFAULT_RATE_HZ
-    audit_ok: bool = True
-    speech_end_s: float = field(default=math.nan)
-    silence_s: float = 0.0
-
-    @property
-    def duration_s(self) -> float:
-        """``t1 - t0`` [s]."""
-        return self.t1 - self.t0
-
-    def to_json(self, *, arrays: bool = True) -> dict[str, Any]:
-        """Everything but the audio, JSON-serializable (arrays as lists of floats);
-        ``n_audio_samples`` gives the audio's length. ``arrays=False`` leaves out the
-        trajectory (``t``, ``q``, ``qd``, ``qdd``), for a writer that takes the arrays
-        as they are."""
-        doc = {
-            "index": self.index, "t0": self.t0, "t1": self.t1, "final": self.final,
-            "sample_rate": self.sample_rate, "n_audio_samples": int(len(self.audio)), "rate_hz": self.rate_hz,
-            "text": self.text, "speech_end_s": self.speech_end_s, "silence_s": self.silence_s,
-            "audit_ok": self.audit_ok,
-            "words": [{"word": w.text, "start": float(w.start_s), "end": float(w.end_s),
-                       "stress_s": float(w.stress_or_centre_s)} for w in self.words],
-            "joint_names": list(self.joint_names),
-            "t": None, "q": None, "qd": None, "qdd": None,      # (the keys keep their place in the order)
-            "gestures": [dict(g) for g in self.gestures],
-            "dropped": [dict(d) for d in self.dropped],
-        }
-        if not arrays:
-            return {k: v for k, v in doc.items() if k not in ("t", "q", "qd", "qdd")}
-        doc.update(t=self.t.tolist(), q=self.q.tolist(), qd=self.qd.tolist(), qdd=self.qdd.tolist())
-        return doc
-
-
-def _frozen(a: np.ndarray) -> np.ndarray:
-    a = np.array(a, copy=True)
-    a.setflags(write=False)
-    return a
 
 
 class StreamingPlanner:
@@ -385,7 +241,7 @@ class StreamingPlanner:
         if isinstance(text_or_segment, Segment):
             pending = self._pending + self._script(self._buffer) + [text_or_segment]
             self._reset_ahead()
-            if not _ends_sentence(text_or_segment.text) or self._held(pending):
+            if not ends_sentence(text_or_segment.text) or self._held(pending):
                 self._pending, self._buffer = pending, ""
                 if ahead:
                     self._look_ahead(pending, range(len(pending)))      # received segments are final
@@ -588,8 +444,8 @@ class StreamingPlanner:
         n = len(self.robot.joint_names)
         t0 = self.t_committed_s
         empty = np.zeros((0, n))
-        chunk = Chunk(self._chunks, t0, t0, _frozen(np.zeros(0, np.int16)), self._rate_of_audio(), (),
-                      _frozen(np.zeros(0)), _frozen(empty), _frozen(empty), _frozen(empty),
+        chunk = Chunk(self._chunks, t0, t0, frozen_array(np.zeros(0, np.int16)), self._rate_of_audio(), (),
+                      frozen_array(np.zeros(0)), frozen_array(empty), frozen_array(empty), frozen_array(empty),
                       tuple(self.robot.joint_names), (), True, rate_hz=self.rate_hz, speech_end_s=t0)
         self._chunks += 1
         return chunk
@@ -635,14 +491,14 @@ class StreamingPlanner:
         qdd = np.vstack([qdd, zeros])
         n_audio = round(t1 * sr) - a0
         audio = np.concatenate([audio, np.zeros(n_audio - len(audio), np.int16)])
-        words = tuple(_shift_word(w, t0) for w in res.timings.words)
+        words = tuple(shift_word(w, t0) for w in res.timings.words)
         doc = res.schedule_json()
-        gestures = tuple(_shift_gesture(g, t0, self._segments) for g in doc["gestures"])
+        gestures = tuple(shift_gesture(g, t0, self._segments) for g in doc["gestures"])
         dropped = tuple({**d, "segment": int(d["segment"]) + self._segments}
                         for d in doc.get("dropped", []))
         chunk = Chunk(
-            index=self._chunks, t0=t0, t1=t1, audio=_frozen(audio), sample_rate=sr, words=words,
-            t=_frozen((k0 + np.arange(n)) / rate), q=_frozen(q), qd=_frozen(qd), qdd=_frozen(qdd),
+            index=self._chunks, t0=t0, t1=t1, audio=frozen_array(audio), sample_rate=sr, words=words,
+            t=frozen_array((k0 + np.arange(n)) / rate), q=frozen_array(q), qd=frozen_array(qd), qdd=frozen_array(qdd),
             joint_names=tuple(tr.joint_names), gestures=gestures, final=final,
             text=" ".join(s.text for s in segments), segments=tuple(segments), dropped=dropped, rate_hz=rate,
             audit_ok=bool(res.audit.ok), speech_end_s=t0 + len(res.audio if res.audio is not None else []) / sr,
@@ -675,20 +531,3 @@ def shared_compose_cache(robot: Robot, *, jerk: bool) -> ComposeCache:
     if key not in _COMPOSE_CACHES:
         _COMPOSE_CACHES[key] = ComposeCache()
     return _COMPOSE_CACHES[key]
-
-
-def _shift_word(w: WordTiming, dt: float) -> WordTiming:
-    return replace(w, start_s=float(w.start_s) + dt, end_s=float(w.end_s) + dt,
-                   stress_s=None if w.stress_s is None else float(w.stress_s) + dt)
-
-
-def _shift_gesture(g: dict, dt: float, first_segment: int) -> dict:
-    out = dict(g)
-    for k in _GESTURE_TIME_FIELDS:
-        if out.get(k) is not None:
-            out[k] = float(out[k]) + dt
-    if out.get("played_s") is not None:
-        out["played_s"] = [float(x) + dt for x in out["played_s"]]
-    out["segment"] = int(out["segment"]) + first_segment
-    out["stroke_s"] = out["peak_s"]
-    return out
