@@ -17,7 +17,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from wavesync_motion.checks import audit
+from wavesync_motion.checks import audit, audit_report
 from wavesync_motion.gestures.library import default_folder
 from wavesync_motion.robot_model.robot import Robot
 
@@ -45,7 +45,7 @@ def main(argv: list[str]) -> int:
 
     out = args.out or Path(tempfile.mkdtemp(prefix="wavesync-audit-"))
     out.mkdir(parents=True, exist_ok=True)
-    (out / "audit.json").write_text(json.dumps(audit.to_json(result), indent=1) + "\n", encoding="utf-8")
+    (out / "audit.json").write_text(json.dumps(audit_report.to_json(result), indent=1) + "\n", encoding="utf-8")
     print(f"{result['robot'].name}: {len(worst)} clips audited, {result['violations']} violation(s); "
           f"wrote {out / 'audit.json'}")
     return 1 if result["violations"] else 0

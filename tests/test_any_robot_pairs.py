@@ -197,7 +197,7 @@ def _clip_with_failures(tmp_path, g1, monkeypatch):
     """A robot-space clip 3 frames above a position limit, with a one-frame 0.4 rad
     jump on 12 joints (velocity spikes) and 96 penetrating frames in 24 runs of 4
     (self-collision distances planted)."""
-    from wavesync_motion.checks import audit
+    from wavesync_motion.checks import findings
 
     n = 200
     q = np.tile(np.asarray(g1.neutral), (n, 1))
@@ -211,14 +211,14 @@ def _clip_with_failures(tmp_path, g1, monkeypatch):
     for r in range(24):
         pen[2 + 8 * r: 2 + 8 * r + 4] = True
     distances = np.where(pen, -0.01, 0.02)
-    monkeypatch.setattr(audit, "self_collision_distances", lambda robot, q, stride=1: distances[::stride])
+    monkeypatch.setattr(findings, "self_collision_distances", lambda robot, q, stride=1: distances[::stride])
     path = tmp_path / "bad.npz"
     np.savez(path, joint_names=np.array(g1.joint_names), q=q, fps=np.float64(FPS))
     return path
 
 
 def test_audit_counts_failed_checks_with_the_frames_they_affect(tmp_path, g1, monkeypatch, capsys):
-    from wavesync_motion.checks import audit
+    from wavesync_motion.checks import audit, audit_report
     from wavesync_motion.cli import audit as audit_cli
 
     path = _clip_with_failures(tmp_path, g1, monkeypatch)
@@ -234,7 +234,7 @@ def test_audit_counts_failed_checks_with_the_frames_they_affect(tmp_path, g1, mo
 
     assert audit_cli.main([str(path), "--robot", "g1"]) == 1
     out = capsys.readouterr().out.splitlines()
-    assert len(out) <= audit.SCREEN_LINES
+    assert len(out) <= audit_report.SCREEN_LINES
     last = out[-1]
     assert last.startswith(f"{len(failed)} violation(s) (failed checks): ")
     assert "position_margin_rad (3 frame(s))" in last and "self_distance_m (96 frame(s))" in last
@@ -247,19 +247,20 @@ def test_audit_counts_failed_checks_with_the_frames_they_affect(tmp_path, g1, mo
 
 
 def test_audit_table_keeps_one_screen_worst_first():
-    from wavesync_motion.checks import audit
+    from wavesync_motion.checks import audit_report
+    from wavesync_motion.checks.findings import BINDING, OK, VIOLATION, Finding
 
-    findings = [audit.Finding(f"clip{i}", "identity", f"check{k}", 0.5, 1.0, audit.OK)
+    findings = [Finding(f"clip{i}", "identity", f"check{k}", 0.5, 1.0, OK)
                 for i in range(30) for k in range(14)]
-    findings[200] = audit.Finding("clip14", "sad:low", "check4", 1.7, 1.0, audit.VIOLATION, "x @ frame 3", 5)
-    findings[300] = audit.Finding("clip21", "identity", "check6", 1.2, 1.0, audit.BINDING, "")
-    short = audit.table(findings, per_subject_worst=True, max_rows=audit.TABLE_ROWS).splitlines()
-    assert len(short) == 2 + audit.TABLE_ROWS + 1
+    findings[200] = Finding("clip14", "sad:low", "check4", 1.7, 1.0, VIOLATION, "x @ frame 3", 5)
+    findings[300] = Finding("clip21", "identity", "check6", 1.2, 1.0, BINDING, "")
+    short = audit_report.table(findings, per_subject_worst=True, max_rows=audit_report.TABLE_ROWS).splitlines()
+    assert len(short) == 2 + audit_report.TABLE_ROWS + 1
     assert "VIOLATION" in short[2] and " 5 " in short[2] and "binding" in short[3]
-    assert short[-1].startswith(f"... {len(findings) - audit.TABLE_ROWS} more row(s)")
-    assert len(audit.table(findings, per_subject_worst=True).splitlines()) == 2 + len(findings)
+    assert short[-1].startswith(f"... {len(findings) - audit_report.TABLE_ROWS} more row(s)")
+    assert len(audit_report.table(findings, per_subject_worst=True).splitlines()) == 2 + len(findings)
     res = {"findings": findings, "violations": 1}
-    assert audit.summary(res) == "1 violation(s) (failed checks): check4 (5 frame(s)); 1 binding, 418 ok of 420 check(s)"
+    assert audit_report.summary(res) == "1 violation(s) (failed checks): check4 (5 frame(s)); 1 binding, 418 ok of 420 check(s)"
 
 
 # ----------------------------------------------------------------- fallbacks within type

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from wavesync_motion.checks import audit
+from wavesync_motion.checks.findings import ABLATION, BINDING
 from wavesync_motion.cli import audit as audit_cli
 
 #: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
@@ -90,7 +91,7 @@ def test_library_clip_too_fast_is_caught(clip, g1, tmp_path):
     checks = {f.check for f in findings if f.violated}
     assert {"velocity_ratio@D0", "acceleration_ratio@D0"} <= checks
     # the scheduler's bound L = max(rho_D D0, D_TOPP) is then set by TOPP-RA ...
-    assert all(f.status == audit.BINDING for f in findings if f.check == "topp_vs_rho_D_s")
+    assert all(f.status == BINDING for f in findings if f.check == "topp_vs_rho_D_s")
     # ... and the clip played at L stays within the limits
     assert not [f for f in findings if f.violated and f.check.endswith("@L")]
     # the same through the command line, on a clip file
@@ -161,7 +162,7 @@ def test_no_wavefront_crossover_breaks_are_ablation_not_violation(tmp_path, g1):
     g[1]["peak_s"] = g[0]["peak_s"] + 0.1
     res = audit.audit(_write_output(tmp_path / "nw", g1, sched), collisions=False)
     cross = [f for f in res["findings"] if f.check == "crossover_height"]
-    assert cross and all(f.status == audit.ABLATION for f in cross)
+    assert cross and all(f.status == ABLATION for f in cross)
 
 
 def test_plots_are_written(tmp_path, g1):

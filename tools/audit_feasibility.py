@@ -3,7 +3,8 @@
     python tools/audit_feasibility.py (LIBRARY_DIR | OUT_DIR | CLIP.npz | CLIP.json)
                                       [--robot g1] [--json FILE] [--plots DIR]
 
-The same as ``wavesync audit``; the checks are in :mod:`wavesync_motion.checks.audit`.
+The same as ``wavesync audit``; the checks are in :mod:`wavesync_motion.checks.audit`, the tables in
+:mod:`wavesync_motion.checks.audit_report`.
 """
 from __future__ import annotations
 

@@ -42,13 +42,16 @@ sums them up by check. By default the output fits one screen (at most
 ``TABLE_ROWS`` findings and ``EXCURSION_ROWS`` excursion runs, the worst first, then
 the summary line); ``--all`` prints every row (for a library, every case). Exit code
 1 when anything is violated, 0 otherwise (2 on bad input).
+
+The findings and the limit checks they come from are :mod:`~.findings`'s; the
+tables, the summary line and the JSON are :mod:`~.audit_report`'s; the options and
+the printing are the CLI's (:mod:`wavesync_motion.cli.audit`).
 """
 from __future__ import annotations
 
 import dataclasses
 import logging
 import math
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -63,132 +66,35 @@ from ..mocap.retargeting import load_robot_motion
 from ..planning.trajectory import load_trajectory as read_trajectory
 from ..planning.wavefront import DEFAULT_RHO_D, crossover_height, crossover_time
 from ..robot_model.robot import Robot, recorded_robot
-from .feasibility import _differences, check_limits, self_collision_distances
+from .findings import (
+    ABLATION,
+    BINDING,
+    OK,
+    RATIO_TOL,
+    VIOLATION,
+    Excursion,
+    Finding,
+    collision_finding,
+    excursion_runs,
+    excursions,
+    finding,
+    limit_findings,
+    self_distances,
+)
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["Excursion", "Finding", "audit", "audit_clip", "audit_output", "audit_robot_clip",
-           "audit_schedule_json", "style_cases", "to_json"]
-
-OK, VIOLATION, BINDING, ABLATION = "ok", "VIOLATION", "binding", "ablation"
+__all__ = ["audit", "audit_clip", "audit_keyframes", "audit_output", "audit_robot_clip", "audit_schedule_json",
+           "load_clips", "load_trajectory", "style_cases"]
 
 CONTROL_RATE_HZ = 100.0
 """Rate [Hz] at which library rollouts are sampled (the composer's control rate)."""
 
-COLLISION_STRIDE = 2
-"""Self-collision distances are evaluated on every 2nd control sample (50 Hz):
-positions do not change faster than ~0.03 rad per 20 ms at gesture speeds."""
-
 TIME_TOL_S = 1e-6
 """Slack [s] in the schedule's duration and window comparisons (the JSON rounds)."""
 
-RATIO_TOL = 1e-9
-"""Slack on the <= 1 ratio tests and the rho_C test (rounding only)."""
-
 TOPP_STALE_REL_TOL = 0.02
 """A stored TOPP-RA minimum more than 2 % below a recomputation is stale."""
-
-
-# --------------------------------------------------------------------------- findings
-
-@dataclasses.dataclass(frozen=True)
-class Finding:
-    """One checked quantity.
-
-    Attributes:
-        subject: clip label, ``"trajectory"``, ``"schedule"`` or a file name.
-        case: style case (``"identity"``, ``"happy:high"``, ...), gesture or ``""``.
-        check: ``position_margin_rad``, ``velocity_ratio``, ``acceleration_ratio``,
-            ``topp_vs_rho_D_s``, ``lower_bound_s``, ``topp_stored_s``,
-            ``self_distance_m``, ``crossover``, ``compression``, ``window``, ...
-        value: the measured value (unit in the check's name; ratios dimensionless).
-        limit: what it is compared with.
-        status: ``ok``, ``VIOLATION``, ``binding`` or ``ablation`` (informative).
-        where: joint/frame or gesture of the worst sample.
-        frames: for a check over sampled frames (limits, self-collision), the number of
-            samples that fail it (any joint); None for a check on one number.
-    """
-
-    subject: str
-    case: str
-    check: str
-    value: float
-    limit: float
-    status: str
-    where: str = ""
-    frames: int | None = None
-
-    @property
-    def violated(self) -> bool:
-        """True when the finding is a violation (not ok, binding or an ablation)."""
-        return self.status == VIOLATION
-
-
-def _f(subject, case, check, value, limit, ok: bool, where: str = "", soft: str | None = None,
-       frames: int | None = None) -> Finding:
-    return Finding(subject, case, check, float(value), float(limit), OK if ok else (soft or VIOLATION), where,
-                   frames)
-
-
-def _limit_findings(robot, t: np.ndarray, q: np.ndarray, subject: str, case: str,
-                    suffix: str = "") -> list[Finding]:
-    """Position margin, velocity/acceleration ratios and torque ratio of a sampled trajectory."""
-    rep = check_limits(t, q, robot.lower, robot.upper, robot.velocity_limit, robot.acceleration_limit,
-                       robot.joint_names)
-    margin = np.minimum(q - robot.lower, robot.upper - q)                         # (T, n)
-    f_, j_ = np.unravel_index(int(np.argmin(margin)), margin.shape)
-    wv = max(rep.joints, key=lambda j: j.velocity_ratio)
-    wa = max(rep.joints, key=lambda j: j.acceleration_ratio)
-    frames = _failing_frames(robot, t, q)
-    return [
-        _f(subject, case, "position_margin_rad" + suffix, margin[f_, j_], 0.0, margin[f_, j_] >= -1e-9,
-           f"{robot.joint_names[j_]} @ frame {f_}", frames=frames[0]),
-        _f(subject, case, "velocity_ratio" + suffix, rep.max_velocity_ratio, 1.0,
-           rep.max_velocity_ratio <= 1.0 + RATIO_TOL, f"{wv.name} @ frame {wv.velocity_frame}", frames=frames[1]),
-        _f(subject, case, "acceleration_ratio" + suffix, rep.max_acceleration_ratio, 1.0,
-           rep.max_acceleration_ratio <= 1.0 + RATIO_TOL, f"{wa.name} @ frame {wa.acceleration_frame}",
-           frames=frames[2]),
-        _torque_finding(robot, t, q, subject, case, suffix),
-    ]
-
-
-def _torque_finding(robot, t: np.ndarray, q: np.ndarray, subject: str, case: str, suffix: str = "") -> Finding:
-    """Max |tau| / effort limit of a sampled trajectory (RNEA on finite differences,
-    :meth:`~wavesync_motion.robot_model.dynamics.TorqueModel.report`): a violation over 1 whether or
-    not the profile enforces the limits (``where`` says which)."""
-    rep = robot.torque_model.report(t, q)
-    if not rep.joint:
-        return _f(subject, case, "torque_ratio" + suffix, 0.0, 1.0, True, "no effort limits", frames=0)
-    enforced = "enforced" if robot.torque_limited else "reported, not enforced"
-    return _f(subject, case, "torque_ratio" + suffix, rep.max_torque_ratio, 1.0,
-              rep.max_torque_ratio <= 1.0 + RATIO_TOL, f"{rep.joint} @ frame {rep.frame} ({enforced})",
-              frames=rep.frames_over)
-
-
-def _failing_frames(robot, t: np.ndarray, q: np.ndarray) -> tuple[int, int, int]:
-    """Samples of ``q`` (shape (T, n) [rad] at times ``t`` [s]) outside a position limit,
-    over a velocity limit (intervals) and over an acceleration limit (second
-    differences), each counted once whatever the number of joints."""
-    pos = (q > robot.upper + 1e-9) | (q < robot.lower - 1e-9)
-    vel, acc = _differences(t, q)
-    over_v = np.abs(vel) / robot.velocity_limit > 1.0 + RATIO_TOL
-    over_a = np.abs(acc) / robot.acceleration_limit > 1.0 + RATIO_TOL
-    return int(pos.any(axis=1).sum()), int(over_v.any(axis=1).sum()), int(over_a.any(axis=1).sum())
-
-
-def _self_distances(robot, q: np.ndarray, stride: int = COLLISION_STRIDE) -> tuple[np.ndarray, np.ndarray]:
-    """(frame indices, minimum self-collision distance [m] at them)."""
-    idx = np.arange(0, q.shape[0], stride)
-    if idx[-1] != q.shape[0] - 1:
-        idx = np.append(idx, q.shape[0] - 1)
-    return idx, self_collision_distances(robot, q, stride=stride)
-
-
-def _collision_finding(robot, q: np.ndarray, subject: str, case: str) -> Finding:
-    idx, d = _self_distances(robot, q)
-    k = int(np.argmin(d))
-    return _f(subject, case, "self_distance_m", d[k], 0.0, d[k] >= 0.0, f"frame {idx[k]}",
-              frames=int(np.sum(d < 0.0)))
 
 
 # --------------------------------------------------------------------------- library
@@ -226,7 +132,7 @@ def audit_keyframes(clip) -> list[Finding]:
     """
     robot, label = clip.robot, clip.label
     q = np.asarray(clip.keyframes)
-    raw = _limit_findings(robot, clip.keyframe_times_s, q, label, "keyframes")
+    raw = limit_findings(robot, clip.keyframe_times_s, q, label, "keyframes")
     out = [raw[0]] + [dataclasses.replace(f, status=BINDING, where=f.where + " (raw frames)") if f.violated else f
                       for f in raw[1:]]
     g = prepare(clip, None, robot, raw=True)
@@ -236,7 +142,7 @@ def audit_keyframes(clip) -> list[Finding]:
                        f"no_dmp duration (D_TOPP {g.topp_min_duration_s:.3f}, D_uniform "
                        f"{g.uniform_min_duration_s:.3f}, D0 {d0:.3f})"))
     t, qs = _sample(g, d)
-    out += _limit_findings(robot, t, qs, label, "keyframes", suffix="@L")[1:]
+    out += limit_findings(robot, t, qs, label, "keyframes", suffix="@L")[1:]
     return out
 
 
@@ -252,8 +158,8 @@ def audit_clip(clip, rho_D: float = DEFAULT_RHO_D, emotions: bool = True,
     worst: dict[str, Any] = {"score": -1.0}
     # the stored nominal D_TOPP against a recomputation on the nominal path
     fresh = prepare(clip, IDENTITY_STYLE, robot, collisions=False).topp_min_duration_s
-    out.append(_f(label, "identity", "topp_stored_s", clip.topp_min_duration_s, fresh,
-                  clip.topp_min_duration_s >= fresh * (1 - TOPP_STALE_REL_TOL), "stored vs recomputed"))
+    out.append(finding(label, "identity", "topp_stored_s", clip.topp_min_duration_s, fresh,
+                       clip.topp_min_duration_s >= fresh * (1 - TOPP_STALE_REL_TOL), "stored vs recomputed"))
     out += audit_keyframes(clip)
     cases = style_cases(clip) if emotions else style_cases(clip)[:2]
     for name, style in cases:
@@ -272,7 +178,7 @@ def audit_clip(clip, rho_D: float = DEFAULT_RHO_D, emotions: bool = True,
         out.append(Finding(label, name, "lower_bound_s", lower, rho_D * d0, OK if setter == "rho_D" else BINDING,
                            f"L set by {setter} (D_TOPP {d_topp:.3f}, D_uniform {d_uniform:.3f}, D0 {d0:.3f})"))
         t, q = _sample(g, lower)
-        found = _limit_findings(robot, t, q, label, name, suffix="@L")
+        found = limit_findings(robot, t, q, label, name, suffix="@L")
         out += found
         score = max(found[1].value, found[2].value)
         if score > worst["score"]:
@@ -282,11 +188,11 @@ def audit_clip(clip, rho_D: float = DEFAULT_RHO_D, emotions: bool = True,
         # library promises a feasible nominal rollout); a styled clip is slowed to L
         tn, qn = _sample(g, g.style.nominal_duration(clip.dmp))
         soft = None if name == "identity" else BINDING
-        for f in _limit_findings(robot, tn, qn, label, name, suffix="@D0")[1:]:
+        for f in limit_findings(robot, tn, qn, label, name, suffix="@D0")[1:]:
             out.append(dataclasses.replace(f, status=soft, where=f.where + " (slowed to L)")
                        if f.violated and soft else f)
         if collisions:
-            out.append(_collision_finding(robot, qn, label, name))
+            out.append(collision_finding(robot, qn, label, name))
     return out, worst
 
 
@@ -323,16 +229,16 @@ def audit_schedule_json(sched: dict[str, Any], subject: str = "schedule") -> lis
         floor = d0 if mode == "no_dmp" else max(rho_D * d0, bound)
         ceil = max(d0, bound)
         compressed += d < d0 - TIME_TOL_S
-        out.append(_f(subject, name, "compression_ratio", d / d0, floor / d0,
-                      floor - TIME_TOL_S <= d <= ceil + TIME_TOL_S and lb >= floor - TIME_TOL_S
-                      and d >= lb - TIME_TOL_S, f"D = {d:.3f} s, L = {lb:.3f} s, D0 = {d0:.3f} s"))
-        out.append(_f(subject, name, "topp_min_vs_duration_s", bound, d, bound <= d + TIME_TOL_S,
-                      f"D_TOPP {topp:.3f} s" + (f", bound {bound:.3f} s" if bound > topp else "")))
-        out.append(_f(subject, name, "tau_consistency", float(g["tau"]), d / d0,
-                      abs(float(g["tau"]) - d / d0) <= 1e-6 * max(1.0, d / d0)))
+        out.append(finding(subject, name, "compression_ratio", d / d0, floor / d0,
+                           floor - TIME_TOL_S <= d <= ceil + TIME_TOL_S and lb >= floor - TIME_TOL_S
+                           and d >= lb - TIME_TOL_S, f"D = {d:.3f} s, L = {lb:.3f} s, D0 = {d0:.3f} s"))
+        out.append(finding(subject, name, "topp_min_vs_duration_s", bound, d, bound <= d + TIME_TOL_S,
+                           f"D_TOPP {topp:.3f} s" + (f", bound {bound:.3f} s" if bound > topp else "")))
+        out.append(finding(subject, name, "tau_consistency", float(g["tau"]), d / d0,
+                           abs(float(g["tau"]) - d / d0) <= 1e-6 * max(1.0, d / d0)))
         w_in, w_out, p = float(g["crossover_in_s"]), float(g["crossover_out_s"]), float(g["peak_s"])
-        out.append(_f(subject, name, "window_contains_peak", p, w_out,
-                      w_in - TIME_TOL_S <= p <= w_out + TIME_TOL_S, f"[{w_in:.3f}, {w_out:.3f}] s", soft=soft))
+        out.append(finding(subject, name, "window_contains_peak", p, w_out,
+                           w_in - TIME_TOL_S <= p <= w_out + TIME_TOL_S, f"[{w_in:.3f}, {w_out:.3f}] s", soft=soft))
     for a, b in zip(gs[:-1], gs[1:]):
         pa, pb = float(a["peak_s"]), float(b["peak_s"])
         fall = (1.0 - float(a["stroke_phase"])) * float(a["duration_s"])
@@ -349,10 +255,10 @@ def audit_schedule_json(sched: dict[str, Any], subject: str = "schedule") -> lis
             share = (float(wb[0]) - float(wa[1])) / (pb - pa)
             ok = k == 0.0 or share <= (1.0 - k) / k + RATIO_TOL
             note = f"co-articulated: the transition takes {100 * share:.0f} % of the {pb - pa:.3f} s peak gap"
-        out.append(_f(subject, f"#{a['index']}->#{b['index']}", "crossover_height", h, rho_C, ok, note, soft=soft))
-        out.append(_f(subject, f"#{a['index']}->#{b['index']}", "windows_ordered",
-                      float(b["crossover_in_s"]) - float(a["crossover_out_s"]), 0.0,
-                      float(b["crossover_in_s"]) >= float(a["crossover_out_s"]) - TIME_TOL_S))
+        out.append(finding(subject, f"#{a['index']}->#{b['index']}", "crossover_height", h, rho_C, ok, note, soft=soft))
+        out.append(finding(subject, f"#{a['index']}->#{b['index']}", "windows_ordered",
+                           float(b["crossover_in_s"]) - float(a["crossover_out_s"]), 0.0,
+                           float(b["crossover_in_s"]) >= float(a["crossover_out_s"]) - TIME_TOL_S))
     total = sum(float(g["delay_s"]) for g in gs)
     out.append(Finding(subject, "", "compressions", float(compressed), float(len(gs)), OK, f"mode {mode}"))
     out.append(Finding(subject, "", "total_delay_s", float(sched.get("total_delay_s", total)), total, OK,
@@ -374,9 +280,9 @@ def audit_output(out_dir: Path, robot, collisions: bool = True) -> tuple[list[Fi
     plot: dict[str, Any] = {}
     if traj.is_file():
         t, q = load_trajectory(traj, robot)
-        findings += _limit_findings(robot, t, q, "trajectory", sched.get("mode", ""))
+        findings += limit_findings(robot, t, q, "trajectory", sched.get("mode", ""))
         if collisions:
-            findings.append(_collision_finding(robot, q, "trajectory", sched.get("mode", "")))
+            findings.append(collision_finding(robot, q, "trajectory", sched.get("mode", "")))
         plot = {"t": t, "q": q, "case": f"composed ({sched.get('mode', '')})"}
     else:
         findings.append(Finding("trajectory", "", "trajectory_present", math.nan, math.nan, VIOLATION,
@@ -386,198 +292,21 @@ def audit_output(out_dir: Path, robot, collisions: bool = True) -> tuple[list[Fi
 
 # --------------------------------------------------------------------------- robot-space clips
 
-@dataclasses.dataclass(frozen=True)
-class Excursion:
-    """A run of consecutive frames where one joint leaves one limit.
-
-    ``first_frame``..``last_frame`` inclusive (velocity frame i = interval [i, i+1],
-    acceleration frame i = second difference centred on i); ``worst`` is the largest
-    excess (rad beyond the limit for positions, ratio for velocity/acceleration).
-    """
-
-    joint: str
-    kind: str
-    first_frame: int
-    last_frame: int
-    worst_frame: int
-    worst: float
-
-
-def _runs(mask: np.ndarray, value: np.ndarray, joint: str, kind: str, offset: int = 0) -> list[Excursion]:
-    out: list[Excursion] = []
-    idx = np.flatnonzero(mask)
-    if idx.size == 0:
-        return out
-    breaks = np.flatnonzero(np.diff(idx) > 1)
-    for seg in np.split(idx, breaks + 1):
-        k = seg[int(np.argmax(value[seg]))]
-        out.append(Excursion(joint, kind, int(seg[0]) + offset, int(seg[-1]) + offset, int(k) + offset,
-                             float(value[k])))
-    return out
-
-
-def excursions(robot, t: np.ndarray, q: np.ndarray) -> list[Excursion]:
-    """Every limit excursion of a sampled trajectory, by joint and run of frames."""
-    vel, acc = _differences(t, q)
-    v = np.abs(vel) / robot.velocity_limit
-    a = np.abs(acc) / robot.acceleration_limit
-    out: list[Excursion] = []
-    for j, name in enumerate(robot.joint_names):
-        above, below = q[:, j] - robot.upper[j], robot.lower[j] - q[:, j]
-        out += _runs(above > 1e-9, above, name, "above_upper")
-        out += _runs(below > 1e-9, below, name, "below_lower")
-        out += _runs(v[:, j] > 1.0 + RATIO_TOL, v[:, j], name, "velocity")
-        out += _runs(a[:, j] > 1.0 + RATIO_TOL, a[:, j], name, "acceleration", offset=1)
-    return out
-
-
 def audit_robot_clip(path: Path, robot, collisions: bool = True) -> tuple[list[Finding], list[Excursion], dict]:
     """Every limit excursion and the self-collision distances of a robot-space clip ``.npz``."""
     motion, _ = load_robot_motion(path, robot)
     q = np.asarray(motion.q)
     t = np.arange(q.shape[0]) / motion.fps
     subject = path.stem
-    findings = _limit_findings(robot, t, q, subject, "clip")
+    findings = limit_findings(robot, t, q, subject, "clip")
     exc = excursions(robot, t, q)
     if collisions:
-        idx, d = _self_distances(robot, q, stride=1)
+        idx, d = self_distances(robot, q, stride=1)
         k = int(np.argmin(d))
-        findings.append(_f(subject, "clip", "self_distance_m", d[k], 0.0, d[k] >= 0, f"frame {idx[k]}",
-                           frames=int(np.sum(d < 0.0))))
-        exc += _runs(d < 0.0, -d, "(self-collision)", "penetration")   # stride 1: index = frame
+        findings.append(finding(subject, "clip", "self_distance_m", d[k], 0.0, d[k] >= 0, f"frame {idx[k]}",
+                                frames=int(np.sum(d < 0.0))))
+        exc += excursion_runs(d < 0.0, -d, "(self-collision)", "penetration")   # stride 1: index = frame
     return findings, exc, {"t": t, "q": q, "case": "clip"}
-
-
-# --------------------------------------------------------------------------- output
-
-#: Rows of the findings table and of the excursion table printed by default (the
-#: worst first); with the header, the elisions and the summary the default output of
-#: any target stays within :data:`SCREEN_LINES` lines. ``--all`` prints every row.
-TABLE_ROWS = 25
-EXCURSION_ROWS = 20
-SCREEN_LINES = 40
-
-
-def _fmt(x: float) -> str:
-    if not math.isfinite(x):
-        return str(x)
-    return f"{x:.4g}"
-
-
-def table(findings: Sequence[Finding], per_subject_worst: bool, max_rows: int | None = None) -> str:
-    """A plain-text table; for libraries one row per (clip, check) with the worst case.
-
-    With ``max_rows``, only the ``max_rows`` most critical rows (:func:`worst_first`)
-    are printed, followed by one line saying how many were left out.
-    """
-    rows = list(findings)
-    if per_subject_worst:
-        best: dict[tuple[str, str], Finding] = {}
-        for f in rows:
-            key = (f.subject, f.check)
-            cur = best.get(key)
-            if cur is None or _worse(f, cur):
-                best[key] = f
-        rows = list(best.values())
-    left_out = 0
-    if max_rows is not None and len(rows) > max_rows:
-        rows = worst_first(rows)
-        left_out, rows = len(rows) - max_rows, rows[:max_rows]
-    head = ("subject", "case", "check", "value", "limit", "status", "frames", "where")
-    body = [(f.subject, f.case, f.check, _fmt(f.value), _fmt(f.limit), f.status,
-             "" if f.frames is None else str(f.frames), f.where) for f in rows]
-    widths = [max(len(h), *(len(r[i]) for r in body)) if body else len(h) for i, h in enumerate(head)]
-    lines = ["  ".join(h.ljust(w) for h, w in zip(head, widths)), "  ".join("-" * w for w in widths)]
-    lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in body]
-    if left_out:
-        lines.append(f"... {left_out} more row(s), less critical (--all prints every row)")
-    return "\n".join(lines)
-
-
-def worst_first(findings: Sequence[Finding]) -> list[Finding]:
-    """Findings ordered violations first, then binding, ablation, ok; within a status
-    by check (in order of first appearance) and, within a check, the worst first
-    (:func:`_worse`)."""
-    order: dict[str, int] = {}
-    for f in findings:
-        order.setdefault(f.check, len(order))
-
-    def severity(f: Finding) -> float:
-        if not math.isfinite(f.value):
-            return -math.inf
-        if f.check.startswith(("position_margin", "self_distance")):
-            return -f.value
-        return f.value / (f.limit or 1)
-
-    return sorted(findings, key=lambda f: (-_RANK[f.status], order[f.check], -severity(f)))
-
-
-def summary(res: dict[str, Any]) -> str:
-    """One line: the violations (failed checks) by check, with the frames they affect.
-
-    ``4 violation(s) (failed checks): position_margin_rad (3 frames), velocity_ratio
-    (2 frames), self_distance_m (96 frames), ...; 2 binding, 10 ok``. A check that
-    fails in several cases (library styles) is counted once per case: ``velocity_ratio@D0
-    x3 (41 frames)``.
-    """
-    by_check: dict[str, list[Finding]] = {}
-    for f in res["findings"]:
-        if f.violated:
-            by_check.setdefault(f.check, []).append(f)
-    parts = []
-    for check, fs in by_check.items():
-        frames = [f.frames for f in fs if f.frames is not None]
-        times = f" x{len(fs)}" if len(fs) > 1 else ""
-        parts.append(check + times + (f" ({sum(frames)} frame(s))" if frames else ""))
-    n_binding = sum(f.status == BINDING for f in res["findings"])
-    n_ok = sum(f.status == OK for f in res["findings"])
-    head = f"{res['violations']} violation(s)"
-    if parts:
-        head += " (failed checks): " + ", ".join(parts)
-    return f"{head}; {n_binding} binding, {n_ok} ok of {len(res['findings'])} check(s)"
-
-
-_RANK = {VIOLATION: 3, BINDING: 2, ABLATION: 1, OK: 0}
-
-
-def _worse(a: Finding, b: Finding) -> bool:
-    """Is ``a`` the more critical of two findings of the same check?"""
-    if _RANK[a.status] != _RANK[b.status]:
-        return _RANK[a.status] > _RANK[b.status]
-    lower_is_worse = a.check.startswith(("position_margin", "self_distance"))
-    if not (math.isfinite(a.value) and math.isfinite(b.value)):
-        return math.isfinite(b.value)
-    return a.value < b.value if lower_is_worse else a.value / (a.limit or 1) > b.value / (b.limit or 1)
-
-
-def excursion_table(exc: Sequence[Excursion], max_rows: int | None = None) -> str:
-    """The excursions (runs of frames), in order; with ``max_rows``, at most that many:
-    taken in turn from each kind (position, velocity, acceleration, penetration), the
-    longest runs (then the largest excess) of each first, so every kind of failure
-    shows, and one line for the ones left out."""
-    if not exc:
-        return "no limit excursions"
-    rows = list(exc)
-    left_out = 0
-    if max_rows is not None and len(rows) > max_rows:
-        by_kind: dict[str, list[Excursion]] = {}
-        for e in sorted(rows, key=lambda e: (-(e.last_frame - e.first_frame), -e.worst)):
-            by_kind.setdefault(e.kind, []).append(e)
-        queues = list(by_kind.values())
-        chosen: list[Excursion] = []
-        while len(chosen) < max_rows:
-            for queue in queues:
-                if queue and len(chosen) < max_rows:
-                    chosen.append(queue.pop(0))
-        kept = {id(e) for e in chosen}
-        left_out, rows = len(rows) - len(chosen), [e for e in rows if id(e) in kept]
-    lines = [f"{'joint':<28} {'kind':<13} {'frames':<12} {'worst frame':<11} worst"]
-    for e in rows:
-        lines.append(f"{e.joint:<28} {e.kind:<13} {f'{e.first_frame}-{e.last_frame}':<12} {e.worst_frame:<11} "
-                     f"{_fmt(e.worst)}")
-    if left_out:
-        lines.append(f"... {left_out} more run(s) (--all prints every run)")
-    return "\n".join(lines)
 
 
 # --------------------------------------------------------------------------- main
@@ -620,15 +349,3 @@ def audit(target: str | Path, robot_name: str | None = None, *, rho_D: float = D
     # the excursions detail the same failures by joint and run, and are not added)
     res["violations"] = sum(f.violated for f in res["findings"])
     return res
-
-
-def to_json(res: dict[str, Any]) -> dict[str, Any]:
-    """The audit as a JSON-ready dict (``--json``): target, kind, robot, ok, findings, excursions."""
-    def clean(x):
-        return x if isinstance(x, (str, int)) or (isinstance(x, float) and math.isfinite(x)) else \
-            (None if isinstance(x, float) else x)
-
-    return {"target": res["target"], "kind": res["kind"], "robot": res["robot"].name,
-            "violations": res["violations"], "ok": res["violations"] == 0,
-            "findings": [{k: clean(v) for k, v in dataclasses.asdict(f).items()} for f in res["findings"]],
-            "excursions": [dataclasses.asdict(e) for e in res["excursions"]]}

@@ -2,7 +2,8 @@
 
     wavesync audit (LIBRARY_DIR | OUT_DIR | CLIP.json | CLIP.npz) [--robot g1] [--json FILE] [--plots DIR]
 
-The checks are in :mod:`wavesync_motion.checks.audit`; this module parses the options and prints.
+The checks are in :mod:`wavesync_motion.checks.audit`, the tables and the summary in
+:mod:`wavesync_motion.checks.audit_report`; this module parses the options and prints.
 """
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ from pathlib import Path
 
 from .._errors import InputError
 from .._io import write_text_atomic
-from ..checks.audit import EXCURSION_ROWS, TABLE_ROWS, audit, excursion_table, summary, table, to_json
+from ..checks.audit import audit
+from ..checks.audit_report import EXCURSION_ROWS, TABLE_ROWS, excursion_table, summary, table, to_json
 from ..outputs.plots import plot_joints
 from ._common import script_main
 

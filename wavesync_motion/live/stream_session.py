@@ -130,7 +130,7 @@ class StreamSession:
         for chunk in chunks:
             audio = chunk.audio.astype("<i2", copy=False).tobytes()
             await self.ws.send_str(chunk_json(chunk, {"type": "chunk", "audio_bytes": len(audio),
-                                                       "audio_format": "s16le"}))
+                                                      "audio_format": "s16le"}))
             await self.ws.send_bytes(audio)
             self.sent += 1
             self.t_end_s = float(chunk.t1)

@@ -228,10 +228,10 @@ def _exchange(opener: urllib.request.OpenerDirector, req: urllib.request.Request
         raise _Transient("the server closed the connection without answering") from None
     except http.client.BadStatusLine as exc:
         raise llm_error(config, f"{url} did not answer HTTP (status line "
-                             f"{one_line(str(exc), MAX_DETAIL_CHARS)})") from None
+                                f"{one_line(str(exc), MAX_DETAIL_CHARS)})") from None
     except http.client.HTTPException as exc:
         raise llm_error(config, f"{url} gave a broken HTTP answer ({type(exc).__name__}: "
-                             f"{one_line(str(exc), MAX_DETAIL_CHARS)})") from None
+                                f"{one_line(str(exc), MAX_DETAIL_CHARS)})") from None
     except OSError as exc:  # ConnectionError, TLS errors, ...
         raise _Transient(f"{type(exc).__name__}: {one_line(str(exc), MAX_DETAIL_CHARS)}") from None
     except ValueError as exc:  # http.client refuses the URL or a header; its text may quote the key
@@ -278,15 +278,15 @@ def _decode(raw: bytes, config: LLMConfig) -> dict:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise llm_error(config, f"{url} answered a body that is not UTF-8 (byte {raw[exc.start]:#04x} at offset "
-                             f"{exc.start})") from None
+                                f"{exc.start})") from None
     try:
         reply = json.loads(text)
     except json.JSONDecodeError as exc:
         raise llm_error(config, f"{url} did not answer JSON ({exc.msg} at line {exc.lineno}, column "
-                             f"{exc.colno})") from None
+                                f"{exc.colno})") from None
     except (RecursionError, ValueError):
         raise llm_error(config, f"{url} answered JSON this program does not read (nested too deeply or a "
-                             "number too long)") from None
+                                "number too long)") from None
     if not isinstance(reply, dict):
         raise llm_error(config, f"{url} answered JSON that is not an object ({type(reply).__name__})")
     return reply

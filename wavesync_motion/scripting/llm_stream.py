@@ -113,13 +113,13 @@ def _stream_segments(text: str, config: LLMConfig, labels: list[str], deadline: 
                 raw = resp.readline(MAX_RESPONSE_BYTES + 1)
             except TimeoutError:
                 raise llm_error(config, f"{url}: {deadline.reason()} (stream cut off after {n_segments} "
-                                     "segment(s))") from None
+                                        "segment(s))") from None
             except (OSError, http.client.HTTPException) as exc:
                 raise llm_error(config, f"{url}: the stream broke after {n_segments} segment(s) "
-                                     f"({type(exc).__name__})") from None
+                                        f"({type(exc).__name__})") from None
             if not raw:
                 raise llm_error(config, f"{url}: the stream ended without [DONE] after {n_segments} complete "
-                                     "segment(s)")
+                                        "segment(s)")
             size += len(raw)
             if size > MAX_RESPONSE_BYTES:
                 raise llm_error(config, f"{url} answered more than {MAX_RESPONSE_BYTES} bytes")
@@ -135,7 +135,7 @@ def _stream_segments(text: str, config: LLMConfig, labels: list[str], deadline: 
                 got = [normalize_word(w) for w in seg.words]
                 if got != want[n_words:n_words + len(got)]:
                     raise llm_error(config, f"{url}: segment {n_segments}'s words {' '.join(got)!r} are not the "
-                                         f"next words of the text {' '.join(want[n_words:n_words + len(got)])!r}")
+                                            f"next words of the text {' '.join(want[n_words:n_words + len(got)])!r}")
                 if seg.action is not None and seg.action not in labels:
                     raise llm_error(config, f"{url}: segment {n_segments} has the unknown gesture {seg.action!r}")
                 n_words += len(got)
@@ -162,7 +162,7 @@ def _sse_delta(raw: bytes, config: LLMConfig) -> tuple[str, bool]:
         piece = (choice.get("delta") or {}).get("content") or ""
     except (json.JSONDecodeError, RecursionError, ValueError, KeyError, IndexError, TypeError, AttributeError):
         raise llm_error(config, f"{config.endpoint} streamed an event without choices[0].delta: "
-                             f"{one_line(data, MAX_DETAIL_CHARS)!r}") from None
+                                f"{one_line(data, MAX_DETAIL_CHARS)!r}") from None
     if not isinstance(piece, str):
         raise llm_error(config, f"{config.endpoint} streamed a non-text delta content")
     return piece, False
@@ -174,7 +174,7 @@ def _stream_line(line: str, index: int, config: LLMConfig) -> Segment:
         obj = json.loads(line)
     except (json.JSONDecodeError, RecursionError, ValueError) as exc:
         raise llm_error(config, f"{config.endpoint}: line {index} of the script is not JSON "
-                             f"({type(exc).__name__})") from None
+                                f"({type(exc).__name__})") from None
     try:
         return Segment.from_json(obj, "llm stream", f"segment {index}")
     except InputError as exc:
