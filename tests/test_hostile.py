@@ -255,7 +255,7 @@ def test_a_text_over_the_word_limit_fails_at_once(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
-@pytest.mark.parametrize("entry", ["say", "script_from_text", "synthesize"])
+@pytest.mark.parametrize("entry", ["say", "script_from_text", "synthesize", "streaming"])
 def test_every_text_entry_point_checks_the_word_limit_first(entry, tmp_path):
     import time
 
@@ -263,7 +263,8 @@ def test_every_text_entry_point_checks_the_word_limit_first(entry, tmp_path):
 
     call = {"say": lambda: ws.say(MANY_WORDS, out_dir=tmp_path / "o"),
             "script_from_text": lambda: ws.script_from_text(MANY_WORDS),
-            "synthesize": lambda: ws.synthesize(MANY_WORDS)}[entry]
+            "synthesize": lambda: ws.synthesize(MANY_WORDS),
+            "streaming": lambda: ws.StreamingPlanner("g1").feed(MANY_WORDS)}[entry]
     t0 = time.perf_counter()
     with pytest.raises(LimitExceeded, match="exceeds the limit WORDS = 10,000"):
         call()

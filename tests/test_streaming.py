@@ -10,7 +10,9 @@ import pytest
 
 from wavesync_motion import InputError
 from wavesync_motion.checks.limit_checks import check_limits
-from wavesync_motion.live.streaming import Chunk, StreamingPlanner, complete_prefix
+from wavesync_motion.live.chunk import Chunk
+from wavesync_motion.live.sentences import complete_prefix
+from wavesync_motion.live.streaming import StreamingPlanner
 from wavesync_motion.pipeline.plan import plan_dialogue
 from wavesync_motion.pipeline.segment_gestures import load_library
 from wavesync_motion.scripting.script import Script, Segment
@@ -407,7 +409,7 @@ def test_own_scripter_sees_complete_sentences_only(g1, g1_library):
 
 
 _HELPER_RUN = ("import json, sys; sys.path.insert(0, 'tests'); import test_streaming as t; "
-               "from wavesync_motion import _lookahead; from wavesync_motion.live.streaming import StreamingPlanner; "
+               "from wavesync_motion.live import lookahead as _lookahead; from wavesync_motion.live.streaming import StreamingPlanner; "
                "from wavesync_motion.gestures.store import GestureLibrary; from wavesync_motion.robot_model.model import Robot; "
                "robot = Robot.load('g1'); library = GestureLibrary.default('g1'); "
                "_lookahead.helper(robot, library, wait_s=60.0); "
@@ -506,14 +508,14 @@ def test_service_chunk_json_is_to_json(word_by_word):
     the same key order; a non-finite trajectory is refused, as json refuses it."""
     from dataclasses import replace
 
-    from wavesync_motion.live.service import _chunk_json, _dumps
+    from wavesync_motion.live.wire import chunk_json, dumps
 
     _, chunks, _, _ = word_by_word
     extra = {"type": "chunk", "audio_bytes": 2, "audio_format": "s16le"}
     for c in chunks:
-        fast, slow = json.loads(_chunk_json(c, extra)), json.loads(_dumps({**c.to_json(), **extra}))
+        fast, slow = json.loads(chunk_json(c, extra)), json.loads(dumps({**c.to_json(), **extra}))
         assert fast == slow and list(fast) == list(slow)
     bad = replace(chunks[0], q=np.where(np.arange(chunks[0].q.size).reshape(chunks[0].q.shape) == 5, np.nan,
                                         chunks[0].q))
     with pytest.raises(ValueError):
-        _chunk_json(bad, extra)
+        chunk_json(bad, extra)

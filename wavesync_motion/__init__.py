@@ -41,7 +41,7 @@ if TYPE_CHECKING:
     from .gestures.style import Style as Style
     from .gestures.style import cap_style_to_limits as cap_style_to_limits
     from .gestures.style import style_for_emotion as style_for_emotion
-    from .live.streaming import Chunk as Chunk
+    from .live.chunk import Chunk as Chunk
     from .live.streaming import StreamingPlanner as StreamingPlanner
     from .mocap.quality import RetargetReport as RetargetReport
     from .mocap.retargeting import Retargeter as Retargeter
@@ -76,8 +76,8 @@ if TYPE_CHECKING:
     from .robot_model.joint_limits import position_report as position_report
     from .robot_model.model import Robot as Robot
     from .robot_model.profile import RobotProfile as RobotProfile
-    from .scripting.llm import LLMConfig as LLMConfig
-    from .scripting.llm import LLMError as LLMError
+    from .scripting.llm_config import LLMConfig as LLMConfig
+    from .scripting.llm_config import LLMError as LLMError
     from .scripting.script import Script as Script
     from .scripting.script import Segment as Segment
     from .scripting.scripter import script_from_text as script_from_text
@@ -114,7 +114,7 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "speech": ("Speech", "Timings", "align", "insert_pauses", "load_timings", "synthesize",),
     "scripting.script": ("Script", "Segment",),
     "scripting.scripter": ("script_from_text",),
-    "scripting.llm": ("LLMConfig", "LLMError",),
+    "scripting.llm_config": ("LLMConfig", "LLMError",),
     "planning.siw": ("DEFAULT_SIGMA_S", "SIW",),
     "planning.schedule_types": ("GestureRequest", "Plan", "ScheduledGesture", "SchedulerParams",),
     "planning.wavefront": ("schedule",),
@@ -129,7 +129,8 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
     "pipeline.result": ("DialogueResult",),
     "pipeline.plan": ("plan_dialogue",),
     "pipeline.say": ("SayResult", "say",),
-    "live.streaming": ("Chunk", "StreamingPlanner",),
+    "live.chunk": ("Chunk",),
+    "live.streaming": ("StreamingPlanner",),
     "checks.metrics": ("consensus", "event_weighted", "hbs", "jerk", "pam", "scenario_average", "scenario_scores",),
     "outputs.preview.page": ("export_html",),
     "outputs.preview.viewer": ("serve",),

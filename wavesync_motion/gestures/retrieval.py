@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import re
 
-from ..scripting.scripter import DEFAULT_TYPES
+from ..scripting.vocabulary import DEFAULT_TYPES
 from .sidecar import GESTURE_TYPES
 
 __all__ = ["DEFAULT_LABEL", "FIND_LEVELS", "SAME_TYPE_FALLBACK", "requested_type", "retrieval_key"]
