@@ -261,10 +261,11 @@ def test_every_text_entry_point_checks_the_word_limit_first(entry, tmp_path):
 
     import wavesync_motion as ws
 
+    planner = ws.StreamingPlanner("g1") if entry == "streaming" else None   # loading is not the check
     call = {"say": lambda: ws.say(MANY_WORDS, out_dir=tmp_path / "o"),
             "script_from_text": lambda: ws.script_from_text(MANY_WORDS),
             "synthesize": lambda: ws.synthesize(MANY_WORDS),
-            "streaming": lambda: ws.StreamingPlanner("g1").feed(MANY_WORDS)}[entry]
+            "streaming": lambda: planner.feed(MANY_WORDS)}[entry]
     t0 = time.perf_counter()
     with pytest.raises(LimitExceeded, match="exceeds the limit WORDS = 10,000"):
         call()
