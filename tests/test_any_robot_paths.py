@@ -328,3 +328,40 @@ def test_a_recorded_copy_of_a_builtin_profile_is_not_taken_for_the_builtin(tmp_p
     assert Robot.from_record("g1", str(g1.profile.path), g1.profile_hash) is g1
     with pytest.raises(InputError, match="changed since"):
         Robot.from_record("g1", str(copy.resolve()), "0" * 64, source="OUT/schedule.json")
+
+
+# --------------------------------------------------------------------------- a mesh file that is not a mesh
+
+def _not_a_mesh(kind: str) -> bytes:
+    """Bytes that a mesh reader takes in but that hold no usable triangle."""
+    import struct
+
+    if kind == "empty_binary":                       # a binary STL header declaring 0 triangles
+        return b"\0" * 80 + struct.pack("<I", 0)
+    if kind == "empty_ascii":
+        return b"solid garbage\nendsolid garbage\n"
+    if kind == "nan_binary":                         # 2 triangles whose coordinates are NaN
+        tri = struct.pack("<12fH", *([float("nan")] * 12), 0)
+        return b"\0" * 80 + struct.pack("<I", 2) + tri * 2
+    return b"\x13\x37 garbage bytes " * 50           # neither binary nor ASCII STL
+
+
+@pytest.mark.parametrize("kind", ["empty_binary", "empty_ascii", "nan_binary", "garbage"])
+def test_preview_of_a_profile_whose_mesh_is_not_a_mesh_is_one_line(tmp_path, capfd, kind):
+    folder = tmp_path / "robot"
+    shutil.copytree(_g1_share() / "robots/g1_description/meshes", folder / "meshes")
+    bad = folder / "meshes" / "left_rubber_hand.STL"
+    bad.write_bytes(_not_a_mesh(kind))
+    _g1_urdf_with(folder, "./meshes/")
+    profile = _profile(folder, "badmesh", urdf="g1.urdf")
+    g1 = Robot.load("g1")
+    out = tmp_path / "out"
+    out.mkdir()
+    t = np.arange(3) / 100.0
+    np.savez(out / "trajectory.npz", t=t, q=np.tile(g1.neutral, (3, 1)), joint_names=np.array(g1.joint_names),
+             rate=np.float64(100.0))
+    html = tmp_path / "x.html"
+    capfd.readouterr()
+    code = main(["preview", str(out), "--robot", str(profile), "--html", str(html), "--no-audio"])
+    _one_line(code, capfd.readouterr().err, str(bad.resolve()), "not a mesh" if kind != "garbage" else "not a valid STL")
+    assert not html.exists()

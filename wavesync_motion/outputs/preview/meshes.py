@@ -28,7 +28,7 @@ from ..._io import captured_native_stderr, native_excerpt, write_npz_atomic
 
 logger = logging.getLogger(__name__)
 
-__all__ = ["DEFAULT_MAX_FACES", "cache_root", "preview_mesh"]
+__all__ = ["DEFAULT_MAX_FACES", "cache_root", "check_mesh", "preview_mesh"]
 
 #: Triangle budget of one preview mesh. 2,000 keeps the G1 (35 visuals, 290k
 #: triangles at full resolution) at ~65k triangles, ~1.6 MB of base64 in the page.
@@ -58,18 +58,40 @@ def preview_mesh(path: Path, scale: Sequence[float], max_faces: int, mesh_cache:
     if cached.is_file():
         try:
             with np.load(cached, allow_pickle=False) as npz:
-                return npz["vertices"], npz["faces"]
+                vertices, faces = npz["vertices"], npz["faces"]
         except (OSError, ValueError, KeyError):
             logger.warning("ignoring unreadable preview mesh cache %s", cached)
+        else:                 # the same bytes: the same verdict (an older cache may hold an empty mesh)
+            check_mesh(vertices, faces, path, where)
+            return vertices, faces
     if path.suffix.lower() == ".stl":
         vertices, faces = _read_stl(data, path)
         vertices = (vertices * scale_xyz).astype(np.float32)
     else:  # OBJ, DAE, ...: let coal (assimp, as Pinocchio does) read it, with the scale applied
         vertices, faces = _read_with_coal(path, scale_xyz)
+    check_mesh(vertices, faces, path, where)
     vertices, faces = _decimate(vertices, faces, max_faces)
     with contextlib.suppress(OSError):
         write_npz_atomic(cached, vertices=vertices, faces=faces)
     return vertices, faces
+
+
+def check_mesh(vertices: np.ndarray, faces: np.ndarray, path: Path, where: str) -> None:
+    """Reject what parsed but is not a mesh: no triangle left (an empty or all-degenerate
+    file, garbage that happens to parse) or a vertex that is not a finite number.
+
+    Args:
+        vertices: (V, 3) [m]; faces: (F, 3) vertex indices.
+        path: the mesh file, named in the error; where: the URDF link it belongs to.
+
+    Raises:
+        InputError: one line naming the file.
+    """
+    if len(faces) == 0 or len(vertices) == 0:
+        raise InputError(str(path), "", f"no triangles: not a mesh (the mesh of {where})")
+    if not np.isfinite(vertices).all():
+        raise InputError(str(path), "vertex", f"coordinates that are not finite numbers: not a mesh "
+                                              f"(the mesh of {where})")
 
 
 def _read_stl(data: bytes, path: Path) -> tuple[np.ndarray, np.ndarray]:
