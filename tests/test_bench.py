@@ -11,6 +11,10 @@ TOOLS = Path(__file__).resolve().parents[1] / "tools"
 sys.path.insert(0, str(TOOLS))
 
 import bench  # noqa: E402
+import bench_serve  # noqa: E402
+
+#: one worker runs this module, so its module-scoped fixtures are built once (--dist loadgroup)
+pytestmark = pytest.mark.xdist_group("bench")
 
 
 @pytest.fixture(scope="module")
@@ -49,10 +53,10 @@ def test_quick_bench_measures_every_figure(quick):
     assert fl["fluent"]["silence_pct_total"] < fl["full"]["silence_pct_total"]
     assert res["fluency"]["time_ratio"] > 0
     st = res["streaming"]                                            # new sentences, paced and in a burst
-    assert st["first_chunk_sentences"] == 10 and 0 < st["first_chunk_ms"] <= st["first_chunk_max_ms"]
-    assert st["burst_sentences"] == 5 and st["word_feeds"] > 0 and st["realtime_factor"] > 0
+    assert st["first_chunk_sentences"] == 2 * bench.QUICK_SENTENCES and 0 < st["first_chunk_ms"] <= st["first_chunk_max_ms"]
+    assert st["burst_sentences"] == bench.QUICK_SENTENCES and st["word_feeds"] > 0 and st["realtime_factor"] > 0
     sv = res["serve"]                                                # the real server, on loopback
-    assert sv["ws_first_chunk_ms"] > 0 and sv["ws_first_chunk_sentences"] == 5 and sv["ws_burst_first_chunk_ms"] > 0
+    assert sv["ws_first_chunk_ms"] > 0 and sv["ws_first_chunk_sentences"] == bench_serve.QUICK_STREAMS and sv["ws_burst_first_chunk_ms"] > 0
     assert sv["load"]["requests"] > 0 and sv["load"]["errors"] == 0
     assert sv["load"]["p50_s"] <= sv["load"]["p99_s"] and sv["load"]["rss_before_mb"] > 0
     # warm and first bag are both measured; which is faster is the bench's figure, not a unit test's

@@ -7,6 +7,9 @@ import pytest
 
 from wavesync_motion.checks import evaluation as evaluate
 
+#: one worker runs this module, so its module-scoped fixtures are built once (--dist loadgroup)
+pytestmark = pytest.mark.xdist_group("evaluate")
+
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):

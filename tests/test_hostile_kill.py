@@ -13,6 +13,10 @@ from pathlib import Path
 import pytest
 
 from wavesync_motion import _io
+from wavesync_motion.cli import main
+
+#: one worker runs this module, so its module-scoped fixtures are built once (--dist loadgroup)
+pytestmark = pytest.mark.xdist_group("hostile_kill")
 
 TEXT = "Hello there, please stop."
 
@@ -57,7 +61,8 @@ def test_sigkill_at_every_stage_leaves_old_or_new_outputs(tmp_path, stage, first
         assert after == before or complete_new, f"mixed outputs after a kill at {stage!r}"
     else:
         assert stage == "swapped"                                       # between the two renames only
-    again = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
-    assert again.returncode == 0, again.stderr
+    # the recovery run in this process (warm, after whatever it ran before): the debris of the
+    # kill is cleaned and the same inputs give the fresh process's bytes
+    assert main(cmd[3:]) == 0
     assert _files(out) == before                                        # same inputs, same bytes
     assert not [p.name for p in tmp_path.iterdir() if p.name != "out"], "debris beside --out"

@@ -25,6 +25,9 @@ from wavesync_motion.outputs.preview.page import export_html
 from wavesync_motion.outputs.preview.visuals import preview_visuals
 from wavesync_motion.planning.trajectory import Trajectory, load_trajectory
 
+#: one worker runs this module, so its module-scoped fixtures are built once (--dist loadgroup)
+pytestmark = pytest.mark.xdist_group("preview")
+
 RATE_HZ = 100.0
 WAVE_S = 2.0
 #: Pixels that differ from the white background by more than this (0-255, any channel).

@@ -15,6 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+#: one worker runs this module, so its module-scoped fixtures are built once (--dist loadgroup)
+pytestmark = pytest.mark.xdist_group("serve")
+
 aiohttp = pytest.importorskip("aiohttp")
 
 ROOT = Path(__file__).resolve().parents[1]

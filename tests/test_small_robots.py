@@ -25,6 +25,9 @@ from wavesync_motion.mocap.retargeting import Retargeter, RetargetOptions
 from wavesync_motion.mocap.targets import Targets
 from wavesync_motion.robot_model.model import Robot
 
+#: one worker runs this module, so its module-scoped fixtures are built once (--dist loadgroup)
+pytestmark = pytest.mark.xdist_group("small_robots")
+
 G1_PROFILE = _paths.data_dir("robots") / "g1.toml"
 LIBRARY = _paths.data_dir("library")
 DEMOS = _paths.data_dir("retarget") / "demos"

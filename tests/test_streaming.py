@@ -20,7 +20,8 @@ from wavesync_motion.scripting.scripter import script_from_text
 from wavesync_motion.speech import synthesize
 
 #: rounding-sensitive: CI repeats these under other OpenBLAS kernels (docs/determinism.md)
-pytestmark = pytest.mark.numerics
+#: numerics; and one worker runs this module, so its module-scoped fixtures are built once (--dist loadgroup)
+pytestmark = [pytest.mark.numerics, pytest.mark.xdist_group("streaming")]
 
 SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios"
 THREE = ("Hello everyone, welcome to our research space. This issue may seem small, but it has significant "

@@ -33,7 +33,7 @@ Sections (each a median of repeated runs; the machine is recorded):
   completes no sentence (the look-ahead's cost, p50 / p95 / max), the same latency
   for one sentence repeated (the process's caches answer it), and a 10-minute
   dialogue fed word by word, planned faster than real time by the reported factor
-  (``--quick``: 5 + 5 sentences, 1 minute);
+  (``--quick``: 3 + 3 sentences, 30 s);
 * ``serve``     -- ``wavesync serve`` on loopback (``tools/bench_serve.py``): the first
   committed chunk over ``WS /stream`` after a new sentence's last word is sent, the
   words paced like an LLM's (warm, median; also in a burst, and repeated), and 200
@@ -399,6 +399,10 @@ STREAM_FIRST = SENTENCE_10
 #: Gap between the words of the streaming latency figure [s]: ~33 words/s, an LLM
 #: streaming ~45 tokens/s (the same as the service's figure, tools/bench_serve.py).
 STREAM_WORD_PACE_S = 0.03
+#: ``--quick`` (a smoke test: every figure measured, on few samples): sentences per
+#: set of the streaming latencies, and the length of the streamed dialogue [s].
+QUICK_SENTENCES = 3
+QUICK_DIALOGUE_S = 30.0
 #: Dialogue length of the streaming throughput figure [s of speech] (``--quick``: 60).
 STREAM_DIALOGUE_S = 600.0
 
@@ -446,7 +450,7 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
     # texts left (prepared gestures of the same clip, emotion and segment)
     sets = {name: json.loads((data_dir("scenarios") / f"{name}.json").read_text(encoding="utf-8"))["sentences"]
             for name in ("heldout", "texts")}
-    novel = {name: [first_chunk(x, STREAM_WORD_PACE_S) for x in (v[:5] if quick else v)]
+    novel = {name: [first_chunk(x, STREAM_WORD_PACE_S) for x in (v[:QUICK_SENTENCES] if quick else v)]
              for name, v in sets.items()}
     every = [x for v in novel.values() for x in v]
     novel_cpu = list(cpu)
@@ -455,9 +459,9 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
     # sentences of texts.json's dialogues, new to the process too
     dialogues = json.loads((data_dir("scenarios") / "texts.json").read_text(encoding="utf-8"))["dialogues"]
     burst_set = [x for d in dialogues for x in re.split(r"(?<=[.!?])\s+", d.strip()) if x]
-    burst = [first_chunk(x) for x in burst_set[:5 if quick else 20]]
+    burst = [first_chunk(x) for x in burst_set[:QUICK_SENTENCES if quick else 20]]
     cpu.clear()
-    repeats = 3 if quick else 15
+    repeats = 2 if quick else 15
     lat = sorted(first_chunk(STREAM_FIRST) for _ in range(repeats))
     latency = {"first_chunk_ms": 1e3 * statistics.median(every), "first_chunk_max_ms": 1e3 * max(every),
                "first_chunk_cpu_ms": 1e3 * statistics.median(novel_cpu), "first_chunk_sentences": len(every),
@@ -473,7 +477,7 @@ def bench_streaming_section(quick: bool) -> dict[str, Any]:
                "repeat_first_chunk_cpu_ms": 1e3 * statistics.median(cpu), "repeats": repeats,
                "repeat_sentence": STREAM_FIRST}
     # a dialogue of the target length, word by word (the speech length is measured, not assumed)
-    target_s = 60.0 if quick else STREAM_DIALOGUE_S
+    target_s = QUICK_DIALOGUE_S if quick else STREAM_DIALOGUE_S
     text = _long_text(int(target_s * 2.9))             # ~2.9 words/s at eSpeak NG's 175 words/min
     planner = StreamingPlanner(robot, library)
     pieces = text.split(" ")

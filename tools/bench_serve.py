@@ -5,13 +5,14 @@
 * **first chunk over the WebSocket**: a ``WS /stream`` session sends a sentence word
   by word; the clock starts when the word that completes it (with its full stop) is
   sent and stops when the first committed chunk's JSON arrives. The target figure:
-  the 20 held-out first sentences of ``scenarios/heldout.json`` (``--quick``: 5),
+  the 20 held-out first sentences of ``scenarios/heldout.json`` (``--quick``: 3),
   which the server has never planned, each word sent :data:`WORD_PACE_S` after the
   one before (an LLM streaming ~45 tokens/s); beside it the 20 sentences of
   ``scenarios/texts.json``, also new, each sent in one burst of words, and the
   10-word sentence repeated (the server's caches answer it);
 * **load**: ``N`` ``POST /say`` requests (default 200; ``--quick`` 12) from 4
-  concurrent clients, cycling the 20 sentences of ``scenarios/texts.json`` with the
+  concurrent clients, cycling the 20 sentences of ``scenarios/texts.json`` (``--quick``:
+  the first :data:`QUICK_TEXTS`) with the
   preview on (the default request); p50 / p99 latency, errors, and the server's RSS
   (``/proc/<pid>/status`` ``VmRSS``) after a warm-up pass over the same sentences and
   after the load. The planning lane is one thread, so a request's latency is about
@@ -41,6 +42,10 @@ REQUESTS = 200
 """``/say`` requests of the load test."""
 QUICK_REQUESTS = 12
 """``/say`` requests with ``--quick``."""
+QUICK_STREAMS = 3
+"""Streamed sentences per set with ``--quick``."""
+QUICK_TEXTS = 4
+"""Sentences of the warm-up pass and the load with ``--quick`` (a smoke test)."""
 START_TIMEOUT_S = 120.0
 """How long the server may take to load the robot and listen [s]."""
 
@@ -125,14 +130,15 @@ async def _bench(url: str, pid: int, quick: bool, n_requests: int) -> dict[str, 
     import aiohttp
 
     texts = json.loads((ROOT / "scenarios" / "texts.json").read_text(encoding="utf-8"))["sentences"]
+    texts = texts[:QUICK_TEXTS] if quick else texts     # the warm-up pass and the load cycle over these
     async with aiohttp.ClientSession() as session:
         await _first_chunk_s(session, url)                                # warm
         held = json.loads((ROOT / "scenarios" / "heldout.json").read_text(encoding="utf-8"))["sentences"]
-        held = held[:5] if quick else held
+        held = held[:QUICK_STREAMS] if quick else held
         paced = [await _first_chunk_s(session, url, t, WORD_PACE_S) for t in held]
         texts0 = json.loads((ROOT / "scenarios" / "texts.json").read_text(encoding="utf-8"))["sentences"]
-        burst = [await _first_chunk_s(session, url, t) for t in (texts0[:5] if quick else texts0)]   # also new
-        repeats = 3 if quick else 15
+        burst = [await _first_chunk_s(session, url, t) for t in (texts0[:QUICK_STREAMS] if quick else texts0)]   # also new
+        repeats = 2 if quick else 15
         lat = sorted([await _first_chunk_s(session, url) for _ in range(repeats)])
         for t in texts:                                                    # warm-up pass: every sentence once
             async with session.post(url + "/say", json={"text": t}) as r:
