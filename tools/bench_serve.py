@@ -137,7 +137,8 @@ async def _bench(url: str, pid: int, quick: bool, n_requests: int) -> dict[str, 
         held = held[:QUICK_STREAMS] if quick else held
         paced = [await _first_chunk_s(session, url, t, WORD_PACE_S) for t in held]
         texts0 = json.loads((ROOT / "scenarios" / "texts.json").read_text(encoding="utf-8"))["sentences"]
-        burst = [await _first_chunk_s(session, url, t) for t in (texts0[:QUICK_STREAMS] if quick else texts0)]   # also new
+        burst_texts = texts0[:QUICK_STREAMS] if quick else texts0                       # also new
+        burst = [await _first_chunk_s(session, url, t) for t in burst_texts]
         repeats = 2 if quick else 15
         lat = sorted([await _first_chunk_s(session, url) for _ in range(repeats)])
         for t in texts:                                                    # warm-up pass: every sentence once

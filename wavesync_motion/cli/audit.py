@@ -13,10 +13,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .._errors import InputError
-from .._io import write_text_atomic
-from ..checks.audit import audit
-from ..checks.audit_report import EXCURSION_ROWS, TABLE_ROWS, excursion_table, summary, table, to_json
-from ..outputs.plots import plot_joints
 from ._common import script_main
 
 
@@ -48,6 +44,13 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
 def run(a: argparse.Namespace) -> int:
     """Run the audit for parsed arguments: print the table, write JSON/plots; exit code
     1 when anything is violated. User errors propagate as :class:`~._errors.WavesyncError`."""
+    # the checks load TOPP-RA, Pinocchio and matplotlib: imported here, so that ``wavesync``
+    # starts without them
+    from .._io import write_text_atomic
+    from ..checks.audit import audit
+    from ..checks.audit_report import EXCURSION_ROWS, TABLE_ROWS, excursion_table, summary, table, to_json
+    from ..outputs.plots import plot_joints
+
     try:
         res = audit(a.target, a.robot, rho_D=a.rho_d, emotions=not a.no_emotions, collisions=not a.no_collisions)
     except FileNotFoundError as exc:

@@ -11,7 +11,6 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from .._errors import InputError
-from ..checks.evaluation import evaluate
 from ._common import script_main
 
 
@@ -37,6 +36,8 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
 
 def run(a: argparse.Namespace) -> int:
     """Run the evaluation for parsed arguments and print its tables."""
+    from ..checks.evaluation import evaluate  # the whole pipeline: imported here, not at ``wavesync`` start
+
     try:
         res = evaluate(a.out, a.annotations, robot_name=a.robot, seed=a.seed, scenarios_dir=a.scenarios,
                        trim=a.trim, quick=a.quick, library_dir=a.library)
