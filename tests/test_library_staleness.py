@@ -46,8 +46,11 @@ def test_committed_library_is_current_and_matches_a_fresh_build(robot, tmp_path)
     this process runs, equals the committed files within the cross-CPU tolerance.
 
     The build runs as the command a user runs, in its own process, so that it checks
-    the command line itself (its forked workers included); the build's result no
-    longer depends on what the process queried before (tests/test_collision_history.py)."""
+    the command line itself; the build's result does not depend on what the process
+    queried before (tests/test_collision_history.py). It builds in that process
+    (``--jobs 1``): that forked workers give the same bytes is
+    :func:`test_two_builds_on_one_machine_are_byte_identical`'s, and the pool's start-up
+    (a robot, a retargeter and a collision model per worker) would double the cost."""
     import os
     import subprocess
     import sys
@@ -57,7 +60,7 @@ def test_committed_library_is_current_and_matches_a_fresh_build(robot, tmp_path)
     assert not reasons, stale_message(folder, robot, reasons)
     out = tmp_path / robot
     done = subprocess.run([sys.executable, str(ROOT / "tools" / "build_library.py"), "--robot", robot, "--out",
-                           str(out), "--allow-rejects", "--no-progress", "--jobs", "2"], capture_output=True,
+                           str(out), "--allow-rejects", "--no-progress", "--jobs", "1"], capture_output=True,
                           text=True, env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
     assert done.returncode == 0, done.stderr
     fresh = GestureLibrary.load(out)
