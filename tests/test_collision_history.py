@@ -109,3 +109,29 @@ def test_box_as_convex_is_the_same_solid():
         d = [coal.distance(shape, coal.Transform3s(), probe, placement, coal.DistanceRequest(),
                            coal.DistanceResult()) for shape in (box, hull)]
         assert abs(d[0] - d[1]) <= 1e-8, d  # GJK's tolerance, far below a collision margin
+
+
+def test_hulls_are_the_same_points_whether_computed_or_remembered(g1):
+    """A mesh's hull points are remembered per process (PlaCo's collision model and the
+    distance queries' hull the same meshes): a remembered hull is the computed one,
+    vertex for vertex, and a model built after the memo was cleared equals one built
+    from it."""
+    from wavesync_motion.robot_model import collision
+
+    collision._HULL_POINTS.clear()
+    fresh = build_collision_model(g1)
+    assert collision._HULL_POINTS                      # the meshes' hulls were remembered
+    remembered = build_collision_model(g1)
+    assert len(fresh.geometryObjects) == len(remembered.geometryObjects)
+    hulls = 0
+    for a, b in zip(fresh.geometryObjects, remembered.geometryObjects):
+        ga, gb = a.geometry, b.geometry
+        assert type(ga) is type(gb), a.name
+        if not hasattr(ga, "num_points"):              # a primitive (sphere, cylinder): not hulled
+            continue
+        assert ga.num_points == gb.num_points > 0, a.name
+        va = np.array([ga.point(i) for i in range(ga.num_points)])
+        vb = np.array([gb.point(i) for i in range(gb.num_points)])
+        assert np.array_equal(va, vb), a.name
+        hulls += 1
+    assert hulls > 10

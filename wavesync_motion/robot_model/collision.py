@@ -11,6 +11,7 @@ measures: conservative up to the decimation, which the profile's
 """
 from __future__ import annotations
 
+import hashlib
 import itertools
 from collections.abc import Sequence
 from pathlib import Path
@@ -71,6 +72,13 @@ def box_as_convex(box):
     return convex
 
 
+#: The hull points of each mesh seen in this process, by its vertices' digest and the
+#: face budget: PlaCo's collision model and the distance queries' hull the same meshes
+#: (~0.4 s per robot), and a process builds several of each. The points are the same
+#: numbers either way; coal's ``Convex`` is made anew from them every time.
+_HULL_POINTS: dict[tuple, np.ndarray] = {}
+
+
 def convex_hull(geometry, max_faces: int = HULL_FACES):
     """A coal ``Convex`` around a mesh or a box (other shapes are returned as is).
 
@@ -89,11 +97,16 @@ def convex_hull(geometry, max_faces: int = HULL_FACES):
     if not isinstance(geometry, coal.BVHModelBase):
         return geometry
     vertices = np.array(geometry.vertices(), dtype=float)
-    hull = ConvexHull(vertices)
-    points = vertices[hull.vertices]
-    if len(hull.simplices) > max_faces:
-        reduced, _ = fast_simplification.simplify(vertices, hull.simplices, target_count=max_faces)
-        points = reduced[ConvexHull(reduced).vertices]
+    key = (hashlib.sha256(vertices.tobytes()).digest(), vertices.shape, max_faces)
+    points = _HULL_POINTS.get(key)
+    if points is None:
+        hull = ConvexHull(vertices)
+        points = vertices[hull.vertices]
+        if len(hull.simplices) > max_faces:
+            reduced, _ = fast_simplification.simplify(vertices, hull.simplices, target_count=max_faces)
+            points = reduced[ConvexHull(reduced).vertices]
+        points.setflags(write=False)
+        _HULL_POINTS[key] = points
     std_points = coal.StdVec_Vec3s()
     std_points.extend(points)
     return coal.Convex.convexHull(std_points, False, "Qt")
