@@ -171,3 +171,35 @@ def test_the_readme_map_names_every_module():
         if f"`{rel}`" not in readme and f"`{Path(rel).name}`" not in readme:
             unnamed.append(rel)
     assert not unnamed, unnamed
+
+
+def test_the_docs_import_what_exists():
+    """Every ``import`` of the package in the README's and docs' Python examples, and
+    every dotted ``wavesync_motion.x.y`` they name, resolves in this tree."""
+    import importlib
+    import re
+
+    texts = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    missing = []
+    for path in texts:
+        text = path.read_text(encoding="utf-8")
+        for block in re.findall(r"```python\n(.*?)```", text, flags=re.S):
+            for line in block.splitlines():
+                if re.match(r"(from wavesync_motion\S* import |import wavesync_motion)", line.strip()):
+                    try:
+                        exec(line.strip(), {})     # noqa: S102 - an import line of our own docs
+                    except ImportError as exc:
+                        missing.append(f"{path.name}: {line.strip()} ({exc})")
+        for dotted in set(re.findall(r"wavesync_motion(?:\.[A-Za-z_]\w*)+", text)):
+            parts = dotted.split(".")
+            for k in range(len(parts), 0, -1):
+                try:
+                    obj = importlib.import_module(".".join(parts[:k]))
+                except ImportError:
+                    continue
+                for attr in parts[k:]:
+                    obj = getattr(obj, attr, None)
+                if obj is None:
+                    missing.append(f"{path.name}: {dotted}")
+                break
+    assert not missing, missing

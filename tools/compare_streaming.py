@@ -6,7 +6,7 @@ Items: the paper's scenes S1-S5 (their scripts fed segment by segment), the
 multi-sentence dialogues of ``scenarios/texts.json`` and a long dialogue (the text of
 ``tools/bench.py``'s ``long`` section, 600 words here; ``--quick`` skips it), the
 texts fed word by word to the offline scripter. The offline plan is
-:func:`~wavesync_motion.pipeline.plan_dialogue` of the whole script, eSpeak NG
+:func:`~wavesync_motion.pipeline.plan.plan_dialogue` of the whole script, eSpeak NG
 speaking it at once. Per item:
 
 * ``chunks``: committed chunks (the empty final one not counted);

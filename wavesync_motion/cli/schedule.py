@@ -2,7 +2,7 @@
 
 Writes ``DIR/schedule.json``, ``trajectory.npz``, ``trajectory.csv``, ``timings.json``
 (with the inserted pauses), ``speech.wav`` (with ``--audio``), ``audit.json`` and
-``pulses.png``; a thin wrapper over :func:`wavesync_motion.pipeline.plan_dialogue`.
+``pulses.png``; a thin wrapper over :func:`wavesync_motion.pipeline.plan.plan_dialogue`.
 ``--ros2-bag DIR`` / ``--ros2-yaml FILE`` also write a ROS 2 bag / a
 ``JointTrajectory`` YAML of them when the audit is ok.
 Exit code 0 when the audit is ok, 1 when the files were written but the audit is

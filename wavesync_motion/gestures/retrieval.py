@@ -36,7 +36,7 @@ FIND_LEVELS = ("label", "synonym", "tag", "fallback", "type", "none")
 def requested_type(word: str | None) -> str | None:
     """The gesture type a script's action asks for, when it names a known gesture: a
     type name itself (``"deictic"``) or a label of the default vocabulary
-    (:data:`~wavesync_motion.scripting.scripter.DEFAULT_TYPES`: ``"point"`` -> ``"deictic"``,
+    (:data:`~wavesync_motion.scripting.vocabulary.DEFAULT_TYPES`: ``"point"`` -> ``"deictic"``,
     ``"beat"`` -> ``"beat"``); None for any other word."""
     if word is None:
         return None

@@ -4,7 +4,7 @@
 per-joint ``[lower, upper]`` limits [rad] and says how far, where and which joints
 leave them. It lives with the robot model because a :class:`~.model.Robot` reports
 its own trajectories with it (:meth:`~.model.Robot.limit_report`); the trajectory
-checks (:mod:`~wavesync_motion.checks.feasibility`) build on it.
+checks (:mod:`~wavesync_motion.checks.limit_checks`) build on it.
 """
 from __future__ import annotations
 

@@ -23,7 +23,7 @@ __all__ = ["DEFAULT_TYPES", "DEFAULT_VOCABULARY", "FALLBACK_LABEL", "GESTURE_TYP
 FALLBACK_LABEL = "beat"
 
 #: label -> words and phrases that retrieve it (synonyms + tags): the shipped G1
-#: library's :meth:`~wavesync_motion.gestures.library.GestureLibrary.vocabulary` (a test keeps
+#: library's :meth:`~wavesync_motion.gestures.store.GestureLibrary.vocabulary` (a test keeps
 #: them equal), for scripting without a library. Pass a library's own otherwise.
 DEFAULT_VOCABULARY: Mapping[str, tuple[str, ...]] = {
     "attention": ("attention", "listen", "notice", "alert", "warning", "warn", "careful", "caution", "note",
@@ -70,7 +70,7 @@ DEFAULT_VOCABULARY: Mapping[str, tuple[str, ...]] = {
     "you": ("you", "your", "yours", "yourself", "yourselves", "listener", "addressee"),
 }
 
-#: The gesture types of the library (:class:`~wavesync_motion.gestures.library.Sidecar`).
+#: The gesture types of the library (:class:`~wavesync_motion.gestures.sidecar.Sidecar`).
 GESTURE_TYPES = ("beat", "deictic", "iconic", "metaphoric")
 
 #: label -> gesture type of :data:`DEFAULT_VOCABULARY`'s labels. A label that a
