@@ -37,7 +37,7 @@ Sections (each a median of repeated runs; the machine is recorded):
 * ``serve``     -- ``wavesync serve`` on loopback (``tools/bench_serve.py``): the first
   committed chunk over ``WS /stream`` after a new sentence's last word is sent, the
   words paced like an LLM's (warm, median; also in a burst, and repeated), and 200
-  ``POST /say`` from 4 concurrent clients (``--quick``: 12): p50 / p99 latency,
+  ``POST /say`` from 4 concurrent clients (``--quick``: 4): p50 / p99 latency,
   errors, the server's RSS before and after;
 * ``fluency``   -- ``fluent`` and ``full`` side by side on the five scenes and the
   sentences and dialogues of ``scenarios/texts.json`` (``--quick``: S1, S5 and three
@@ -187,7 +187,7 @@ def bench_pipeline_section(quick: bool) -> dict[str, Any]:
     from wavesync_motion.scripting.scripter import script_from_text
     from wavesync_motion.speech import synthesize
 
-    repeats = 3 if quick else 15
+    repeats = 2 if quick else 15
     out: dict[str, Any] = {"repeats": repeats}
     out["bench_pipeline"] = importlib.import_module("bench_pipeline").run(quick)
 

@@ -38,7 +38,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     from wavesync_motion.scripting.script import Script
     from wavesync_motion.speech import synthesize
 
-    repeats = 5 if quick else 30
+    repeats = 2 if quick else 30
     root = project_root() or Path(__file__).resolve().parent.parent
     robot = Robot.load("g1")
     library = load_library(robot)

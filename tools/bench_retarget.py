@@ -27,7 +27,7 @@ from wavesync_motion.robot_model.model import Robot
 
 def _demos(quick: bool):
     paths = sorted((data_dir("retarget") / "demos").glob("*.npz"))
-    return [load_amass(p) for p in (paths[:4] if quick else paths)]
+    return [load_amass(p) for p in (paths[:2] if quick else paths)]
 
 
 def bench_mode(robot: Robot, motions, self_collision: bool, repeats: int) -> dict[str, Any]:
@@ -73,7 +73,7 @@ def run(quick: bool = False, robot: str = "g1") -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="g1")
-    ap.add_argument("--quick", action="store_true", help="4 clips, 1 repeat")
+    ap.add_argument("--quick", action="store_true", help="2 clips, 1 repeat")
     a = ap.parse_args(argv)
     json.dump(run(a.quick, a.robot), sys.stdout, indent=2)
     sys.stdout.write("\n")

@@ -10,7 +10,7 @@
   one before (an LLM streaming ~45 tokens/s); beside it the 20 sentences of
   ``scenarios/texts.json``, also new, each sent in one burst of words, and the
   10-word sentence repeated (the server's caches answer it);
-* **load**: ``N`` ``POST /say`` requests (default 200; ``--quick`` 12) from 4
+* **load**: ``N`` ``POST /say`` requests (default 200; ``--quick`` 4) from 4
   concurrent clients, cycling the 20 sentences of ``scenarios/texts.json`` (``--quick``:
   the first :data:`QUICK_TEXTS`) with the
   preview on (the default request); p50 / p99 latency, errors, and the server's RSS
@@ -40,7 +40,7 @@ CLIENTS = 4
 """Concurrent ``/say`` clients of the load test."""
 REQUESTS = 200
 """``/say`` requests of the load test."""
-QUICK_REQUESTS = 12
+QUICK_REQUESTS = 4
 """``/say`` requests with ``--quick``."""
 QUICK_STREAMS = 3
 """Streamed sentences per set with ``--quick``."""
