@@ -11,7 +11,7 @@
   under *uniform* time scaling (what a DMP's tau does) within the same limits;
   always >= D_TOPP (:mod:`.topp`).
 
-Position excursions alone are :func:`~.feasibility.position_report`'s.
+Position excursions alone are :func:`~.joint_limits.position_report`'s.
 """
 from __future__ import annotations
 

@@ -324,7 +324,7 @@ def energy_prominence(audio: np.ndarray, sample_rate: int, start_s: float, end_s
     peak inside ``[start_s, end_s]``.
 
     Uses the speech module's RMS envelope (25 ms windows every 5 ms,
-    :func:`~.speech.energy_envelope`); falls back to the span's centre when no
+    :func:`~.energy.energy_envelope`); falls back to the span's centre when no
     frame lies inside (a span shorter than the hop).
 
     Args:

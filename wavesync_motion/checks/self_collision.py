@@ -55,7 +55,7 @@ def self_collision_distances(robot, q: np.ndarray, pairs=None, stride: int = 1, 
     smooth trajectories.
 
     Args:
-        robot: a :class:`~.robot.Robot`.
+        robot: a :class:`~.model.Robot`.
         q: controlled joint angles in [rad], shape (n_frames, n_joints) (or (n_joints,)).
         pairs: link-name pairs (default: ``robot.collision_pairs``).
         stride: evaluate every ``stride``-th frame only (the first and the last
@@ -115,7 +115,7 @@ def self_collision_clear(robot, q: np.ndarray, margin_m: float, pairs=None) -> t
     fail).
 
     Args:
-        robot: a :class:`~.robot.Robot`.
+        robot: a :class:`~.model.Robot`.
         q: controlled joint angles in [rad], shape (n_frames, n_joints).
         margin_m: the clearance [m].
         pairs: link-name pairs (default: ``robot.collision_pairs``).
@@ -154,7 +154,7 @@ def min_self_distance(robot, q: np.ndarray, pairs=None, stride: int = 1) -> floa
     which the arms move away from the body or rest.
 
     Args:
-        robot: a :class:`~.robot.Robot`.
+        robot: a :class:`~.model.Robot`.
         q: controlled joint angles in [rad], shape (n_frames, n_joints) (or (n_joints,)).
         pairs: link-name pairs (default: ``robot.collision_pairs``).
         stride: evaluate every ``stride``-th frame only (the first and the last always).

@@ -71,7 +71,7 @@ class Clip:
 
     Attributes:
         label, type, hands, tags, synonyms: the sidecar's meaning.
-        robot: the :class:`~.robot.Robot` whose limits its rollouts honour.
+        robot: the :class:`~.model.Robot` whose limits its rollouts honour.
         joint_names: joint order of every array, = ``robot.joint_names``.
         fps: frame rate of :attr:`keyframes` [Hz].
         keyframes: the raw retargeted trajectory, shape (n_frames, n_joints) [rad]
@@ -152,14 +152,14 @@ class Clip:
 
     # ----------------------------------------------------------------- style
     def prepared(self, style: Style | str | None = None, seed: int = 0) -> PreparedGesture:
-        """The clip prepared for scheduling with ``style`` (:func:`~.gesture.prepare`,
+        """The clip prepared for scheduling with ``style`` (:func:`~.preparation.prepare`,
         cached on the clip): capped style, nominal duration and lower bounds, exactly
         what the pipeline schedules."""
         return prepare(self, style, self.robot, seed=seed)
 
     def capped_style(self, style: Style | str | None = None, seed: int = 0, *, collisions: bool = False) -> Style:
         """``style`` reduced to stay within the robot's position limits (closed form)
-        and, with ``collisions``, clear of the body (:func:`~.gesture.cap_style`; what
+        and, with ``collisions``, clear of the body (:func:`~.preparation.cap_style`; what
         the pipeline plays is ``prepared(style).style``, with collisions). Cached."""
         resolved = resolve_style(style, seed, self.label)
         key = ("cap", resolved, collisions)
@@ -174,7 +174,7 @@ class Clip:
 
     def topp_min_duration(self, style: Style | str | None = None, seed: int = 0) -> float:
         """TOPP-RA minimum duration [s] of the styled path (D_TOPP of the scheduler's
-        lower bound). Raises :class:`~.feasibility.ToppraFailure` when TOPP-RA fails."""
+        lower bound). Raises :class:`~.topp.ToppraFailure` when TOPP-RA fails."""
         return self.prepared(style, seed).topp_min_duration_s
 
     def min_duration(self, style: Style | str | None = None, seed: int = 0) -> float:

@@ -78,11 +78,11 @@ error exceeds this fraction of the robot's arm length (shoulder to hand at the
 T-pose): 61 mm on the G1 (0.41 m arm), 95 mm on Talos (0.63 m), 44 mm on iCub
 (0.29 m). Above it the hand misses the gesture's shape (e.g. ``think`` on Talos ends
 16 cm from the chin). On a robot retargeted to its reach the error is against the
-scaled-down targets (:data:`~.retargeting.WORKSPACE_SCALES`)."""
+scaled-down targets (:data:`~.reach.WORKSPACE_SCALES`)."""
 
 MIN_SIMILARITY = 0.8
 """On a robot retargeted to its reach, a clip whose hand paths correlate with the
-demonstration's less than this (:func:`~.retargeting.path_similarity`) is rejected as
+demonstration's less than this (:func:`~.quality.path_similarity`) is rejected as
 ``dissimilar``: its shape is not the gesture's any more."""
 
 NOMINAL_DURATION_MARGIN = 0.05
@@ -147,7 +147,7 @@ def detect_stroke_phase(robot, q: np.ndarray, hands: str) -> float:
 
 
 def _arm_length(robot) -> float:
-    """Shoulder-to-hand distance [m] at the T-pose (:func:`~.retargeting.arm_length`)."""
+    """Shoulder-to-hand distance [m] at the T-pose (:func:`~.reach.arm_length`)."""
     return arm_length(robot)
 
 
@@ -222,11 +222,11 @@ def build_clip(demo: str | os.PathLike | None, robot, retargeter=None, *, sideca
     Args:
         demo: the ``.npz`` demonstration; its sidecar is ``demo`` with ``.toml``
             unless ``sidecar`` is given. May be None when ``motion`` is given.
-        robot: the :class:`~.robot.Robot`.
+        robot: the :class:`~.model.Robot`.
         retargeter: a :class:`~.retargeting.Retargeter` for ``robot`` (built if
             needed; reuse one per process, it takes ~1.5 s).
         sidecar: the clip's meaning (overrides the file).
-        motion: a :class:`~.retargeting.RobotMotion` to add directly (skips IK).
+        motion: a :class:`~.robot_motion.RobotMotion` to add directly (skips IK).
 
     Returns:
         ``(clip, timings)``; timings (``ik_frames_per_s``, ``build_s``) are for the

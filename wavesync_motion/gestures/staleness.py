@@ -84,7 +84,7 @@ def library_staleness(folder: str | os.PathLike, robot=None,
 
     Args:
         folder: a ``library/<robot>/`` folder.
-        robot: a :class:`~.robot.Robot`, a name or a profile path (default: the manifest's).
+        robot: a :class:`~.model.Robot`, a name or a profile path (default: the manifest's).
         demos: the demonstrations (default ``retarget/demos``).
         options: the :class:`~.retargeting.RetargetOptions` of the build.
 

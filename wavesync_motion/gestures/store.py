@@ -113,8 +113,8 @@ class GestureLibrary:
 
         Args:
             motion: a ``.npz`` path (``joint_names``, ``q`` (T, n) [rad], ``fps``
-                [Hz]; validated with :func:`~.retargeting.load_robot_motion`) or a
-                :class:`~.retargeting.RobotMotion`.
+                [Hz]; validated with :func:`~.robot_motion.load_robot_motion`) or a
+                :class:`~.robot_motion.RobotMotion`.
             sidecar: a :class:`Sidecar`, a sidecar mapping or a sidecar ``.toml`` path.
 
         Raises:

@@ -58,7 +58,7 @@ class Chunk:
         dropped: gestures replaced or dropped in this chunk (``schedule.json``'s
             ``dropped`` records, ``segment`` counted over the whole dialogue).
         rate_hz: the trajectory's sample rate [Hz].
-        audit_ok: the group's audit verdict (:attr:`~.pipeline.Audit.ok`); True for an
+        audit_ok: the group's audit verdict (:attr:`~.dialogue_audit.Audit.ok`); True for an
             empty chunk.
         speech_end_s: end of the group's speech on the global timeline [s] (``t0``
             for an empty chunk); after it ``audio`` is silent.

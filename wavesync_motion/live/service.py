@@ -334,7 +334,7 @@ class Service:
         return web.json_response(answer, dumps=dumps)
 
     def _plan_say(self, req: _Say, out_id: str) -> dict[str, Any]:
-        """Run :func:`~.dialogue.say` into a new output folder (on the lane's thread)."""
+        """Run :func:`~.say.say` into a new output folder (on the lane's thread)."""
         from ..pipeline.say import say
         from ..scripting.script import Script
 

@@ -36,8 +36,8 @@ class StreamSession:
 
     Args:
         lane: the service's planning lane (the planner is made and fed on it).
-        robot, library: the service's :class:`~.robot.Robot` and its
-            :class:`~.library.GestureLibrary`.
+        robot, library: the service's :class:`~.model.Robot` and its
+            :class:`~.store.GestureLibrary`.
         ws: the prepared WebSocket.
         mode, seed: the planner's mode and style seed.
     """

@@ -98,8 +98,8 @@ class StreamingPlanner:
         alignment: ``stroke`` (default) or ``overlap``.
         voice, rate_wpm: eSpeak NG voice and speaking rate [words/min].
         scheduler: scheduler parameters (as :func:`~.plan.plan_dialogue`).
-        synthesizer: script -> :class:`~.speech.Speech` of one commit group; None is
-            eSpeak NG (:func:`~.speech.synthesize` with ``voice`` and ``rate_wpm``).
+        synthesizer: script -> :class:`~.synthesis.Speech` of one commit group; None is
+            eSpeak NG (:func:`~.synthesis.synthesize` with ``voice`` and ``rate_wpm``).
         min_words: look-ahead floor: complete sentences are held back until the group
             has at least this many words (:meth:`close` commits whatever is left).
             0 (default) commits every sentence as soon as it ends; a larger value
@@ -375,7 +375,7 @@ class StreamingPlanner:
 
     def _self_distance(self, q: np.ndarray) -> float:
         """The audit's smallest self-distance [m] of ``q``, half of it in the look-ahead
-        helper when it is idle (the same number: :meth:`~._lookahead.LookAheadHelper.self_distance`)."""
+        helper when it is idle (the same number: :meth:`~.lookahead.LookAheadHelper.self_distance`)."""
         from ..checks.self_collision import min_self_distance
 
         helper = self._helper()

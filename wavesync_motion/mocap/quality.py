@@ -221,7 +221,7 @@ def _torque_fields(robot: Robot, q: np.ndarray, fps: float) -> dict[str, Any]:
 
 
 def motion_limits(q: np.ndarray, fps: float, robot: Robot):
-    """:func:`~.feasibility.check_limits` of a motion sampled at ``fps`` [Hz] against the
+    """:func:`~.limit_checks.check_limits` of a motion sampled at ``fps`` [Hz] against the
     robot's effective limits (positions, finite-difference velocity/acceleration ratios)."""
     q = np.asarray(q, dtype=float)
     t = np.arange(q.shape[0]) / float(fps)
@@ -238,7 +238,7 @@ def self_distances(robot: Robot, q: np.ndarray, pairs=None) -> np.ndarray:
 
     Returns:
         shape (n_frames,) [m]; negative values are penetrations (convex hulls).
-        See :func:`~.feasibility.self_collision_distances`, which this calls.
+        See :func:`~.self_collision.self_collision_distances`, which this calls.
     """
     from ..checks.self_collision import self_collision_distances  # looked up per call (tests patch it)
 

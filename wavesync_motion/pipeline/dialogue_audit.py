@@ -67,7 +67,7 @@ class Audit:
         torque_joint: the joint where it peaks ("" when none).
         torque_time_s: the time of the peak [s] (NaN when none).
         torque_limited: the robot's effort limits are enforced
-            (:attr:`~.robot.Robot.torque_limited`); only then does
+            (:attr:`~.model.Robot.torque_limited`); only then does
             ``max_torque_ratio`` enter ``ok``.
         ok: all limits respected, no penetration, no crossover or compression violation.
     """
@@ -128,7 +128,7 @@ def crossover_violations(comp: Composition) -> list[int]:
     ``fluent``: a co-articulated pair may overlap beyond rho_C; the rule then holds on
     the played windows, where both pulses reach over the shared transition: the time
     between the windows may take at most
-    :attr:`~.wavefront.SchedulerParams.coarticulation_fraction` of the peak gap.
+    :attr:`~.schedule_types.SchedulerParams.coarticulation_fraction` of the peak gap.
     """
     plan = comp.plan
     played = [(j, w) for j, w in enumerate(comp.windows) if w is not None]
@@ -152,7 +152,7 @@ def audit_composition(comp: Composition, robot=None, *, stride: int = COLLISION_
     """Audit a composition: its limit report, self-distances (with ``robot``) and
     the plan's crossover (Eq. 8) and compression (Eq. 7) rules over played gestures.
 
-    ``distances``: a dict (e.g. :attr:`~.compose.ComposeCache.distances`) of the
+    ``distances``: a dict (e.g. :attr:`~.cache.ComposeCache.distances`) of the
     smallest self-distance [m] and the torque report by the trajectory's exact samples
     (and the robot and ``stride``), read and filled: both are pure functions of them.
     ``self_distance``: ``q (T, n_joints) -> float``, computing exactly what

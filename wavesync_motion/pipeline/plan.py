@@ -9,20 +9,20 @@
 
 Steps (``docs/composition.md``):
 
-1. align the timings to the script's words (:func:`~.speech.align`);
+1. align the timings to the script's words (:func:`~.alignment.align`);
 2. per segment with a gesture: retrieve the clip (``library.find(label)``), draw
    its emotion's style from the seed (:func:`~.style.style_for_emotion`, one
-   independent seed per segment), and prepare it (:func:`~.gesture.prepare`: the
+   independent seed per segment), and prepare it (:func:`~.preparation.prepare`: the
    style capped to the position limits and to self-collision clearance, the
    nominal duration and the lower bounds, cached on the clip);
    ``fluent`` also retimes it, prepares the library's beat as its fallback and
    targets the emphasized word's intensity peak (:mod:`.speech.prosody`);
 3. schedule (:func:`~.wavefront.schedule`);
-4. compose (:func:`~.compose.compose`), which may add pauses of its own; ``fluent``:
+4. compose (:func:`~.composer.compose`), which may add pauses of its own; ``fluent``:
    when the composed result breaks the pause budget or the co-articulation rule,
    the gesture there is replaced by its beat or dropped (recorded in
    ``plan.dropped``) and steps 3-4 run again;
-5. insert every pause into the timings and the audio (:func:`~.speech.insert_pauses`);
+5. insert every pause into the timings and the audio (:func:`~.pauses.insert_pauses`);
 6. audit: limits, self-collision distances, crossover and compression rules.
 
 The steps' parts live beside this module: :mod:`.segment_gestures` (step 2),
@@ -101,9 +101,9 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
 
     Args:
         script: a :class:`~.script.Script` or a path to a script JSON file.
-        timings: :class:`~.speech.Timings` (any word list; aligned to the script
-            here) or a path readable by :func:`~.speech.load_timings`.
-        robot: a :class:`~.robot.Robot` or a robot name / profile path.
+        timings: :class:`~.timings.Timings` (any word list; aligned to the script
+            here) or a path readable by :func:`~.formats.load_timings`.
+        robot: a :class:`~.model.Robot` or a robot name / profile path.
         library: anything with ``find(label) -> (clip, how)`` (see the module doc),
             or None for :func:`~.segment_gestures.load_library` of the robot.
         mode: ``fluent`` (default: speech first, docs/fluent.md), ``full`` (the
@@ -121,7 +121,7 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
             that is planned piece by piece (:mod:`.streaming`): segment ``j`` draws
             the style seed of segment ``first_segment + j``, so a piece styles its
             gestures as the whole dialogue planned at once would. 0 for a whole script.
-        compose_cache: a :class:`~.compose.ComposeCache` shared with other dialogues
+        compose_cache: a :class:`~.cache.ComposeCache` shared with other dialogues
             planned under the same robot and mode (:mod:`.streaming` keeps one per
             process): the composer's pure answers and the audit's self-distance are
             looked up by their exact inputs, so the result is the one without it.
@@ -237,7 +237,7 @@ def plan_dialogue(script, timings, robot, library, *, mode: str = "fluent", alig
 
 def _clearance_function(robot: Robot) -> Callable[[np.ndarray], float]:
     """``clearance(q (K, n_joints)) -> float`` [m]: how far the configurations stay beyond
-    :data:`~.gesture.STYLE_CLEARANCE_M` (blends keep the same clearance as styled
+    :data:`~.preparation.STYLE_CLEARANCE_M` (blends keep the same clearance as styled
     gestures); when they do not, by how much the first configuration that comes closer
     misses it (negative: the composer asks only whether it is >= 0)."""
     def clearance(q: np.ndarray) -> float:
@@ -251,7 +251,7 @@ _CLEARANCES: dict[tuple, Callable[[np.ndarray], float]] = {}
 
 def _clearance(robot: Robot) -> Callable[[np.ndarray], float]:
     """One clearance function per robot profile and collision pairs, so that a
-    :class:`~.compose.ComposeCache` answers its questions across dialogues."""
+    :class:`~.cache.ComposeCache` answers its questions across dialogues."""
     key = (robot.profile_hash, tuple(tuple(p) for p in robot.collision_pairs))
     if key not in _CLEARANCES:
         _CLEARANCES[key] = _clearance_function(robot)
@@ -282,7 +282,7 @@ def _transition(robot: Robot, limits: JointLimits, cp: ComposeParams, shared: di
     jerk-limited move between the two stroke poses at rest (the rest pose for None),
     at least the composer's shortest blend. ``shared``: a dict of these estimates by
     the exact poses and parameters, kept across dialogues under the same limits
-    (:attr:`~.compose.ComposeCache.transitions`)."""
+    (:attr:`~.cache.ComposeCache.transitions`)."""
     rest = np.asarray(robot.neutral, dtype=float)
     zero = np.zeros_like(rest)
     cache: dict[tuple[int, int], float] = {}

@@ -62,9 +62,9 @@ class SayResult:
 
     Attributes:
         script: the script that was spoken (:class:`~.script.Script`).
-        speech: the synthesized speech before pauses (:class:`~.speech.Speech`).
+        speech: the synthesized speech before pauses (:class:`~.synthesis.Speech`).
         dialogue: the schedule, trajectory, paused timings and audio, audit
-            (:class:`~.pipeline.DialogueResult`).
+            (:class:`~.result.DialogueResult`).
         out_dir: where the files are, or None when nothing was written.
         files: the written files.
         stage_s: wall time of each stage [s].

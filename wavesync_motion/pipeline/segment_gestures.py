@@ -69,7 +69,7 @@ class ClipLike(Protocol):
 
 def load_library(robot, path: str | os.PathLike | None = None):
     """The gesture library at ``path``, or at ``robot``'s default folder
-    (:func:`~.library.default_folder`: ``library/<name>/`` of the project for a
+    (:func:`~.location.default_folder`: ``library/<name>/`` of the project for a
     profile in ``robots/``, else next to the profile).
 
     Raises:
@@ -84,7 +84,7 @@ def load_library(robot, path: str | os.PathLike | None = None):
 
 @dataclass(frozen=True, eq=False)
 class SegmentGesture:
-    """One segment's gesture: where it came from and its :class:`~.gesture.PreparedGesture`.
+    """One segment's gesture: where it came from and its :class:`~.preparation.PreparedGesture`.
 
     Attributes:
         segment: segment index.
@@ -139,7 +139,7 @@ class SegmentGesture:
     @property
     def lower_bound_s(self) -> float:
         """The bound passed to the scheduler [s]: max(D_TOPP, D_uniform), or the retimed
-        path's minimum in ``fluent`` (:attr:`~.gesture.PreparedGesture.lower_bound_s`)."""
+        path's minimum in ``fluent`` (:attr:`~.preparation.PreparedGesture.lower_bound_s`)."""
         return self.prepared.lower_bound_s
 
 
@@ -228,7 +228,7 @@ def gesture_jobs(script: Script, robot: Robot, library, *, mode: str = "fluent",
                  first_segment: int = 0, segments: Collection[int] | None = None
                  ) -> list[tuple[Any, str | None, int, bool, bool]]:
     """What :func:`prepare_gestures` of the same arguments prepares, as
-    ``(clip, emotion, style seed, raw, retime)`` arguments of :func:`~.gesture.prepare`:
+    ``(clip, emotion, style seed, raw, retime)`` arguments of :func:`~.preparation.prepare`:
     the segments' gestures, then ``fluent``'s fallback beats (one per emotion, for the
     gestures that are not the beat itself, as :func:`~.plan.plan_dialogue` prepares them).
 

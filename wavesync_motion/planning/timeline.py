@@ -6,7 +6,7 @@ accumulate along the words, and pauses before the same word add up. This is the 
 implementation of that rule, used by the scheduler's delays
 (:func:`~.wavefront.schedule`), the composer's delays and lead-in
 (:func:`~.composer.compose`) and the silences inserted into the audio
-(:func:`~.speech.insert_pauses`).
+(:func:`~.pauses.insert_pauses`).
 
 All times are in seconds; word indices count from 0 in speaking order.
 """

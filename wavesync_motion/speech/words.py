@@ -2,7 +2,7 @@
 
 A :class:`Word` is one spoken word on the speech timeline: its span, the time of its
 stressed syllable and, for scheduling, its importance and prosodic segment. Speech
-timings (:class:`~.speech.Timings`) hold words with ``alpha`` and ``segment`` left at
+timings (:class:`~.timings.Timings`) hold words with ``alpha`` and ``segment`` left at
 their defaults; the scheduler (:func:`~.wavefront.schedule`) takes words with the
 script's weights and segments. This module imports nothing else of the package, so
 the scheduler stays independent of TTS.

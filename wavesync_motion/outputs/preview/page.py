@@ -180,7 +180,7 @@ def export_html(trajectory: str | os.PathLike | Mapping[str, Any] | Trajectory, 
         path: the HTML file to write (atomically).
         audio: a WAV file (or its bytes) to embed, e.g. the output folder's
             ``speech.wav``; its time 0 is the trajectory's ``t = 0``. It is
-            validated like :func:`~.speech.read_wav` reads it (16-bit PCM, a valid
+            validated like :func:`~.wav.read_wav` reads it (16-bit PCM, a valid
             sample rate, whole frames); a corrupt file is an error.
         fps: keyframe rate [Hz] (subsampled from the trajectory; never upsampled).
         max_faces: triangle budget of each preview mesh.

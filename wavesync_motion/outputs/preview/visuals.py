@@ -176,12 +176,12 @@ def _origin(element, urdf: Path, where: str) -> np.ndarray:
 
 
 def _resolve_uri(uri: str, urdf: Path, where: str) -> Path:
-    """The mesh file ``uri`` names: :func:`~.robot.resolve_mesh`, the resolver the IK and
+    """The mesh file ``uri`` names: :func:`~.meshes.resolve_mesh`, the resolver the IK and
     the collision model use (relative to the URDF, ``package://`` in the ROS search).
 
     Raises:
         ProfileError: not found, naming the URDF, the link and the path (as
-            :func:`~.robot.urdf_meshes` does).
+            :func:`~.meshes.urdf_meshes` does).
     """
     path, tried = resolve_mesh(uri, urdf)
     if path is None:

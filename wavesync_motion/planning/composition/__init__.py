@@ -13,7 +13,7 @@ position, velocity and acceleration limits on a fine grid (at
 lengthened by *delaying* the next gesture, every later gesture and every later
 word (a pause, exactly like the scheduler's Eq. 10 delay); if no length up to
 :data:`~.params.MAX_BLEND_S` works, :class:`~.blends.InfeasibleBlend` is raised.
-The sampled result is checked once more (:func:`~.feasibility.check_limits`) and
+The sampled result is checked once more (:func:`~.limit_checks.check_limits`) and
 :class:`~.composer.InfeasibleTrajectory` is raised rather than returned when it fails.
 
 Gestures are consumed through the small :class:`~.motions.GestureMotion` protocol

@@ -49,7 +49,7 @@ class InfeasibleTrajectory(WavesyncError):
     """The composed, sampled trajectory violates the limits (it is never written).
 
     Args:
-        report: the failed :class:`~.feasibility.LimitReport`.
+        report: the failed :class:`~.limit_checks.LimitReport`.
     """
 
     def __init__(self, report: LimitReport):
@@ -77,7 +77,7 @@ class Composition:
             (its crossover window minus the blends' trims), or None if not played.
         lead_in_s: silence in [s] inserted before the first word so that the motion
             (rest -> first gesture) starts at t >= 0; included in the plan's pauses.
-        report: :func:`~.feasibility.check_limits` of the sampled trajectory.
+        report: :func:`~.limit_checks.check_limits` of the sampled trajectory.
         timeline: the blends and the played windows as one piecewise function
             (what ``trajectory`` samples).
     """

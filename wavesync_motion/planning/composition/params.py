@@ -81,7 +81,7 @@ class JointLimits:
         jerk: [rad/s^3], shape (n_joints,), or None: no jerk limit (the paper's
             modes; the ``fluent`` mode sets it).
         torque: the robot's :class:`~.dynamics.TorqueModel` when its effort limits
-            are enforced (:attr:`~.robot.Robot.torque_limited`), else None.
+            are enforced (:attr:`~.model.Robot.torque_limited`), else None.
     """
 
     lower: np.ndarray
@@ -114,7 +114,7 @@ class JointLimits:
 
     @classmethod
     def from_robot(cls, robot, *, jerk: bool = False) -> JointLimits:
-        """From a :class:`~.robot.Robot` (effective limits, neutral pose; its jerk limits with ``jerk``)."""
+        """From a :class:`~.model.Robot` (effective limits, neutral pose; its jerk limits with ``jerk``)."""
         return cls(robot.lower, robot.upper, robot.velocity_limit, robot.acceleration_limit, robot.neutral,
                    tuple(robot.joint_names), robot.jerk_limit if jerk else None,
                    robot.torque_model if robot.torque_limited else None)
@@ -132,7 +132,7 @@ class ComposeParams:
         max_blend_s: longest blend in [s] before :class:`~.blends.InfeasibleBlend`.
         audio_rate_hz: when given, every delay the composer adds is rounded *up* to
             whole audio samples, so the motion shifts exactly as much as
-            :func:`~.speech.insert_pauses` shifts the audio.
+            :func:`~.pauses.insert_pauses` shifts the audio.
         transitions: ``"quintic"`` (the paper's minimum-jerk-shaped blends, length
             searched within the limits) or ``"jerk_limited"`` (Ruckig's time-optimal
             jerk-limited moves, :mod:`.jerkmove`; needs jerk limits; ``fluent``).
