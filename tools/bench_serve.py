@@ -129,15 +129,14 @@ async def _load(url: str, texts: list[str], n_requests: int) -> tuple[list[float
 async def _bench(url: str, pid: int, quick: bool, n_requests: int) -> dict[str, Any]:
     import aiohttp
 
-    texts = json.loads((ROOT / "scenarios" / "texts.json").read_text(encoding="utf-8"))["sentences"]
-    texts = texts[:QUICK_TEXTS] if quick else texts     # the warm-up pass and the load cycle over these
+    sentences = json.loads((ROOT / "scenarios" / "texts.json").read_text(encoding="utf-8"))["sentences"]
+    texts = sentences[:QUICK_TEXTS] if quick else sentences     # the warm-up pass and the load cycle over these
     async with aiohttp.ClientSession() as session:
         await _first_chunk_s(session, url)                                # warm
         held = json.loads((ROOT / "scenarios" / "heldout.json").read_text(encoding="utf-8"))["sentences"]
         held = held[:QUICK_STREAMS] if quick else held
         paced = [await _first_chunk_s(session, url, t, WORD_PACE_S) for t in held]
-        texts0 = json.loads((ROOT / "scenarios" / "texts.json").read_text(encoding="utf-8"))["sentences"]
-        burst_texts = texts0[:QUICK_STREAMS] if quick else texts0                       # also new
+        burst_texts = sentences[:QUICK_STREAMS] if quick else sentences                  # also new
         burst = [await _first_chunk_s(session, url, t) for t in burst_texts]
         repeats = 2 if quick else 15
         lat = sorted([await _first_chunk_s(session, url) for _ in range(repeats)])
